@@ -1,0 +1,3 @@
+from collapsecli.cli.app import main
+
+main()

@@ -1,0 +1,1 @@
+"""The ``collapse`` command line (typer + rich): thin commands over one core call each."""

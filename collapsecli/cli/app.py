@@ -1,0 +1,100 @@
+"""The ``collapse`` typer app: the root command, the registered subcommands and the one place that turns errors
+into a one-line message and an exit code (2: bad input, 1: a run that failed, 130: interrupted).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Annotated, Optional
+
+import click
+import typer
+
+try:  # typer >= 0.2x vendors its own click; catch the exceptions of whichever click parsed the command line
+    from typer._click import exceptions as _vendored
+except ImportError:  # pragma: no cover - older typer uses the click package
+    _vendored = click.exceptions
+
+_EXIT = (click.exceptions.Exit, typer.Exit)
+_NO_ARGS = tuple(getattr(m, "NoArgsIsHelpError") for m in (click.exceptions, _vendored)
+                 if hasattr(m, "NoArgsIsHelpError"))
+_USAGE = (click.UsageError, _vendored.UsageError)
+_CLICK = (click.ClickException, _vendored.ClickException)
+_ABORT = (click.Abort, typer.Abort, KeyboardInterrupt)
+
+from collapsecli import __version__
+from collapsecli.core.errors import CollapseError, InputFileError, ParameterError
+
+app = typer.Typer(
+    name="collapse",
+    help="Inelastic collapse of rough inelastic disks (Schorghofer & Zhou, Phys. Rev. E 1996): linear theory, "
+    "event-driven three-body and many-body simulations, Monte Carlo collapse probabilities.",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+
+def _version(value: bool):
+    if value:
+        typer.echo(f"collapse {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(
+    version: Annotated[Optional[bool], typer.Option("--version", callback=_version, is_eager=True,
+                                                    help="Print the version and exit.")] = None,
+):
+    """Inelastic collapse of rough inelastic disks."""
+
+
+# Subcommands: each module defines one command function; registered here so that `--help` lists only what works.
+# (registrations are added below by the modules' owners, one line each)
+
+
+def _fail(message: str, code: int) -> None:
+    sys.stderr.write(f"collapse: error: {message}\n")
+    sys.stderr.flush()
+    sys.exit(code)
+
+
+def _option_name(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the console script: run the app and map every failure to one line and an exit code."""
+    command = typer.main.get_command(app)
+    try:
+        result = command.main(args=argv, prog_name="collapse", standalone_mode=False)
+    except _EXIT as exc:
+        sys.exit(exc.exit_code)
+    except _NO_ARGS as exc:  # bare `collapse` or `collapse SUBCOMMAND` that needs arguments: show the help
+        sys.stdout.write(exc.format_message() + "\n")
+        sys.exit(0)
+    except _USAGE as exc:
+        where = f" (see 'collapse {exc.ctx.info_name} --help')" if exc.ctx is not None and exc.ctx.parent else ""
+        _fail(exc.format_message().replace("\n", " ") + where, 2)
+    except _CLICK as exc:
+        _fail(exc.format_message().replace("\n", " "), exc.exit_code or 1)
+    except _ABORT:
+        _fail("interrupted", 130)
+    except ParameterError as exc:
+        text = f"invalid value for {_option_name(exc.name)}: {exc.value!r} (allowed: {exc.allowed})"
+        _fail(text + (f": {exc.detail}" if exc.detail else ""), 2)
+    except InputFileError as exc:
+        _fail(str(exc), 2)
+    except CollapseError as exc:
+        _fail(str(exc), 1)
+    except BrokenPipeError:
+        # stdout closed by the reader of a pipeline (e.g. `| head`): not an error of ours.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(0)
+    except Exception as exc:  # a bug: still one line, with the traceback only on request
+        if os.environ.get("COLLAPSE_DEBUG"):
+            raise
+        _fail(f"internal error: {type(exc).__name__}: {exc} (set COLLAPSE_DEBUG=1 for the traceback)", 1)
+    sys.exit(result if isinstance(result, int) else 0)
