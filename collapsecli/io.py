@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from collapsecli import __version__
-from collapsecli.core.errors import RunError
+from collapsecli.core.errors import ParameterError, RunError
 
 
 def format_number(x) -> str:
@@ -142,17 +142,63 @@ def write_json(path, obj) -> Path:
     return atomic_write_text(path, to_json(obj) + "\n")
 
 
-def prepare_output_dir(path) -> Path:
-    """Create the output folder (and parents) if needed and check that it is writable."""
+class OutputFolderError(ParameterError, RunError):
+    """An ``--out`` folder that cannot be used. A usage error (exit 2, it names ``--out``), and a
+    :class:`RunError` for callers of the io layer that catch those."""
+
+    def __init__(self, path, detail: str):
+        super().__init__("out", str(path), "a folder that exists or can be created, and is writable", detail)
+
+
+def _probe_writable(folder: Path) -> str | None:
+    """None if a file can be created in ``folder`` (tried for real: root ignores permission bits, a read-only
+    mount does not), else the reason."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".collapse-probe.", dir=folder)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
+    return None
+
+
+def check_output_dir(path) -> Path:
+    """Check, without creating anything, that ``path`` can serve as an output folder.
+
+    Policy: an existing folder is fine (its files are replaced atomically, one by one); a missing folder is
+    fine if it can be created (the nearest existing ancestor is a writable folder). A file in the way, or no
+    write permission, raises :class:`OutputFolderError` (exit 2). Nothing is created here, so a command that
+    then rejects another option leaves nothing behind; :func:`prepare_output_dir` creates the folder.
+    """
     path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise OutputFolderError(path, "a file of that name exists")
+        reason = _probe_writable(path)
+        if reason is not None:
+            raise OutputFolderError(path, f"not writable ({reason})")
+        return path
+    ancestor = path.absolute().parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise OutputFolderError(path, f"{ancestor} is a file, not a folder")
+    reason = _probe_writable(ancestor)
+    if reason is not None:
+        raise OutputFolderError(path, f"cannot create it in {ancestor} ({reason})")
+    return path
+
+
+def prepare_output_dir(path) -> Path:
+    """Check the output folder (see :func:`check_output_dir`) and create it (and its parents) if needed."""
+    path = check_output_dir(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
-        raise RunError(f"cannot use {path} as output folder: a file of that name exists") from None
+        raise OutputFolderError(path, "a file of that name exists") from None
     except OSError as exc:
-        raise RunError(f"cannot create output folder {path}: {exc.strerror or exc}") from None
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise RunError(f"output folder {path} is not writable")
+        raise OutputFolderError(path, f"cannot create it ({exc.strerror or exc})") from None
     return path
 
 

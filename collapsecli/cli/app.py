@@ -33,6 +33,7 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode="markdown",  # reflow docstring paragraphs in --help
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
@@ -53,9 +54,22 @@ def root(
 
 # Subcommands: each module defines one command function; registered here so that `--help` lists only what works.
 # (registrations are added below by the modules' owners, one line each)
+from collapsecli.cli.probability import probability_command  # noqa: E402
+app.command("probability")(probability_command)
+from collapsecli.cli.eigen import eigen_command  # noqa: E402
+app.command("eigen")(eigen_command)
+from collapsecli.cli.region import region_command  # noqa: E402
+app.command("region")(region_command)
+from collapsecli.cli.three_body import three_body_command  # noqa: E402
+app.command("three-body")(three_body_command)
+from collapsecli.cli.many_body import many_body_command  # noqa: E402
+app.command("many-body")(many_body_command)
+from collapsecli.cli.tradeoff import tradeoff_command  # noqa: E402
+app.command("tradeoff")(tradeoff_command)
 
 
 def _fail(message: str, code: int) -> None:
+    message = " ".join(str(message).split())  # always exactly one line
     sys.stderr.write(f"collapse: error: {message}\n")
     sys.stderr.flush()
     sys.exit(code)
@@ -63,6 +77,16 @@ def _fail(message: str, code: int) -> None:
 
 def _option_name(name: str) -> str:
     return "--" + name.replace("_", "-")
+
+
+def _shown(value) -> str:
+    """The offending value as the user would write it: numpy scalars as plain numbers, text quoted."""
+    if hasattr(value, "item") and getattr(value, "shape", None) == ():  # numpy scalar or 0-d array
+        value = value.item()
+    if isinstance(value, float):  # 2.0 -> 2, 1e-300 -> 1e-300; repr only where %g would round
+        text = f"{value:g}"
+        return text if value != value or float(text) == value else repr(value)
+    return repr(value)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -83,7 +107,7 @@ def main(argv: list[str] | None = None) -> None:
     except _ABORT:
         _fail("interrupted", 130)
     except ParameterError as exc:
-        text = f"invalid value for {_option_name(exc.name)}: {exc.value!r} (allowed: {exc.allowed})"
+        text = f"invalid value for {_option_name(exc.name)}: {_shown(exc.value)} (allowed: {exc.allowed})"
         _fail(text + (f": {exc.detail}" if exc.detail else ""), 2)
     except InputFileError as exc:
         _fail(str(exc), 2)

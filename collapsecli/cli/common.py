@@ -13,6 +13,7 @@ import shlex
 import sys
 import time
 from dataclasses import dataclass, field
+from decimal import ROUND_FLOOR, Decimal, localcontext
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -62,19 +63,35 @@ def _number(text: str, name: str) -> float:
     return x
 
 
-def inclusive_range(start: float, stop: float, step: float, name: str) -> np.ndarray:
-    """``start, start + step, ...`` up to and including ``stop`` (within 1e-9 of a step)."""
-    if step == 0 or (stop - start) * step < 0:
-        raise ParameterError(name, f"{start:g}:{stop:g}:{step:g}",
+def _decimal(x) -> Decimal:
+    """The decimal number the user wrote: the text itself, or the shortest text of a float (0.05, not 0.05000...03)."""
+    return Decimal(x.strip()) if isinstance(x, str) else Decimal(repr(float(x)))
+
+
+def inclusive_range(start, stop, step, name: str) -> np.ndarray:
+    """``start, start + step, ...`` up to and including ``stop``, computed in exact decimal arithmetic.
+
+    ``start``, ``stop`` and ``step`` are the texts of the option (or floats, taken at their shortest decimal).
+    Each value is the float nearest to the exact decimal ``start + k step``: 0:0.3:0.1 gives 0.3 (not
+    0.30000000000000004) and ends exactly on ``stop`` whenever ``stop`` is on the grid; 0:0.25:0.1 stops at 0.2.
+    """
+    a, b, h = (_decimal(x) for x in (start, stop, step))
+    if h == 0 or (b - a) * h < 0:
+        raise ParameterError(name, f"{start}:{stop}:{step}",
                              "a range START:STOP:STEP with STEP != 0 pointing from START towards STOP")
-    count = math.floor((stop - start) / step + 1e-9) + 1
-    if count > MAX_VALUES:
-        raise ParameterError(name, f"{start:g}:{stop:g}:{step:g}", f"at most {MAX_VALUES} values")
-    values = start + step * np.arange(count)
-    # Snap the last value onto STOP when it is within round-off of it, so 0:0.3:0.1 ends at 0.3 exactly.
-    if abs(values[-1] - stop) <= 1e-9 * abs(step):
-        values[-1] = stop
-    return values
+    with localcontext() as ctx:
+        ctx.prec = 60
+        steps = ((b - a) / h).to_integral_value(rounding=ROUND_FLOOR)
+        if steps + 1 > MAX_VALUES:
+            raise ParameterError(name, f"{start}:{stop}:{step}", f"at most {MAX_VALUES} values")
+        count = int(steps) + 1
+        decimals = max(0, -min(a.as_tuple().exponent, h.as_tuple().exponent))
+        scale = Decimal(10) ** decimals
+        first, stride = int(a * scale), int(h * scale)  # exact integers: a = first / 10^decimals
+        if decimals <= 22 and max(abs(first), abs(first + stride * (count - 1))) < 2**53:
+            # integers below 2^53 and 10^decimals are exact floats, so one IEEE division rounds correctly
+            return (first + stride * np.arange(count, dtype=np.int64)).astype(float) / float(scale)
+        return np.array([float(a + k * h) for k in range(count)], dtype=float)
 
 
 def parse_values(text: str, name: str) -> np.ndarray:
@@ -88,8 +105,9 @@ def parse_values(text: str, name: str) -> np.ndarray:
         if len(fields) == 1:
             parts.append(np.array([_number(item, name)]))
         elif len(fields) == 3:
-            start, stop, step = (_number(f, name) for f in fields)
-            parts.append(inclusive_range(start, stop, step, name))
+            for f in fields:
+                _number(f, name)  # a finite number each
+            parts.append(inclusive_range(*fields, name))
         else:
             raise ParameterError(name, text, "a number, a list a,b,c or a range START:STOP:STEP")
     values = np.concatenate(parts)
@@ -110,10 +128,26 @@ class Session:
     console: Console = field(default_factory=lambda: Console(stderr=True))
     started: float = field(default_factory=time.perf_counter)
     files: list = field(default_factory=list)
+    _created: bool = field(default=False, init=False, repr=False)
 
     def __post_init__(self):
-        if self.out is not None:
-            self.out = io.prepare_output_dir(self.out)
+        if self.out is not None:  # checked now (exit 2 before any work), created on the first write
+            self.out = io.check_output_dir(self.out)
+
+    def folder(self) -> Path:
+        """The ``--out`` folder, created on first use.
+
+        Output policy: nothing is created before the first file is written, so a run rejected for bad input
+        leaves nothing behind. On first use a ``metadata.json`` left there by an earlier run is removed:
+        every command writes ``metadata.json`` last, so the folder holds a metadata.json only when it belongs
+        to the files next to it (a folder without one holds an unfinished or failed run).
+        """
+        if not self._created:
+            io.prepare_output_dir(self.out)
+            with contextlib.suppress(FileNotFoundError):
+                (self.out / "metadata.json").unlink()
+            self._created = True
+        return self.out
 
     # -- people (stderr) ------------------------------------------------------------------------------
     def info(self, message: str) -> None:
@@ -176,17 +210,17 @@ class Session:
     # -- files (--out) ---------------------------------------------------------------------------------
     def path(self, name: str) -> Optional[Path]:
         """Path of an output file in ``--out`` (None when no folder was asked for)."""
-        return None if self.out is None else self.out / name
+        return None if self.out is None else self.folder() / name
 
     def write_csv(self, name: str, columns: dict) -> None:
         if self.out is not None:
-            self.files.append(io.write_csv(self.out / name, columns).name)
+            self.files.append(io.write_csv(self.folder() / name, columns).name)
 
     def save_figure(self, name: str, fig) -> None:
         from collapsecli import plot
 
         if self.out is not None:
-            self.files.append(plot.save_figure(fig, self.out / name).name)
+            self.files.append(plot.save_figure(fig, self.folder() / name).name)
 
     def write_metadata(self, parameters: dict, *, seed=None, status=None, message=None,
                        timings: dict | None = None, extra: dict | None = None) -> None:
@@ -198,5 +232,5 @@ class Session:
         record = io.metadata(self.command, parameters, seed=seed, status=status, message=message,
                              timings=timings, extra={"command_line": shlex.join(sys.argv), **(extra or {})})
         record["files"] = sorted(set(self.files))
-        io.write_metadata(self.out, record)
+        io.write_metadata(self.folder(), record)
         self.detail(f"wrote {', '.join(record['files'] + ['metadata.json'])} to {self.out}")

@@ -1,0 +1,175 @@
+"""``collapse eigen``: the linear three-body theory at given (r, eta, I, theta) (paper Sec. III)."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+import typer
+
+from collapsecli.cli.common import FormatOption, OutputFormat, QuietOption, Session, VerboseOption, parse_values
+from collapsecli.core import linear_recursion as lr
+from collapsecli.core.errors import ParameterError
+from collapsecli.core.params import inertia_coefficient
+
+#: Most (r, eta, I, theta) combinations per call: each point keeps its matrix, eigen-decomposition and a table
+#: row (~7 kB in all, measured 1.3 GB peak for 1.8e5 points), so 1e5 points stays below ~1 GB.
+MAX_POINTS = 100_000
+
+_TEXT = """Recursion matrix, eigenvalues and collapse verdict of the linear (flat-surface) three-body theory.
+
+State (V^c, U^c, V^s, U^s): normal components of the collider's and spectator's relative contact velocities
+and their projections onto the other pair's normal. Collapse is possible iff the eigenvalue of largest modulus
+is real, unique in modulus, in (0, 1) and lambda^3 > r; then |V| ~ lambda^i, t_i ~ (r/lambda^2)^i and
+d_i ~ (r/lambda)^i. At eta = 1 the decoupled tangential modes +-1 are dropped (only k+- of eq. 10 count); at
+theta = 0 all four eigenvalues count (the theta -> 0+ limit). Near eta = 1 the first-order eigenvalues near +-1
+and the critical angle of the corrected eq. (11) are shown.
+
+Every option takes a value, a list a,b,c or an inclusive range START:STOP:STEP (e.g. --theta 0:120:5); all
+combinations are analysed and printed as a table. --format csv|json writes the data to stdout (one row per
+point); the rich summary goes to stderr.
+"""
+# one paragraph per blank-line block (typer re-wraps them to the terminal)
+HELP = "\n\n".join(" ".join(block.split()) for block in _TEXT.split("\n\n"))
+
+RValues = Annotated[str, typer.Option("--r", help="Normal restitution r in [0, 1]: value, list or range.")]
+EtaValues = Annotated[str, typer.Option("--eta", help="Tangential restitution eta in [-1, 1] (1: smooth).")]
+ThetaValues = Annotated[str, typer.Option("--theta", help="Angle theta in degrees at the central disk, 0 = "
+                                          "collinear; 0..120 geometric, up to 180 as a formal continuation.")]
+IValues = Annotated[str, typer.Option("--I", help="Moment of inertia about the centre / (m R^2), > 0, or a body "
+                                      "name: paper (1.5, the paper's value), disk (0.5), sphere (0.4), ring (1.0); "
+                                      "numbers may be a list or range.")]
+
+
+def inertia_values(text: str) -> list[float]:
+    """Values of ``--I``: body names and numbers, comma separated; numbers may be ranges START:STOP:STEP."""
+    out = []
+    for item in str(text).split(","):
+        item = item.strip()
+        try:
+            float(item.split(":")[0])
+        except ValueError:  # a name: a body or an error naming the bodies
+            out.append(inertia_coefficient(item))
+        else:
+            out.extend(inertia_coefficient(x) for x in parse_values(item, "I"))
+    return out
+
+
+def eigen_command(
+    r: RValues = "0.1",
+    eta: EtaValues = "0.05",
+    theta: ThetaValues = "84.8",
+    inertia: IValues = "1.5",
+    fmt: FormatOption = OutputFormat.table,
+    quiet: QuietOption = False,
+    verbose: VerboseOption = False,
+):
+    axes = {"r": grid_values(r, "r"), "eta": grid_values(eta, "eta"), "I": inertia_values(inertia),
+            "theta": grid_values(theta, "theta")}
+    total = math.prod(len(v) for v in axes.values())
+    if total > MAX_POINTS:
+        raise ParameterError(max(axes, key=lambda k: len(axes[k])), f"{total:,} combinations",
+                             f"at most {MAX_POINTS:,} combinations of --r, --eta, --I, --theta",
+                             "for a grid over (eta, theta) use `collapse region`")
+    session = Session("eigen", fmt=fmt, quiet=quiet, verbose=verbose)
+    analyses = lr.analyse_points(axes["r"], axes["eta"], axes["I"], axes["theta"])
+    if len(analyses) == 1:
+        a = analyses[0]
+        _show_one(session, a)
+        session.emit_object(lr.analysis_record(a, flat=fmt is OutputFormat.csv))
+    else:
+        _show_many(session, analyses)
+        records = [lr.analysis_record(a, flat=True) for a in analyses]
+        if fmt is OutputFormat.json:
+            session.emit_object([lr.analysis_record(a) for a in analyses])
+        else:
+            session.emit({name: [rec[name] for rec in records] for name in records[0]})
+
+
+def _z(z: complex) -> str:
+    if z.imag == 0.0:
+        return f"{z.real:+.12g}"
+    return f"{z.real:+.12g} {'+' if z.imag >= 0 else '-'} {abs(z.imag):.12g}i"
+
+
+def _g(x: float) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.12g}"
+
+
+def _show_one(session: Session, a: lr.LinearAnalysis) -> None:
+    names = ("V^c", "U^c", "V^s", "U^s")
+    session.table(f"recursion matrix  r={a.r:g} eta={a.eta:g} I={a.I:g} theta={a.theta_deg:g} deg",
+                  [(names[i], *(f"{a.matrix[i, j]:+.10g}" for j in range(4))) for i in range(4)],
+                  header=("row", *names))
+    rec = lr.analysis_record(a)
+    rows = [(k + 1, _z(complex(e["re"], e["im"])), f"{e['abs']:.12g}", "real" if e["real"] else "complex",
+             "yes" if e["counted"] else "no (decoupled +-1 mode)") for k, e in enumerate(rec["eigenvalues"])]
+    session.table("eigenvalues (by modulus)", rows, header=("#", "lambda", "|lambda|", "kind", "counted"))
+    verdict_colour = "green" if a.collapse_possible else "red"
+    vec = a.eigenvector
+    vec_text = ", ".join(f"{x:+.6g}" for x in vec) if vec.dtype == float else ", ".join(_z(complex(x)) for x in vec)
+    summary = [
+        ("verdict", f"[{verdict_colour}]{a.reason}[/{verdict_colour}]"),
+        ("dominant eigenvalue", _z(a.dominant)),
+        ("lambda (|V|, |U| per collision)", _g(a.velocity_ratio)),
+        ("r/lambda^2 (t_i per collision)", _g(a.time_ratio)),
+        ("r/lambda (d_i per collision)", _g(a.distance_ratio)),
+        ("dominant eigenvector (V^c, U^c, V^s, U^s)", vec_text),
+    ]
+    if a.eta == 1.0:
+        kp, km = a.counted
+        summary.append(("k+, k- (eq. 10)", f"{_z(kp)}, {_z(km)}"))
+    if 0.0 < 1.0 - a.eta <= lr.PERTURBATIVE_RANGE:
+        plus, minus = rec["perturbative_lambda_plus"], rec["perturbative_lambda_minus"]
+        summary.append(("first order near +-1: lambda+, lambda-", f"{plus:.10g}, {minus:.10g}"))
+    if 1.0 - a.eta <= lr.PERTURBATIVE_RANGE:
+        crit = lr.critical_angle(a.I)
+        summary.append(("critical angle, corrected eq. (11)",
+                        "none (I <= 1)" if crit is None else f"{crit:.4f} deg (eta -> 1: collapse needs theta above)"))
+    for note in a.notes:
+        summary.append(("note", note))
+    session.table("linear theory", summary)
+
+
+#: Short verdicts for the multi-point table.
+SHORT = {lr.POSSIBLE: "collapse", lr.COMPLEX: "complex", lr.NEGATIVE: "negative", lr.TIE: "tie",
+         lr.CUBE: "l^3<=r", lr.NOT_BELOW_ONE: ">=1", lr.ZERO: "zero"}
+
+
+def _s(x: float) -> str:
+    return "-" if math.isnan(x) else f"{x:.5g}"
+
+
+def _zs(z: complex) -> str:
+    return f"{z.real:+.5g}" if z.imag == 0.0 else f"{z.real:+.3g}{z.imag:+.3g}i"
+
+
+def _show_many(session: Session, analyses) -> None:
+    rows = []
+    for a in analyses:
+        second = abs(a.counted[1]) if len(a.counted) > 1 else math.nan
+        rows.append((f"{a.r:g}", f"{a.eta:g}", f"{a.I:g}", f"{a.theta_deg:g}", _zs(a.dominant), _s(second),
+                     SHORT[a.code], _s(a.velocity_ratio), _s(a.time_ratio), _s(a.distance_ratio)))
+    if not session.quiet:  # compact: fits 80 columns
+        from rich import box
+        from rich.table import Table
+
+        table = Table(title=f"linear theory ({len(analyses)} points)", title_justify="left", box=box.SIMPLE_HEAD,
+                      padding=(0, 0), pad_edge=False)
+        for name in ("r", "eta", "I", "theta", "dominant", "|2nd|", "verdict", "lambda", "r/l^2", "r/l"):
+            table.add_column(name, no_wrap=True)
+        for row in rows:
+            table.add_row(*row)
+        session.console.print(table)
+    notes = sorted({n for a in analyses for n in a.notes})
+    for note in notes:
+        session.info(f"note: {note}")
+
+
+eigen_command.__doc__ = HELP
+
+
+def grid_values(text: str, name: str):
+    """Values of a list/range option (:func:`parse_values`: ranges in exact decimal steps, so 0:0.3:0.1 gives
+    0.3 exactly and a value such as 1e-13 is kept as written)."""
+    return parse_values(text, name)

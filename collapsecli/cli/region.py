@@ -1,0 +1,90 @@
+"""``collapse region``: the collapse region of the linear three-body theory over (eta, theta) (paper Fig. 3)."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+import typer
+
+from collapsecli.cli.common import FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption
+from collapsecli.cli.eigen import grid_values
+from collapsecli.core import region as rg
+from collapsecli.core.params import inertia_coefficient
+
+_TEXT = f"""Where collapse is possible in the linear theory: every interval of r in [0, 1], on a grid of (eta, theta).
+
+For each (eta, theta) the restitution r is scanned on --scan equal cells of [0, 1] and every change of the verdict
+(dominant eigenvalue real, unique in modulus, in (0, 1), lambda^3 > r) is refined by bisection to --tol. Each
+interval is reported with the condition failing at each end: lambda^3=r, negative_takes_over,
+complex_takes_over, double_root (the dominant root merges into a complex pair), modulus_tie, or the domain ends
+r=0 / r=1. theta beyond 120 degrees is geometrically prohibited; it is computed as a formal continuation (as in
+the paper's Fig. 3) and flagged (column allowed). Intervals narrower than 1/--scan can be missed.
+
+Files with --out DIR: region.csv (long format: eta, theta_deg, interval, r_lo, r_hi, lo_condition,
+hi_condition, allowed; points without collapse as one row with interval -1 and NaN ends), fig3_region.png,
+metadata.json. --format csv|json puts the long table on stdout.
+"""
+# one paragraph per blank-line block (typer re-wraps them to the terminal)
+HELP = "\n\n".join(" ".join(block.split()) for block in _TEXT.split("\n\n"))
+
+
+def region_command(
+    inertia: Annotated[str, typer.Option("--I", help="Moment of inertia about the centre / (m R^2), > 0, or a body "
+                                         "name: paper (1.5, the paper's value), disk (0.5), sphere (0.4), "
+                                         "ring (1.0).")] = "1.5",
+    eta: Annotated[str, typer.Option("--eta", help="eta values in [-1, 1]: list or range START:STOP:STEP.")]
+    = "-1:1:0.01",
+    theta: Annotated[str, typer.Option("--theta", help="theta values in degrees, 0..180 (beyond 120: prohibited, "
+                                       "continued formally): list or range.")] = "0:180:1",
+    tol: Annotated[float, typer.Option("--tol", help="Tolerance of the interval ends in r.")] = rg.DEFAULT_TOL,
+    scan: Annotated[int, typer.Option("--scan", help="Scan cells over r in [0, 1] before refinement.")]
+    = rg.DEFAULT_SCAN,
+    chunk: Annotated[int, typer.Option("--chunk", help="Grid points per compiled call (memory and progress "
+                                       "step).")] = rg.DEFAULT_CHUNK,
+    out: OutOption = None,
+    fmt: FormatOption = OutputFormat.table,
+    quiet: QuietOption = False,
+    verbose: VerboseOption = False,
+):
+    grid = rg.RegionGrid(grid_values(eta, "eta"), grid_values(theta, "theta"), inertia_coefficient(inertia),
+                         tol=tol, scan=scan, chunk=chunk)
+    session = Session("region", fmt=fmt, out=out, quiet=quiet, verbose=verbose)
+    with session.progress("grid points", grid.size, "points") as advance:
+        seen = [0]
+
+        def observer(done: int, total: int) -> None:
+            advance(done - seen[0])
+            seen[0] = done
+
+        result = rg.collapse_region(grid, observer=observer)
+
+    table = result.long_table(include_empty=True)
+    summary = result.summary()
+    rows = [("grid", f"{grid.eta.size} eta x {grid.theta_deg.size} theta = {grid.size} points, I = {grid.I:g}"),
+            ("points with collapse", f"{summary['with_collapse']} of {summary['computed']} computed"),
+            ("intervals", f"{summary['intervals']} ({summary['intervals_with_r_lo_above_0']} with r_lo > 0)"),
+            ("largest r_max (theta <= 120)", f"{summary['max_r_max_theta_le_120']:.6g}"),
+            ("critical angle (eq. 11 corrected)",
+             "none (I <= 1)" if math.isnan(result.critical_angle_deg) else f"{result.critical_angle_deg:.4f} deg"),
+            ("nonrotating r_max at theta = min", f"{result.nonrotating_r_max[0]:.6g}"),
+            ("tolerance / scan", f"{grid.tol:g} in r / {grid.scan} cells"),
+            ("time", f"{result.elapsed_s:.2f} s"),
+            ("status", f"{result.status}: {result.message}")]
+    rows += [(f"ends: {name}", str(n)) for name, n in sorted(summary["condition_counts"].items())]
+    session.table("collapse region", rows)
+
+    if fmt is not OutputFormat.table:
+        session.emit(table)
+    session.write_csv("region.csv", table)
+    if session.out is not None:
+        from collapsecli.plot.region import region_figure
+
+        session.save_figure("fig3_region.png", region_figure(result))
+    session.write_metadata(grid.as_dict(), status=result.status, message=result.message,
+                           timings={"region": result.elapsed_s}, extra={"summary": summary})
+    if result.status == "interrupted":
+        raise typer.Exit(130)
+
+
+region_command.__doc__ = HELP

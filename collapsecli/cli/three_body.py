@@ -1,0 +1,194 @@
+"""``collapse three-body``: exact event-driven dynamics of three rough inelastic disks (paper Fig. 2)."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import signal
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from collapsecli.cli.common import FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption
+from collapsecli.core import precision
+from collapsecli.core import three_body as tb
+from collapsecli.core.errors import ParameterError
+from collapsecli.core.params import CollisionParams
+
+HELP = """Three rough inelastic disks in free space, event by event, until they collapse or fly apart (Fig. 2).
+
+Disks of radius 1 and mass 1 (2D, scalar spins), centre-of-mass frame. Each collision follows eq. (1):
+u_n' = -r u_n, u_t' = eta u_t. A run stops with a status: collapsed (right after a collision the next
+colliding pair's gap is below --gap), flew_apart (no collision can ever happen again), max_collisions,
+or precision_lost (the arithmetic no longer resolves the gaps: use more --digits).
+
+Scenes (one of): --theta DEG (default 84.8): disks 1 and 2 next to disk 0 at angle theta, velocities on the
+dominant eigenmode of the linear recursion (--off-mode starts off it, --spectator-gap sets the
+spectator's initial gap);
+--scene FILE: a JSON or CSV file with x, y, vx, vy (and w) for three disks; --seed S (with --trial N): one
+random initial condition drawn exactly as `collapse probability --seed S` draws trial N.
+
+Arithmetic: float64 (default; resolves gaps down to ~2e-14) or mpmath with --digits N (16..300), which
+follows the collapse far deeper; the default threshold then scales down to 1e-(N-4) (1e-12 in float64).
+--digits auto picks the digits from --gap (alias --threshold).
+
+Output: a summary on stderr (status, collisions, the fitted tail ratios of |V|, |u x n|, t_i, d_i next to the
+theory's lambda, lambda, r/lambda^2, r/lambda, final theta); with --out DIR: sequence.csv (one row per
+collision), summary.json, ratios.csv, fig2.png, metadata.json. --format csv|json puts the sequence (csv) or
+the summary with the sequence (json) on stdout.
+"""
+
+
+def _install_sigterm():
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    with contextlib.suppress(ValueError):
+        return signal.signal(signal.SIGTERM, handler)
+    return None
+
+
+def three_body_command(
+    r: Annotated[float, typer.Option("--r", help="Normal restitution r, 0 <= r <= 1.")] = 0.1,
+    eta: Annotated[float, typer.Option("--eta", help="Tangential restitution eta, -1 <= eta <= 1 (1: smooth, no "
+                                       "spin; -1: perfectly rough).")] = 0.05,
+    inertia: Annotated[str, typer.Option("--I", help="Moment of inertia about the centre / (m R^2), > 0, or a body "
+                                         "name: paper (1.5, the paper's value), disk (0.5), sphere (0.4), ring "
+                                         "(1.0).")] = "1.5",
+    theta: Annotated[Optional[float], typer.Option("--theta", help="Eigenmode scene: angle at the central disk in "
+                                                   "degrees, 0 <= theta < 120 (default: 84.8 when no --scene or "
+                                                   "--seed is given).")] = None,
+    spectator_gap: Annotated[float, typer.Option("--spectator-gap", help="Eigenmode scene: initial gap of the "
+                                                 "spectator (units of R), 0 < gap <= 1.")] = tb.EIGENMODE_GAP,
+    off_mode: Annotated[float, typer.Option("--off-mode", help="Eigenmode scene: add this amount (0..10) of a fixed "
+                                            "unit direction orthogonal to the eigenmode, to watch the approach to "
+                                            "it.")] = 0.0,
+    scene_file: Annotated[Optional[Path], typer.Option("--scene", help="Scene file (JSON or CSV) with x, y, vx, vy "
+                                                       "and optionally w of three disks.")] = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", min=0, help="Scene of a Monte Carlo trial: the root seed "
+                                                "of `collapse probability`.")] = None,
+    trial: Annotated[int, typer.Option("--trial", min=0, help="With --seed: the trial number (0-based).")] = 0,
+    threshold: Annotated[Optional[float], typer.Option("--gap", "--threshold", help="Separation criterion: "
+                                                       "collapse if the gap of the next colliding pair is below "
+                                                       "this (units of R) right after a collision; 0 disables it "
+                                                       "(default: 1e-12 in float64, 1e-(N-4) with N digits).")] = None,
+    digits: Annotated[str, typer.Option("--digits", help="Arithmetic: float64, auto (from --gap) or the "
+                                        "number of decimal digits of mpmath (16..300).")] = "float64",
+    max_collisions: Annotated[int, typer.Option("--max-collisions", min=1, help="Collision cap.")] =
+        tb.DEFAULT_MAX_COLLISIONS,
+    out: OutOption = None,
+    fmt: FormatOption = OutputFormat.table,
+    quiet: QuietOption = False,
+    verbose: VerboseOption = False,
+):
+    params = CollisionParams(r, eta, inertia)
+    chosen_digits, gap_threshold = precision.resolve_precision(digits, threshold)
+    scene = _scene(params, theta, spectator_gap, off_mode, scene_file, seed, trial)
+    settings = tb.RunSettings(gap_threshold=gap_threshold, max_collisions=max_collisions, digits=chosen_digits)
+    session = Session("three-body", fmt=fmt, out=out, quiet=quiet, verbose=verbose)
+    floor = precision.resolution_floor(chosen_digits)
+    if 0 < gap_threshold < floor:
+        session.info(f"[yellow]warning: --gap {gap_threshold:g} is below what {settings.arithmetic} resolves "
+                     f"(~{floor:.0e}); the run will stop precision_lost first. Try --digits auto.[/yellow]")
+
+    previous = _install_sigterm()
+    try:
+        result = _run_with_progress(session, params, scene, settings)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    _report(session, result)
+    if result.status == "interrupted":
+        raise typer.Exit(130)
+
+
+def _scene(params, theta, gap, off_mode, scene_file, seed, trial) -> tb.Scene:
+    given = [name for name, value in (("theta", theta), ("scene", scene_file), ("seed", seed)) if value is not None]
+    if len(given) > 1:
+        raise ParameterError(given[1], {"theta": theta, "scene": scene_file, "seed": seed}[given[1]],
+                             "one scene: --theta, --scene or --seed", f"--{given[0]} is given too")
+    if scene_file is not None:
+        return tb.load_scene(scene_file)
+    if seed is not None:
+        return tb.seeded_scene(seed, params, trial)
+    return tb.eigenmode_scene(params, 84.8 if theta is None else theta, gap=gap, off_mode=off_mode)
+
+
+#: Runs expected to take more than a moment get a progress bar: mpmath (~1e4 collisions/s) or a large cap.
+PROGRESS_MIN_CAP = 10**6
+
+
+def _run_with_progress(session: Session, params, scene, settings) -> tb.ThreeBodyResult:
+    if settings.engine == "kernel" and settings.max_collisions < PROGRESS_MIN_CAP:
+        return tb.run_three_body(params, scene, settings)
+    with session.progress("collisions", None, "collisions") as advance:
+        seen = [0]
+
+        def observer(progress: tb.Progress):
+            advance(progress.n_collisions - seen[0])
+            seen[0] = progress.n_collisions
+
+        return tb.run_three_body(params, scene, settings, observer)
+
+
+def _g(x, digits: int = 6) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}g}"
+
+
+def _report(session: Session, result: tb.ThreeBodyResult) -> None:
+    from collapsecli.plot.three_body import fig2_figure
+
+    summary = result.summary()
+    p = result.params
+    rows = [("status", result.status), ("message", result.message), ("collisions", f"{result.n_collisions:,}"),
+            ("arithmetic", result.arithmetic), ("separation threshold", _g(result.settings.gap_threshold, 3)),
+            ("scene", f"{result.scene.kind} " + ", ".join(f"{k} = {v:g}" for k, v in result.scene.info.items()
+                                                           if isinstance(v, (int, float)))),
+            ("central disk", result.central), ("final theta (deg)", _g(result.theta_deg, 8)),
+            ("last next-pair gap", _g(summary["last_next_gap"], 3)),
+            ("energy initial -> final", f"{result.energy_initial:.6g} -> {result.energy_final:.6g}"),
+            ("time (s)", f"{result.elapsed_s:.3g}")]
+    session.table(f"three-body run: r = {p.r:g}, eta = {p.eta:g}, I = {p.I:g}", rows)
+    fit = result.fit
+    if fit is not None:
+        places = 7 if result.settings.digits is None else 10
+        fit_rows = [(q, "-" if math.isnan(m) else f"{m:.{places}f}", "-" if math.isnan(t) else f"{t:.{places}f}",
+                     "-" if math.isnan(t) else f"{m - t:+.2e}") for q, m, t in fit.rows()]
+        note = "" if math.isfinite(fit.tangential_theory) else " (|u x n| at eta = 1: decoupled modes +-1)"
+        session.table(f"tail ratios per collision, i = {fit.first}..{fit.last} around disk {fit.central}, "
+                      f"theory at theta = {fit.theta_deg:.4f} deg ({fit.theory.verdict}){note}", fit_rows,
+                      ("quantity", "measured", "theory", "measured - theory"))
+    else:
+        session.info("no collapse tail to fit (fewer than "
+                     f"{2 * tb.MIN_FIT_POINTS} collisions alternating around one disk)")
+    if result.status == "precision_lost":
+        session.info("[yellow]precision lost: the sequence above is valid up to the last row; use --digits N "
+                     "(e.g. 50) to follow the collapse further.[/yellow]")
+
+    columns = result.columns()
+    if session.fmt is OutputFormat.csv:
+        session.emit(columns)
+    elif session.fmt is OutputFormat.json:
+        names = list(columns)
+        session.emit_object({**summary, "sequence": [dict(zip(names, row)) for row in
+                                                     zip(*(list(columns[n]) for n in names))]})
+    session.write_csv("sequence.csv", columns)
+    if session.out is not None:
+        from collapsecli import io
+
+        session.files.append(io.write_json(session.out / "summary.json", summary).name)
+        if fit is not None:
+            session.write_csv("ratios.csv", {"quantity": [q for q, _, _ in fit.rows()],
+                                             "measured": [m for _, m, _ in fit.rows()],
+                                             "theory": [t for _, _, t in fit.rows()]})
+        session.save_figure("fig2.png", fig2_figure(result))
+    parameters = {"r": p.r, "eta": p.eta, "I": p.I, "scene": {"kind": result.scene.kind, **result.scene.info},
+                  "digits": result.settings.digits, "gap_threshold": result.settings.gap_threshold,
+                  "max_collisions": result.settings.max_collisions}
+    session.write_metadata(parameters, seed=result.scene.info.get("seed"), status=result.status,
+                           message=result.message, timings={"run": result.elapsed_s},
+                           extra={"summary": summary})
+
+
+three_body_command.__doc__ = HELP

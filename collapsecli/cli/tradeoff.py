@@ -1,0 +1,145 @@
+"""``collapse tradeoff``: speed against accuracy of the project's methods, measured on this machine."""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+from typing import Annotated, Optional
+
+import typer
+
+from collapsecli.cli.common import FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption
+from collapsecli.core import tradeoff as to
+
+HELP = f"""Speed against accuracy: measure each method on this machine and chart cost against accuracy or reach.
+
+Charts (--charts, comma-separated; default all):
+precision: three-body collapse from the eigenmode (Fig. 2 case r=0.1, eta=0.05, theta=84.8, I=1.5, and a
+nonrotating case) in each arithmetic (numba float64 kernel, float64 twin, mpmath 20/30/50/100 digits),
+criterion off so each run goes until its arithmetic gives out: time per collision against the smallest gap
+followed within {to.FAITHFUL_RTOL:g} relative of a {to.REFERENCE_DIGITS}-digit reference, and against the error of the fitted lambda.
+region: bisection tolerance and scan resolution of the collapse region against wall time and the error of the
+r-boundaries against a 50-digit mpmath bisection.
+monte-carlo: trials against wall time and the 95% interval width; separation threshold against the
+probability verified in extended precision.
+many-body: separation threshold 1e-9 .. 1e-16 against the collapse verdicts of Fig. 6 runs (N=1024, r=0.7,
+eta=0.3), and the trigger gaps below what float64 positions resolve.
+
+--budget S limits each chart to about S seconds (finished points are kept; status 'budget').
+--quick: small versions of the charts, under a minute in total.
+With --out DIR: <chart>.csv and <chart>.png per chart (plus region_boundaries.csv, monte_carlo_criterion.csv,
+many_body_runs.csv), summary.csv and metadata.json (timings, machine, load). Timings are of one process on this
+machine under its current load.
+"""
+
+
+def tradeoff_command(
+    charts: Annotated[str, typer.Option("--charts", help="Charts to measure, comma-separated: "
+                                        + ", ".join(to.CHARTS) + ".")] = ",".join(to.CHARTS),
+    quick: Annotated[bool, typer.Option("--quick", help="Small versions of the charts (under a minute in "
+                                        "total).")] = False,
+    budget: Annotated[Optional[float], typer.Option("--budget", help="Time budget per chart in seconds (default: "
+                                                    f"{to.QUICK_BUDGET_S:g} with --quick, {to.FULL_BUDGET_S:g} "
+                                                    "otherwise).")] = None,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the Monte Carlo and many-body initial "
+                                      "conditions.")] = 0,
+    out: OutOption = None,
+    fmt: FormatOption = OutputFormat.table,
+    quiet: QuietOption = False,
+    verbose: VerboseOption = False,
+):
+    settings = to.TradeoffSettings(charts=tuple(c for c in charts.split(",") if c.strip()), quick=quick,
+                                   budget_s=budget, seed=seed)
+    session = Session("tradeoff", fmt=fmt, out=out, quiet=quiet, verbose=verbose)
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
+    session.info(f"measuring {', '.join(settings.charts)} ({'quick, ' if quick else ''}budget {settings.budget:g} s "
+                 f"per chart; load average {load[0]:.2f} on {os.cpu_count()} cores)")
+    result = to.run_tradeoff(settings, observer=session.detail)
+    _report(session, result)
+    _write(session, result, load)
+    if result.status == to.INTERRUPTED:
+        raise typer.Exit(130)
+
+
+tradeoff_command.__doc__ = HELP
+
+
+def _g(x) -> str:
+    return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3g}"
+
+
+def _report(session: Session, result: to.TradeoffResult) -> None:
+    if result.precision is not None:
+        session.table("three-body precision (criterion off; runs go until the arithmetic gives out)",
+                      [(p.case, p.arithmetic, p.status, p.collisions, _g(p.seconds_per_collision),
+                        p.faithful_collisions, _g(p.faithful_gap), _g(p.final_gap), _g(p.lambda_error))
+                       for p in result.precision.points],
+                      ("case", "arithmetic", "status", "collisions", "s/collision", "faithful", "faithful gap",
+                       "reached gap", "|lambda err|"))
+    if result.region is not None:
+        session.table("collapse region (boundary errors vs 50-digit mpmath)",
+                      [(f"{s.tol:g}", s.scan, _g(s.wall_s), f"{s.found}/{s.found + s.missed}", _g(s.max_error))
+                       for s in result.region.settings],
+                      ("tol", "scan", f"wall s ({result.region.settings[0].grid_points if result.region.settings else 0}"
+                       " pts)", "found", "max error"))
+    if result.monte_carlo is not None:
+        mc = result.monte_carlo
+        session.table("Monte Carlo: trials", [(t.trials, _g(t.wall_s), t.collapsed, _g(t.p), _g(t.ci_width))
+                                              for t in mc.trials],
+                      ("trials", "wall s", "collapsed", "p", "CI width"))
+        session.table("Monte Carlo: criterion vs verified",
+                      [(f"{c.gap:g}", c.trials, c.collapsed, c.precision_lost, _g(c.p), f"{c.real}/{c.checked}",
+                        c.false_alarms, _g(c.p_verified), _g(c.verify_s)) for c in mc.criterion],
+                      ("gap", "trials", "collapsed", "prec. lost", "p", "real/checked", "false", "p verified",
+                       "verify s"))
+    if result.many_body is not None:
+        mb = result.many_body
+        session.table(f"many-body verdicts (N={mb.n}; float64 resolves gaps down to ~{mb.resolution:.0e})",
+                      [(f"{m.threshold:g}" + ("" if m.accepted else " (raw)"), m.runs, m.confirmed, m.raw_triggers,
+                        m.false_alarms, m.unresolved_triggers, _g(m.median_cpp), m.statuses) for m in mb.points],
+                      ("threshold", "runs", "confirmed", "raw triggers", "false alarms", "unresolved",
+                       "median coll./disk", "statuses"))
+    colour = "green" if result.status == to.COMPLETE else "yellow"
+    session.info(f"[{colour}]{result.status}[/{colour}]: {result.message}")
+    if session.fmt is OutputFormat.csv:
+        session.emit(result.summary_rows())
+    elif session.fmt is OutputFormat.json:
+        session.emit_object({"status": result.status, "message": result.message, "timings": result.timings,
+                             "rows": result.summary_rows()})
+
+
+def _write(session: Session, result: to.TradeoffResult, load) -> None:
+    if session.out is None:
+        return
+    from collapsecli.plot import tradeoff as plots
+
+    if result.precision is not None and result.precision.points:
+        session.write_csv("precision.csv", result.precision.columns())
+        session.save_figure("precision.png", plots.precision_figure(result.precision))
+    if result.region is not None and result.region.settings:
+        session.write_csv("region.csv", result.region.columns())
+        session.write_csv("region_boundaries.csv", result.region.boundary_columns())
+        session.save_figure("region.png", plots.region_figure(result.region))
+    if result.monte_carlo is not None and (result.monte_carlo.trials or result.monte_carlo.criterion):
+        if result.monte_carlo.trials:
+            session.write_csv("monte_carlo.csv", result.monte_carlo.trials_columns())
+        if result.monte_carlo.criterion:
+            session.write_csv("monte_carlo_criterion.csv", result.monte_carlo.criterion_columns())
+        session.save_figure("monte_carlo.png", plots.monte_carlo_figure(result.monte_carlo))
+    if result.many_body is not None and result.many_body.points:
+        session.write_csv("many_body.csv", result.many_body.columns())
+        session.write_csv("many_body_runs.csv", result.many_body.run_columns())
+        session.save_figure("many_body.png", plots.many_body_figure(result.many_body))
+    session.write_csv("summary.csv", result.summary_rows())
+    statuses = {name: getattr(result, attr).status for name, attr in
+                (("precision", "precision"), ("region", "region"), ("monte-carlo", "monte_carlo"),
+                 ("many-body", "many_body")) if getattr(result, attr) is not None}
+    session.write_metadata(
+        {"charts": list(result.settings.charts), "quick": result.settings.quick,
+         "budget_s_per_chart": result.settings.budget, "faithful_rtol": to.FAITHFUL_RTOL,
+         "reference_digits": to.REFERENCE_DIGITS},
+        seed=result.settings.seed, status=result.status, message=result.message, timings=result.timings,
+        extra={"chart_status": statuses,
+               "machine": {"cpu_count": os.cpu_count(), "load_average_at_start": list(load),
+                           "processor": platform.processor(), "python": platform.python_version()}})

@@ -1,0 +1,433 @@
+"""The collapse region of the linear three-body theory (paper Fig. 3): every interval of r where collapse is possible.
+
+For each point of a grid of (eta, theta) at fixed I, the set of r in [0, 1] where the criterion of
+:mod:`collapsecli.core.linear_recursion` holds is found as a union of intervals (not only a supremum: DESIGN.md
+erratum 4, in a thin wedge of large theta and slightly negative eta the set is (r_lo, r_hi) with r_lo > 0), together
+with the condition that fails at each end:
+
+- ``lambda^3=r``          the flat-surface condition lambda^3 > r fails (t_i stops shrinking faster than |V|);
+- ``negative_takes_over`` a negative real eigenvalue becomes the dominant one (modulus tie of +x and -x);
+- ``complex_takes_over``  a complex pair's modulus overtakes the dominant real eigenvalue;
+- ``double_root``         the dominant real eigenvalue merges with the next real one into a complex pair;
+- ``modulus_tie``, ``lambda=1``: rarer ends; ``r=0``, ``r=1``: the ends of the domain.
+
+Method: a scan over r on ``scan + 1`` equally spaced values, then bisection of every change of the verdict to
+``tol`` in r (compiled, parallel over points: :func:`collapsecli.kernels.linear.region_intervals`), in chunks of
+grid points so that memory stays bounded and an observer can report progress. The slow twin
+:func:`collapse_intervals_twin` does the same per point with numpy's eigensolver and plain Python.
+
+Accuracy: a boundary is the midpoint of a final bracket of width <= tol, so it is within tol/2 of where the float64
+verdict changes. That verdict is exact up to round-off of the eigenvalues (backward-stable solvers, errors of a few
+ulp of |lambda|) and the tie band :data:`~collapsecli.core.linear_recursion.TIE_RTOL` (16 ulp); a boundary defined by
+a modulus difference ``m(r)`` therefore moves by about ``1e-15 / |dm/dr|``, negligible except at the modulus tie of
+the two eigenvalues near +-1 as eta -> 1: their moduli differ by ``(1 - eta)(nu - mu)`` with ``dm/dr ~ 0.03 (1 -
+eta)^2``, so plain float64 moduli would put that boundary off by ~1e-14/(1 - eta)^2 (2e-7 measured at 1 - eta =
+1e-3). The pair is therefore refined by its offsets mu, nu (Newton on eq. 9 with the factor 1 - eta divided out,
+:func:`~collapsecli.core.linear_recursion.tangential_pair`) and the tie decided on mu vs nu; the remaining error is
+~1e-15/(1 - eta), about 1e-10 at 1 - eta = 1e-4 (tests: vs a 50-digit bisection). At double roots the verdict
+changes with the sign of a 2x2 discriminant, which is smooth in r, so those boundaries are as accurate as any other.
+
+Speed: along the scan (and the bisection) the quartic is solved by Newton on its factorization into two real
+quadratics, warm-started from the neighbouring r (2-3 steps, accepted at a residual of a few ulp, i.e. backward
+stable like the QR); the companion QR is the fallback whenever Newton does not converge or a root of one factor
+comes near a root of the other (the factorization degenerates there, e.g. at double roots).
+
+Intervals narrower than the scan step (1/scan) can be missed when both ends of a scan cell fail the criterion;
+refine ``scan`` to find them.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from collapsecli.core import linear_recursion as lr
+from collapsecli.core.errors import ParameterError
+from collapsecli.core.params import check_range, inertia_coefficient
+from collapsecli.kernels import linear as kl
+
+#: Names of the boundary conditions (CSV column values), by kernel code.
+CONDITIONS = {
+    kl.CUBE: "lambda^3=r",
+    kl.NEGATIVE: "negative_takes_over",
+    kl.COMPLEX: "complex_takes_over",
+    kl.DOUBLE_ROOT: "double_root",
+    kl.TIE: "modulus_tie",
+    kl.NOT_BELOW_ONE: "lambda=1",
+    kl.ZERO: "all_eigenvalues_zero",
+    kl.DOMAIN_LO: "r=0",
+    kl.DOMAIN_HI: "r=1",
+    kl.NO_CONVERGENCE: "no_convergence",
+}
+#: Default tolerance of the boundaries in r.
+DEFAULT_TOL = 1e-9
+#: Default number of scan cells over r in [0, 1].
+DEFAULT_SCAN = 200
+#: Most intervals stored per grid point (the paper's region never has more than one; erratum 4 needs r_lo > 0).
+MAX_INTERVALS = 8
+#: Grid points per compiled call: bounds memory (~ chunk * MAX_INTERVALS * 32 bytes) and sets the progress step.
+DEFAULT_CHUNK = 4096
+#: Smallest tolerance accepted: below ~4 ulp of 1 bisection cannot shrink a bracket any further.
+MIN_TOL = 1e-15
+#: Most grid points (eta values x theta values). The result keeps MAX_INTERVALS intervals per point plus a long
+#: table of Python rows (~1 kB per point in all), so 1e6 points is ~1 GB: beyond that a typo (a step of 1e-6)
+#: would exhaust the memory instead of failing with a message.
+MAX_POINTS = 1_000_000
+
+
+@dataclass(frozen=True)
+class RegionGrid:
+    """A grid of (eta, theta) at fixed I and the settings of the region computation.
+
+    eta:       (n_eta,) values of eta in [-1, 1]; theta_deg: (n_theta,) angles in [0, 180] degrees (beyond 120
+               the geometry is prohibited; the linear theory is continued formally as in the paper's Fig. 3).
+    I:         inertia coefficient (number or body name, see :func:`inertia_coefficient`).
+    tol:       tolerance of the boundaries in r; scan: number of scan cells over [0, 1]; chunk: points per call.
+    """
+
+    eta: np.ndarray
+    theta_deg: np.ndarray
+    I: float = 1.5  # noqa: E741 - the paper's symbol
+    tol: float = DEFAULT_TOL
+    scan: int = DEFAULT_SCAN
+    chunk: int = DEFAULT_CHUNK
+
+    def __post_init__(self):
+        eta = np.atleast_1d(np.asarray(self.eta, dtype=float)).copy()
+        theta = np.atleast_1d(np.asarray(self.theta_deg, dtype=float)).copy()
+        if eta.size == 0 or not np.all(np.isfinite(eta)) or eta.min() < -1 or eta.max() > 1:
+            raise ParameterError("eta", _show(eta), "values in -1 <= eta <= 1")
+        if theta.size == 0 or not np.all(np.isfinite(theta)) or theta.min() < 0 or theta.max() > lr.THETA_MAX:
+            raise ParameterError("theta", _show(theta), "angles in 0 <= theta <= 180 degrees")
+        if eta.size * theta.size > MAX_POINTS:
+            raise ParameterError("theta", f"{_show(theta)} with {eta.size} eta values",
+                                 f"at most {MAX_POINTS:,} grid points (eta values x theta values)",
+                                 f"{eta.size * theta.size:,} asked; use a coarser --eta or --theta step")
+        eta.setflags(write=False)
+        theta.setflags(write=False)
+        object.__setattr__(self, "eta", eta)
+        object.__setattr__(self, "theta_deg", theta)
+        object.__setattr__(self, "I", inertia_coefficient(self.I))
+        object.__setattr__(self, "tol", check_range("tol", self.tol, MIN_TOL, 0.1))
+        scan = check_range("scan", self.scan, 2, 1_000_000)
+        if scan != int(scan):
+            raise ParameterError("scan", self.scan, "an integer >= 2")
+        object.__setattr__(self, "scan", int(scan))
+        chunk = check_range("chunk", self.chunk, 1, 10_000_000)
+        object.__setattr__(self, "chunk", int(chunk))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.eta.size, self.theta_deg.size
+
+    @property
+    def size(self) -> int:
+        return self.eta.size * self.theta_deg.size
+
+    def r_scan(self) -> np.ndarray:
+        return np.linspace(0.0, 1.0, self.scan + 1)
+
+    def as_dict(self) -> dict:
+        return {"eta": _show(self.eta), "theta_deg": _show(self.theta_deg), "I": self.I, "tol": self.tol,
+                "scan": self.scan, "chunk": self.chunk, "n_eta": self.eta.size, "n_theta": self.theta_deg.size}
+
+
+def _show(values: np.ndarray) -> str:
+    values = np.asarray(values, dtype=float)
+    if values.size <= 4:
+        return ",".join(f"{v:g}" for v in values)
+    return f"{values.min():g}..{values.max():g} ({values.size} values)"
+
+
+@dataclass(frozen=True)
+class Interval:
+    """One interval ``(r_lo, r_hi)`` of r where collapse is possible, with the failing condition at each end."""
+
+    r_lo: float
+    r_hi: float
+    lo_condition: str
+    hi_condition: str
+
+
+@dataclass(frozen=True)
+class RegionResult:
+    """The collapse region on a grid.
+
+    grid:         the :class:`RegionGrid`.
+    n_intervals:  (n_eta, n_theta) int, number of intervals at each point (-1: not computed, run interrupted).
+    r_max:        (n_eta, n_theta) float, supremum of the collapse set (0 where it is empty, NaN if not computed).
+    r_min:        (n_eta, n_theta) float, infimum of the collapse set (NaN where empty or not computed).
+    eta, theta_deg, interval, r_lo, r_hi, lo_condition, hi_condition: the long table, one row per interval
+                  (points without any interval are not in it); condition names from :data:`CONDITIONS`.
+    status:       'complete', 'interrupted', 'truncated' (a point had more than MAX_INTERVALS intervals) or
+                  'no_convergence' (an eigenvalue iteration failed somewhere); ``message`` says more.
+    nonrotating_r_max: (n_theta,) supremum of the collapse set at eta = 1 (nonrotating, k+- of eq. 10), for
+                  comparison (the paper's dotted line), computed whether or not eta = 1 is on the grid.
+    critical_angle_deg: corrected eq. (11) for this I (NaN when I <= 1: no critical angle).
+    elapsed_s:    wall time of the computation.
+    """
+
+    grid: RegionGrid
+    n_intervals: np.ndarray
+    r_max: np.ndarray
+    r_min: np.ndarray
+    eta: np.ndarray
+    theta_deg: np.ndarray
+    interval: np.ndarray
+    r_lo: np.ndarray
+    r_hi: np.ndarray
+    lo_condition: list
+    hi_condition: list
+    status: str
+    message: str
+    nonrotating_r_max: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    critical_angle_deg: float = math.nan
+    elapsed_s: float = 0.0
+
+    def intervals_at(self, i_eta: int, i_theta: int) -> list[Interval]:
+        """The intervals at grid point (eta[i_eta], theta[i_theta])."""
+        eta, theta = self.grid.eta[i_eta], self.grid.theta_deg[i_theta]
+        rows = np.nonzero((self.eta == eta) & (self.theta_deg == theta))[0]
+        return [Interval(float(self.r_lo[k]), float(self.r_hi[k]), self.lo_condition[k], self.hi_condition[k])
+                for k in rows]
+
+    def long_table(self, include_empty: bool = True) -> dict:
+        """Columns of ``region.csv``: one row per interval; with ``include_empty`` also one row (r_lo = r_hi =
+        NaN, conditions 'none') per computed point with an empty collapse set, so every computed point appears."""
+        cols = {"eta": list(self.eta), "theta_deg": list(self.theta_deg), "interval": list(self.interval),
+                "r_lo": list(self.r_lo), "r_hi": list(self.r_hi), "lo_condition": list(self.lo_condition),
+                "hi_condition": list(self.hi_condition)}
+        if include_empty:
+            empty = np.argwhere(self.n_intervals == 0)
+            for i, j in empty:
+                cols["eta"].append(self.grid.eta[i])
+                cols["theta_deg"].append(self.grid.theta_deg[j])
+                cols["interval"].append(-1)
+                cols["r_lo"].append(math.nan)
+                cols["r_hi"].append(math.nan)
+                cols["lo_condition"].append("none")
+                cols["hi_condition"].append("none")
+            order = np.lexsort((np.array(cols["interval"]), np.array(cols["theta_deg"]), np.array(cols["eta"])))
+            cols = {k: [v[i] for i in order] for k, v in cols.items()}
+        cols["allowed"] = [bool(t <= lr.THETA_GEOMETRIC_MAX) for t in cols["theta_deg"]]
+        return cols
+
+    def summary(self) -> dict:
+        computed = self.n_intervals >= 0
+        nonempty = self.n_intervals > 0
+        allowed = self.grid.theta_deg <= lr.THETA_GEOMETRIC_MAX
+        r_allowed = self.r_max[:, allowed] if allowed.any() else np.zeros((1, 1))
+        counts = {}
+        for name in list(self.lo_condition) + list(self.hi_condition):
+            counts[name] = counts.get(name, 0) + 1
+        return {
+            "points": int(self.grid.size), "computed": int(computed.sum()), "with_collapse": int(nonempty.sum()),
+            "intervals": int(len(self.r_lo)), "intervals_with_r_lo_above_0": int(np.sum(np.asarray(self.r_lo) > 0)),
+            "max_r_max": float(np.nanmax(self.r_max)) if computed.any() else math.nan,
+            "max_r_max_theta_le_120": float(np.nanmax(r_allowed)) if computed.any() else math.nan,
+            "condition_counts": counts, "status": self.status, "elapsed_s": self.elapsed_s,
+        }
+
+
+def collapse_region(grid: RegionGrid, observer: Optional[Callable[[int, int], None]] = None) -> RegionResult:
+    """Compute the collapse region on ``grid`` (see the module docstring); ``observer(done, total)`` after each chunk.
+
+    A ``KeyboardInterrupt`` (from the observer or a signal) between chunks ends the run with status
+    'interrupted' and keeps every computed chunk.
+    """
+    t0 = time.perf_counter()
+    n_eta, n_theta = grid.shape
+    eta_flat = np.repeat(grid.eta, n_theta)
+    theta_flat = np.tile(grid.theta_deg, n_eta)
+    cos_flat = np.cos(np.radians(theta_flat))
+    r_scan = grid.r_scan()
+    total = grid.size
+    count = np.full(total, -1, dtype=np.int64)
+    r_max = np.full(total, math.nan)
+    r_min = np.full(total, math.nan)
+    rows_eta, rows_theta, rows_k, rows_lo, rows_hi, rows_lk, rows_hk = [], [], [], [], [], [], []
+    status, message = "complete", "every grid point computed"
+    done = 0
+    try:
+        while done < total:
+            stop = min(done + grid.chunk, total)
+            p = stop - done
+            lo = np.zeros((p, MAX_INTERVALS))
+            hi = np.zeros((p, MAX_INTERVALS))
+            lo_kind = np.zeros((p, MAX_INTERVALS), dtype=np.int64)
+            hi_kind = np.zeros((p, MAX_INTERVALS), dtype=np.int64)
+            cnt = np.zeros(p, dtype=np.int64)
+            kl.region_intervals(np.ascontiguousarray(eta_flat[done:stop]), np.ascontiguousarray(cos_flat[done:stop]),
+                                grid.I, r_scan, grid.tol, lr.TIE_RTOL, lo, hi, lo_kind, hi_kind, cnt)
+            stored = np.minimum(cnt, MAX_INTERVALS)
+            mask = np.arange(MAX_INTERVALS)[None, :] < stored[:, None]
+            idx, k = np.nonzero(mask)
+            rows_eta.append(eta_flat[done:stop][idx])
+            rows_theta.append(theta_flat[done:stop][idx])
+            rows_k.append(k)
+            rows_lo.append(lo[idx, k])
+            rows_hi.append(hi[idx, k])
+            rows_lk.append(lo_kind[idx, k])
+            rows_hk.append(hi_kind[idx, k])
+            count[done:stop] = cnt
+            with np.errstate(invalid="ignore"):
+                r_max[done:stop] = np.where(stored > 0, np.where(mask, hi, -np.inf).max(axis=1), 0.0)
+                r_min[done:stop] = np.where(stored > 0, np.where(mask, lo, np.inf).min(axis=1), math.nan)
+            done = stop
+            if observer is not None:
+                observer(done, total)
+    except KeyboardInterrupt:
+        status, message = "interrupted", f"interrupted after {done} of {total} grid points; computed points kept"
+    cat = (lambda parts, dtype: np.concatenate(parts) if parts else np.zeros(0, dtype=dtype))
+    lk, hk = cat(rows_lk, np.int64), cat(rows_hk, np.int64)
+    if status == "complete" and np.any(count > MAX_INTERVALS):
+        status = "truncated"
+        message = (f"{int(np.sum(count > MAX_INTERVALS))} points had more than {MAX_INTERVALS} intervals; "
+                   "extra ones dropped")
+    if status == "complete" and (np.any(lk == kl.NO_CONVERGENCE) or np.any(hk == kl.NO_CONVERGENCE)):
+        status = "no_convergence"
+        message = "the eigenvalue iteration did not converge at some r; those boundaries are marked no_convergence"
+    nonrotating = _sup_row(np.ones(n_theta), np.cos(np.radians(grid.theta_deg)), grid, r_scan)
+    crit = lr.critical_angle(grid.I)
+    return RegionResult(
+        nonrotating_r_max=nonrotating, critical_angle_deg=math.nan if crit is None else crit,
+        grid=grid, n_intervals=count.reshape(n_eta, n_theta), r_max=r_max.reshape(n_eta, n_theta),
+        r_min=r_min.reshape(n_eta, n_theta), eta=cat(rows_eta, float), theta_deg=cat(rows_theta, float),
+        interval=cat(rows_k, np.int64), r_lo=cat(rows_lo, float), r_hi=cat(rows_hi, float),
+        lo_condition=[CONDITIONS[int(c)] for c in lk], hi_condition=[CONDITIONS[int(c)] for c in hk],
+        status=status, message=message, elapsed_s=time.perf_counter() - t0,
+    )
+
+
+def _sup_row(eta, cos_theta, grid, r_scan):
+    p = eta.size
+    lo, hi = np.zeros((p, MAX_INTERVALS)), np.zeros((p, MAX_INTERVALS))
+    lk, hk = np.zeros((p, MAX_INTERVALS), dtype=np.int64), np.zeros((p, MAX_INTERVALS), dtype=np.int64)
+    cnt = np.zeros(p, dtype=np.int64)
+    kl.region_intervals(eta, np.ascontiguousarray(cos_theta), grid.I, r_scan, grid.tol, lr.TIE_RTOL, lo, hi, lk, hk,
+                        cnt)
+    stored = np.minimum(cnt, MAX_INTERVALS)
+    mask = np.arange(MAX_INTERVALS)[None, :] < stored[:, None]
+    return np.where(stored > 0, np.where(mask, hi, -np.inf).max(axis=1), 0.0)
+
+
+def collapse_intervals(eta: float, theta_deg: float, I=1.5, tol: float = DEFAULT_TOL,  # noqa: E741
+                       scan: int = DEFAULT_SCAN) -> list[Interval]:
+    """The intervals of r in [0, 1] where collapse is possible at one (eta, theta, I) (compiled path)."""
+    result = collapse_region(RegionGrid([eta], [theta_deg], I, tol, scan))
+    return result.intervals_at(0, 0)
+
+
+# -- the slow twin --------------------------------------------------------------------------------------------
+
+def verdict_code(r: float, eta: float, inertia: float, theta_deg: float):
+    """Verdict code and the counted eigenvalues at one point, via numpy's eigensolver on the recursion matrix
+    (:func:`collapsecli.core.linear_recursion.counted_verdict`)."""
+    return lr.counted_verdict(r, eta, inertia, theta_deg)
+
+
+def _kind_twin(r_possible, eta, inertia, theta_deg, outside):
+    if outside != kl.COMPLEX:
+        return outside
+    _, roots = verdict_code(r_possible, eta, inertia, theta_deg)
+    ordered = lr.sort_by_modulus(roots)
+    return kl.DOUBLE_ROOT if ordered[1].imag == 0.0 else kl.COMPLEX
+
+
+def collapse_intervals_twin(eta: float, theta_deg: float, I=1.5, tol: float = DEFAULT_TOL,  # noqa: E741
+                            scan: int = DEFAULT_SCAN) -> list[Interval]:
+    """Plain-Python twin of the compiled region scan at one point: numpy eigvals + scalar bisection."""
+    inertia = inertia_coefficient(I)
+    rs = np.linspace(0.0, 1.0, scan + 1)
+    out = []
+    prev, _ = verdict_code(rs[0], eta, inertia, theta_deg)
+    inside = prev == kl.POSSIBLE
+    start, start_kind = rs[0], kl.DOMAIN_LO
+    for j in range(1, rs.size):
+        code, _ = verdict_code(rs[j], eta, inertia, theta_deg)
+        if (code == kl.POSSIBLE) != inside:
+            a, b, code_a, code_b = rs[j - 1], rs[j], prev, code
+            while b - a > tol:
+                mid = 0.5 * (a + b)
+                if mid <= a or mid >= b:
+                    break
+                mc, _ = verdict_code(mid, eta, inertia, theta_deg)
+                if (mc == kl.POSSIBLE) == inside:
+                    a, code_a = mid, mc
+                else:
+                    b, code_b = mid, mc
+            edge = 0.5 * (a + b)
+            if code_a == kl.TIE and not inside:
+                code_a = prev
+            if code_b == kl.TIE and inside:
+                code_b = code
+            if not inside:
+                start, start_kind = edge, _kind_twin(b, eta, inertia, theta_deg, code_a)
+            else:
+                end_kind = _kind_twin(a, eta, inertia, theta_deg, code_b)
+                out.append(Interval(float(start), float(edge), CONDITIONS[start_kind], CONDITIONS[end_kind]))
+            inside = not inside
+        prev = code
+    if inside:
+        out.append(Interval(float(start), float(rs[-1]), CONDITIONS[start_kind], CONDITIONS[kl.DOMAIN_HI]))
+    return out
+
+
+# -- the extended-precision reference -------------------------------------------------------------------------
+
+#: Tie band of the mpmath reference verdict: far below float64 round-off, far above the working precision's.
+REFERENCE_TIE_RTOL = 1e-30
+
+
+def verdict_reference(r, eta, inertia, theta_deg, dps: int = 50) -> int:
+    """Verdict code at one point in mpmath at ``dps`` digits (r, eta, I, theta may be mpmath numbers or floats).
+
+    Roots of eq. (9) by :func:`mpmath.polyroots` (or k+- of eq. 10 at eta = 1), classified with
+    :data:`REFERENCE_TIE_RTOL`. The reference of the accuracy tests.
+    """
+    import mpmath
+
+    with mpmath.workdps(dps):
+        r, eta, inertia = mpmath.mpf(r), mpmath.mpf(eta), mpmath.mpf(inertia)
+        c = mpmath.cos(mpmath.radians(mpmath.mpf(theta_deg)))
+        if eta == 1:
+            b = (1 + r) * c / 2
+            disc = b * b / 4 - r
+            if disc >= 0:
+                roots = [b / 2 + mpmath.sqrt(disc), b / 2 - mpmath.sqrt(disc)]
+            else:
+                roots = [mpmath.mpc(b / 2, mpmath.sqrt(-disc)), mpmath.mpc(b / 2, -mpmath.sqrt(-disc))]
+        else:
+            a3, a2, a1, a0 = lr.characteristic_coefficients(r, eta, inertia, c)
+            try:
+                roots = mpmath.polyroots([a0, a1, a2, a3, 1], maxsteps=400, extraprec=3 * dps, asc=True)
+            except TypeError:  # mpmath < 1.4: descending order, no ``asc``
+                roots = mpmath.polyroots([1, a3, a2, a1, a0], maxsteps=400, extraprec=3 * dps)
+        return lr.classify(roots, r, tie_rtol=REFERENCE_TIE_RTOL)
+
+
+def boundary_reference(eta, theta_deg, inertia, r_a, r_b, tol: float = 1e-14, dps: int = 50) -> float:
+    """A boundary of the collapse set located by bisection in mpmath between ``r_a`` and ``r_b``.
+
+    The verdict "collapse possible" must differ at the two ends (checked; :class:`ValueError` otherwise).
+    Returns the midpoint of the final bracket (width <= tol).
+    """
+    import mpmath
+
+    with mpmath.workdps(dps):
+        a, b = mpmath.mpf(r_a), mpmath.mpf(r_b)
+        inside_a = verdict_reference(a, eta, inertia, theta_deg, dps) == lr.POSSIBLE
+        inside_b = verdict_reference(b, eta, inertia, theta_deg, dps) == lr.POSSIBLE
+        if inside_a == inside_b:
+            raise ValueError(f"no change of the verdict between r = {r_a} and {r_b}")
+        while b - a > tol:
+            mid = (a + b) / 2
+            if (verdict_reference(mid, eta, inertia, theta_deg, dps) == lr.POSSIBLE) == inside_a:
+                a = mid
+            else:
+                b = mid
+        return float((a + b) / 2)

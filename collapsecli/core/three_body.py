@@ -1,0 +1,743 @@
+"""Three rough inelastic disks in free space, event by event: scenes, the generic twin engine, the driver, Fig. 2.
+
+Conventions (DESIGN.md section 2): unit radius and mass, contact at centre distance 2, scalar spins, gap =
+centre distance - 2; pair ``k`` is the pair of the two disks other than ``k`` (:mod:`collapsecli.kernels.three_body`).
+
+Two arithmetic paths, one algorithm:
+
+- float64: the numba kernel :func:`collapsecli.kernels.three_body.advance` (fast; the Monte Carlo uses it too);
+- generic: :func:`advance_twin`, the same algorithm in plain Python over ``float`` (then it reproduces the kernel's
+  sequence bit for bit; the tests check it) or ``mpmath.mpf`` at any number of digits (the extended-precision path;
+  run inside ``mpmath.workdps``). Both use the collision rule of :mod:`collapsecli.core.collision` /
+  :mod:`collapsecli.kernels.collision` and nothing else.
+
+:func:`run_three_body` drives either path in chunks, in the centre-of-mass frame, reports progress to an observer
+callback after every chunk, and returns a :class:`ThreeBodyResult` with a status (``collapsed``, ``flew_apart``,
+``max_collisions``, ``precision_lost``, ``interrupted``), the per-collision sequence (columns
+:data:`collapsecli.kernels.three_body.COLUMNS`) and the Fig. 2 tail fit (:func:`fit_tail`) next to the linear
+theory (:func:`collapsecli.core.linear_recursion.analyse`).
+
+Scenes (initial conditions, :class:`Scene`): :func:`eigenmode_scene` (the dominant eigenmode of the linear recursion
+at angle theta, so that the collapse of Fig. 2 appears at once), :func:`load_scene` (JSON or CSV file) and
+:func:`seeded_scene` (one Monte Carlo trial's initial condition).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import mpmath
+import numpy as np
+
+from collapsecli.core import status as run_status
+from collapsecli.core.collision import collide_twin, collision_time_twin, contact_excess_twin, sqrt
+from collapsecli.core.errors import InputFileError, ParameterError
+from collapsecli.core.linear_recursion import LinearAnalysis, analyse
+from collapsecli.core.params import CollisionParams, check_range
+from collapsecli.core.precision import FLOAT64_THRESHOLD, arithmetic_name, check_digits, scaled_threshold
+from collapsecli.kernels import status as codes
+from collapsecli.kernels import three_body as kernel
+from collapsecli.kernels.three_body import (COL_CENTRAL, COL_DT, COL_NEXT_GAP, COL_PAIR, COL_SPECTATOR_GAP,
+                                            COL_THETA, COL_UT, COL_VN, COLUMNS, CONTACT_ULPS, GAP_FLOOR_ULPS, NCOL)
+
+#: Default separation threshold (gap, units of R) of a float64 run (DESIGN.md section 2).
+DEFAULT_GAP_THRESHOLD = FLOAT64_THRESHOLD
+#: Default collision cap of a run.
+DEFAULT_MAX_COLLISIONS = 100_000
+#: Collisions per chunk: the kernel does ~5e6 collisions/s, so 20 000 keep a chunk at a few ms; the mpmath twin
+#: does ~1e4/s, so 200 keep progress reports a few times a second.
+KERNEL_CHUNK = 20_000
+TWIN_CHUNK = 200
+#: Default spectator gap of the eigenmode scene: deep enough that the normals barely turn during the approach
+#: (theta drifts by ~0.1 degree), shallow enough that float64 sees ~13 collisions before the 1e-12 threshold.
+EIGENMODE_GAP = 1e-3
+#: Fewest collisions the ratio fit accepts (two periods of the alternation).
+MIN_FIT_POINTS = 4
+#: Geometric limit of theta (degrees): beyond 120 disks 1 and 2 would overlap.
+THETA_MAX = 120.0
+
+_FLOAT_EPS = float(np.finfo(float).eps)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Scenes
+# ---------------------------------------------------------------------------------------------------------------
+
+def scene_problem(x: np.ndarray, v: np.ndarray, w: np.ndarray) -> str | None:
+    """Why ``(x, v, w)`` is not a valid three-disk scene, or ``None``.
+
+    Needs shapes (3, 2), (3, 2), (3,), finite numbers and no overlap beyond round-off (contact is allowed: a gap
+    down to ``-CONTACT_ULPS eps S``, the kernel's own allowance).
+    """
+    if x.shape != (3, 2) or v.shape != (3, 2) or w.shape != (3,):
+        return f"need exactly 3 disks with x, y, vx, vy (and optionally w); got positions of shape {x.shape}"
+    for name, a in (("position", x), ("velocity", v), ("spin", w)):
+        if not np.all(np.isfinite(a)):
+            return f"a {name} is not a finite number"
+    scale = 2.0 + float(np.abs(x).max())
+    for k in range(3):
+        i, j = kernel.pair_disks(k)
+        gap = float(np.hypot(*(x[j] - x[i]))) - 2.0
+        if gap < -CONTACT_ULPS * _FLOAT_EPS * scale:
+            return f"disks {i} and {j} overlap (gap {gap:.3g}; centres must be at least 2 radii apart)"
+    return None
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """Initial condition of three disks: positions ``x`` (3, 2), velocities ``v`` (3, 2), spins ``w`` (3,), float64.
+
+    Units: R = m = 1; time unit arbitrary (the dynamics is scale-free in velocity). ``kind`` names the source
+    (``eigenmode``, ``file``, ``seed``); ``info`` holds the source's parameters (recorded in the metadata).
+    Validated at construction (:func:`scene_problem`); raises :class:`ParameterError` (``scene``).
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    kind: str = "custom"
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        x, v = np.asarray(self.x, dtype=float), np.asarray(self.v, dtype=float)
+        w = np.zeros(3) if self.w is None else np.asarray(self.w, dtype=float)
+        problem = scene_problem(x, v, w)
+        if problem:
+            raise ParameterError("scene", self.kind, "three finite, non-overlapping disks", problem)
+        object.__setattr__(self, "x", _frozen(x))
+        object.__setattr__(self, "v", _frozen(v))
+        object.__setattr__(self, "w", _frozen(w))
+
+    def centre_of_mass(self) -> "Scene":
+        """The same scene in the centre-of-mass frame (unit masses: mean position and velocity zero)."""
+        return Scene(self.x - self.x.mean(axis=0), self.v - self.v.mean(axis=0), self.w, self.kind, dict(self.info))
+
+    def as_columns(self) -> dict:
+        """``{x, y, vx, vy, w}`` columns (3 rows), the CSV scene format of :func:`load_scene`."""
+        return {"disk": [0, 1, 2], "x": self.x[:, 0], "y": self.x[:, 1], "vx": self.v[:, 0], "vy": self.v[:, 1],
+                "w": self.w}
+
+
+def _off_mode_direction(e: np.ndarray) -> np.ndarray:
+    """A fixed unit vector orthogonal to ``e``: the basis vector least aligned with it, Gram-Schmidt'ed."""
+    basis = np.eye(4)[int(np.argmin(np.abs(e)))]
+    q = basis - (basis @ e) * e / (e @ e)
+    return q / np.linalg.norm(q)
+
+
+def eigenmode_scene(params: CollisionParams, theta_deg: float, gap: float = EIGENMODE_GAP,
+                    off_mode: float = 0.0) -> Scene:
+    """Disks 1 and 2 next to disk 0 at angle ``theta_deg``, velocities on the linear recursion's dominant eigenmode.
+
+    Geometry (just before collision 0): disk 0 at the origin, the collider 1 in contact at ``n^c = (-1, 0)``, the
+    spectator 2 at gap ``gap`` along ``n^s = (cos theta, sin theta)`` (so cos theta = -n^c.n^s). The state
+    ``(V^c, U^c, V^s, U^s)`` is the dominant eigenvector of :func:`analyse` (unit norm, sign with ``V^c < 0``:
+    approaching), plus ``off_mode`` times a fixed unit vector orthogonal to it (to watch the approach to the mode).
+    The relative contact velocities follow from their projections on the two normals (``U`` = projection on the
+    OTHER normal): ``u^c.n^c = V^c``, ``u^c.n^s = U^c``, ``u^s.n^s = V^s``, ``u^s.n^c = U^s``; they are carried by
+    ``v_1 = u^c``, ``v_2 = u^s`` with ``v_0 = 0`` and all spins zero (a common velocity drops out; the driver moves
+    to the centre-of-mass frame).
+    """
+    theta_deg = check_range("theta", theta_deg, 0.0, THETA_MAX, hi_open=True)
+    gap = check_range("spectator_gap", gap, 0.0, 1.0, lo_open=True)
+    off_mode = check_range("off_mode", off_mode, 0.0, 10.0)
+    theory = analyse(params, theta_deg)
+    if theory.dominant.imag != 0.0:
+        raise ParameterError("theta", theta_deg, "an angle where the dominant eigenvalue is real",
+                             f"at these parameters it is complex ({theory.dominant:.4g}); there is no real "
+                             "eigenmode to start on (use --scene or --seed)")
+    e = np.asarray(theory.eigenvector, dtype=float)
+    if e[0] > 0:
+        e = -e
+    state = e + off_mode * _off_mode_direction(e)
+    th = math.radians(theta_deg)
+    n_c = np.array([-1.0, 0.0])
+    n_s = np.array([math.cos(th), math.sin(th)])
+    # At theta = 0 the normals are parallel and the projections fix only the normal parts: least squares then gives
+    # the solution without tangential parts (the collinear modes are normal anyway).
+    u_c = np.linalg.lstsq(np.array([n_c, n_s]), state[[0, 1]], rcond=None)[0]
+    u_s = np.linalg.lstsq(np.array([n_s, n_c]), state[[2, 3]], rcond=None)[0]
+    residual = max(abs(u_c @ n_c - state[0]), abs(u_c @ n_s - state[1]), abs(u_s @ n_s - state[2]),
+                   abs(u_s @ n_c - state[3]))
+    if residual > 1e-9 * np.linalg.norm(state):
+        raise ParameterError("theta", theta_deg, "an angle > 0 for this mode",
+                             "at theta = 0 the normals are parallel and this eigenmode (U != -V) has tangential "
+                             "parts the projections cannot carry; use a small angle such as 0.01")
+    x = np.array([[0.0, 0.0], 2.0 * n_c, (2.0 + gap) * n_s])
+    v = np.array([[0.0, 0.0], u_c, u_s])
+    info = {"theta_deg": theta_deg, "gap": gap, "off_mode": off_mode, "lambda": theory.lam,
+            "eigenvector": [float(a) for a in e]}
+    return Scene(x, v, np.zeros(3), "eigenmode", info)
+
+
+def seeded_scene(seed: int, params: CollisionParams, trial: int = 0) -> Scene:
+    """The initial condition of trial ``trial`` of a Monte Carlo run with root seed ``seed``, drawn exactly as
+    ``collapse probability --seed S`` draws it (:func:`collapsecli.core.monte_carlo.trial_initial_condition`, with
+    that module's default area fraction and chunk size).
+    """
+    from collapsecli.core.monte_carlo import trial_initial_condition
+
+    x, v, w = trial_initial_condition(seed, params, trial)
+    return Scene(x, v, w, "seed", {"seed": int(seed), "trial": int(trial)})
+
+
+_CSV_COLUMNS = ("x", "y", "vx", "vy")
+
+
+def _scene_from_mapping(data, path) -> tuple:
+    if isinstance(data, dict) and "disks" in data:
+        data = data["disks"]
+    if isinstance(data, dict):
+        try:
+            x, v = np.array(data["x"], dtype=float), np.array(data["v"], dtype=float)
+            w = np.array(data.get("w", [0.0, 0.0, 0.0]), dtype=float)
+        except KeyError as exc:
+            raise InputFileError(path, f"missing key {exc.args[0]!r} (need 'x', 'v' and optionally 'w', or "
+                                       "'disks': [{x, y, vx, vy, w}, ...])") from None
+        except (TypeError, ValueError):
+            raise InputFileError(path, "'x', 'v', 'w' must be lists of numbers ([[x, y], ...] and [w, ...])") from None
+        return x, v, w
+    if isinstance(data, list):
+        rows = []
+        for k, disk in enumerate(data):
+            if not isinstance(disk, dict):
+                raise InputFileError(path, f"disk {k} must be an object with x, y, vx, vy (and optionally w)")
+            try:
+                rows.append([float(disk[c]) for c in _CSV_COLUMNS] + [float(disk.get("w", 0.0))])
+            except KeyError as exc:
+                raise InputFileError(path, f"disk {k} has no {exc.args[0]!r}") from None
+            except (TypeError, ValueError):
+                raise InputFileError(path, f"disk {k}: x, y, vx, vy, w must be numbers") from None
+        table = np.array(rows, dtype=float).reshape(-1, 5)
+        return table[:, 0:2], table[:, 2:4], table[:, 4]
+    raise InputFileError(path, "expected an object {x, v, w} or {disks: [...]} or a list of disks")
+
+
+def load_scene(path) -> Scene:
+    """Read a scene from JSON or CSV; raises :class:`InputFileError` naming the file and the problem.
+
+    JSON: ``{"x": [[x, y] x3], "v": [[vx, vy] x3], "w": [w x3]}`` or ``{"disks": [{"x":, "y":, "vx":, "vy":, "w":}
+    x3]}`` (or that list alone). CSV: a header with ``x, y, vx, vy`` and optionally ``w`` (other columns ignored),
+    three rows. ``w`` defaults to 0. Units R = m = 1.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputFileError(path, f"cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise InputFileError(path, "not a text file") from None
+    if path.suffix.lower() == ".json" or text.lstrip().startswith(("{", "[")):
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputFileError(path, f"invalid JSON: {exc.msg} (line {exc.lineno})") from None
+        x, v, w = _scene_from_mapping(data, path)
+    else:
+        import csv
+        import io as _io
+
+        reader = csv.DictReader(_io.StringIO(text))
+        header = [h.strip().lower() for h in (reader.fieldnames or [])]
+        missing = [c for c in _CSV_COLUMNS if c not in header]
+        if missing:
+            raise InputFileError(path, f"CSV needs the columns x, y, vx, vy (and optionally w); missing {missing}")
+        rows = []
+        for line, raw in enumerate(reader, start=2):
+            row = {k.strip().lower(): val for k, val in raw.items() if k is not None}
+            try:
+                rows.append([float(row[c]) for c in _CSV_COLUMNS] + [float(row.get("w") or 0.0)])
+            except (TypeError, ValueError):
+                raise InputFileError(path, f"line {line}: x, y, vx, vy, w must be numbers") from None
+        table = np.array(rows, dtype=float).reshape(-1, 5)
+        x, v, w = table[:, 0:2], table[:, 2:4], table[:, 4]
+    if x.ndim != 2 or x.shape[0] != 3 or v.shape != x.shape or np.shape(w) != (3,):
+        raise InputFileError(path, f"need exactly 3 disks with x, y, vx, vy (and optionally w); got {len(x)}")
+    problem = scene_problem(x, v, np.asarray(w))
+    if problem:
+        raise InputFileError(path, problem)
+    return Scene(x, v, w, "file", {"path": str(path)})
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The generic twin engine (float or mpmath.mpf)
+# ---------------------------------------------------------------------------------------------------------------
+
+def unit_roundoff(number) -> object:
+    """2^-52 for float; ``2^(1 - prec)`` for mpmath at the working precision (the same 'eps' the kernel uses)."""
+    if number is float:
+        return _FLOAT_EPS
+    return mpmath.mpf(2) ** (1 - mpmath.mp.prec)
+
+
+def _pair(k):
+    """Disks of pair k (the two other than k, lower index first), as in the kernel."""
+    return ((1, 2), (0, 2), (0, 1))[k]
+
+
+def _excess(x, i, j):
+    return contact_excess_twin(x[j][0] - x[i][0], x[j][1] - x[i][1])
+
+
+def _gap(c):
+    return c / (sqrt(4 + c) + 2)
+
+
+def _scale(x, i, j):
+    return max(max(abs(x[i][0]), abs(x[i][1])), max(abs(x[j][0]), abs(x[j][1])))
+
+
+def _angle_at(x, c):
+    a, b = (c + 1) % 3, (c + 2) % 3
+    ax, ay = x[a][0] - x[c][0], x[a][1] - x[c][1]
+    bx, by = x[b][0] - x[c][0], x[b][1] - x[c][1]
+    cos_theta = -(ax * bx + ay * by) / (sqrt(ax * ax + ay * ay) * sqrt(bx * bx + by * by))
+    cos_theta = min(1, max(-1, cos_theta))
+    if isinstance(cos_theta, mpmath.mpf):
+        return mpmath.degrees(mpmath.acos(cos_theta))
+    return math.degrees(math.acos(cos_theta))
+
+
+def advance_twin(x, v, w, time, last_pair, coefficients, rotating, gap_threshold, max_collisions, rows=None,
+                 number=float):
+    """Twin of :func:`collapsecli.kernels.three_body.advance`: the same algorithm, generic over ``number``.
+
+    ``x``, ``v``: lists of three ``[x, y]`` lists, ``w``: list of three spins, all of type ``number`` (``float`` or
+    ``mpmath.mpf``; for mpf call inside ``mpmath.workdps``), changed in place. ``coefficients`` = ``(a_n, a_t, b_w)``
+    in that arithmetic. ``rows``: a list that receives one list of NCOL numbers per collision (same columns as the
+    kernel's record), or None. Returns ``(status, n_collisions, time, last_pair, next_pair)``. Round-off allowances
+    use :func:`unit_roundoff` of ``number``, so the precision checks scale with the digits.
+    """
+    eps = unit_roundoff(number)
+    contact_tol = 4 * CONTACT_ULPS * eps
+    floor_ulps = GAP_FLOOR_ULPS * eps
+    a_n, a_t, b_w = coefficients
+    inf = math.inf
+    n = 0
+    while True:
+        best, p = inf, -1
+        for k in range(3):
+            if k == last_pair:
+                continue
+            i, j = _pair(k)
+            t = collision_time_twin((x[j][0] - x[i][0], x[j][1] - x[i][1]), (v[j][0] - v[i][0], v[j][1] - v[i][1]))
+            if t < best:
+                best, p = t, k
+        if p < 0:
+            return codes.FLEW_APART, n, time, last_pair, -1
+        i, j = _pair(p)
+        c = _excess(x, i, j)
+        if c < 0 and c < -contact_tol * (2 + _scale(x, i, j)):
+            return codes.PRECISION_LOST, n, time, last_pair, p
+        gap = _gap(c)
+        if n > 0 and rows is not None:
+            rows[-1][COL_NEXT_GAP] = gap
+        if last_pair >= 0 and gap < gap_threshold:
+            return codes.COLLAPSED, n, time, last_pair, p
+        if last_pair >= 0 and gap < floor_ulps * (2 + _scale(x, i, j)):
+            return codes.PRECISION_LOST, n, time, last_pair, p
+        dt = best
+        if not dt > 0:
+            if last_pair >= 0:
+                return codes.PRECISION_LOST, n, time, last_pair, p
+            dt = number(0)
+        if n >= max_collisions:
+            return codes.RUNNING, n, time, last_pair, p
+        for k in range(3):
+            x[k][0] += v[k][0] * dt
+            x[k][1] += v[k][1] * dt
+        time += dt
+        dx, dy = x[j][0] - x[i][0], x[j][1] - x[i][1]
+        c = contact_excess_twin(dx, dy)
+        if abs(c) > contact_tol * 2 and abs(c) > contact_tol * (2 + _scale(x, i, j)):
+            return codes.PRECISION_LOST, n, time, last_pair, p
+        distance = sqrt(4 + c)
+        nx, ny = dx / distance, dy / distance
+        dvx, dvy = v[j][0] - v[i][0], v[j][1] - v[i][1]
+        u_n = dvx * nx + dvy * ny
+        u_t = -dvx * ny + dvy * nx
+        if rotating:
+            u_t -= w[i] + w[j]
+            vi, vj, wi, wj = collide_twin(v[i], v[j], w[i], w[j], (nx, ny), None, (a_n, a_t, b_w))
+            w[i], w[j] = wi, wj
+        else:
+            zero = number(0)
+            vi, vj, _, _ = collide_twin(v[i], v[j], zero, zero, (nx, ny), None, (a_n, zero, zero))
+        v[i][0], v[i][1] = vi
+        v[j][0], v[j][1] = vj
+        if rows is not None:
+            central = i if _gap(_excess(x, p, i)) <= _gap(_excess(x, p, j)) else j
+            row = [time, dt, p, i, j, u_n, u_t, central, _gap(_excess(x, p, central)), _angle_at(x, central),
+                   math.nan]
+            rows.append(row)
+        last_pair = p
+        n += 1
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Driver
+# ---------------------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RunSettings:
+    """How to run: separation threshold, collision cap, arithmetic.
+
+    gap_threshold:  separation criterion (gap, units of R); None = the default of the arithmetic
+                    (:func:`collapsecli.core.precision.scaled_threshold`: 1e-12 for float64, ~1e-46 at 50 digits);
+                    0 disables it (the run then goes until the arithmetic gives out, PRECISION_LOST, or the cap).
+    max_collisions: collision cap (status ``max_collisions``).
+    digits:         None = float64; an int = mpmath at that many decimal digits (twin engine).
+    engine:         ``'kernel'`` (numba, float64 only) or ``'twin'`` (generic Python; forced when digits is set).
+    chunk:          collisions per chunk between observer reports (0 = the engine's default).
+    record:         keep the per-collision sequence (False: only counts and the final state).
+    """
+
+    gap_threshold: Optional[float] = None
+    max_collisions: int = DEFAULT_MAX_COLLISIONS
+    digits: Optional[int] = None
+    engine: str = "kernel"
+    chunk: int = 0
+    record: bool = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "digits", check_digits(self.digits))
+        threshold = scaled_threshold(self.digits) if self.gap_threshold is None else self.gap_threshold
+        object.__setattr__(self, "gap_threshold", check_range("gap", threshold, 0.0, 1.0))
+        cap = self.max_collisions
+        if isinstance(cap, bool) or not isinstance(cap, (int, np.integer)) or cap < 1:
+            raise ParameterError("max_collisions", cap, "an integer >= 1")
+        if self.engine not in ("kernel", "twin"):
+            raise ParameterError("engine", self.engine, "'kernel' or 'twin'")
+        if self.digits is not None:
+            object.__setattr__(self, "engine", "twin")
+        if isinstance(self.chunk, bool) or not isinstance(self.chunk, (int, np.integer)) or self.chunk < 0:
+            raise ParameterError("chunk", self.chunk, "an integer >= 0")
+
+    @property
+    def arithmetic(self) -> str:
+        name = arithmetic_name(self.digits)
+        return name + (" (numba kernel)" if self.engine == "kernel" else " (generic twin)")
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What the observer hears after each chunk: collisions so far, clock, the last next-pair gap, cap."""
+
+    n_collisions: int
+    time: float
+    next_gap: float
+    max_collisions: int
+
+
+@dataclass(frozen=True)
+class TailFit:
+    """Measured per-collision ratios on the collapse tail next to the linear theory (Fig. 2).
+
+    Ratios are ``exp(slope)`` of least-squares lines through ``log|q_i|`` against ``i`` over ``first..last``
+    (the second half of the final run of collisions alternating around one central disk), for ``q`` = |V^c|,
+    |u x n| (``|u_t|``), t_i (``dt``) and d_i (spectator gap). ``theory`` is the linear analysis at the collapse's
+    angle ``theta_deg`` (the central disk's angle averaged over the fitted collisions); its ratios are lambda,
+    lambda (|u x n| decays like V; no theory value at eta = 1, see :attr:`tangential_theory`), r/lambda^2 and
+    r/lambda.
+    """
+
+    first: int
+    last: int
+    central: int
+    theta_deg: float
+    V_ratio: float
+    ut_ratio: float
+    dt_ratio: float
+    gap_ratio: float
+    theory: LinearAnalysis
+
+    @property
+    def n_points(self) -> int:
+        return self.last - self.first + 1
+
+    def rows(self) -> list[tuple[str, float, float]]:
+        """``(quantity, measured, theory)`` for the four Fig. 2 quantities."""
+        th = self.theory
+        return [("|V^c|", self.V_ratio, th.velocity_ratio), ("|u x n|", self.ut_ratio, self.tangential_theory),
+                ("t_i", self.dt_ratio, th.time_ratio), ("d_i", self.gap_ratio, th.distance_ratio)]
+
+    @property
+    def tangential_theory(self) -> float:
+        """Theory of the |u x n| ratio: lambda; NaN at eta = 1, where the tangential relative velocity of smooth disks
+        lives in the decoupled modes +-1 (excited by any departure from the flat mode, it stops decaying)."""
+        return math.nan if self.theory.eta == 1.0 else self.theory.velocity_ratio
+
+    def theory_lines(self, sequence: np.ndarray) -> dict:
+        """Theory slopes placed through the fitted tail: ``{quantity: (ratio, amplitude)}`` such that the theory
+        line is ``amplitude * ratio**i`` (``amplitude`` = geometric-mean fit with the slope fixed to the theory's).
+        Quantities as in :meth:`rows`; absent where the theory has no value.
+        """
+        tail = sequence[self.first:self.last + 1]
+        index = np.arange(self.first, self.last + 1, dtype=float)
+        data = {"|V^c|": np.abs(tail[:, COL_VN]), "|u x n|": np.abs(tail[:, COL_UT]), "t_i": tail[:, COL_DT],
+                "d_i": tail[:, COL_SPECTATOR_GAP]}
+        lines = {}
+        for name, _, ratio in self.rows():
+            q = data[name]
+            good = np.isfinite(q) & (q > 0)
+            if not (math.isfinite(ratio) and ratio > 0 and good.any()):
+                continue
+            log_amplitude = float(np.mean(np.log(q[good]) - index[good] * math.log(ratio)))
+            lines[name] = (ratio, math.exp(log_amplitude))
+        return lines
+
+    def max_deviation(self) -> float:
+        """Largest |measured - theory| of the ratios that have a theory value."""
+        return max(abs(m - t) for _, m, t in self.rows() if math.isfinite(t))
+
+
+@dataclass(frozen=True, eq=False)
+class ThreeBodyResult:
+    """A three-body run.
+
+    status, message:   outcome (names of :mod:`collapsecli.core.status`) and one sentence.
+    n_collisions:      collisions performed; ``time``: clock at the last one (units R / velocity unit).
+    sequence:          (n_collisions, NCOL) float64, one row per collision, columns :data:`COLUMNS`
+                       (empty if not recorded). For mpmath runs the values are rounded to float64.
+    last_pair, next_pair: the final colliding pair and the one the engine would have taken next (-1: none).
+    central, theta_deg: for a collapse, the disk shared by the last two pairs and theta there (degrees);
+                       otherwise the values of the last collision (-1/NaN if none).
+    x, v, w:           final state (centre-of-mass frame), float64.
+    energy_initial, energy_final: sum v^2/2 + I/2 sum w^2 (spins omitted when eta = 1).
+    fit:               :class:`TailFit` of the collapse tail, or None (too few alternating collisions).
+    """
+
+    status: str
+    message: str
+    params: CollisionParams
+    scene: Scene
+    settings: RunSettings
+    n_collisions: int
+    time: float
+    sequence: np.ndarray
+    last_pair: int
+    next_pair: int
+    central: int
+    theta_deg: float
+    x: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    energy_initial: float
+    energy_final: float
+    elapsed_s: float
+    fit: Optional[TailFit]
+
+    @property
+    def arithmetic(self) -> str:
+        return self.settings.arithmetic
+
+    def summary(self) -> dict:
+        """The run in a few numbers (for summary.json and ``--format json``)."""
+        out = {
+            "status": self.status, "message": self.message, "collisions": self.n_collisions, "time": self.time,
+            "arithmetic": self.arithmetic, "digits": self.settings.digits,
+            "gap_threshold": self.settings.gap_threshold, "max_collisions": self.settings.max_collisions,
+            "r": self.params.r, "eta": self.params.eta, "I": self.params.I,
+            "scene": {"kind": self.scene.kind, **self.scene.info},
+            "central_disk": self.central, "final_theta_deg": self.theta_deg,
+            "last_next_gap": float(self.sequence[-1, COL_NEXT_GAP]) if self.sequence.shape[0] else math.nan,
+            "energy_initial": self.energy_initial, "energy_final": self.energy_final, "elapsed_s": self.elapsed_s,
+            "fit": None,
+        }
+        if self.fit is not None:
+            f = self.fit
+            out["fit"] = {
+                "first_collision": f.first, "last_collision": f.last, "central_disk": f.central,
+                "theta_deg": f.theta_deg, "theory_verdict": f.theory.verdict, "lambda": f.theory.lam,
+                "ratios": [{"quantity": q, "measured": m, "theory": t,
+                            "deviation": (m - t) if math.isfinite(t) else math.nan} for q, m, t in f.rows()],
+            }
+        return out
+
+    def column(self, name: str) -> np.ndarray:
+        """One column of :attr:`sequence` by name (see :data:`COLUMNS`)."""
+        return self.sequence[:, COLUMNS.index(name)]
+
+    def columns(self) -> dict:
+        """The sequence as ``{name: array}`` with a leading collision index ``i`` (for ``sequence.csv``)."""
+        out = {"i": np.arange(self.sequence.shape[0])}
+        for k, name in enumerate(COLUMNS):
+            col = self.sequence[:, k]
+            out[name] = col.astype(int) if name in ("pair", "disk_i", "disk_j", "central") else col
+        out["abs_V_c"] = np.abs(self.sequence[:, COL_VN])
+        out["abs_u_x_n"] = np.abs(self.sequence[:, COL_UT])
+        return out
+
+
+def _energy(v, w, inertia, rotating):
+    kinetic = sum(vk[0] * vk[0] + vk[1] * vk[1] for vk in v) / 2
+    return kinetic + (inertia * sum(wk * wk for wk in w) / 2 if rotating else 0)
+
+
+def run_three_body(params: CollisionParams, scene: Scene, settings: RunSettings = RunSettings(),
+                   observer: Callable[[Progress], None] | None = None) -> ThreeBodyResult:
+    """Run three disks from ``scene`` until they collapse, fly apart, hit the cap or exhaust the arithmetic.
+
+    The scene is moved to the centre-of-mass frame first (in the run's arithmetic: for mpmath the float64 scene is
+    converted exactly and then shifted). Work goes in chunks of ``settings.chunk`` collisions; after each chunk
+    ``observer(Progress)`` is called (it may raise KeyboardInterrupt: the run then ends ``interrupted`` with
+    everything computed so far). Returns a :class:`ThreeBodyResult`.
+    """
+    if not isinstance(params, CollisionParams):
+        raise ParameterError("params", params, "a CollisionParams")
+    started = _time.perf_counter()
+    rotating = params.rotating
+    cap = int(settings.max_collisions)
+    chunk = settings.chunk or (KERNEL_CHUNK if settings.engine == "kernel" else TWIN_CHUNK)
+    code = codes.RUNNING
+    done, clock, last_pair, next_pair = 0, 0.0, -1, -1
+    pieces: list[np.ndarray] = []
+
+    if settings.engine == "kernel":
+        x = np.array(scene.x, dtype=float)
+        v = np.array(scene.v, dtype=float)
+        w = np.array(scene.w, dtype=float)
+        x -= x.mean(axis=0)
+        v -= v.mean(axis=0)
+        a_n, a_t, b_w = params.coefficients()
+        e0 = float(_energy(v, w, params.I, rotating))
+        try:
+            while code == codes.RUNNING and done < cap:
+                budget = min(chunk, cap - done)
+                record = np.zeros((budget if settings.record else 0, NCOL))
+                code, m, clock, last_pair, next_pair = kernel.advance(
+                    x, v, w, clock, last_pair, a_n, a_t, b_w, rotating, settings.gap_threshold, budget, record)
+                code, m = int(code), int(m)
+                if settings.record:
+                    pieces.append(record[:m].copy())
+                done += m
+                if observer is not None:
+                    observer(Progress(done, float(clock), _last_next_gap(pieces), cap))
+        except KeyboardInterrupt:
+            code = codes.INTERRUPTED
+        xf, vf, wf, ef = x, v, w, float(_energy(v, w, params.I, rotating))
+    else:
+        number = float if settings.digits is None else mpmath.mpf
+        context = mpmath.workdps(settings.digits) if settings.digits is not None else contextlib.nullcontext()
+        with context:
+            x = [[number(float(a)) for a in row] for row in scene.x]
+            v = [[number(float(a)) for a in row] for row in scene.v]
+            w = [number(float(a)) for a in scene.w]
+            for q in (x, v):
+                mean = [sum(q[k][d] for k in range(3)) / 3 for d in range(2)]
+                for k in range(3):
+                    q[k][0] -= mean[0]
+                    q[k][1] -= mean[1]
+            coefficients = params.coefficients(number)
+            threshold = number(settings.gap_threshold)
+            e0 = float(_energy(v, w, number(params.I), rotating))
+            clock = number(0)
+            try:
+                while code == codes.RUNNING and done < cap:
+                    budget = min(chunk, cap - done)
+                    rows = [] if settings.record else None
+                    code, m, clock, last_pair, next_pair = advance_twin(
+                        x, v, w, clock, last_pair, coefficients, rotating, threshold, budget, rows, number)
+                    if rows:
+                        pieces.append(np.array([[float(a) for a in row] for row in rows], dtype=float))
+                    done += m
+                    if observer is not None:
+                        observer(Progress(done, float(clock), _last_next_gap(pieces), cap))
+            except KeyboardInterrupt:
+                code = codes.INTERRUPTED
+            xf = np.array([[float(a) for a in row] for row in x])
+            vf = np.array([[float(a) for a in row] for row in v])
+            wf = np.array([float(a) for a in w])
+            ef = float(_energy(v, w, number(params.I), rotating))
+            clock = float(clock)
+    if code == codes.RUNNING:
+        code = codes.MAX_COLLISIONS
+    sequence = np.concatenate(pieces) if pieces else np.zeros((0, NCOL))
+    if code == codes.COLLAPSED:
+        central, theta = kernel.collapse_geometry(xf, last_pair, next_pair)
+        central, theta = int(central), float(theta)
+    elif sequence.shape[0]:
+        central, theta = int(sequence[-1, COL_CENTRAL]), float(sequence[-1, COL_THETA])
+    else:
+        central, theta = -1, math.nan
+    fit = fit_tail(params, sequence)
+    message = run_status.status_message(code)
+    if code == codes.PRECISION_LOST:
+        message += f" ({arithmetic_name(settings.digits)}; use more --digits to follow the collapse deeper)"
+    return ThreeBodyResult(
+        status=run_status.status_name(code), message=message, params=params, scene=scene, settings=settings,
+        n_collisions=done, time=float(clock), sequence=sequence, last_pair=int(last_pair), next_pair=int(next_pair),
+        central=central, theta_deg=theta, x=_frozen(xf), v=_frozen(vf), w=_frozen(wf), energy_initial=e0,
+        energy_final=ef, elapsed_s=_time.perf_counter() - started, fit=fit,
+    )
+
+
+def _last_next_gap(pieces) -> float:
+    for piece in reversed(pieces):
+        if piece.shape[0]:
+            return float(piece[-1, COL_NEXT_GAP])
+    return math.nan
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Fig. 2: tail ratios against the linear theory
+# ---------------------------------------------------------------------------------------------------------------
+
+def alternating_tail(sequence: np.ndarray) -> tuple[int, int, int]:
+    """``(start, stop, central)``: the final run of collisions that alternate between the two pairs sharing one
+    central disk (rows ``start..stop-1``); ``(n, n, -1)`` if the sequence is empty.
+    """
+    n = sequence.shape[0]
+    if n == 0:
+        return 0, 0, -1
+    pair = sequence[:, COL_PAIR].astype(int)
+    central = int(sequence[-1, COL_CENTRAL])
+    start = n - 1
+    while start > 0:
+        a, b = pair[start - 1], pair[start]
+        if a == b or a == central or int(sequence[start - 1, COL_CENTRAL]) != central:
+            break
+        start -= 1
+    if pair[-1] == central:
+        return n, n, -1
+    return start, n, central
+
+
+def _ratio(values: np.ndarray) -> float:
+    index = np.arange(values.size, dtype=float)
+    good = np.isfinite(values) & (values > 0)
+    if good.sum() < 2:
+        return math.nan
+    slope = np.polyfit(index[good], np.log(values[good]), 1)[0]
+    return float(math.exp(slope))
+
+
+def fit_tail(params: CollisionParams, sequence: np.ndarray, min_points: int = MIN_FIT_POINTS) -> TailFit | None:
+    """Fit the per-collision ratios of |V^c|, |u x n|, t_i, d_i on the collapse tail (see :class:`TailFit`).
+
+    Uses the second half of the final alternating run (the first half lets the state settle on the eigenmode);
+    None if that half has fewer than ``min_points`` collisions.
+    """
+    start, stop, central = alternating_tail(sequence)
+    length = stop - start
+    first = start + length // 2
+    if central < 0 or stop - first < min_points:
+        return None
+    tail = sequence[first:stop]
+    theta = float(np.mean(tail[:, COL_THETA]))
+    theory = analyse(params, min(theta, 180.0))
+    return TailFit(first=first, last=stop - 1, central=central, theta_deg=theta,
+                   V_ratio=_ratio(np.abs(tail[:, COL_VN])), ut_ratio=_ratio(np.abs(tail[:, COL_UT])),
+                   dt_ratio=_ratio(tail[:, COL_DT]), gap_ratio=_ratio(tail[:, COL_SPECTATOR_GAP]), theory=theory)

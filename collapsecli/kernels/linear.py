@@ -1,0 +1,682 @@
+"""Compiled linear three-body theory: eigenvalues of the recursion map and the collapse region in r (float64).
+
+The characteristic polynomial (paper eq. 9) is ``lambda^4 + a3 lambda^3 + a2 lambda^2 + a1 lambda + a0`` with
+coefficients linear in r at fixed (eta, cos theta, I); its roots are found as the eigenvalues of the companion
+matrix by the Francis double-shift QR iteration (the algorithm of LAPACK's dhseqr / EISPACK hqr, written out for
+the 4x4 upper Hessenberg companion matrix). Like LAPACK it decides real vs complex from the sign of a 2x2 block's
+discriminant, so a root is real exactly when its imaginary part is 0.0.
+
+The collapse criterion (codes as in :mod:`collapsecli.core.linear_recursion`, whose ``classify`` is the twin of
+:func:`classify_roots`): dominant eigenvalue real, unique in modulus (relative tie band ``tie_rtol``), in (0, 1),
+and ``lambda^3 > r``; at eta = 1 only the two roots ``k+-`` of ``lambda^2 - b lambda + r`` count (eq. 10).
+
+:func:`region_intervals` scans r on a grid for many (eta, cos theta) points in parallel and refines every change of
+the verdict "collapse possible" by bisection to a tolerance in r.
+"""
+
+import math
+
+import numba
+import numpy as np
+
+from collapsecli.kernels.jit import kernel
+
+POSSIBLE = 0
+COMPLEX = 1
+NEGATIVE = 2
+TIE = 3
+CUBE = 4
+NOT_BELOW_ONE = 5
+ZERO = 6
+# Boundary kinds beyond the verdict codes: the ends of the domain and the double-root variant of COMPLEX.
+DOMAIN_LO = 7  # r = 0
+DOMAIN_HI = 8  # r = 1
+DOUBLE_ROOT = 9  # the dominant real root merges with the next real root into a complex pair
+NO_CONVERGENCE = 10  # the QR iteration did not converge (never seen; reported, not hidden)
+
+MAX_QR_ITERATIONS = 60
+#: Refine the tangential pair near +-1 by offsets for 0 < 1 - eta <= NEAR_ONE (beyond it the plain roots suffice:
+#: float64 moduli resolve eps (nu - mu) when eps is not small).
+NEAR_ONE = 0.25
+
+
+@kernel
+def companion_eigenvalues(a3, a2, a1, a0, h, wr, wi):
+    """Roots of ``x^4 + a3 x^3 + a2 x^2 + a1 x + a0`` into ``wr``, ``wi`` (shape (4,)); ``h`` is a (4, 4) work array.
+
+    Francis double-shift QR on the companion matrix (upper Hessenberg, first row ``-a3 -a2 -a1 -a0``). Returns 0,
+    or 1 if an eigenvalue did not converge in :data:`MAX_QR_ITERATIONS` sweeps. Conjugate pairs come out with
+    ``wi`` of opposite signs and exactly equal ``wr``; real roots have ``wi == 0.0``.
+    """
+    n = 4
+    for i in range(n):
+        for j in range(n):
+            h[i, j] = 0.0
+    h[0, 0] = -a3
+    h[0, 1] = -a2
+    h[0, 2] = -a1
+    h[0, 3] = -a0
+    h[1, 0] = 1.0
+    h[2, 1] = 1.0
+    h[3, 2] = 1.0
+    norm = 0.0
+    for i in range(n):
+        for j in range(max(i - 1, 0), n):
+            norm += abs(h[i, j])
+    nn = n - 1
+    shift = 0.0
+    x = y = w = p = q = z = 0.0
+    while nn >= 0:
+        its = 0
+        while True:
+            # deflation: look for a negligible subdiagonal element
+            low = nn
+            while low >= 1:
+                s = abs(h[low - 1, low - 1]) + abs(h[low, low])
+                if s == 0.0:
+                    s = norm
+                if abs(h[low, low - 1]) + s == s:
+                    h[low, low - 1] = 0.0
+                    break
+                low -= 1
+            x = h[nn, nn]
+            if low == nn:  # a 1x1 block: one real root
+                wr[nn] = x + shift
+                wi[nn] = 0.0
+                nn -= 1
+                break
+            y = h[nn - 1, nn - 1]
+            w = h[nn, nn - 1] * h[nn - 1, nn]
+            if low == nn - 1:  # a 2x2 block: its discriminant decides real pair vs complex pair
+                p = 0.5 * (y - x)
+                q = p * p + w
+                z = math.sqrt(abs(q))
+                x += shift
+                if q >= 0.0:
+                    z = p + math.copysign(z, p)
+                    wr[nn - 1] = x + z
+                    wr[nn] = x + z
+                    if z != 0.0:
+                        wr[nn] = x - w / z
+                    wi[nn - 1] = 0.0
+                    wi[nn] = 0.0
+                else:
+                    wr[nn - 1] = x + p
+                    wr[nn] = x + p
+                    wi[nn - 1] = -z
+                    wi[nn] = z
+                nn -= 2
+                break
+            if its == MAX_QR_ITERATIONS:
+                return 1
+            if its == 10 or its == 20:  # exceptional shift against cycling
+                shift += x
+                for i in range(nn + 1):
+                    h[i, i] -= x
+                s = abs(h[nn, nn - 1]) + abs(h[nn - 1, nn - 2])
+                x = 0.75 * s
+                y = x
+                w = -0.4375 * s * s
+            its += 1
+            # the double shift: first column of (H - s1)(H - s2), and where the bulge may start
+            m = nn - 2
+            while m >= low:
+                z = h[m, m]
+                rr = x - z
+                s = y - z
+                p = (rr * s - w) / h[m + 1, m] + h[m, m + 1]
+                q = h[m + 1, m + 1] - z - rr - s
+                rr = h[m + 2, m + 1]
+                s = abs(p) + abs(q) + abs(rr)
+                p /= s
+                q /= s
+                rr /= s
+                if m == low:
+                    break
+                u = abs(h[m, m - 1]) * (abs(q) + abs(rr))
+                v = abs(p) * (abs(h[m - 1, m - 1]) + abs(z) + abs(h[m + 1, m + 1]))
+                if u + v == v:
+                    break
+                m -= 1
+            for i in range(m + 2, nn + 1):
+                h[i, i - 2] = 0.0
+                if i != m + 2:
+                    h[i, i - 3] = 0.0
+            # chase the bulge with 3x3 Householder reflections
+            k = m
+            while k <= nn - 1:
+                if k != m:
+                    p = h[k, k - 1]
+                    q = h[k + 1, k - 1]
+                    rr = 0.0
+                    if k != nn - 1:
+                        rr = h[k + 2, k - 1]
+                    x = abs(p) + abs(q) + abs(rr)
+                    if x != 0.0:
+                        p /= x
+                        q /= x
+                        rr /= x
+                s = math.copysign(math.sqrt(p * p + q * q + rr * rr), p)
+                if s != 0.0:
+                    if k == m:
+                        if low != m:
+                            h[k, k - 1] = -h[k, k - 1]
+                    else:
+                        h[k, k - 1] = -s * x
+                    p += s
+                    x = p / s
+                    y = q / s
+                    z = rr / s
+                    q /= p
+                    rr /= p
+                    for j in range(k, nn + 1):
+                        p = h[k, j] + q * h[k + 1, j]
+                        if k != nn - 1:
+                            p += rr * h[k + 2, j]
+                            h[k + 2, j] -= p * z
+                        h[k + 1, j] -= p * y
+                        h[k, j] -= p * x
+                    top = nn if nn < k + 3 else k + 3
+                    for i in range(low, top + 1):
+                        p = x * h[i, k] + y * h[i, k + 1]
+                        if k != nn - 1:
+                            p += z * h[i, k + 2]
+                            h[i, k + 2] -= p * rr
+                        h[i, k + 1] -= p * q
+                        h[i, k] -= p
+                k += 1
+    return 0
+
+
+@kernel
+def quadratic_roots(b, c, wr, wi):
+    """Roots of ``x^2 - b x + c`` into ``wr[0:2]``, ``wi[0:2]`` (the nonrotating k+- of eq. 10 for c = r)."""
+    disc = 0.25 * b * b - c
+    if disc >= 0.0:
+        big = 0.5 * b + math.copysign(math.sqrt(disc), b)
+        small = c / big if big != 0.0 else 0.0
+        wr[0] = big
+        wr[1] = small
+        wi[0] = 0.0
+        wi[1] = 0.0
+    else:
+        root = math.sqrt(-disc)
+        wr[0] = 0.5 * b
+        wr[1] = 0.5 * b
+        wi[0] = root
+        wi[1] = -root
+
+
+@kernel
+def classify_roots(wr, wi, n, r, tie_rtol):
+    """Verdict code of the collapse criterion for the ``n`` roots ``wr + i wi``; twin: core ``classify``.
+
+    Returns ``(code, k)`` with ``k`` the index of the dominant root.
+    """
+    top = -1.0
+    k = 0
+    for j in range(n):
+        mod = math.hypot(wr[j], wi[j])
+        if mod > top:
+            top = mod
+            k = j
+    if top == 0.0:
+        return ZERO, k
+    if wi[k] != 0.0:
+        return COMPLEX, k
+    for j in range(n):
+        if j != k and math.hypot(wr[j], wi[j]) >= top * (1.0 - tie_rtol):
+            if wi[j] != 0.0:
+                return COMPLEX, k
+            return TIE, k
+    lam = wr[k]
+    if lam < 0.0:
+        return NEGATIVE, k
+    if lam >= 1.0:
+        return NOT_BELOW_ONE, k
+    if lam * lam * lam <= r:
+        return CUBE, k
+    return POSSIBLE, k
+
+
+#: Newton steps allowed when refining the tangential pair near +-1 (it starts within round-off of the root).
+PAIR_NEWTON_STEPS = 8
+
+
+@kernel
+def _pair_offset(sign, eps, b, r, q3, q2, q1, q0, start):
+    """Offset ``x`` of the root ``lambda = sign (1 - eps x)`` of eq. (9) near ``sign * 1``, by Newton on
+    ``p(lambda) / eps = q(lambda) - x (2 - eps x) k(lambda)`` (``p = (lambda^2 - 1) k + eps q``, exact; the factor
+    eps is divided out analytically, so x is found to relative round-off however small eps is).
+    Returns ``(x, ok)``."""
+    x = start
+    for _ in range(PAIR_NEWTON_STEPS):
+        lam = sign * (1.0 - eps * x)
+        k = lam * lam - b * lam + r
+        dk = 2.0 * lam - b
+        q = ((q3 * lam + q2) * lam + q1) * lam + q0
+        dq = (3.0 * q3 * lam + 2.0 * q2) * lam + q1
+        f = q - x * (2.0 - eps * x) * k
+        # d lambda / d x = -sign * eps
+        df = -sign * eps * dq - (2.0 - 2.0 * eps * x) * k + x * (2.0 - eps * x) * sign * eps * dk
+        if df == 0.0:
+            return x, False
+        step = f / df
+        x -= step
+        if abs(step) <= 4e-16 * abs(x):
+            return x, True
+    return x, abs(step) <= 1e-12 * abs(x)
+
+
+@kernel
+def tangential_pair(eta, cos_theta, inertia, r, wr, wi, near_one):
+    """Refine the two real roots near +1 and -1 for ``0 < 1 - eta <= near_one``.
+
+    Returns ``(ip, im, mu, nu, ok)``: indices of the roots ``1 - eps mu`` and ``-1 + eps nu`` in ``wr``
+    (refined in place) and their offsets; ``ok`` False when not applicable.
+    """
+    eps = 1.0 - eta
+    if not (0.0 < eps <= near_one):
+        return -1, -1, 0.0, 0.0, False
+    ip = -1
+    im = -1
+    for j in range(4):
+        if wi[j] == 0.0:
+            if ip < 0 or wr[j] > wr[ip]:
+                ip = j
+            if im < 0 or wr[j] < wr[im]:
+                im = j
+    if ip < 0 or ip == im or wr[ip] <= 1.0 - eps or wr[im] >= -1.0 + eps:
+        return -1, -1, 0.0, 0.0, False
+    kk = 2.0 * (inertia + 1.0)
+    b = 0.5 * (1.0 + r) * cos_theta
+    q3 = -(1.0 - inertia * cos_theta) / kk
+    q2 = 1.0 + (1.0 + r) * (cos_theta - inertia) / (2.0 * kk)
+    q1 = -b + r * (inertia * cos_theta - 1.0) / kk
+    q0 = r
+    mu, ok_p = _pair_offset(1.0, eps, b, r, q3, q2, q1, q0, (1.0 - wr[ip]) / eps)
+    nu, ok_m = _pair_offset(-1.0, eps, b, r, q3, q2, q1, q0, (1.0 + wr[im]) / eps)
+    if not (ok_p and ok_m) or mu <= 0.0 or nu <= 0.0:
+        return -1, -1, 0.0, 0.0, False
+    wr[ip] = 1.0 - eps * mu
+    wr[im] = -(1.0 - eps * nu)
+    return ip, im, mu, nu, True
+
+
+@kernel
+def classify_with_pair(wr, wi, n, r, tie_rtol, ip, im, mu, nu, eps):
+    """Verdict when the roots ``ip`` (``1 - eps mu``) and ``im`` (``-1 + eps nu``) are known by their offsets:
+    which of the two dominates, or whether they tie, is decided on ``mu`` vs ``nu`` (their moduli differ by
+    ``eps (nu - mu)``, which float64 moduli near 1 cannot resolve for small eps). Twin: core ``classify_pair``.
+    Returns ``(code, k)``."""
+    top_other = -1.0
+    j_other = -1
+    for j in range(n):
+        if j != ip and j != im:
+            mod = math.hypot(wr[j], wi[j])
+            if mod > top_other:
+                top_other = mod
+                j_other = j
+    small = mu if mu < nu else nu
+    winner = ip if mu < nu else im
+    pair_mod = 1.0 - eps * small
+    if top_other > pair_mod * (1.0 + tie_rtol):
+        return classify_roots(wr, wi, n, r, tie_rtol)  # the pair is not dominant: nothing to refine
+    if top_other >= pair_mod * (1.0 - tie_rtol):
+        return (COMPLEX if wi[j_other] != 0.0 else TIE), winner
+    if abs(nu - mu) <= tie_rtol * (mu if mu > nu else nu):
+        return TIE, winner
+    lam = wr[winner]
+    if lam < 0.0:
+        return NEGATIVE, winner
+    if lam * lam * lam <= r:
+        return CUBE, winner
+    return POSSIBLE, winner
+
+
+@kernel
+def point_code(r, eta, cos_theta, inertia, tie_rtol, h, wr, wi):
+    """Verdict code at one point; fills ``wr``, ``wi`` with the counted roots and returns ``(code, n_roots, k)``."""
+    if eta == 1.0:
+        quadratic_roots(0.5 * (1.0 + r) * cos_theta, r, wr, wi)
+        code, k = classify_roots(wr, wi, 2, r, tie_rtol)
+        return code, 2, k
+    kk = 2.0 * (inertia + 1.0)
+    a3 = -((1.0 + r) / 2.0 * cos_theta + (1.0 - eta) * (1.0 - inertia * cos_theta) / kk)
+    a2 = r - eta + (1.0 + r) * (1.0 - eta) * (cos_theta - inertia) / (2.0 * kk)
+    a1 = eta * (1.0 + r) / 2.0 * cos_theta + r * (1.0 - eta) * (inertia * cos_theta - 1.0) / kk
+    a0 = -eta * r
+    if companion_eigenvalues(a3, a2, a1, a0, h, wr, wi) != 0:
+        return NO_CONVERGENCE, 4, 0
+    ip, im, mu, nu, ok = tangential_pair(eta, cos_theta, inertia, r, wr, wi, NEAR_ONE)
+    if ok:
+        code, k = classify_with_pair(wr, wi, 4, r, tie_rtol, ip, im, mu, nu, 1.0 - eta)
+    else:
+        code, k = classify_roots(wr, wi, 4, r, tie_rtol)
+    return code, 4, k
+
+
+#: Newton steps allowed for the quadratic factorization (it starts from the neighbouring r: 2-3 steps suffice).
+FACTOR_NEWTON_STEPS = 6
+#: Accept a factorization when its residual (coefficients rebuilt minus eq. 9's) is below this many ulp of
+#: 1 + max|a_k|: then the roots are exact roots of a polynomial within round-off of eq. (9), as from the QR.
+FACTOR_RESIDUAL_ULP = 4.0
+#: Fall back to the QR when a root of one factor comes closer than this to a root of the other: the
+#: factorization's Jacobian (the resultant of the factors) degenerates there and the pairing must change.
+FACTOR_MIN_CROSS = 1e-3
+_EPS = 2.220446049250313e-16
+
+
+@kernel
+def _solve4(jac, rhs):
+    """Solve ``jac x = rhs`` (4x4, overwritten; x returned in ``rhs``) by Gaussian elimination with partial
+    pivoting. Returns False for a singular matrix."""
+    for col in range(4):
+        piv = col
+        for i in range(col + 1, 4):
+            if abs(jac[i, col]) > abs(jac[piv, col]):
+                piv = i
+        if jac[piv, col] == 0.0:
+            return False
+        if piv != col:
+            for j in range(4):
+                tmp = jac[col, j]
+                jac[col, j] = jac[piv, j]
+                jac[piv, j] = tmp
+            tmp = rhs[col]
+            rhs[col] = rhs[piv]
+            rhs[piv] = tmp
+        for i in range(col + 1, 4):
+            m = jac[i, col] / jac[col, col]
+            if m != 0.0:
+                for j in range(col, 4):
+                    jac[i, j] -= m * jac[col, j]
+                rhs[i] -= m * rhs[col]
+    for i in range(3, -1, -1):
+        acc = rhs[i]
+        for j in range(i + 1, 4):
+            acc -= jac[i, j] * rhs[j]
+        rhs[i] = acc / jac[i, i]
+    return True
+
+
+@kernel
+def factor_newton(a3, a2, a1, a0, f, jac, rhs):
+    """Refine ``f = (s1, p1, s2, p2)`` so that ``(x^2 - s1 x + p1)(x^2 - s2 x + p2)`` is the quartic, by Newton.
+
+    A real quartic always factors into two real quadratics; from the factorization at a neighbouring r, Newton
+    converges quadratically unless the factors share a root. Returns True when the residual is at round-off
+    (:data:`FACTOR_RESIDUAL_ULP`).
+    """
+    scale = 1.0 + max(max(abs(a3), abs(a2)), max(abs(a1), abs(a0)))
+    for _ in range(FACTOR_NEWTON_STEPS + 1):
+        s1 = f[0]
+        p1 = f[1]
+        s2 = f[2]
+        p2 = f[3]
+        r1 = -(s1 + s2) - a3
+        r2 = p1 + p2 + s1 * s2 - a2
+        r3 = -(s1 * p2 + s2 * p1) - a1
+        r4 = p1 * p2 - a0
+        res = max(max(abs(r1), abs(r2)), max(abs(r3), abs(r4)))
+        if res <= FACTOR_RESIDUAL_ULP * _EPS * scale:
+            return True
+        jac[0, 0] = -1.0
+        jac[0, 1] = 0.0
+        jac[0, 2] = -1.0
+        jac[0, 3] = 0.0
+        jac[1, 0] = s2
+        jac[1, 1] = 1.0
+        jac[1, 2] = s1
+        jac[1, 3] = 1.0
+        jac[2, 0] = -p2
+        jac[2, 1] = -s2
+        jac[2, 2] = -p1
+        jac[2, 3] = -s1
+        jac[3, 0] = 0.0
+        jac[3, 1] = p2
+        jac[3, 2] = 0.0
+        jac[3, 3] = p1
+        rhs[0] = r1
+        rhs[1] = r2
+        rhs[2] = r3
+        rhs[3] = r4
+        if not _solve4(jac, rhs):
+            return False
+        for i in range(4):
+            f[i] -= rhs[i]
+    return False
+
+
+@kernel
+def _factors_from_roots(wr, wi, f):
+    """Pair the roots into two real quadratic factors: conjugates together; real roots so that the two factors'
+    roots are as far apart as possible (the factorization is then best conditioned)."""
+    n_complex = 0
+    for j in range(4):
+        if wi[j] != 0.0:
+            n_complex += 1
+    if n_complex == 4:
+        # two conjugate pairs: (0, 1) and (2, 3) as the QR returns them; find each root's partner
+        a = 0
+        b = 1
+        for j in range(1, 4):
+            if wr[j] == wr[0] and wi[j] == -wi[0]:
+                b = j
+        c = -1
+        d = -1
+        for j in range(1, 4):
+            if j != b:
+                if c < 0:
+                    c = j
+                else:
+                    d = j
+    elif n_complex == 2:
+        a = -1
+        b = -1
+        c = -1
+        d = -1
+        for j in range(4):
+            if wi[j] != 0.0:
+                if a < 0:
+                    a = j
+                else:
+                    b = j
+            else:
+                if c < 0:
+                    c = j
+                else:
+                    d = j
+    else:
+        # four real roots: sort indices by value
+        idx = np.empty(4, dtype=np.int64)
+        for j in range(4):
+            idx[j] = j
+        for i in range(4):
+            for j in range(i + 1, 4):
+                if wr[idx[j]] > wr[idx[i]]:
+                    t = idx[i]
+                    idx[i] = idx[j]
+                    idx[j] = t
+        x0 = wr[idx[0]]
+        x1 = wr[idx[1]]
+        x2 = wr[idx[2]]
+        x3 = wr[idx[3]]
+        adjacent = x1 - x2  # pairing {x0, x1}, {x2, x3}
+        nested = min(x0 - x1, x2 - x3)  # pairing {x0, x3}, {x1, x2}
+        if adjacent >= nested:
+            a, b, c, d = idx[0], idx[1], idx[2], idx[3]
+        else:
+            a, b, c, d = idx[0], idx[3], idx[1], idx[2]
+    f[0] = wr[a] + wr[b]
+    f[1] = wr[a] * wr[b] - wi[a] * wi[b]
+    f[2] = wr[c] + wr[d]
+    f[3] = wr[c] * wr[d] - wi[c] * wi[d]
+
+
+@kernel
+def _roots_of_factor(s, p, wr, wi, j):
+    """Roots of ``x^2 - s x + p`` into ``wr[j:j+2]``, ``wi[j:j+2]`` (real iff the discriminant is >= 0)."""
+    disc = 0.25 * s * s - p
+    if disc >= 0.0:
+        big = 0.5 * s + math.copysign(math.sqrt(disc), s)
+        wr[j] = big
+        wr[j + 1] = p / big if big != 0.0 else 0.0
+        wi[j] = 0.0
+        wi[j + 1] = 0.0
+    else:
+        root = math.sqrt(-disc)
+        wr[j] = 0.5 * s
+        wr[j + 1] = 0.5 * s
+        wi[j] = root
+        wi[j + 1] = -root
+
+
+@kernel
+def _min_cross_distance(wr, wi):
+    best = math.inf
+    for i in range(2):
+        for j in range(2, 4):
+            d = math.hypot(wr[i] - wr[j], wi[i] - wi[j])
+            if d < best:
+                best = d
+    return best
+
+
+@kernel
+def quartic_roots_warm(a3, a2, a1, a0, f, have_f, h, jac, rhs, wr, wi):
+    """Roots of the quartic, warm-started from the factorization ``f`` of a neighbouring quartic.
+
+    Newton on the factorization (:func:`factor_newton`) when ``have_f`` and the factors stay apart; otherwise
+    the companion QR, whose roots then seed ``f``. Returns ``(status, have_f)``: status 0, or 1 if the QR failed.
+    """
+    if have_f:
+        if factor_newton(a3, a2, a1, a0, f, jac, rhs):
+            _roots_of_factor(f[0], f[1], wr, wi, 0)
+            _roots_of_factor(f[2], f[3], wr, wi, 2)
+            if _min_cross_distance(wr, wi) >= FACTOR_MIN_CROSS:
+                return 0, True
+    if companion_eigenvalues(a3, a2, a1, a0, h, wr, wi) != 0:
+        return 1, False
+    _factors_from_roots(wr, wi, f)
+    return 0, True
+
+
+@kernel
+def point_code_warm(r, eta, cos_theta, inertia, tie_rtol, h, wr, wi, f, have_f, jac, rhs):
+    """:func:`point_code` with the quartic solved by :func:`quartic_roots_warm`; returns ``(code, have_f)``."""
+    if eta == 1.0:
+        quadratic_roots(0.5 * (1.0 + r) * cos_theta, r, wr, wi)
+        code, k = classify_roots(wr, wi, 2, r, tie_rtol)
+        return code, have_f
+    kk = 2.0 * (inertia + 1.0)
+    a3 = -((1.0 + r) / 2.0 * cos_theta + (1.0 - eta) * (1.0 - inertia * cos_theta) / kk)
+    a2 = r - eta + (1.0 + r) * (1.0 - eta) * (cos_theta - inertia) / (2.0 * kk)
+    a1 = eta * (1.0 + r) / 2.0 * cos_theta + r * (1.0 - eta) * (inertia * cos_theta - 1.0) / kk
+    a0 = -eta * r
+    status, have_f = quartic_roots_warm(a3, a2, a1, a0, f, have_f, h, jac, rhs, wr, wi)
+    if status != 0:
+        return NO_CONVERGENCE, False
+    ip, im, mu, nu, ok = tangential_pair(eta, cos_theta, inertia, r, wr, wi, NEAR_ONE)
+    if ok:
+        code, k = classify_with_pair(wr, wi, 4, r, tie_rtol, ip, im, mu, nu, 1.0 - eta)
+    else:
+        code, k = classify_roots(wr, wi, 4, r, tie_rtol)
+    return code, have_f
+
+
+@kernel
+def _boundary_kind(r_possible, eta, cos_theta, inertia, tie_rtol, outside_code, h, wr, wi):
+    """What ends the collapse set at a refined boundary: the verdict just outside, with COMPLEX split into a
+    complex pair overtaking (the runner-up root inside is complex) and a double root (it is real)."""
+    if outside_code != COMPLEX:
+        return outside_code
+    code, n, k = point_code(r_possible, eta, cos_theta, inertia, tie_rtol, h, wr, wi)
+    second = -1.0
+    j2 = -1
+    for j in range(n):
+        if j != k:
+            mod = math.hypot(wr[j], wi[j])
+            if mod > second:
+                second = mod
+                j2 = j
+    if j2 >= 0 and wi[j2] == 0.0:
+        return DOUBLE_ROOT
+    return COMPLEX
+
+
+@kernel(parallel=True)
+def region_intervals(eta, cos_theta, inertia, r_scan, tol, tie_rtol, lo, hi, lo_kind, hi_kind, count):
+    """Every interval of r in [r_scan[0], r_scan[-1]] where collapse is possible, for each point p.
+
+    eta, cos_theta: (P,) float64; r_scan: (K,) increasing scan grid (first 0, last 1 for the full domain).
+    Outputs (filled in place): lo, hi (P, M) interval ends refined by bisection to ``tol`` (midpoint of the final
+    bracket, so the error is <= tol/2); lo_kind, hi_kind (P, M) int64 boundary kinds (verdict code outside, or
+    DOMAIN_LO/DOMAIN_HI, DOUBLE_ROOT); count (P,) number of intervals (may exceed M: only M are stored).
+    Intervals narrower than the scan step can be missed where both ends of a scan cell fail the criterion.
+    """
+    n_points = eta.shape[0]
+    n_scan = r_scan.shape[0]
+    n_max = lo.shape[1]
+    for p in numba.prange(n_points):
+        h = np.empty((4, 4))
+        wr = np.empty(4)
+        wi = np.empty(4)
+        f = np.empty(4)
+        jac = np.empty((4, 4))
+        rhs = np.empty(4)
+        have_f = False
+        e = eta[p]
+        c = cos_theta[p]
+        n_found = 0
+        prev_code, have_f = point_code_warm(r_scan[0], e, c, inertia, tie_rtol, h, wr, wi, f, have_f, jac, rhs)
+        inside = prev_code == POSSIBLE
+        start = r_scan[0]
+        start_kind = DOMAIN_LO
+        for j in range(1, n_scan):
+            code, have_f = point_code_warm(r_scan[j], e, c, inertia, tie_rtol, h, wr, wi, f, have_f, jac, rhs)
+            now_inside = code == POSSIBLE
+            if now_inside != inside:
+                # bisection on the verdict "collapse possible" inside [r_scan[j-1], r_scan[j]]
+                a = r_scan[j - 1]
+                b = r_scan[j]
+                code_a = prev_code
+                code_b = code
+                while b - a > tol:
+                    mid = 0.5 * (a + b)
+                    if mid <= a or mid >= b:
+                        break
+                    mc, have_f = point_code_warm(mid, e, c, inertia, tie_rtol, h, wr, wi, f, have_f, jac, rhs)
+                    if (mc == POSSIBLE) == inside:
+                        a = mid
+                        code_a = mc
+                    else:
+                        b = mid
+                        code_b = mc
+                outside_code = code_b if inside else code_a
+                if outside_code == TIE:
+                    # at a modulus tie the bisection ends inside the round-off band of the crossing; the scan
+                    # point outside tells which root takes over (TIE only if the tie persists, e.g. theta = 180)
+                    outside_code = code if inside else prev_code
+                edge = 0.5 * (a + b)
+                if now_inside:  # an interval starts; the possible side is b
+                    start = edge
+                    start_kind = _boundary_kind(b, e, c, inertia, tie_rtol, outside_code, h, wr, wi)
+                else:  # an interval ends; the possible side is a
+                    if n_found < n_max:
+                        lo[p, n_found] = start
+                        hi[p, n_found] = edge
+                        lo_kind[p, n_found] = start_kind
+                        hi_kind[p, n_found] = _boundary_kind(a, e, c, inertia, tie_rtol, outside_code,
+                                                             h, wr, wi)
+                    n_found += 1
+                inside = now_inside
+            prev_code = code
+        if inside:
+            if n_found < n_max:
+                lo[p, n_found] = start
+                hi[p, n_found] = r_scan[n_scan - 1]
+                lo_kind[p, n_found] = start_kind
+                hi_kind[p, n_found] = DOMAIN_HI
+            n_found += 1
+        count[p] = n_found

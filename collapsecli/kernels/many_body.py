@@ -1,0 +1,664 @@
+"""Event-driven many-body engine for rough inelastic disks in a periodic square box (float64, numba).
+
+Conventions (DESIGN.md section 2): unit radius and mass, contact at centre distance 2, scalar spins. The box of
+side ``L`` is periodic (minimum image) and divided into ``M x M`` square cells of side ``s = L / M > 2`` (one
+diameter), ``M >= 3``; a disk can only touch disks of its own and the 8 surrounding cells.
+
+State layout (arrays owned by :class:`collapsecli.core.many_body.Engine`): the per-disk data the event loop
+touches together live in one row, so a disk costs one or two cache lines instead of a dozen (this is what keeps
+the cost per collision near the heap's log N when N outgrows the caches):
+
+- ``P`` float64 ``(N, 8)``, columns :data:`P_XL`, :data:`P_YL` (cell-local position at the disk's own time),
+  :data:`P_VX`, :data:`P_VY` (velocity), :data:`P_TP` (the disk's own time), :data:`P_CT` (time of its best
+  collision prediction), :data:`P_XT` (time of its next cell crossing), :data:`P_KEY` (its next event time);
+- ``Q`` int64 ``(N, 8)``, columns :data:`Q_CX`, :data:`Q_CY` (cell indices), :data:`Q_NCOLL` (collision counter),
+  :data:`Q_CP` (predicted partner), :data:`Q_CC` (the partner's counter at prediction), :data:`Q_XD` (crossing
+  direction 0 +x, 1 -x, 2 +y, 3 -y), :data:`Q_NXT`, :data:`Q_PRV` (cell list links);
+- ``w`` (spins, empty for smooth disks), ``tlast`` (time of each disk's last collision), ``head`` (first disk of
+  each cell, ``cx + M cy``), the heap ``heap``/``hkey``/``hpos``, and the collision ring buffers.
+
+Numerics and algorithm:
+
+- Positions are stored **relative to the disk's cell** (``xl, yl`` in ``[0, s)`` up to round-off) with the integer
+  cell indices ``cx, cy``. Relative vectors are ``(xl_j - xl_i) + (cell offset) * s``, so position round-off is
+  ``ulp(s) ~ 4e-16`` whatever the box size (a global coordinate of a 10^5-disk box, L ~ 1200, has ulp 2e-13,
+  above the separation threshold). This is the "re-origin of positions", done once and for all.
+- Delayed updates: disk i's position is its position at its own time ``tp[i]``; velocities ``vx, vy`` and spins
+  ``w`` are current (they only change in collisions). A disk is advanced only when it takes part in an event.
+- Time is measured from an origin that is moved to "now" (:func:`reorigin`) whenever the clock has run for the
+  time a typical disk needs to cross ``REORIGIN_DISTANCE`` or when a collision step falls below
+  ``RESOLUTION_GUARD`` times the clock, so the clock's round-off times a speed stays at the 1e-16 scale.
+- Optional velocity rescaling of a cooling system at re-origin: all velocities and spins are multiplied by a
+  power of two ``f`` and all pending times divided by ``f`` - exact in binary arithmetic, so the event sequence
+  is unchanged bit for bit. ``clock[F_SCALE]`` is the physical time per engine time unit (the product of the
+  factors): physical velocity = engine velocity / scale, physical time = origin + scale * engine time.
+- Event queue: an indexed 4-ary min-heap with exactly one entry per disk, keyed by the disk's next event
+  ``min(ct, xt)``: its best collision prediction (time ``ct``, partner ``cp``, the partner's collision counter
+  ``cc`` at prediction time) and its next cell crossing (time ``xt``, direction ``xd``: 0 +x, 1 -x, 2 +y, 3 -y).
+  A collision prediction is invalid (lazily, when popped) if the partner has collided since: ``ncoll[cp] != cc``.
+- Cell lists: doubly linked lists ``head[cell]`` and the links in ``Q`` (cell index ``cx + M cy``).
+
+The pair collision time is :func:`collapsecli.kernels.collision.collision_time` (stable root, compensated contact
+excess) and the pair rule :func:`collide` / :func:`collide_smooth` - the project's only collision code. Smooth
+disks (``rotating = False``) never touch the spin array (pass an empty one).
+
+Stops (kernel status codes): RUNNING (chunk done), COLLAPSED (separation criterion: right after a collision the
+next collision's pair had a gap below the threshold), PRECISION_LOST (contact gap off by more than
+``CONTACT_TOLERANCE``, time steps not resolved by the clock, non-finite numbers), MAX_EVENTS (event cap of the
+chunk - runaway cell crossings), FLEW_APART (no future event at all).
+
+The slow, obviously correct twin is :func:`collapsecli.core.many_body.brute_force_run` (O(N^2) event search).
+"""
+
+import math
+
+import numpy as np
+
+from collapsecli.kernels import status as st
+from collapsecli.kernels.collision import collide, collide_smooth, collision_time, contact_excess
+from collapsecli.kernels.jit import kernel
+
+# -- columns of P (float64) and Q (int64) ------------------------------------------------------------------------
+P_XL, P_YL, P_VX, P_VY, P_TP, P_CT, P_XT, P_KEY = 0, 1, 2, 3, 4, 5, 6, 7
+Q_CX, Q_CY, Q_NCOLL, Q_CP, Q_CC, Q_XD, Q_NXT, Q_PRV = 0, 1, 2, 3, 4, 5, 6, 7
+
+# -- indices into the persistent counter (int64) and clock (float64) arrays ------------------------------------
+C_COLLISIONS = 0  # collisions since the start of the run (all chunks)
+C_EVENTS = 1  # events popped from the queue (collisions + crossings + invalid predictions)
+C_CROSSINGS = 2  # cell crossings
+C_INVALID = 3  # invalidated collision predictions
+C_REORIGINS = 4  # moves of the time origin
+C_TRIGGER_I = 5  # disks of the collision that fired the separation criterion
+C_TRIGGER_J = 6
+C_ZERO_STEPS = 7  # consecutive collisions with exactly zero time step
+C_HAS_PREV = 8  # 1 once a collision has happened (the criterion needs a previous collision)
+C_RESCALES = 9  # velocity rescalings
+C_PRECISION_WHY = 10  # reason of PRECISION_LOST: 1 contact gap, 2 zero progress, 3 non-finite
+N_COUNTERS = 11
+
+F_NOW = 0  # engine time of the last event, since the origin
+F_PREV = 1  # engine time of the previous collision
+F_ORIGIN = 2  # physical time of the origin
+F_SCALE = 3  # physical time per engine time unit (a power of two)
+F_REORIGIN_AT = 4  # engine time of the next scheduled re-origin
+F_VREF = 5  # reference rms speed (engine units) below which a rescaling is due (0: never rescale)
+F_TRIGGER_GAP = 6  # gap (physical length) that fired the separation criterion
+F_WORST_CONTACT = 7  # largest |contact gap| met at a collision (round-off monitor)
+N_CLOCK = 8
+
+# -- numerical policy ----------------------------------------------------------------------------------------------
+#: A disk typically moves this far (units of R) between re-origins; the clock's relative round-off 1.1e-16
+#: then amounts to < 1e-15 in position, an order below the position round-off floor of a collapse (~1e-14).
+REORIGIN_DISTANCE = 4.0
+#: Re-origin as soon as a collision step is below this fraction of the clock (2^-30 ~ 1e-9): a step of 1e-9 t
+#: still carries ~7 significant digits; re-origining there keeps the whole cascade at full precision.
+RESOLUTION_GUARD = 2.0 ** -30
+#: Rescale velocities when the rms speed has dropped below 1/RESCALE_BELOW of the reference (a factor 16 is
+#: 4 decades of cooling in temperature before times grow by 16).
+RESCALE_BELOW = 16.0
+#: |gap| at the moment of a predicted contact must be below this (units of R). Round-off of cell-local
+#: positions is a few ulp(4) ~ 1e-15; 1e-13 leaves two decades for it and sits a decade below the default
+#: separation threshold 1e-12. A larger contact gap means the predictions no longer describe the motion.
+CONTACT_TOLERANCE = 1e-13
+#: So many consecutive collisions with an exactly zero time step mean the clock no longer advances.
+MAX_ZERO_STEPS = 64
+
+WHY_CONTACT = 1
+WHY_ZERO_PROGRESS = 2
+WHY_NONFINITE = 3
+
+
+# ------------------------------------------------------------------------------------------------ binary heap --
+# A 4-ary min-heap: half the depth of a binary heap, and the 4 children of a slot sit side by side in memory
+# (32 bytes of ``hkey``), so a sift-down level costs about one cache line. The heap keeps its keys in heap
+# order (``hkey[p]`` is the key of the disk ``heap[p]``) so that sifting walks contiguous memory; ``hpos[i]`` is
+# disk i's slot. Parent of slot p: (p - 1) // 4; children: 4p + 1 ... 4p + 4.
+HEAP_ARITY = 4
+
+
+@kernel(inline="always")
+def heap_sift_up(heap, hkey, hpos, p):
+    """Move the entry at slot ``p`` up until its parent's key is not larger (hole-based, no swaps)."""
+    item = heap[p]
+    k = hkey[p]
+    while p > 0:
+        parent = (p - 1) >> 2
+        if hkey[parent] <= k:
+            break
+        heap[p] = heap[parent]
+        hkey[p] = hkey[parent]
+        hpos[heap[p]] = p
+        p = parent
+    heap[p] = item
+    hkey[p] = k
+    hpos[item] = p
+    return p
+
+
+@kernel(inline="always")
+def heap_sift_down(heap, hkey, hpos, p):
+    """Move the entry at slot ``p`` down until no child has a smaller key."""
+    n = heap.shape[0]
+    item = heap[p]
+    k = hkey[p]
+    while True:
+        first = 4 * p + 1
+        if first >= n:
+            break
+        child = first
+        ck = hkey[first]
+        last = min(first + 4, n)
+        for c in range(first + 1, last):
+            if hkey[c] < ck:
+                ck = hkey[c]
+                child = c
+        if k <= ck:
+            break
+        heap[p] = heap[child]
+        hkey[p] = ck
+        hpos[heap[p]] = p
+        p = child
+    heap[p] = item
+    hkey[p] = k
+    hpos[item] = p
+    return p
+
+
+@kernel(inline="always")
+def heap_update(heap, hkey, hpos, i, k):
+    """Give disk ``i`` the new key ``k`` and restore the heap (either direction)."""
+    p = hpos[i]
+    hkey[p] = k
+    q = heap_sift_up(heap, hkey, hpos, p)
+    if q == p:
+        heap_sift_down(heap, hkey, hpos, p)
+
+
+@kernel
+def heap_build(heap, hkey, hpos, key):
+    """Heapify all disks by ``key`` (O(N))."""
+    n = heap.shape[0]
+    for i in range(n):
+        heap[i] = i
+        hkey[i] = key[i]
+        hpos[i] = i
+    for p in range((n - 2) // 4, -1, -1):
+        heap_sift_down(heap, hkey, hpos, p)
+
+
+# ------------------------------------------------------------------------------------------------- cell lists --
+@kernel(inline="always")
+def _link(head, Q, c, i):
+    first = head[c]
+    Q[i, Q_NXT] = first
+    Q[i, Q_PRV] = -1
+    if first >= 0:
+        Q[first, Q_PRV] = i
+    head[c] = i
+
+
+@kernel(inline="always")
+def _unlink(head, Q, c, i):
+    a = Q[i, Q_PRV]
+    b = Q[i, Q_NXT]
+    if a >= 0:
+        Q[a, Q_NXT] = b
+    else:
+        head[c] = b
+    if b >= 0:
+        Q[b, Q_PRV] = a
+
+
+# ---------------------------------------------------------------------------------------------------- predict --
+@kernel(inline="always")
+def _crossing(i, now, P, Q, s):
+    """Next cell crossing of disk i (already advanced to ``now``): time into ``P[i, P_XT]``, direction into ``Q[i, Q_XD]``."""
+    tx = math.inf
+    dirx = 0
+    if P[i, P_VX] > 0.0:
+        tx = (s - P[i, P_XL]) / P[i, P_VX]
+    elif P[i, P_VX] < 0.0:
+        tx = -P[i, P_XL] / P[i, P_VX]
+        dirx = 1
+    ty = math.inf
+    diry = 2
+    if P[i, P_VY] > 0.0:
+        ty = (s - P[i, P_YL]) / P[i, P_VY]
+    elif P[i, P_VY] < 0.0:
+        ty = -P[i, P_YL] / P[i, P_VY]
+        diry = 3
+    # A disk a round-off outside its cell would get a negative time: cross at once.
+    if tx < 0.0:
+        tx = 0.0
+    if ty < 0.0:
+        ty = 0.0
+    if tx <= ty:
+        P[i, P_XT] = now + tx
+        Q[i, Q_XD] = dirx
+    else:
+        P[i, P_XT] = now + ty
+        Q[i, Q_XD] = diry
+
+
+@kernel(inline="always")
+def _scan_cell(i, c, ox, oy, now, xi, yi, vxi, vyi, P, head, Q, best, partner):
+    """Earliest collision of disk i (at ``xi, yi`` at time ``now``) with the disks of cell ``c`` (offset ox, oy)."""
+    k = head[c]
+    while k >= 0:
+        if k != i:
+            dtk = now - P[k, P_TP]
+            dx = (P[k, P_XL] + P[k, P_VX] * dtk - xi) + ox
+            dy = (P[k, P_YL] + P[k, P_VY] * dtk - yi) + oy
+            tc = collision_time(dx, dy, P[k, P_VX] - vxi, P[k, P_VY] - vyi)
+            if tc < best:
+                best = tc
+                partner = k
+        k = Q[k, Q_NXT]
+    return best, partner
+
+
+@kernel(inline="always")
+def predict_full(i, now, m, s, P, Q, head):
+    """All next events of disk i (advanced to ``now``) over its 3 x 3 cells, and its next crossing; sets ``P[i, P_KEY]``."""
+    xi = P[i, P_XL]
+    yi = P[i, P_YL]
+    vxi = P[i, P_VX]
+    vyi = P[i, P_VY]
+    best = math.inf
+    partner = -1
+    for a in range(-1, 2):
+        gx = Q[i, Q_CX] + a
+        if gx < 0:
+            gx += m
+        elif gx >= m:
+            gx -= m
+        for b in range(-1, 2):
+            gy = Q[i, Q_CY] + b
+            if gy < 0:
+                gy += m
+            elif gy >= m:
+                gy -= m
+            best, partner = _scan_cell(i, gx + m * gy, a * s, b * s, now, xi, yi, vxi, vyi, P, head, Q, best, partner)
+    if partner >= 0:
+        if best < 0.0:
+            best = 0.0  # approaching and overlapping by round-off: collide now (the contact check judges it)
+        P[i, P_CT] = now + best
+        Q[i, Q_CP] = partner
+        Q[i, Q_CC] = Q[partner, Q_NCOLL]
+    else:
+        P[i, P_CT] = math.inf
+        Q[i, Q_CP] = -1
+    _crossing(i, now, P, Q, s)
+    P[i, P_KEY] = min(P[i, P_CT], P[i, P_XT])
+
+
+@kernel(inline="always")
+def predict_after_crossing(i, direction, now, m, s, P, Q, head):
+    """After disk i entered a new cell moving in ``direction``: scan only the 3 newly adjacent cells.
+
+    The kept prediction ``ct`` was the earliest over the old 3 x 3 block, which contains the overlap of old and
+    new blocks; if it has been invalidated meanwhile it pops early and is then recomputed in full.
+    """
+    xi = P[i, P_XL]
+    yi = P[i, P_YL]
+    vxi = P[i, P_VX]
+    vyi = P[i, P_VY]
+    best = P[i, P_CT] - now
+    partner = -1
+    for q in range(-1, 2):
+        if direction < 2:
+            a = 1 if direction == 0 else -1
+            b = q
+        else:
+            a = q
+            b = 1 if direction == 2 else -1
+        gx = Q[i, Q_CX] + a
+        if gx < 0:
+            gx += m
+        elif gx >= m:
+            gx -= m
+        gy = Q[i, Q_CY] + b
+        if gy < 0:
+            gy += m
+        elif gy >= m:
+            gy -= m
+        best, partner = _scan_cell(i, gx + m * gy, a * s, b * s, now, xi, yi, vxi, vyi, P, head, Q, best, partner)
+    if partner >= 0:
+        if best < 0.0:
+            best = 0.0
+        P[i, P_CT] = now + best
+        Q[i, Q_CP] = partner
+        Q[i, Q_CC] = Q[partner, Q_NCOLL]
+    _crossing(i, now, P, Q, s)
+    P[i, P_KEY] = min(P[i, P_CT], P[i, P_XT])
+
+
+# ------------------------------------------------------------------------------------------------- set-up ------
+@kernel
+def build(x, y, m, s, P, Q, head, heap, hkey, hpos):
+    """Put disks at global positions ``x, y`` (in ``[0, L)``) into cells, predict every event, build the heap."""
+    n = x.shape[0]
+    for c in range(head.shape[0]):
+        head[c] = -1
+    for i in range(n):
+        gx = int(math.floor(x[i] / s))
+        gy = int(math.floor(y[i] / s))
+        gx = min(max(gx, 0), m - 1)
+        gy = min(max(gy, 0), m - 1)
+        Q[i, Q_CX] = gx
+        Q[i, Q_CY] = gy
+        P[i, P_XL] = x[i] - gx * s
+        P[i, P_YL] = y[i] - gy * s
+        P[i, P_TP] = 0.0
+        _link(head, Q, gx + m * gy, i)
+    for i in range(n):
+        predict_full(i, 0.0, m, s, P, Q, head)
+    heap_build(heap, hkey, hpos, P[:, P_KEY])
+
+
+@kernel
+def global_positions(now, s, P, Q, x, y):
+    """Positions of all disks at engine time ``now`` in box coordinates (written to ``x, y``)."""
+    for i in range(P.shape[0]):
+        dt = now - P[i, P_TP]
+        x[i] = Q[i, Q_CX] * s + (P[i, P_XL] + P[i, P_VX] * dt)
+        y[i] = Q[i, Q_CY] * s + (P[i, P_YL] + P[i, P_VY] * dt)
+
+
+@kernel
+def reorigin(clock, counters, rotating, P, w, tlast, hkey):
+    """Move the time origin to now (advance every disk, shift every pending time) and maybe rescale speeds.
+
+    Order-preserving: subtracting one number from all keys is monotone in IEEE arithmetic, so the heap stays
+    valid; so is the division by a power of two.
+    """
+    now = clock[F_NOW]
+    n = P.shape[0]
+    v2 = 0.0
+    for i in range(n):
+        dt = now - P[i, P_TP]
+        P[i, P_XL] += P[i, P_VX] * dt
+        P[i, P_YL] += P[i, P_VY] * dt
+        P[i, P_TP] = 0.0
+        P[i, P_CT] -= now
+        P[i, P_XT] -= now
+        P[i, P_KEY] -= now
+        hkey[i] -= now
+        tlast[i] -= now
+        v2 += P[i, P_VX] * P[i, P_VX] + P[i, P_VY] * P[i, P_VY]
+    clock[F_PREV] -= now
+    clock[F_ORIGIN] += now * clock[F_SCALE]
+    clock[F_NOW] = 0.0
+    counters[C_REORIGINS] += 1
+    v_rms = math.sqrt(v2 / max(n, 1))
+    vref = clock[F_VREF]
+    if vref > 0.0 and v_rms > 0.0 and v_rms * RESCALE_BELOW < vref:
+        k = int(math.floor(math.log2(vref / v_rms)))
+        f = 2.0 ** k  # exact
+        for i in range(n):
+            P[i, P_VX] *= f
+            P[i, P_VY] *= f
+            P[i, P_CT] /= f
+            P[i, P_XT] /= f
+            P[i, P_KEY] /= f
+            hkey[i] /= f
+            tlast[i] /= f
+        if rotating:
+            for i in range(n):
+                w[i] *= f
+        clock[F_PREV] /= f
+        clock[F_SCALE] *= f
+        counters[C_RESCALES] += 1
+        v_rms *= f
+    if v_rms > 0.0:
+        clock[F_REORIGIN_AT] = REORIGIN_DISTANCE / v_rms
+    else:
+        clock[F_REORIGIN_AT] = math.inf
+
+
+# ------------------------------------------------------------------------------------------------- main loop ---
+@kernel
+def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collisions, max_events,
+              m, s, P, Q, w, tlast, head, heap, hkey, hpos, ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un):
+    """Process events until ``max_collisions`` collisions (or ``max_events`` events) have happened in this chunk.
+
+    Returns a kernel status code. The ring buffers ``ev_*`` (length K) receive every collision at slot
+    ``collision_number % K``: number, physical time, disks i < j, the pair's gap right after the previous collision
+    of the whole system (``ev_gap``, what the separation criterion tests; ``inf`` for the first one), the pair's gap
+    right after the more recent of its own two disks' previous collisions (``ev_own``, the cascade measure) and the
+    normal relative velocity before the collision (``ev_un``, physical units). Gaps are in units of R.
+    On COLLAPSED the triggering collision has been carried out and recorded.
+    """
+    n_ring = ev_coll.shape[0]
+    done = 0
+    events = 0
+    while done < max_collisions:
+        if events >= max_events:
+            return st.MAX_EVENTS
+        i = heap[0]
+        t = hkey[0]
+        if t == math.inf:
+            return st.FLEW_APART
+        if not (t >= clock[F_NOW]):  # nan, or a time in the past: the predictions are corrupt
+            counters[C_PRECISION_WHY] = WHY_NONFINITE
+            return st.PRECISION_LOST
+        if t > clock[F_REORIGIN_AT]:
+            reorigin(clock, counters, rotating, P, w, tlast, hkey)
+            continue
+        events += 1
+        counters[C_EVENTS] += 1
+        now = t
+        clock[F_NOW] = now
+        if P[i, P_CT] <= P[i, P_XT]:
+            j = Q[i, Q_CP]
+            if Q[j, Q_NCOLL] != Q[i, Q_CC]:
+                # the partner has collided since this prediction: predict afresh
+                counters[C_INVALID] += 1
+                dt = now - P[i, P_TP]
+                P[i, P_XL] += P[i, P_VX] * dt
+                P[i, P_YL] += P[i, P_VY] * dt
+                P[i, P_TP] = now
+                predict_full(i, now, m, s, P, Q, head)
+                heap_update(heap, hkey, hpos, i, P[i, P_KEY])
+                continue
+            # ---- a collision of i and j at time now
+            dt = now - P[i, P_TP]
+            P[i, P_XL] += P[i, P_VX] * dt
+            P[i, P_YL] += P[i, P_VY] * dt
+            P[i, P_TP] = now
+            dt = now - P[j, P_TP]
+            P[j, P_XL] += P[j, P_VX] * dt
+            P[j, P_YL] += P[j, P_VY] * dt
+            P[j, P_TP] = now
+            ox = Q[j, Q_CX] - Q[i, Q_CX]
+            if ox > 1:
+                ox -= m
+            elif ox < -1:
+                ox += m
+            oy = Q[j, Q_CY] - Q[i, Q_CY]
+            if oy > 1:
+                oy -= m
+            elif oy < -1:
+                oy += m
+            dx = (P[j, P_XL] - P[i, P_XL]) + ox * s
+            dy = (P[j, P_YL] - P[i, P_YL]) + oy * s
+            excess = contact_excess(dx, dy)
+            contact_gap = excess / (math.sqrt(excess + 4.0) + 2.0)
+            if not (abs(contact_gap) <= CONTACT_TOLERANCE):
+                counters[C_PRECISION_WHY] = WHY_CONTACT if math.isfinite(contact_gap) else WHY_NONFINITE
+                clock[F_WORST_CONTACT] = max(clock[F_WORST_CONTACT], abs(contact_gap))
+                return st.PRECISION_LOST
+            if abs(contact_gap) > clock[F_WORST_CONTACT]:
+                clock[F_WORST_CONTACT] = abs(contact_gap)
+            dvx = P[j, P_VX] - P[i, P_VX]
+            dvy = P[j, P_VY] - P[i, P_VY]
+            # gaps on the pair's current straight relative path at earlier times: back from contact
+            raw_gap = math.inf
+            has_prev = counters[C_HAS_PREV] == 1
+            if has_prev:
+                back = now - clock[F_PREV]
+                e = contact_excess(dx - dvx * back, dy - dvy * back)
+                raw_gap = e / (math.sqrt(e + 4.0) + 2.0)
+            t_own = max(tlast[i], tlast[j])
+            own_gap = math.inf
+            if t_own > -math.inf:
+                back = now - t_own
+                e = contact_excess(dx - dvx * back, dy - dvy * back)
+                own_gap = e / (math.sqrt(e + 4.0) + 2.0)
+            step = now - clock[F_PREV]
+            if has_prev and step == 0.0:
+                counters[C_ZERO_STEPS] += 1
+                if counters[C_ZERO_STEPS] > MAX_ZERO_STEPS:
+                    counters[C_PRECISION_WHY] = WHY_ZERO_PROGRESS
+                    return st.PRECISION_LOST
+            else:
+                counters[C_ZERO_STEPS] = 0
+            dist = math.sqrt(excess + 4.0)
+            nx = dx / dist
+            ny = dy / dist
+            u_n = dvx * nx + dvy * ny
+            if rotating:
+                vix, viy, wi, vjx, vjy, wj = collide(P[i, P_VX], P[i, P_VY], w[i], P[j, P_VX], P[j, P_VY], w[j], nx, ny, a_n, a_t, b_w)
+                w[i] = wi
+                w[j] = wj
+            else:
+                vix, viy, vjx, vjy = collide_smooth(P[i, P_VX], P[i, P_VY], P[j, P_VX], P[j, P_VY], nx, ny, a_n)
+            P[i, P_VX] = vix
+            P[i, P_VY] = viy
+            P[j, P_VX] = vjx
+            P[j, P_VY] = vjy
+            Q[i, Q_NCOLL] += 1
+            Q[j, Q_NCOLL] += 1
+            tlast[i] = now
+            tlast[j] = now
+            number = counters[C_COLLISIONS]
+            slot = number % n_ring
+            ev_coll[slot] = number
+            ev_time[slot] = clock[F_ORIGIN] + now * clock[F_SCALE]
+            ev_i[slot] = min(i, j)
+            ev_j[slot] = max(i, j)
+            ev_gap[slot] = raw_gap
+            ev_own[slot] = own_gap
+            ev_un[slot] = u_n / clock[F_SCALE]
+            counters[C_COLLISIONS] += 1
+            counters[C_HAS_PREV] = 1
+            clock[F_PREV] = now
+            done += 1
+            predict_full(i, now, m, s, P, Q, head)
+            heap_update(heap, hkey, hpos, i, P[i, P_KEY])
+            predict_full(j, now, m, s, P, Q, head)
+            heap_update(heap, hkey, hpos, j, P[j, P_KEY])
+            if has_prev and raw_gap < threshold:
+                counters[C_TRIGGER_I] = min(i, j)
+                counters[C_TRIGGER_J] = max(i, j)
+                clock[F_TRIGGER_GAP] = raw_gap
+                return st.COLLAPSED
+            if now > 0.0 and step < RESOLUTION_GUARD * now:
+                reorigin(clock, counters, rotating, P, w, tlast, hkey)
+        else:
+            # ---- disk i leaves its cell
+            counters[C_CROSSINGS] += 1
+            dt = now - P[i, P_TP]
+            P[i, P_XL] += P[i, P_VX] * dt
+            P[i, P_YL] += P[i, P_VY] * dt
+            P[i, P_TP] = now
+            c_old = Q[i, Q_CX] + m * Q[i, Q_CY]
+            direction = Q[i, Q_XD]
+            if direction == 0:
+                Q[i, Q_CX] = Q[i, Q_CX] + 1 if Q[i, Q_CX] + 1 < m else 0
+                P[i, P_XL] -= s
+            elif direction == 1:
+                Q[i, Q_CX] = Q[i, Q_CX] - 1 if Q[i, Q_CX] > 0 else m - 1
+                P[i, P_XL] += s
+            elif direction == 2:
+                Q[i, Q_CY] = Q[i, Q_CY] + 1 if Q[i, Q_CY] + 1 < m else 0
+                P[i, P_YL] -= s
+            else:
+                Q[i, Q_CY] = Q[i, Q_CY] - 1 if Q[i, Q_CY] > 0 else m - 1
+                P[i, P_YL] += s
+            _unlink(head, Q, c_old, i)
+            _link(head, Q, Q[i, Q_CX] + m * Q[i, Q_CY], i)
+            predict_after_crossing(i, direction, now, m, s, P, Q, head)
+            heap_update(heap, hkey, hpos, i, P[i, P_KEY])
+    return st.RUNNING
+
+
+@kernel
+def min_gap(now, m, s, P, Q, head):
+    """Smallest surface gap between any two disks at engine time ``now`` (negative: overlap); O(N) via cells."""
+    best = math.inf
+    n = P.shape[0]
+    for i in range(n):
+        dti = now - P[i, P_TP]
+        xi = P[i, P_XL] + P[i, P_VX] * dti
+        yi = P[i, P_YL] + P[i, P_VY] * dti
+        for a in range(-1, 2):
+            gx = Q[i, Q_CX] + a
+            if gx < 0:
+                gx += m
+            elif gx >= m:
+                gx -= m
+            for b in range(-1, 2):
+                gy = Q[i, Q_CY] + b
+                if gy < 0:
+                    gy += m
+                elif gy >= m:
+                    gy -= m
+                k = head[gx + m * gy]
+                while k >= 0:
+                    if k > i:
+                        dtk = now - P[k, P_TP]
+                        dx = (P[k, P_XL] + P[k, P_VX] * dtk - xi) + a * s
+                        dy = (P[k, P_YL] + P[k, P_VY] * dtk - yi) + b * s
+                        e = contact_excess(dx, dy)
+                        g = e / (math.sqrt(e + 4.0) + 2.0)
+                        if g < best:
+                            best = g
+                    k = Q[k, Q_NXT]
+    return best
+
+
+#: Capacity of a placement cell (side >= 2): at most 4 non-overlapping centres fit in a 2 x 2 square, 8 is safe.
+PLACEMENT_CELL_CAPACITY = 8
+
+
+@kernel
+def place_random(x, y, placed, cells, fill, box, m, s, rand):
+    """Random sequential addition of disks into a periodic box of side ``box`` (cells of side ``s >= 2``).
+
+    Tries the candidate centres ``rand[2k] * box, rand[2k+1] * box`` (uniform numbers in [0, 1)) in turn and keeps
+    those that overlap no disk placed so far; ``cells``/``fill`` are the placement cell lists (capacity
+    :data:`PLACEMENT_CELL_CAPACITY` per cell) carried between calls. Returns the new number of placed disks.
+    """
+    n = x.shape[0]
+    cap = PLACEMENT_CELL_CAPACITY
+    attempts = rand.shape[0] // 2
+    for attempt in range(attempts):
+        if placed >= n:
+            break
+        px = rand[2 * attempt] * box
+        py = rand[2 * attempt + 1] * box
+        gx = min(int(px / s), m - 1)
+        gy = min(int(py / s), m - 1)
+        ok = True
+        for a in range(-1, 2):
+            hx = (gx + a) % m
+            for b in range(-1, 2):
+                hy = (gy + b) % m
+                c = hx + m * hy
+                for q in range(fill[c]):
+                    k = cells[c * cap + q]
+                    dx = x[k] - px
+                    dy = y[k] - py
+                    dx -= box * math.floor(dx / box + 0.5)
+                    dy -= box * math.floor(dy / box + 0.5)
+                    if dx * dx + dy * dy < 4.0:
+                        ok = False
+        c = gx + m * gy
+        if ok and fill[c] < cap:
+            x[placed] = px
+            y[placed] = py
+            cells[c * cap + fill[c]] = placed
+            fill[c] += 1
+            placed += 1
+    return placed

@@ -1,0 +1,137 @@
+"""Figures of ``collapse probability``: Fig. 4 (log10 p over r and eta) and Fig. 5 (p against theta for several r).
+
+They draw :class:`collapsecli.core.monte_carlo.PointResult` values; no physics is computed here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from matplotlib.colors import BoundaryNorm, ListedColormap
+from matplotlib.patches import Rectangle
+
+from collapsecli.kernels.monte_carlo import THETA_BIN_DEG, THETA_BINS
+from collapsecli.plot import new_figure
+
+#: Annotate the cells of Fig. 4 with their values when the grid has at most this many cells.
+MAX_ANNOTATED_CELLS = 120
+
+
+def _edges(values: np.ndarray) -> np.ndarray:
+    """Cell edges around sorted centre values (midpoints; the outer cells as wide as their neighbours)."""
+    if values.size == 1:
+        half = 0.05 if values[0] == 0 else abs(values[0]) * 0.1
+        return np.array([values[0] - half, values[0] + half])
+    mid = (values[1:] + values[:-1]) / 2
+    return np.concatenate([[values[0] - (mid[0] - values[0])], mid, [values[-1] + (values[-1] - mid[-1])]])
+
+
+def figure4(points, *, title: str | None = None, verified: bool = False):
+    """Fig. 4: collapse probability over (r, eta), one grey level per decade of p; zero counts hatched.
+
+    ``verified``: draw ``p_verified`` instead of the separation criterion's ``p``.
+    """
+    rs = np.array(sorted({p.r for p in points}))
+    etas = np.array(sorted({p.eta for p in points}))
+    grid = np.full((etas.size, rs.size), np.nan)  # nan: not computed
+    trials = np.zeros((etas.size, rs.size), dtype=np.int64)
+    upper = np.full((etas.size, rs.size), np.nan)  # 95 % upper bound, shown for empty cells
+    for p in points:
+        i, j = int(np.searchsorted(etas, p.eta)), int(np.searchsorted(rs, p.r))
+        grid[i, j] = p.p_verified if verified else p.p
+        upper[i, j] = p.p_verified_high if verified else p.p_high
+        trials[i, j] = p.trials
+    positive = grid[np.isfinite(grid) & (grid > 0)]
+    fig, ax = new_figure(7.2, 5.4)
+    r_edges, eta_edges = _edges(rs), _edges(etas)
+    if positive.size:
+        lo = math.floor(math.log10(positive.min()))
+        hi = max(math.ceil(math.log10(positive.max())), lo + 1)
+        levels = np.arange(lo, hi + 1)
+        n = levels.size - 1
+        # Darker = more probable; the lightest decade is still visibly grey so that "zero" (white) stands out.
+        greys = [str(g) for g in np.linspace(0.85, 0.1, n)] if n > 1 else ["0.5"]
+        cmap = ListedColormap(greys)
+        norm = BoundaryNorm(levels, cmap.N)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            logp = np.where(grid > 0, np.log10(grid), np.nan)
+        mesh = ax.pcolormesh(r_edges, eta_edges, np.ma.masked_invalid(logp), cmap=cmap, norm=norm,
+                             edgecolors="0.6", linewidth=0.4)
+        bar = fig.colorbar(mesh, ax=ax, ticks=levels)
+        bar.ax.set_yticklabels([f"$10^{{{int(k)}}}$" for k in levels])
+        bar.set_label("collapse probability p (one grey level per decade)")
+    for i, eta in enumerate(etas):
+        for j, r in enumerate(rs):
+            value = grid[i, j]
+            x0, x1, y0, y1 = r_edges[j], r_edges[j + 1], eta_edges[i], eta_edges[i + 1]
+            if np.isfinite(value) and value == 0:
+                ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor="white", edgecolor="0.6",
+                                       hatch="///", linewidth=0.4))
+            elif not np.isfinite(value):
+                ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor="none", edgecolor="0.8",
+                                       linestyle=":", linewidth=0.4))
+    if grid.size <= MAX_ANNOTATED_CELLS:
+        for i, eta in enumerate(etas):
+            for j, r in enumerate(rs):
+                value = grid[i, j]
+                if not np.isfinite(value):
+                    continue
+                text = (f"0\n(< {upper[i, j]:.0e})" if value == 0 else f"{value:.1e}").replace("e-0", "e-")
+                dark = value > 0 and positive.size and math.log10(value) > (lo + hi) / 2
+                ax.text(r, eta, text, ha="center", va="center", fontsize=7 if grid.size > 40 else 9,
+                        color="white" if dark else "black")
+    ax.set_xlim(r_edges[0], r_edges[-1])
+    ax.set_ylim(eta_edges[0], eta_edges[-1])
+    ax.set_xticks(rs)
+    ax.set_yticks(etas)
+    ax.set_xlabel("normal restitution r")
+    ax.set_ylabel("tangential restitution η")
+    n_trials = int(trials.max()) if trials.size else 0
+    label = "verified" if verified else "separation criterion"
+    ax.set_title(title or f"Collapse probability ({label}), {n_trials:.3g} trials per cell\n"
+                 "one grey level per decade; hatched: no collapse (95 % upper bound in brackets)", fontsize=10)
+    return fig
+
+
+def figure5(points, *, eta: float | None = None, title: str | None = None):
+    """Fig. 5: collapses per trial in 10-degree bins of theta, one line per r at one eta (Wilson 95 % bars).
+
+    ``eta``: the eta to draw (default: the value of the sweep nearest the paper's 0.2).
+    """
+    from collapsecli.core.monte_carlo import wilson_interval
+
+    etas = sorted({p.eta for p in points})
+    if eta is None:
+        eta = min(etas, key=lambda e: (abs(e - 0.2), e))
+    chosen = sorted((p for p in points if p.eta == eta), key=lambda p: p.r)
+    centres = (np.arange(THETA_BINS) + 0.5) * THETA_BIN_DEG
+    fig, ax = new_figure(6.8, 4.8)
+    markers = "osD^vP*X<>h"
+    drawn = 0
+    for k, p in enumerate(chosen):
+        counts = np.asarray(p.theta_hist)
+        if p.trials == 0 or counts.sum() == 0:
+            continue
+        prob = counts / p.trials
+        bounds = np.array([wilson_interval(int(c), p.trials) for c in counts])
+        shown = counts > 0
+        ax.errorbar(centres[shown], prob[shown],
+                    yerr=[prob[shown] - bounds[shown, 0], bounds[shown, 1] - prob[shown]],
+                    marker=markers[k % len(markers)], markersize=5, capsize=2, linewidth=1.2,
+                    label=f"r = {p.r:g} ({int(counts.sum())} collapses)")
+        drawn += 1
+    ax.set_yscale("log")
+    ax.set_xlim(0, THETA_BINS * THETA_BIN_DEG)
+    ax.set_xticks(np.arange(0, THETA_BINS * THETA_BIN_DEG + 1, 2 * THETA_BIN_DEG))
+    ax.set_xlabel("θ at the central disk at collapse (degrees; 10° bins)")
+    ax.set_ylabel("collapses per trial in the bin")
+    n_trials = max((p.trials for p in chosen), default=0)
+    ax.set_title(title or f"Collapse probability against θ, η = {eta:g}, I = {chosen[0].I:g} "
+                 f"({n_trials:.3g} trials per r)" if chosen else "no data", fontsize=10)
+    if drawn:
+        ax.legend(fontsize=8, loc="best")
+    else:
+        ax.text(0.5, 0.5, "no collapses at this η", transform=ax.transAxes, ha="center", va="center")
+    ax.grid(True, which="both", alpha=0.3)
+    return fig

@@ -1,0 +1,85 @@
+"""`collapse many-body`: files written, summary, restart from a state, ensemble, one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from collapsecli import io
+from collapsecli.cli.app import main
+
+
+def _run(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    captured = capsys.readouterr()
+    return exc.value.code, captured.out, captured.err
+
+
+def test_single_run_writes_everything(tmp_path, capsys):
+    out = tmp_path / "run"
+    code, stdout, err = _run(["many-body", "--n", "64", "--r", "0.6", "--eta", "0.3", "--max-cpp", "30",
+                              "--seed", "3", "--out", str(out), "--format", "json"], capsys)
+    assert code == 0, err
+    summary = json.loads(stdout)
+    assert summary["n"] == 64 and summary["r"] == 0.6 and summary["status"] in ("collapsed", "max_collisions")
+    for name in ("fig6.png", "cooling.png", "state.csv", "events.csv", "energy.csv", "summary.json",
+                 "metadata.json"):
+        assert (out / name).is_file(), name
+    state = io.read_csv(out / "state.csv")
+    assert list(state) == ["x", "y", "vx", "vy", "omega"] and state["x"].size == 64
+    energy = io.read_csv(out / "energy.csv")
+    assert {"time", "collisions_per_particle", "t_tr", "t_rot", "t_tr_homogeneous"} <= set(energy)
+    events = io.read_csv(out / "events.csv")
+    assert events["collision"].size == min(summary["collisions"], 1000)
+    meta = io.read_json(out / "metadata.json")
+    assert meta["seed"] == 3 and meta["box_side"] == pytest.approx(summary["box_side"])
+    # restart from the saved state: the box side comes from metadata.json beside it
+    out2 = tmp_path / "again"
+    code, stdout, err = _run(["many-body", "--state", str(out / "state.csv"), "--r", "1", "--eta", "1",
+                              "--max-collisions", "500", "--out", str(out2), "--format", "csv", "-q"], capsys)
+    assert code == 0, err
+    again = io.read_csv(out2 / "state.csv")
+    assert again["x"].size == 64
+    assert np.array_equal(again["omega"], state["omega"])  # smooth disks: spins are passed through
+
+
+def test_ensemble_on_the_serial_backend(tmp_path, capsys):
+    out = tmp_path / "ens"
+    code, stdout, err = _run(["many-body", "--n", "64", "--r", "0.3,1", "--eta", "1", "--seeds", "2",
+                              "--max-cpp", "200", "--workers", "1", "--out", str(out), "--format", "csv"], capsys)
+    assert code == 0, err
+    lines = stdout.strip().splitlines()
+    assert lines[0] == "r,runs,collapsed,fraction,stderr"
+    rows = [line.split(",") for line in lines[1:]]
+    assert [float(r[0]) for r in rows] == [0.3, 1.0] and all(int(r[1]) == 2 for r in rows)
+    assert int(rows[1][2]) == 0  # elastic disks never collapse
+    assert (out / "ensemble.csv").is_file() and (out / "ensemble.png").is_file()
+    assert io.read_csv(out / "ensemble_runs.csv")["member"].size == 4
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["--r", "1.5"], "--r"),
+    (["--eta", "-2"], "--eta"),
+    (["--nu", "0.6"], "--nu"),
+    (["--n", "2"], "--n"),
+    (["--threshold", "0"], "--threshold"),
+    (["--threshold", "1e-15"], "--threshold"),  # below what float64 resolves
+    (["--events", "10"], "--events"),
+    (["--I", "brick"], "--I"),
+    (["--seeds", "0"], "--seeds"),
+])
+def test_bad_input_is_one_line_exit_2(argv, option, capsys):
+    code, _, err = _run(["many-body", *argv], capsys)
+    assert code == 2
+    assert err.count("\n") == 1 and option in err and "Traceback" not in err
+
+
+def test_bad_state_file_is_exit_2(tmp_path, capsys):
+    code, _, err = _run(["many-body", "--state", str(tmp_path / "none.csv")], capsys)
+    assert code == 2 and "no such file" in err
+    io.write_csv(tmp_path / "bad.csv", {"x": [1.0, 2.0]})
+    code, _, err = _run(["many-body", "--state", str(tmp_path / "bad.csv")], capsys)
+    assert code == 2 and "missing" in err

@@ -1,0 +1,324 @@
+"""Monte Carlo collapse probabilities: sampler, trial loop against its twin, statistics, chunks, checkpoints,
+verification (collapsecli.core.monte_carlo, collapsecli.kernels.monte_carlo)."""
+
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as hs
+from scipy.stats import binomtest
+
+from collapsecli.core import monte_carlo as mc
+from collapsecli.core.errors import InputFileError, ParameterError
+from collapsecli.core.params import CollisionParams
+from collapsecli.core.three_body import RunSettings, Scene, run_three_body
+from collapsecli.kernels import monte_carlo as mk
+from collapsecli.kernels import status as codes
+
+#: Statistical checks accept deviations up to this many standard errors: with the handful of such checks in this
+#: file, a false failure has probability ~1e-6 per check, while a wrong variance or a biased draw shows at once.
+SIGMAS = 5.0
+
+PAPER = CollisionParams(0.1, 0.05, 1.5)
+
+
+def _sample_kernel(rng, side, spin_scale, rotating):
+    x, v, w = np.empty((3, 2)), np.empty((3, 2)), np.empty(3)
+    draws = mk.sample_initial_condition(rng, side, spin_scale, rotating, x, v, w)
+    return x, v, w, draws
+
+
+# --- sampler ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("rotating", [True, False])
+def test_sampler_kernel_and_twin_draw_identical_states(rotating):
+    side = mc.TrialRecipe().side
+    a, b = mc.chunk_generator(7, 3), mc.chunk_generator(7, 3)
+    for _ in range(25):
+        x, v, w, draws = _sample_kernel(a, side, 1 / math.sqrt(1.5), rotating)
+        twin, twin_draws = mc.sample_initial_condition_twin(b, side, 1 / math.sqrt(1.5), rotating)
+        assert draws == twin_draws
+        np.testing.assert_array_equal(x, twin.x)
+        np.testing.assert_array_equal(v, twin.v)
+        np.testing.assert_array_equal(w, twin.w)
+
+
+def test_sampler_states_are_valid_centre_of_mass_states():
+    side = mc.TrialRecipe().side
+    rng = mc.chunk_generator(1, 0)
+    for rotating in (True, False):
+        for _ in range(200):
+            x, v, w, _ = _sample_kernel(rng, side, 1 / math.sqrt(1.5), rotating)
+            d = x[:, None, :] - x[None, :, :]
+            dist = np.sqrt((d ** 2).sum(-1))[np.triu_indices(3, 1)]
+            assert dist.min() >= 2.0 * (1 - 1e-15)  # no overlap (up to the centre-of-mass shift's round-off)
+            assert np.abs(x.sum(axis=0)).max() < 1e-13 and np.abs(v.sum(axis=0)).max() < 1e-14
+            assert np.abs(x).max() < side  # centres came from the square, shifted by its centre of mass
+            if not rotating:
+                assert not w.any()
+
+
+@pytest.mark.jit
+def test_sampler_moments_match_the_recipe():
+    """Variance per component of v_i - v_cm is 1 - 1/3 = 2/3; spin variance 1/I; placement acceptance agrees with
+    an independent vectorised count of overlap-free uniform configurations."""
+    inertia, n = 1.5, 40_000
+    recipe = mc.TrialRecipe()
+    rng = mc.chunk_generator(11, 0)
+    vs, ws, draws = np.empty((n, 3, 2)), np.empty((n, 3)), 0
+    for k in range(n):
+        x, v, w, d = _sample_kernel(rng, recipe.side, 1 / math.sqrt(inertia), True)
+        vs[k], ws[k] = v, w
+        draws += d
+    samples = vs.reshape(n, -1)
+    # standard error of a sample variance of a normal variable: sigma^2 sqrt(2 / N)
+    assert np.all(np.abs(samples.var(axis=0) - 2 / 3) < SIGMAS * (2 / 3) * math.sqrt(2 / n))
+    assert np.all(np.abs(ws.var(axis=0) - 1 / inertia) < SIGMAS * (1 / inertia) * math.sqrt(2 / n))
+    assert np.all(np.abs(samples.mean(axis=0)) < SIGMAS * math.sqrt(2 / 3 / n))
+    # acceptance: fraction of uniform configurations with every centre distance >= 2 (numpy, independent code)
+    m = 400_000
+    pts = np.random.default_rng(5).random((m, 3, 2)) * recipe.side
+    d2 = lambda i, j: ((pts[:, i] - pts[:, j]) ** 2).sum(-1)  # noqa: E731
+    q = np.mean((d2(0, 1) >= 4) & (d2(0, 2) >= 4) & (d2(1, 2) >= 4))
+    accept = n / draws  # draws ~ geometric: its mean estimates 1/q with relative error sqrt((1 - q) / n)
+    assert abs(accept - q) < SIGMAS * q * (math.sqrt((1 - q) / n) + math.sqrt((1 - q) / (q * m)))
+
+
+def test_trial_initial_condition_reproduces_the_chunk_stream():
+    """Trial k of a run is the (k mod chunk)-th draw of chunk k // chunk's stream."""
+    chunk_size = 50
+    rng = mc.chunk_generator(4, 2)
+    side = mc.TrialRecipe().side
+    for _ in range(7):
+        x, v, w, _ = _sample_kernel(rng, side, 1 / math.sqrt(0.5), True)
+    x8, v8, w8, _ = _sample_kernel(rng, side, 1 / math.sqrt(0.5), True)
+    start = mc.trial_initial_condition(4, CollisionParams(0.3, 0.2, "disk"), 2 * chunk_size + 7,
+                                       chunk_size=chunk_size)
+    np.testing.assert_array_equal(start.x, x8)
+    np.testing.assert_array_equal(start.v, v8)
+    np.testing.assert_array_equal(start.w, w8)
+    xs, vs, ws = mc.trial_initial_condition(4, CollisionParams(0.3, 1.0), 0)  # unpacks; eta = 1: no spins
+    assert not ws.any()
+
+
+# --- statistics --------------------------------------------------------------------------------------------
+
+@given(n=hs.integers(1, 10**7), fraction=hs.floats(0, 1))
+def test_wilson_interval_matches_scipy(n, fraction):
+    k = min(n, int(round(fraction * n)))
+    low, high = mc.wilson_interval(k, n)
+    ref = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    # both are the same closed form evaluated in float64; they agree to a few ulps of 1
+    assert low == pytest.approx(ref.low, abs=1e-12) and high == pytest.approx(ref.high, abs=1e-12)
+    assert 0 <= low <= k / n <= high <= 1
+
+
+def test_wilson_zero_count_gives_the_upper_bound():
+    low, high = mc.wilson_interval(0, 10**7)
+    assert low == 0.0 and high == pytest.approx(mc.Z95 ** 2 / (10**7 + mc.Z95 ** 2), rel=1e-15)
+
+
+# --- trial loop against its twin ------------------------------------------------------------------------------
+
+@pytest.mark.jit
+@pytest.mark.parametrize("params", [CollisionParams(0.02, 0.3, 1.5), CollisionParams(0.0, 1.0, 1.5)],
+                         ids=["rotating", "smooth"])
+def test_chunk_kernel_equals_twin(params):
+    """Counts, collision counts and collapse angles of the compiled chunk equal the plain-Python twin's."""
+    recipe = mc.TrialRecipe(nu=0.6)  # dense placement: many collisions and collapses per trial
+    n = 1500
+    spec = mc.ChunkSpec(point=0, r=params.r, eta=params.eta, I=params.I, recipe=recipe, seed=3, chunk=1,
+                        chunk_size=n, n_trials=n, capacity=n)
+    result = mc.run_chunk(spec)
+    counts, collisions, thetas = mc.run_trials_twin(params, recipe, seed=3, chunk=1, n_trials=n)
+    assert {c: int(result.counts[c]) for c in range(mk.N_STATUS) if result.counts[c]} == counts
+    assert counts.get(codes.COLLAPSED, 0) >= 10  # the comparison covers collapses
+    twin_hist = np.zeros(mk.COLLISION_BINS, dtype=np.int64)
+    for c in collisions:
+        twin_hist[mk.collision_bin(c)] += 1
+    np.testing.assert_array_equal(result.collision_hist.sum(axis=0), twin_hist)
+    assert result.total_collisions == sum(collisions)
+    np.testing.assert_array_equal(result.candidates[:, mk.CAND_THETA], np.array(thetas))
+
+
+def test_collision_bins_cover_every_count():
+    edges = mk.collision_bin_edges()
+    for n in [0, 1, 63, 64, 65, 127, 128, 10**5, 2**40 + 3]:
+        b = mk.collision_bin(n)
+        assert edges[b] <= n and (b + 1 == edges.size or n < edges[b + 1])
+
+
+@pytest.mark.jit
+def test_a_candidate_reproduces_from_its_trial_number():
+    run = mc.ProbabilityRun(points=(PAPER,), trials=20_000, seed=1, chunk_size=5_000, verify_max=3)
+    point = mc.estimate_probabilities(run).points[0]
+    assert point.candidates
+    for cand in point.candidates:
+        start = mc.trial_initial_condition(1, PAPER, cand.trial, chunk_size=5_000)
+        again = run_three_body(PAPER, Scene(start.x, start.v, start.w, "seed", {}),
+                               RunSettings(gap_threshold=run.recipe.gap, record=False))
+        assert again.status == "collapsed" and again.n_collisions == cand.collisions
+        assert again.theta_deg == pytest.approx(cand.theta_deg, abs=1e-9)
+
+
+# --- chunks, determinism, memory ------------------------------------------------------------------------------
+
+def _small_run(**kw):
+    base = dict(points=(CollisionParams(0.02, 0.3), CollisionParams(0.05, 1.0)), trials=230, seed=9,
+                chunk_size=50, recipe=mc.TrialRecipe(nu=0.6), verify_max=5)
+    base.update(kw)
+    return mc.ProbabilityRun(**base)
+
+
+def _tallies(result):
+    return [(p.trials, p.flew_apart, p.collapsed, p.max_collisions, p.precision_lost, p.theta_hist.tolist(),
+             p.collision_hist.tolist(), [c.trial for c in p.candidates]) for p in result.points]
+
+
+def test_tallies_depend_only_on_the_chunks_not_their_order():
+    run = _small_run()
+    whole = mc.estimate_probabilities(run)
+    # the same chunks run one by one in reverse order and added up
+    tallies = [mc.PointTally(params=p) for p in run.points]
+    for spec in reversed(list(run.chunk_specs())):
+        tallies[spec.point].add(mc.run_chunk(spec), run.verify_max)
+    again = [mc.point_result(t, run) for t in tallies]
+    assert _tallies(whole) == _tallies(type(whole)(points=tuple(again), status="completed", message="", run=run,
+                                                    backend={}, trials_computed=0, trials_resumed=0, seconds=0))
+    assert sum(p.trials for p in whole.points) == 2 * 230 and whole.status == mc.COMPLETED
+    assert whole.points[0].collapsed > 0
+
+
+def test_seed_and_chunk_size_change_the_streams():
+    a = _tallies(mc.estimate_probabilities(_small_run()))
+    assert a != _tallies(mc.estimate_probabilities(_small_run(seed=10)))
+    assert a != _tallies(mc.estimate_probabilities(_small_run(chunk_size=60)))
+
+
+@pytest.mark.jit
+def test_memory_does_not_grow_with_trials():
+    """Peak traced memory of a run with 4x the chunks stays put (tallies have fixed size, chunks are generated
+    lazily). The first few hundred kernel calls fill bounded caches of numba/ctypes (~0.2 MB), so both runs
+    are measured after a warm-up run and the larger one is allowed that cache's order of noise, not 4x."""
+    def peak(trials):
+        run = mc.ProbabilityRun(points=(PAPER,), trials=trials, seed=2, chunk_size=500)
+        mc.estimate_probabilities(run)  # warm-up (compilation, caches)
+        tracemalloc.start()
+        mc.estimate_probabilities(run)
+        _, top = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        return top
+
+    small, large = peak(200_000), peak(800_000)  # 400 vs 1600 chunks
+    assert large < 1.25 * small + 64_000, (small, large)
+
+
+# --- checkpoint and resume --------------------------------------------------------------------------------------
+
+class _StopAfter:
+    def __init__(self, chunks):
+        self.chunks = chunks
+
+    def __call__(self, progress):
+        if progress.chunks_done >= self.chunks:
+            raise KeyboardInterrupt
+
+
+def test_interrupted_run_resumes_to_the_uninterrupted_counts(tmp_path):
+    run = _small_run()
+    reference = _tallies(mc.estimate_probabilities(run))
+    path = tmp_path / mc.CHECKPOINT_NAME
+    first = mc.estimate_probabilities(run, checkpoint=path, observer=_StopAfter(3))
+    assert first.status == mc.INTERRUPTED and "--resume" in first.message
+    lines = path.read_text().splitlines()
+    assert len(lines) == 1 + 3  # header + the three finished chunks
+    with path.open("a") as handle:  # a line torn by a kill
+        handle.write('{"r": 0.02, "eta": 0.3, "chu')
+    second = mc.estimate_probabilities(run, checkpoint=path, resume=True)
+    assert second.status == mc.COMPLETED and second.trials_resumed == 3 * 50
+    assert _tallies(second) == reference
+    third = mc.estimate_probabilities(run, checkpoint=path, resume=True)  # everything from the checkpoint
+    assert third.trials_computed == 0 and _tallies(third) == reference
+
+
+def test_checkpoint_refuses_other_settings_and_accidental_reuse(tmp_path):
+    path = tmp_path / mc.CHECKPOINT_NAME
+    mc.estimate_probabilities(_small_run(), checkpoint=path)
+    with pytest.raises(InputFileError, match="--resume"):
+        mc.estimate_probabilities(_small_run(), checkpoint=path)
+    with pytest.raises(InputFileError, match="seed"):
+        mc.estimate_probabilities(_small_run(seed=1), checkpoint=path, resume=True)
+    path.write_text("not json\n")
+    with pytest.raises(InputFileError, match="checkpoint"):
+        mc.estimate_probabilities(_small_run(), checkpoint=path, resume=True)
+
+
+# --- validation ---------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(trials=0), "trials"), (dict(trials=1.5), "trials"), (dict(trials=float("nan")), "trials"),
+    (dict(seed=-1), "seed"), (dict(chunk_size=0), "chunk-size"), (dict(verify_gap=1e-3), "verify-gap"),
+    (dict(verify=True, verify_digits=20, verify_gap=1e-30), "verify-gap"), (dict(points=()), "r"),
+])
+def test_bad_run_settings_name_the_option(kwargs, name):
+    base = dict(points=(PAPER,), trials=10)
+    base.update(kwargs)
+    with pytest.raises(ParameterError) as info:
+        mc.ProbabilityRun(**base)
+    assert info.value.name == name
+
+
+@pytest.mark.parametrize("kwargs, name", [(dict(nu=0), "nu"), (dict(nu=0.7), "nu"), (dict(gap=1e-16), "gap"),
+                                          (dict(gap=-1), "gap"), (dict(max_collisions=0), "max-collisions")])
+def test_bad_recipe_names_the_option(kwargs, name):
+    with pytest.raises(ParameterError) as info:
+        mc.TrialRecipe(**kwargs)
+    assert info.value.name == name
+
+
+def test_parse_count_accepts_scientific_notation():
+    assert mc.parse_count("trials", "1e7") == 10**7
+    for bad in ("1.5", "abc", "inf", "0"):
+        with pytest.raises(ParameterError):
+            mc.parse_count("trials", bad)
+
+
+# --- verification --------------------------------------------------------------------------------------------------
+
+@pytest.mark.jit
+def test_verification_tells_false_alarms_from_real_collapses():
+    """At (r, eta) = (0.1, 0.05), seed 1, the first candidates of chunk 0 hold both kinds: float64 said 'gap below
+    1e-12', 50-digit arithmetic followed each one to 1e-30 (real) or saw it separate after coming closer than
+    1e-12 (false alarm, the paper's "almost collapse")."""
+    run = mc.ProbabilityRun(points=(PAPER,), trials=2_000, seed=1, chunk_size=50_000, verify=True, verify_max=6)
+    point = mc.estimate_probabilities(run).points[0]
+    assert point.checked == min(point.collapsed, 6) >= 4
+    verdicts = {v.verdict for v in point.verifications}
+    assert {"real", "false_alarm"} <= verdicts
+    for v in point.verifications:
+        if v.verdict == "real":
+            assert v.status == "collapsed" and v.min_gap < run.verify_gap
+        elif v.verdict == "false_alarm":
+            assert v.status == "flew_apart" and v.min_gap < run.recipe.gap
+    assert point.real + point.false_alarms + point.undecided == point.checked
+    # the verdicts do not depend on the digits: 80 digits and a 1e-60 threshold agree
+    for v in point.verifications[:4]:
+        spec = mc.VerifySpec(point=0, r=PAPER.r, eta=PAPER.eta, I=PAPER.I, nu=run.recipe.nu, seed=1,
+                             chunk_size=50_000, trial=v.trial, digits=80, gap=1e-60, max_collisions=20_000)
+        assert mc.verify_candidate(spec).verdict == v.verdict
+
+
+@pytest.mark.jit
+def test_verification_sees_the_smooth_disk_threshold():
+    """Smooth disks (eta = 1) can collapse only for r < 9 - 4 sqrt(5) ~ 0.0557 (linear theory, DESIGN.md erratum
+    5). On either side of it the separation criterion fires; verification finds real collapses at r = 0.05 and
+    rejects every candidate at r = 0.06."""
+    inside, outside = CollisionParams(0.05, 1.0), CollisionParams(0.06, 1.0)
+    run = mc.ProbabilityRun(points=(inside, outside), trials=40_000, seed=0, chunk_size=50_000, verify=True,
+                            verify_max=3)
+    below, above = mc.estimate_probabilities(run).points
+    assert below.real >= 1
+    assert above.collapsed >= 1 and above.checked >= 1
+    assert above.false_alarms == above.checked and above.p_verified == 0.0
