@@ -62,7 +62,7 @@ def memory_child(n: int) -> None:
     eng.run_chunk(1_000_000, 10 ** 12, 1e-300)
     dt = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    arrays = sum(a.nbytes for a in (eng.P, eng.Q, eng.tlast, eng.heap, eng.hkey, eng.hpos, eng.head)) / 2 ** 20
+    arrays = sum(a.nbytes for a in (eng.P, eng.Q, eng.tlast, eng.heap, eng.hkey, eng.hpos, eng.dkey, eng.head)) / 2 ** 20
     print(f"{peak:.1f} {base:.1f} {arrays:.1f} {1e6 / dt:.0f}")
 
 
@@ -84,21 +84,24 @@ def main() -> None:
         return
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} (shared: absolute rates are noisy)")
     sizes = [1024, 4096, 16384, 65536] if args.quick else [1024, 4096, 16384, 65536, 131072]
-    repeats = 5
-    print("\n1. elastic smooth gas, nu = 0.22: collisions per second on one core (median of 5 chunks of 10^6,")
-    print("   sizes timed round-robin so that they share the machine's load)")
-    print(f"{'N':>8} {'coll/s':>10} {'ns/coll':>8} {'cost ratio':>10} {'log N ratio':>11} {'events/coll':>11} "
-          f"{'crossings':>9}  chunks")
-    measured = rates_side_by_side(sizes, 1_000_000, repeats)
+    repeats = 15
+    chunk = 200_000
+    print(f"\n1. elastic smooth gas, nu = 0.22: collisions per second on one core, {repeats} chunks of {chunk:,}")
+    print("   per size, timed round-robin (size after size) so that all sizes share the machine's load;")
+    print("   median = typical under the current load, best = least disturbed chunk (closest to an idle core)")
+    print(f"{'N':>8} {'median/s':>10} {'best/s':>10} {'ns/coll':>8} {'cost ratio':>10} {'(best)':>7} "
+          f"{'log N ratio':>11} {'events/coll':>11} {'crossings':>9}")
+    measured = rates_side_by_side(sizes, chunk, repeats)
     results = {}
+    best = {}
     for n in sizes:
         med, rates, per = measured[n]
         results[n] = med
-        ratio = results[sizes[0]] / med
+        best[n] = max(rates)
         log_ratio = math.log(n) / math.log(sizes[0])
-        print(f"{n:>8} {med:>10.3g} {1e9 / med:>8.0f} {ratio:>10.2f} {log_ratio:>11.2f} "
-              f"{per['events_per_collision']:>11.2f} {per['crossings_per_collision']:>9.2f}  "
-              + " ".join(f"{r:.3g}" for r in rates))
+        print(f"{n:>8} {med:>10.3g} {best[n]:>10.3g} {1e9 / med:>8.0f} {results[sizes[0]] / med:>10.2f} "
+              f"{best[sizes[0]] / best[n]:>7.2f} {log_ratio:>11.2f} {per['events_per_collision']:>11.2f} "
+              f"{per['crossings_per_collision']:>9.2f}")
     print(f"   targets: N=1024 >= 8e5 -> {results[1024]:.3g}; N=16384 >= 4e5 -> {results[16384]:.3g}; "
           f"cost ratio <= log N ratio up to 1e5")
     print("\n2. the paper's Fig. 6 run: N = 1024, r = 0.7, eta = 0.3, I = 1.5 to a confirmed collapse")

@@ -52,7 +52,7 @@ def test_ensemble_on_the_serial_backend(tmp_path, capsys):
                               "--max-cpp", "200", "--workers", "1", "--out", str(out), "--format", "csv"], capsys)
     assert code == 0, err
     lines = stdout.strip().splitlines()
-    assert lines[0] == "r,runs,collapsed,fraction,stderr"
+    assert lines[0] == "r,runs,collapsed,fraction,stderr,ci95_low,ci95_high"
     rows = [line.split(",") for line in lines[1:]]
     assert [float(r[0]) for r in rows] == [0.3, 1.0] and all(int(r[1]) == 2 for r in rows)
     assert int(rows[1][2]) == 0  # elastic disks never collapse
@@ -83,3 +83,16 @@ def test_bad_state_file_is_exit_2(tmp_path, capsys):
     io.write_csv(tmp_path / "bad.csv", {"x": [1.0, 2.0]})
     code, _, err = _run(["many-body", "--state", str(tmp_path / "bad.csv")], capsys)
     assert code == 2 and "missing" in err
+
+
+@pytest.mark.jit
+def test_the_issue_command_ends_in_a_confirmed_collapse(tmp_path, capsys):
+    """`collapse many-body --n 1024 --r 0.7 --eta 0.3 --out DIR` (issue 6, 'done when')."""
+    out = tmp_path / "fig6"
+    code, stdout, err = _run(["many-body", "--n", "1024", "--r", "0.7", "--eta", "0.3", "--out", str(out),
+                              "--format", "json", "-q"], capsys)
+    assert code == 0, err
+    summary = json.loads(stdout)
+    assert summary["status"] == "collapsed" and summary["verdict"] == "confirmed collapse"
+    assert summary["trigger_gap"] < 1e-12 and summary["distinct_disks_last_200"] >= 2
+    assert (out / "fig6.png").stat().st_size > 10_000

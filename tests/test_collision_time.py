@@ -106,3 +106,25 @@ def test_excess_matches_mpmath_everywhere(dx, dy):
     # relative to it, which is below one ulp of the result except for |result| << eps.
     bound = 2 * EPS * abs(float(exact)) + 4 * EPS * EPS * (dx * dx + dy * dy)
     assert abs(contact_excess(dx, dy) - exact) <= bound
+
+
+@pytest.mark.parametrize("offset", [-1e-15, -1e-14, -1e-12, -1e-9, 1e-15, 1e-12])
+def test_near_graze_hit_or_miss_decided_as_in_exact_arithmetic(offset, rng):
+    # A pair passing at impact parameter 2 + offset: the naive D = b^2 - |dv|^2 c cancels to zero or below at
+    # |offset| ~ 1e-15; the compensated discriminant decides as 50-digit arithmetic on the same floats does, and
+    # the time of a hit is accurate to TIME_RTOL.
+    for _ in range(100):
+        phi = rng.uniform(0, 2 * math.pi)
+        distance = rng.uniform(3.0, 30.0)
+        ex, ey = math.cos(phi), math.sin(phi)  # direction of travel
+        px, py = -ey, ex  # sideways
+        dx = -distance * ex + (2.0 + offset) * px
+        dy = -distance * ey + (2.0 + offset) * py
+        speed = 10.0 ** rng.uniform(-2, 1)
+        dvx, dvy = speed * ex, speed * ey
+        t = collision_time(dx, dy, dvx, dvy)
+        with mpmath.workdps(50):
+            reference = collision_time_twin((mpmath.mpf(dx), mpmath.mpf(dy)), (mpmath.mpf(dvx), mpmath.mpf(dvy)))
+        assert math.isinf(t) == mpmath.isinf(reference)
+        if not math.isinf(t):
+            assert abs(t - reference) <= TIME_RTOL * reference

@@ -67,6 +67,35 @@ def test_heap_keeps_order_under_updates():
         assert hkey[0] == key.min()
 
 
+def test_grouped_queue_pops_in_key_order_under_updates():
+    """The group queue (heap of groups of QUEUE_GROUP disks) against a plain sort of the per-disk keys."""
+    rng = np.random.default_rng(1)
+    n = 61  # not a multiple of the group size: the last group is padded with inf
+    key = rng.random(n)
+    groups = mbk.queue_groups(n)
+    heap = np.zeros(groups, dtype=np.int64)
+    hpos = np.zeros(groups, dtype=np.int64)
+    hkey = np.zeros(groups)
+    dkey = np.zeros(groups * mbk.QUEUE_GROUP)
+    mbk.queue_build(heap, hkey, hpos, dkey, key)
+    assert np.all(dkey[n:] == math.inf)
+    for _ in range(500):
+        i = int(rng.integers(n))
+        key[i] = rng.random() if rng.random() < 0.9 else math.inf
+        mbk.queue_set(heap, hkey, hpos, dkey, i, key[i])
+        assert np.array_equal(dkey[:n], key)
+        assert np.all(hpos[heap] == np.arange(groups))
+        assert np.array_equal(hkey, [dkey[g * mbk.QUEUE_GROUP:(g + 1) * mbk.QUEUE_GROUP].min() for g in heap])
+        children = np.arange(1, groups)
+        assert np.all(hkey[(children - 1) // mbk.HEAP_ARITY] <= hkey[children])
+        if np.isfinite(key).any():
+            first = mbk.queue_disk(dkey, heap[0], hkey[0])
+            assert key[first] == key.min() and first == int(np.argmin(key))  # random keys: no ties
+    # a nan key reaches the root, where the main loop stops with PRECISION_LOST
+    mbk.queue_set(heap, hkey, hpos, dkey, 5, math.nan)
+    assert math.isnan(hkey[0])
+
+
 def test_initial_state_properties():
     s = mb.initial_state(300, 0.3, seed=11, inertia=0.5)
     assert s.n == 300 and s.nu == pytest.approx(0.3, rel=1e-12)
@@ -226,6 +255,13 @@ def test_collapse_line_measures():
     line2 = mb.collapse_line(more, ev2, anchor=0)
     assert line2.disks.size == n + 2 and line2.cluster.size == n and line2.chain.size == n
     assert line2.mean_bend_deg == pytest.approx(120.0, abs=1e-6)
+
+
+def test_wilson_interval():
+    low, high = mb.wilson_interval([0, 5, 10], [10, 10, 10])
+    assert low[0] == 0.0 and 0.0 < high[0] < 0.35  # 0 of 10: the upper end is about 0.28
+    assert high[0] == pytest.approx(0.2775, abs=1e-3)
+    assert low[1] == pytest.approx(1 - high[1]) and low[2] == pytest.approx(1 - high[0])
 
 
 def test_references():

@@ -140,8 +140,9 @@ def test_collapse_of_the_paper_run_is_confirmed():
     assert res.status == "collapsed" and res.verdict == "confirmed collapse"
     assert res.trigger["gap"] < mb.DEFAULT_THRESHOLD
     assert res.worst_contact_gap < mbk.CONTACT_TOLERANCE
-    assert 2 <= res.line.disks.size <= 400
+    assert 2 <= res.line.disks.size <= 400 and 2 <= res.line.chain.size <= res.line.cluster.size
     assert res.state.n == N
+    mb.check_state(res.state)  # the final state, a collapsing cluster of near-touching disks, has no overlap
 
 
 def test_elastic_gas_raises_only_false_alarms():

@@ -38,7 +38,7 @@ def many_body_command(
                                          "paper (1.5, default), disk (0.5), sphere (0.4), ring (1.0).")] = "paper",
     nu: Annotated[float, typer.Option("--nu", help="Area fraction of the disks.")] = mb.DEFAULT_NU,
     seed: SeedOption = 0,
-    threshold: Annotated[float, typer.Option("--threshold", help="Separation criterion: collapse when right after "
+    threshold: Annotated[float, typer.Option("--gap", "--threshold", help="Separation criterion: collapse when right after "
                                              "a collision the next pair's gap is below this (units of R).")]
     = mb.DEFAULT_THRESHOLD,
     max_collisions: Annotated[Optional[int], typer.Option("--max-collisions", help="Cap on collisions.")] = None,
@@ -157,10 +157,11 @@ def _ensemble(session, r_values, eta, I_value, n, nu, seeds, seed, settings, pla
         result = mb.ensemble(r_values, eta, I_value, n, nu, seeds=seeds, seed=seed, settings=settings,
                              placement=placement, workers=workers, scheduler=scheduler,
                              observer=lambda done, tot, member: advance(1))
-    rows = [(f"{r:g}", int(k), int(c), f"{f:.3f} +- {e:.3f}")
-            for r, k, c, f, e in zip(result.r, result.runs, result.collapsed, result.fraction, result.stderr)]
+    rows = [(f"{r:g}", int(k), int(c), f"{f:.3f} +- {e:.3f}", f"[{lo:.3f}, {hi:.3f}]")
+            for r, k, c, f, e, lo, hi in zip(result.r, result.runs, result.collapsed, result.fraction, result.stderr,
+                                             result.ci_low, result.ci_high)]
     session.table(f"many-body ensemble: N={n}, eta={eta:g}, I={I_value:g}, nu={nu:g}, {seeds} runs per r", rows,
-                  header=("r", "runs", "collapsed", "fraction"))
+                  header=("r", "runs", "collapsed", "fraction", "95% interval"))
     session.info(result.message)
     session.emit(result.columns())
     if session.out is not None:

@@ -62,7 +62,7 @@ def probability_command(
     trials: TrialsOption = "1e5",
     nu: Annotated[float, typer.Option("--nu", help=f"Area fraction of the placement square, 0 < nu <= "
                                       f"{mc.NU_MAX:g}; side L = sqrt(3 pi / nu).")] = mc.DEFAULT_NU,
-    gap: Annotated[float, typer.Option("--gap", help="Separation criterion: collapse if the gap of the next "
+    gap: Annotated[float, typer.Option("--gap", "--threshold", help="Separation criterion: collapse if the gap of the next "
                                        "colliding pair is below this (units of R) right after a collision; "
                                        f"{mc.MIN_GAP:g} <= gap < 1.")] = mc.DEFAULT_GAP,
     max_collisions: Annotated[str, typer.Option("--max-collisions", help="Collision cap per trial.")] = str(

@@ -15,21 +15,27 @@ from collapsecli.core import tradeoff as to
 HELP = f"""Speed against accuracy: measure each method on this machine and chart cost against accuracy or reach.
 
 Charts (--charts, comma-separated; default all):
+
 precision: three-body collapse from the eigenmode (Fig. 2 case r=0.1, eta=0.05, theta=84.8, I=1.5, and a
 nonrotating case) in each arithmetic (numba float64 kernel, float64 twin, mpmath 20/30/50/100 digits),
 criterion off so each run goes until its arithmetic gives out: time per collision against the smallest gap
-followed within {to.FAITHFUL_RTOL:g} relative of a {to.REFERENCE_DIGITS}-digit reference, and against the error of the fitted lambda.
+followed within {to.FAITHFUL_RTOL:g} relative of a {to.REFERENCE_DIGITS}-digit reference, and against the error of
+the fitted lambda.
+
 region: bisection tolerance and scan resolution of the collapse region against wall time and the error of the
 r-boundaries against a 50-digit mpmath bisection.
+
 monte-carlo: trials against wall time and the 95% interval width; separation threshold against the
 probability verified in extended precision.
+
 many-body: separation threshold 1e-9 .. 1e-16 against the collapse verdicts of Fig. 6 runs (N=1024, r=0.7,
 eta=0.3), and the trigger gaps below what float64 positions resolve.
 
 --budget S limits each chart to about S seconds (finished points are kept; status 'budget').
 --quick: small versions of the charts, under a minute in total.
-With --out DIR: <chart>.csv and <chart>.png per chart (plus region_boundaries.csv, monte_carlo_criterion.csv,
-many_body_runs.csv), summary.csv and metadata.json (timings, machine, load). Timings are of one process on this
+With --out DIR: CHART.csv and CHART.png per chart (plus region_boundaries.csv, monte_carlo_criterion.csv,
+many_body_runs.csv), summary.csv, validity.csv (where each method is valid, read off the measurements) and
+metadata.json (timings, machine, load). Timings are of one process on this
 machine under its current load.
 """
 
@@ -55,7 +61,16 @@ def tradeoff_command(
     load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
     session.info(f"measuring {', '.join(settings.charts)} ({'quick, ' if quick else ''}budget {settings.budget:g} s "
                  f"per chart; load average {load[0]:.2f} on {os.cpu_count()} cores)")
-    result = to.run_tradeoff(settings, observer=session.detail)
+    current = [""]
+
+    def observer(label: str) -> None:
+        chart = label.split(":")[0]
+        if chart != current[0]:
+            current[0] = chart
+            session.info(f"[bold]{chart}[/bold] ...")
+        session.detail(f"  {label}")
+
+    result = to.run_tradeoff(settings, observer=observer)
     _report(session, result)
     _write(session, result, load)
     if result.status == to.INTERRUPTED:
@@ -78,11 +93,11 @@ def _report(session: Session, result: to.TradeoffResult) -> None:
                       ("case", "arithmetic", "status", "collisions", "s/collision", "faithful", "faithful gap",
                        "reached gap", "|lambda err|"))
     if result.region is not None:
+        points = result.region.settings[0].grid_points if result.region.settings else 0
         session.table("collapse region (boundary errors vs 50-digit mpmath)",
                       [(f"{s.tol:g}", s.scan, _g(s.wall_s), f"{s.found}/{s.found + s.missed}", _g(s.max_error))
                        for s in result.region.settings],
-                      ("tol", "scan", f"wall s ({result.region.settings[0].grid_points if result.region.settings else 0}"
-                       " pts)", "found", "max error"))
+                      ("tol", "scan", f"wall s ({points} pts)", "found", "max error"))
     if result.monte_carlo is not None:
         mc = result.monte_carlo
         session.table("Monte Carlo: trials", [(t.trials, _g(t.wall_s), t.collapsed, _g(t.p), _g(t.ci_width))
@@ -100,6 +115,9 @@ def _report(session: Session, result: to.TradeoffResult) -> None:
                         m.false_alarms, m.unresolved_triggers, _g(m.median_cpp), m.statuses) for m in mb.points],
                       ("threshold", "runs", "confirmed", "raw triggers", "false alarms", "unresolved",
                        "median coll./disk", "statuses"))
+    validity = result.validity_rows()
+    session.table("where each method is valid (validity.csv)", list(zip(*validity.values())),
+                  ("method", "valid", "evidence"))
     colour = "green" if result.status == to.COMPLETE else "yellow"
     session.info(f"[{colour}]{result.status}[/{colour}]: {result.message}")
     if session.fmt is OutputFormat.csv:
@@ -132,6 +150,7 @@ def _write(session: Session, result: to.TradeoffResult, load) -> None:
         session.write_csv("many_body_runs.csv", result.many_body.run_columns())
         session.save_figure("many_body.png", plots.many_body_figure(result.many_body))
     session.write_csv("summary.csv", result.summary_rows())
+    session.write_csv("validity.csv", result.validity_rows())
     statuses = {name: getattr(result, attr).status for name, attr in
                 (("precision", "precision"), ("region", "region"), ("monte-carlo", "monte_carlo"),
                  ("many-body", "many_body")) if getattr(result, attr) is not None}

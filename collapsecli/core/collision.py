@@ -82,6 +82,22 @@ def contact_excess_twin(dx, dy):
     return dx * dx + dy * dy - 4
 
 
+def discriminant_twin(dx, dv, b, c):
+    """``D = b^2 - |dv|^2 c`` in the arithmetic of the inputs.
+
+    For ``float`` it follows the kernel exactly (recomputed without cancellation near grazes, see
+    :func:`collapsecli.kernels.collision.graze_discriminant`); for ``mpf`` it is the direct formula.
+    """
+    discriminant = b * b - _dot(dv, dv) * c
+    if isinstance(b, float):
+        from collapsecli.kernels import collision as kc
+
+        if discriminant < kc.GRAZE_FRACTION * (b * b):
+            graze = getattr(kc.graze_discriminant, "py_func", kc.graze_discriminant)
+            discriminant = graze(dx[0], dx[1], dv[0], dv[1])
+    return discriminant
+
+
 def collision_time_twin(dx, dv):
     """Time until contact of two disks (relative position ``dx`` and velocity ``dv``, j minus i), or ``inf``.
 
@@ -93,7 +109,7 @@ def collision_time_twin(dx, dv):
     if b >= 0:
         return math.inf
     c = contact_excess_twin(dx[0], dx[1])
-    discriminant = b * b - _dot(dv, dv) * c
+    discriminant = discriminant_twin(dx, dv, b, c)
     if discriminant <= 0:
         return math.inf
     return c / (-b + sqrt(discriminant))

@@ -351,6 +351,19 @@ def read_state(path, nu: Optional[float] = None, box: Optional[float] = None) ->
 
 
 # ================================================================================================ engine ====
+def _cache_aligned(shape, dtype=np.float64) -> np.ndarray:
+    """A zeroed C-contiguous array starting on a 64-byte boundary (numpy's allocations are only 16-byte aligned).
+
+    A disk's 64-byte row of ``P`` or ``Q`` is then exactly one cache line instead of straddling two (one cache
+    miss per row touched instead of two), and so is a queue group of ``dkey``.
+    """
+    dtype = np.dtype(dtype)
+    size = int(np.prod(shape))
+    raw = np.zeros(size + 64 // dtype.itemsize, dtype=dtype)
+    start = (-raw.ctypes.data % 64) // dtype.itemsize
+    return raw[start:start + size].reshape(shape)
+
+
 class Engine:
     """The numba engine's arrays and one chunk call; see :mod:`collapsecli.kernels.many_body` for the layout.
 
@@ -365,12 +378,15 @@ class Engine:
         self.box = float(state.box)
         self.m, self.s = cell_layout(self.box)
         self.a_n, self.a_t, self.b_w = params.coefficients()
-        self.P = np.zeros((n, 8))
-        self.Q = np.zeros((n, 8), dtype=np.int64)
+        self.P = _cache_aligned((n, 8))
+        self.Q = _cache_aligned((n, 8), np.int64)
         self.tlast = np.full(n, -np.inf)
-        self.heap = np.zeros(n, dtype=np.int64)
-        self.hpos = np.zeros(n, dtype=np.int64)
-        self.hkey = np.zeros(n)
+        groups = mbk.queue_groups(n)
+        self.heap = np.zeros(groups, dtype=np.int64)
+        self.hpos = np.zeros(groups, dtype=np.int64)
+        self.hkey = np.zeros(groups)
+        self.dkey = _cache_aligned(groups * mbk.QUEUE_GROUP)
+        self.dkey[:] = np.inf
         self.head = -np.ones(self.m * self.m, dtype=np.int64)
         self.P[:, mbk.P_VX] = state.vx
         self.P[:, mbk.P_VY] = state.vy
@@ -389,7 +405,7 @@ class Engine:
         self.clock[mbk.F_VREF] = v_rms if rescale else 0.0
         self.clock[mbk.F_REORIGIN_AT] = mbk.REORIGIN_DISTANCE / v_rms if v_rms > 0 else math.inf
         mbk.build(np.asarray(state.x, dtype=float), np.asarray(state.y, dtype=float), self.m, self.s, self.P,
-                  self.Q, self.head, self.heap, self.hkey, self.hpos)
+                  self.Q, self.head, self.heap, self.hkey, self.hpos, self.dkey)
 
     @property
     def vx(self) -> np.ndarray:
@@ -411,7 +427,7 @@ class Engine:
         return int(mbk.run_chunk(
             self.clock, self.counters, self.rotating, self.a_n, self.a_t, self.b_w, float(threshold),
             int(collisions), int(max_events), self.m, self.s, self.P, self.Q, self.w, self.tlast, self.head,
-            self.heap, self.hkey, self.hpos, self.ev_coll, self.ev_time, self.ev_i, self.ev_j,
+            self.heap, self.hkey, self.hpos, self.dkey, self.ev_coll, self.ev_time, self.ev_i, self.ev_j,
             self.ev_gap, self.ev_own, self.ev_un))
 
     # ---------------------------------------------------------------------------------------- observables --
@@ -967,7 +983,11 @@ def run_member(spec: EnsembleSpec) -> dict:
 
 @dataclass(frozen=True, eq=False)
 class EnsembleResult:
-    """Fraction of runs that end in a confirmed collapse, per r (arrays over ``r``), and every member's summary."""
+    """Fraction of runs that end in a confirmed collapse, per r (arrays over ``r``), and every member's summary.
+
+    stderr: binomial standard error ``sqrt(p (1 - p) / K)``; ci_low, ci_high: the 95% Wilson score interval
+    (meaningful also at p = 0 or 1, where the standard error vanishes).
+    """
 
     status: str
     message: str
@@ -976,11 +996,25 @@ class EnsembleResult:
     collapsed: np.ndarray
     fraction: np.ndarray
     stderr: np.ndarray
+    ci_low: np.ndarray
+    ci_high: np.ndarray
     members: list
 
     def columns(self) -> dict:
         return {"r": self.r, "runs": self.runs, "collapsed": self.collapsed, "fraction": self.fraction,
-                "stderr": self.stderr}
+                "stderr": self.stderr, "ci95_low": self.ci_low, "ci95_high": self.ci_high}
+
+
+def wilson_interval(successes, trials, z: float = 1.959963984540054) -> tuple[np.ndarray, np.ndarray]:
+    """95% Wilson score interval of a binomial proportion (arrays; nan where ``trials == 0``)."""
+    k = np.asarray(successes, dtype=float)
+    n = np.asarray(trials, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = k / n
+        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+        half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return np.where(n > 0, np.maximum(centre - half, 0.0), np.nan), np.where(n > 0, np.minimum(centre + half, 1.0),
+                                                                              np.nan)
 
 
 def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_NU, *, seeds: int = 8, seed: int = 0,
@@ -989,7 +1023,7 @@ def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_N
              ) -> EnsembleResult:
     """``seeds`` independent runs at each r on the shared back-end (:mod:`collapsecli.core.backend`).
 
-    Returns the fraction of confirmed collapses per r with its binomial standard error ``sqrt(p(1-p)/K)``.
+    Returns the fraction of confirmed collapses per r with its binomial standard error and Wilson interval.
     ``observer(done, total, member_summary)`` is called in this process as runs finish.
     """
     from collapsecli.core.backend import open_backend
@@ -1030,4 +1064,6 @@ def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_N
         coll[ir] += res["verdict"] == "confirmed collapse"
     frac = np.where(runs > 0, coll / np.maximum(runs, 1), np.nan)
     err = np.where(runs > 0, np.sqrt(frac * (1 - frac) / np.maximum(runs, 1)), np.nan)
-    return EnsembleResult(status, message, r_arr, runs, coll, frac, err, [m for m in results if m is not None])
+    low, high = wilson_interval(coll, runs)
+    return EnsembleResult(status, message, r_arr, runs, coll, frac, err, low, high,
+                          [m for m in results if m is not None])

@@ -11,10 +11,10 @@ Two arithmetic paths, one algorithm:
   run inside ``mpmath.workdps``). Both use the collision rule of :mod:`collapsecli.core.collision` /
   :mod:`collapsecli.kernels.collision` and nothing else.
 
-:func:`run_three_body` drives either path in chunks, in the centre-of-mass frame, reports progress to an observer
-callback after every chunk, and returns a :class:`ThreeBodyResult` with a status (``collapsed``, ``flew_apart``,
-``max_collisions``, ``precision_lost``, ``interrupted``), the per-collision sequence (columns
-:data:`collapsecli.kernels.three_body.COLUMNS`) and the Fig. 2 tail fit (:func:`fit_tail`) next to the linear
+:func:`run_three_body` drives either path in chunks, in the centre-of-mass frame (:data:`FRAME_RTOL`), reports
+progress to an observer callback after every chunk, and returns a :class:`ThreeBodyResult` with a status
+(``collapsed``, ``flew_apart``, ``max_collisions``, ``precision_lost``, ``interrupted``), the per-collision sequence
+(columns :data:`collapsecli.kernels.three_body.COLUMNS`) and the Fig. 2 tail fit (:func:`fit_tail`) next to the linear
 theory (:func:`collapsecli.core.linear_recursion.analyse`).
 
 Scenes (initial conditions, :class:`Scene`): :func:`eigenmode_scene` (the dominant eigenmode of the linear recursion
@@ -63,6 +63,16 @@ MIN_FIT_POINTS = 4
 THETA_MAX = 120.0
 
 _FLOAT_EPS = float(np.finfo(float).eps)
+#: The driver moves the velocities to the centre-of-mass frame only if that changes no pair's relative velocity by
+#: more than this (relative). Subtracting the mean velocity V rounds each velocity to ~eps |v - V|, so a pair whose
+#: relative speed is below ~eps |V| / FRAME_RTOL would lose it (below eps |V| it vanishes: a pair that must collide
+#: would fly apart). 1e-12 keeps the shift's error six decades below the 1e-6 faithfulness measure of
+#: ``collapse tradeoff`` and lets every ordinary scene (relative speeds within ~1e4 of the speeds) use the
+#: centre-of-mass frame. Otherwise the velocities stay in the frame the scene was given in (positions are still
+#: centred; their shift changes a gap by round-off ~eps S only, which the engines' checks allow for).
+FRAME_RTOL = 1e-12
+CENTRE_OF_MASS = "centre of mass"
+GIVEN_FRAME = "given (velocities not shifted: the centre-of-mass shift would lose a pair's relative velocity)"
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -344,7 +354,7 @@ def advance_twin(x, v, w, time, last_pair, coefficients, rotating, gap_threshold
         gap = _gap(c)
         if n > 0 and rows is not None:
             rows[-1][COL_NEXT_GAP] = gap
-        if last_pair >= 0 and gap < gap_threshold:
+        if last_pair >= 0 and gap_threshold > 0 and gap < gap_threshold:  # <= 0: criterion off (as the kernel)
             return codes.COLLAPSED, n, time, last_pair, p
         if last_pair >= 0 and gap < floor_ulps * (2 + _scale(x, i, j)):
             return codes.PRECISION_LOST, n, time, last_pair, p
@@ -514,7 +524,8 @@ class ThreeBodyResult:
     last_pair, next_pair: the final colliding pair and the one the engine would have taken next (-1: none).
     central, theta_deg: for a collapse, the disk shared by the last two pairs and theta there (degrees);
                        otherwise the values of the last collision (-1/NaN if none).
-    x, v, w:           final state (centre-of-mass frame), float64.
+    x, v, w:           final state, float64, in the frame ``frame`` (the centre-of-mass frame, unless shifting the
+                       velocities would have lost a pair's relative velocity: see FRAME_RTOL).
     energy_initial, energy_final: sum v^2/2 + I/2 sum w^2 (spins omitted when eta = 1).
     fit:               :class:`TailFit` of the collapse tail, or None (too few alternating collisions).
     """
@@ -538,6 +549,7 @@ class ThreeBodyResult:
     energy_final: float
     elapsed_s: float
     fit: Optional[TailFit]
+    frame: str = CENTRE_OF_MASS
 
     @property
     def arithmetic(self) -> str:
@@ -554,7 +566,7 @@ class ThreeBodyResult:
             "central_disk": self.central, "final_theta_deg": self.theta_deg,
             "last_next_gap": float(self.sequence[-1, COL_NEXT_GAP]) if self.sequence.shape[0] else math.nan,
             "energy_initial": self.energy_initial, "energy_final": self.energy_final, "elapsed_s": self.elapsed_s,
-            "fit": None,
+            "frame": self.frame, "fit": None,
         }
         if self.fit is not None:
             f = self.fit
@@ -581,6 +593,17 @@ class ThreeBodyResult:
         return out
 
 
+def _shift_keeps_relative_velocities(v_old, v_new) -> bool:
+    """True if every pair's relative velocity in ``v_new`` equals that in ``v_old`` to FRAME_RTOL (relative);
+    ``v_old``, ``v_new``: three [vx, vy] (lists or arrays) in one arithmetic."""
+    for i, j in ((1, 2), (0, 2), (0, 1)):
+        ox, oy = v_old[j][0] - v_old[i][0], v_old[j][1] - v_old[i][1]
+        nx, ny = v_new[j][0] - v_new[i][0], v_new[j][1] - v_new[i][1]
+        if abs(nx - ox) + abs(ny - oy) > FRAME_RTOL * (abs(ox) + abs(oy)):
+            return False
+    return True
+
+
 def _energy(v, w, inertia, rotating):
     kinetic = sum(vk[0] * vk[0] + vk[1] * vk[1] for vk in v) / 2
     return kinetic + (inertia * sum(wk * wk for wk in w) / 2 if rotating else 0)
@@ -591,9 +614,11 @@ def run_three_body(params: CollisionParams, scene: Scene, settings: RunSettings 
     """Run three disks from ``scene`` until they collapse, fly apart, hit the cap or exhaust the arithmetic.
 
     The scene is moved to the centre-of-mass frame first (in the run's arithmetic: for mpmath the float64 scene is
-    converted exactly and then shifted). Work goes in chunks of ``settings.chunk`` collisions; after each chunk
-    ``observer(Progress)`` is called (it may raise KeyboardInterrupt: the run then ends ``interrupted`` with
-    everything computed so far). Returns a :class:`ThreeBodyResult`.
+    converted exactly and then shifted), unless the velocity shift would change a pair's relative velocity by more
+    than FRAME_RTOL (a pair approaching far slower than the common motion): then the velocities stay as given
+    (``result.frame`` says which; the positions are centred either way). Work goes in chunks of ``settings.chunk``
+    collisions; after each chunk ``observer(Progress)`` is called (it may raise KeyboardInterrupt: the run then ends
+    ``interrupted`` with everything computed so far). Returns a :class:`ThreeBodyResult`.
     """
     if not isinstance(params, CollisionParams):
         raise ParameterError("params", params, "a CollisionParams")
@@ -610,7 +635,10 @@ def run_three_body(params: CollisionParams, scene: Scene, settings: RunSettings 
         v = np.array(scene.v, dtype=float)
         w = np.array(scene.w, dtype=float)
         x -= x.mean(axis=0)
-        v -= v.mean(axis=0)
+        shifted = v - v.mean(axis=0)
+        frame = CENTRE_OF_MASS if _shift_keeps_relative_velocities(v, shifted) else GIVEN_FRAME
+        if frame == CENTRE_OF_MASS:
+            v = shifted
         a_n, a_t, b_w = params.coefficients()
         e0 = float(_energy(v, w, params.I, rotating))
         try:
@@ -635,11 +663,15 @@ def run_three_body(params: CollisionParams, scene: Scene, settings: RunSettings 
             x = [[number(float(a)) for a in row] for row in scene.x]
             v = [[number(float(a)) for a in row] for row in scene.v]
             w = [number(float(a)) for a in scene.w]
+            given_v = [list(row) for row in v]
             for q in (x, v):
                 mean = [sum(q[k][d] for k in range(3)) / 3 for d in range(2)]
                 for k in range(3):
                     q[k][0] -= mean[0]
                     q[k][1] -= mean[1]
+            frame = CENTRE_OF_MASS if _shift_keeps_relative_velocities(given_v, v) else GIVEN_FRAME
+            if frame != CENTRE_OF_MASS:
+                v = given_v
             coefficients = params.coefficients(number)
             threshold = number(settings.gap_threshold)
             e0 = float(_energy(v, w, number(params.I), rotating))
@@ -676,11 +708,13 @@ def run_three_body(params: CollisionParams, scene: Scene, settings: RunSettings 
     message = run_status.status_message(code)
     if code == codes.PRECISION_LOST:
         message += f" ({arithmetic_name(settings.digits)}; use more --digits to follow the collapse deeper)"
+    if frame != CENTRE_OF_MASS:
+        message += f"; frame: {frame}"
     return ThreeBodyResult(
         status=run_status.status_name(code), message=message, params=params, scene=scene, settings=settings,
         n_collisions=done, time=float(clock), sequence=sequence, last_pair=int(last_pair), next_pair=int(next_pair),
         central=central, theta_deg=theta, x=_frozen(xf), v=_frozen(vf), w=_frozen(wf), energy_initial=e0,
-        energy_final=ef, elapsed_s=_time.perf_counter() - started, fit=fit,
+        energy_final=ef, elapsed_s=_time.perf_counter() - started, fit=fit, frame=frame,
     )
 
 

@@ -467,14 +467,15 @@ def measure_region(probes=REGION_PROBES, tols=REGION_TOLS, scans=REGION_SCANS, *
         if observer is not None:
             observer("region: 50-digit reference boundaries")
         boundaries = region_reference(probes, inertia)
-        share = MIN_TIMING_S if budget_s is None else max(0.01, 0.5 * budget.remaining() / max(1, len(combos)))
+        # Errors first (one probe run per setting), timings afterwards in round-robin rounds over the settings,
+        # so that a drifting machine load affects all settings alike (medians per setting).
+        grids, errors_of = [], []
         for tol, scan in combos:
             if budget.expired():
                 raise _OutOfBudget
             if observer is not None:
                 observer(f"region: tol {tol:g}, scan {scan}")
-            grid = rg.RegionGrid(eta_grid, theta_grid, inertia, tol, scan)
-            wall, repeats = _median_time(lambda: rg.collapse_region(grid), share, min_repeats=1)
+            grids.append(rg.RegionGrid(eta_grid, theta_grid, inertia, tol, scan))
             probe = rg.collapse_region(rg.RegionGrid([p[0] for p in probes], [p[1] for p in probes], inertia, tol,
                                                      scan))
             errors, missed = [], 0
@@ -485,9 +486,27 @@ def measure_region(probes=REGION_PROBES, tols=REGION_TOLS, scans=REGION_SCANS, *
                     errors.append(min(abs(r - b.r_reference) for r in found))
                 else:
                     missed += 1
+            errors_of.append((errors, missed))
+        if observer is not None:
+            observer("region: timing rounds")
+        timing_budget = 0.5 * budget.remaining() if budget_s is not None else 0.0
+        times = [[] for _ in combos]
+        started = _time.perf_counter()
+        while True:
+            for k, grid in enumerate(grids):
+                t0 = _time.perf_counter()
+                rg.collapse_region(grid)
+                times[k].append(_time.perf_counter() - t0)
+            spent = _time.perf_counter() - started
+            if len(times[0]) >= MIN_REPEATS and (spent >= timing_budget or budget.expired()):
+                break
+            if len(times[0]) >= 1 and budget.expired():
+                break
+        for (tol, scan), grid, (errors, missed), ts in zip(combos, grids, errors_of, times):
+            wall = statistics.median(ts)
             settings.append(RegionSetting(
                 tol=float(tol), scan=int(scan), wall_s=wall, grid_points=grid.size,
-                seconds_per_point=wall / grid.size, repeats=repeats, found=len(errors), missed=missed,
+                seconds_per_point=wall / grid.size, repeats=len(ts), found=len(errors), missed=missed,
                 max_error=max(errors) if errors else math.nan,
                 median_error=float(np.median(errors)) if errors else math.nan))
     except _OutOfBudget:
@@ -749,7 +768,11 @@ def measure_many_body(params: CollisionParams = MB_PARAMS, thresholds=MB_THRESHO
                 if observer is not None:
                     observer(f"many-body: seed {seed + k}, threshold {th:g}")
                 if th < floor:  # refused by RunSettings: show what the raw criterion would do
-                    raw = _raw_trigger_run(params, state, th, max_cpp)
+                    try:
+                        raw = _raw_trigger_run(params, state, th, max_cpp)
+                    except (AttributeError, TypeError, IndexError) as exc:  # the engine's internals changed
+                        raw = {"status": "unavailable", "verdict": f"raw engine unavailable ({exc})",
+                               "cpp": math.nan, "gap": math.nan, "worst": math.nan, "wall": 0.0}
                     runs.append(ManyBodyRun(th, seed + k, raw["status"], raw["verdict"], raw["cpp"], 0, raw["gap"],
                                             bool(raw["gap"] < resolution), raw["worst"], raw["wall"], False))
                     continue
@@ -824,7 +847,7 @@ class TradeoffSettings:
 QUICK_BUDGET_S = 8.0
 #: Quick mode's collisions-per-disk cap of a many-body run (a run that does not collapse costs ~0.6 s at N = 512).
 QUICK_MB_MAX_CPP = 1000.0
-FULL_BUDGET_S = 300.0
+FULL_BUDGET_S = 120.0
 
 
 @dataclass(frozen=True)
@@ -839,6 +862,49 @@ class TradeoffResult:
     monte_carlo: Optional[MonteCarloTradeoff] = None
     many_body: Optional[ManyBodyTradeoff] = None
     timings: dict = field(default_factory=dict)
+
+    def validity_rows(self) -> dict:
+        """Where each method is valid, read off the measurements: columns ``method, valid, evidence``.
+
+        Three-body: per case and arithmetic, the gap down to which the sequence is faithful (FAITHFUL_RTOL) and the
+        gap where the run stopped precision_lost. Region: the boundary error at the finest tolerance, and the
+        scans that missed boundaries. Monte Carlo: per criterion, the false-alarm fraction of the verified
+        candidates and the trials lost to precision. Many-body: thresholds whose trigger gaps float64 resolves.
+        """
+        rows = []
+        if self.precision is not None:
+            for p in self.precision.points:
+                rows.append((f"three-body {p.arithmetic} ({p.case})",
+                             f"faithful (rel. {self.precision.rtol:g}) down to gaps {p.faithful_gap:.1e}; "
+                             f"followed to {p.final_gap:.1e}, then precision_lost",
+                             f"{p.faithful_collisions} of {p.collisions} collisions agree with {p.reference_digits} "
+                             f"digits; {p.seconds_per_collision:.2g} s/collision; |lambda err| {p.lambda_error:.1e}"))
+        if self.region is not None and self.region.settings:
+            finest = min(self.region.settings, key=lambda s: (s.tol, -s.scan))
+            missing = sorted({s.scan for s in self.region.settings if s.missed})
+            rows.append(("region (float64 verdicts + bisection)",
+                         f"boundaries within ~tol/2 down to tol {finest.tol:g}: max error {finest.max_error:.1e}",
+                         f"{finest.found} boundaries vs 50-digit mpmath; scans {missing or 'none'} missed narrow "
+                         "intervals (width < 1/scan)"))
+        if self.monte_carlo is not None:
+            for c in self.monte_carlo.criterion:
+                frac = c.false_alarms / c.checked if c.checked else math.nan
+                rows.append((f"Monte Carlo criterion gap {c.gap:g}",
+                             "resolved" if c.precision_lost == 0 else
+                             f"below the float64 floor: {c.precision_lost} of {c.trials} trials precision_lost",
+                             f"{c.false_alarms}/{c.checked} verified candidates were false alarms ({frac:.0%}); "
+                             f"p {c.p:.2e} vs verified {c.p_verified:.2e}"))
+        if self.many_body is not None:
+            mb = self.many_body
+            for m in mb.points:
+                ok = m.unresolved_triggers == 0
+                rows.append((f"many-body threshold {m.threshold:g}" + ("" if m.accepted else " (refused; raw engine)"),
+                             "trigger gaps resolved" if ok else
+                             f"{m.unresolved_triggers} of {m.runs} trigger gaps below the float64 resolution "
+                             f"{mb.resolution:.0e}",
+                             f"{m.confirmed} confirmed, {m.raw_triggers} raw triggers, {m.false_alarms} false alarms "
+                             f"in {m.runs} runs (N={mb.n})"))
+        return {"method": [r[0] for r in rows], "valid": [r[1] for r in rows], "evidence": [r[2] for r in rows]}
 
     def summary_rows(self) -> dict:
         """One long table of every point: columns ``chart, point, cost_s, cost, quantity, value``.
@@ -919,6 +985,8 @@ def run_tradeoff(settings: TradeoffSettings = TradeoffSettings(),
                 out["many_body"] = measure_many_body(seed=settings.seed, budget_s=budget, observer=observer)
         timings[chart] = _time.perf_counter() - t0
         statuses.append(list(out.values())[-1].status)
+        if statuses[-1] == INTERRUPTED:
+            break  # the user asked to stop: no further charts
     if INTERRUPTED in statuses:
         status = INTERRUPTED
     elif BUDGET in statuses:

@@ -65,6 +65,27 @@ def _two_square(a):
 
 
 @kernel
+def _two_sum(a, b):
+    """``(s, e)`` with ``s = fl(a + b)`` and ``s + e = a + b`` exactly (Knuth)."""
+    s = a + b
+    z = s - a
+    return s, (a - (s - z)) + (b - z)
+
+
+@kernel
+def _two_product(a, b):
+    """``(p, e)`` with ``p = fl(a*b)`` and ``p + e = a*b`` exactly (Dekker, no FMA needed)."""
+    ca = _SPLITTER * a
+    a_hi = ca - (ca - a)
+    a_lo = a - a_hi
+    cb = _SPLITTER * b
+    b_hi = cb - (cb - b)
+    b_lo = b - b_hi
+    p = a * b
+    return p, ((a_hi * b_hi - p) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo
+
+
+@kernel
 def contact_excess(dx, dy):
     """``dx**2 + dy**2 - 4`` for a centre-to-centre vector ``(dx, dy)``, accurate to a few ulp of the result.
 
@@ -80,6 +101,32 @@ def contact_excess(dx, dy):
     return (s - 4.0) + (err + ex + ey)  # s - 4 is exact for s in [2, 8] (Sterbenz)
 
 
+#: Below this fraction of b^2 the discriminant b^2 - |dv|^2 c is recomputed without cancellation: the naive form
+#: carries an absolute error of a few eps b^2, which the root amplifies by |b| / (2 sqrt(D)) in relative terms.
+#: At D = b^2 / 16 that factor is 2; below it (near grazes, distant pairs) the compensated form is used.
+GRAZE_FRACTION = 1.0 / 16.0
+
+
+@kernel
+def graze_discriminant(dx, dy, dvx, dvy):
+    """``D = b^2 - |dv|^2 (|dx|^2 - 4)`` without cancellation, as ``4 |dv|^2 - (dx x dv)^2`` (Lagrange's identity).
+
+    Both terms are formed as exact double-float sums (Dekker products, two-sum); near a graze they agree to many
+    digits and their difference is exact (Sterbenz), so a pair that passes at an impact parameter 2 - 1e-15 is
+    still told apart from a miss.
+    """
+    p1, e1 = _two_square(dvx)
+    p2, e2 = _two_square(dvy)
+    speed2, e_speed2 = _two_sum(p1, p2)
+    speed2_lo = e_speed2 + e1 + e2
+    q1, f1 = _two_product(dx, dvy)
+    q2, f2 = _two_product(dy, dvx)
+    cross, e_cross = _two_sum(q1, -q2)
+    cross_lo = e_cross + f1 - f2
+    cross2, e_cross2 = _two_square(cross)
+    return (4.0 * speed2 - cross2) + ((4.0 * speed2_lo - e_cross2) - 2.0 * cross * cross_lo)
+
+
 @kernel
 def collision_time(dx, dy, dvx, dvy):
     """Time until two disks with relative position ``(dx, dy)`` and relative velocity ``(dvx, dvy)`` touch.
@@ -87,14 +134,18 @@ def collision_time(dx, dy, dvx, dvy):
     Relative vectors are j minus i. With ``b = dx.dv``, ``c = |dx|^2 - 4`` and ``D = b^2 - |dv|^2 c``: no event
     (``inf``) if ``b >= 0`` (receding or grazing) or ``D < 0`` (missing); otherwise the cancellation-free root
     ``t = c / (-b + sqrt(D))``. An exact graze (``D = 0``: the disks would touch with zero normal velocity, no
-    normal impulse) is no event either. For an overlapping, approaching pair (``c < 0``) the result is
-    negative: the caller decides whether that is round-off (collide now) or lost precision.
+    normal impulse) is no event either. ``D`` is recomputed by :func:`graze_discriminant` when it is small against
+    ``b^2`` (near grazes), so hits and misses are decided on the float64 data as exact arithmetic would. For an
+    overlapping, approaching pair (``c < 0``) the result is negative: the caller decides whether that is
+    round-off (collide now) or lost precision.
     """
     b = dx * dvx + dy * dvy
     if b >= 0.0:
         return math.inf
     c = contact_excess(dx, dy)
     discriminant = b * b - (dvx * dvx + dvy * dvy) * c
+    if discriminant < GRAZE_FRACTION * (b * b):
+        discriminant = graze_discriminant(dx, dy, dvx, dvy)
     if discriminant <= 0.0:
         return math.inf
     return c / (-b + math.sqrt(discriminant))

@@ -5,8 +5,8 @@ side ``L`` is periodic (minimum image) and divided into ``M x M`` square cells o
 diameter), ``M >= 3``; a disk can only touch disks of its own and the 8 surrounding cells.
 
 State layout (arrays owned by :class:`collapsecli.core.many_body.Engine`): the per-disk data the event loop
-touches together live in one row, so a disk costs one or two cache lines instead of a dozen (this is what keeps
-the cost per collision near the heap's log N when N outgrows the caches):
+touches together live in one row, so a disk costs two cache lines instead of a dozen (the Engine allocates
+``P``, ``Q`` and ``dkey`` 64-byte aligned, so that a 64-byte row is exactly one line):
 
 - ``P`` float64 ``(N, 8)``, columns :data:`P_XL`, :data:`P_YL` (cell-local position at the disk's own time),
   :data:`P_VX`, :data:`P_VY` (velocity), :data:`P_TP` (the disk's own time), :data:`P_CT` (time of its best
@@ -15,7 +15,8 @@ the cost per collision near the heap's log N when N outgrows the caches):
   :data:`Q_CP` (predicted partner), :data:`Q_CC` (the partner's counter at prediction), :data:`Q_XD` (crossing
   direction 0 +x, 1 -x, 2 +y, 3 -y), :data:`Q_NXT`, :data:`Q_PRV` (cell list links);
 - ``w`` (spins, empty for smooth disks), ``tlast`` (time of each disk's last collision), ``head`` (first disk of
-  each cell, ``cx + M cy``), the heap ``heap``/``hkey``/``hpos``, and the collision ring buffers.
+  each cell, ``cx + M cy``), the event queue ``dkey`` (per-disk keys, padded with ``inf`` to a multiple of
+  :data:`QUEUE_GROUP`) and the group heap ``heap``/``hkey``/``hpos``, and the collision ring buffers.
 
 Numerics and algorithm:
 
@@ -32,10 +33,16 @@ Numerics and algorithm:
   power of two ``f`` and all pending times divided by ``f`` - exact in binary arithmetic, so the event sequence
   is unchanged bit for bit. ``clock[F_SCALE]`` is the physical time per engine time unit (the product of the
   factors): physical velocity = engine velocity / scale, physical time = origin + scale * engine time.
-- Event queue: an indexed 4-ary min-heap with exactly one entry per disk, keyed by the disk's next event
-  ``min(ct, xt)``: its best collision prediction (time ``ct``, partner ``cp``, the partner's collision counter
-  ``cc`` at prediction time) and its next cell crossing (time ``xt``, direction ``xd``: 0 +x, 1 -x, 2 +y, 3 -y).
-  A collision prediction is invalid (lazily, when popped) if the partner has collided since: ``ncoll[cp] != cc``.
+- Event queue: each disk has one next event ``min(ct, xt)`` (key ``dkey[i]``): its best collision prediction
+  (time ``ct``, partner ``cp``, the partner's collision counter ``cc`` at prediction time) and its next cell
+  crossing (time ``xt``, direction ``xd``: 0 +x, 1 -x, 2 +y, 3 -y). A collision prediction is invalid (lazily,
+  when popped) if the partner has collided since: ``ncoll[cp] != cc``. The keys are grouped: disks
+  ``g G ... g G + G - 1`` (:data:`QUEUE_GROUP` ``G = 8``, one 64-byte cache line of ``dkey``) form group g, and an
+  indexed 4-ary min-heap holds one entry per group keyed by the group's smallest key. The heap has N / 8 entries,
+  so it is 1.5 levels shallower and stays in the core's L2 cache (2 MiB) up to N ~ 10^5, where a heap of N
+  entries walks a dependent chain of cache misses at every sift. A key change costs one scan of 8 contiguous keys
+  and no heap work at all when the group's minimum is unchanged. Events come out in the same order as from a
+  heap of disks (time order), except the order among exactly equal times.
 - Cell lists: doubly linked lists ``head[cell]`` and the links in ``Q`` (cell index ``cx + M cy``).
 
 The pair collision time is :func:`collapsecli.kernels.collision.collision_time` (stable root, compensated contact
@@ -56,7 +63,7 @@ import numpy as np
 
 from collapsecli.kernels import status as st
 from collapsecli.kernels.collision import collide, collide_smooth, collision_time, contact_excess
-from collapsecli.kernels.jit import kernel
+from collapsecli.kernels.jit import jit_disabled, kernel
 
 # -- columns of P (float64) and Q (int64) ------------------------------------------------------------------------
 P_XL, P_YL, P_VX, P_VY, P_TP, P_CT, P_XT, P_KEY = 0, 1, 2, 3, 4, 5, 6, 7
@@ -106,6 +113,55 @@ MAX_ZERO_STEPS = 64
 WHY_CONTACT = 1
 WHY_ZERO_PROGRESS = 2
 WHY_NONFINITE = 3
+
+
+# ---------------------------------------------------------------------------------------------- prefetching --
+# Beyond N ~ 10^4 the disks' rows and the cell heads no longer fit in the core's L2 cache, and an event is a chain
+# of dependent cache misses (disk -> partner -> cells -> neighbours). Where the code knows an address well before
+# it needs the data - the partner's cells while the first disk is being handled, the cells entered by a crossing
+# while the cell lists are being relinked - it asks for the cache line early, so that the misses overlap.
+# A prefetch is only a hint: it changes no value and no result.
+if jit_disabled():
+    def prefetch(array, index):
+        """(Without numba: nothing to do.)"""
+else:
+    from llvmlite import ir as _ir
+    from numba import types as _types
+    from numba.core import cgutils as _cgutils
+    from numba.extending import intrinsic as _intrinsic
+
+    @_intrinsic
+    def prefetch(typingctx, array, index):
+        """Hint the CPU to load the cache line of element ``index`` (flat, C order) of ``array`` (llvm.prefetch)."""
+        if not (isinstance(array, _types.Array) and array.layout == "C" and isinstance(index, _types.Integer)):
+            return None
+
+        def codegen(context, builder, signature, args):
+            ary = context.make_array(signature.args[0])(context, builder, args[0])
+            i8p = _ir.IntType(8).as_pointer()
+            i32 = _ir.IntType(32)
+            fn = _cgutils.get_or_insert_function(
+                builder.module, _ir.FunctionType(_ir.VoidType(), [i8p, i32, i32, i32]), "llvm.prefetch.p0i8")
+            address = builder.bitcast(builder.gep(ary.data, [args[1]]), i8p)
+            builder.call(fn, [address, i32(0), i32(3), i32(1)])  # read, keep in all cache levels, data cache
+            return context.get_dummy_value()
+
+        return _types.void(array, index), codegen
+
+
+@kernel(inline="always")
+def prefetch_cells(head, m, cx, cy):
+    """Prefetch the cell heads of the 3 x 3 block around cell ``(cx, cy)`` (3 rows of 3 neighbouring cells)."""
+    left = cx - 1 if cx > 0 else m - 1
+    right = cx + 1 if cx + 1 < m else 0
+    for b in range(-1, 2):
+        gy = cy + b
+        if gy < 0:
+            gy += m
+        elif gy >= m:
+            gy -= m
+        prefetch(head, left + m * gy)
+        prefetch(head, right + m * gy)
 
 
 # ------------------------------------------------------------------------------------------------ binary heap --
@@ -184,6 +240,65 @@ def heap_build(heap, hkey, hpos, key):
         hpos[i] = i
     for p in range((n - 2) // 4, -1, -1):
         heap_sift_down(heap, hkey, hpos, p)
+
+
+# ------------------------------------------------------------------------------------------------ event queue --
+#: Disks per heap entry (a power of two): 8 float64 keys are one 64-byte cache line of ``dkey``.
+QUEUE_GROUP = 8
+QUEUE_SHIFT = 3  # log2(QUEUE_GROUP)
+
+
+def queue_groups(n):
+    """Number of heap entries (groups) for ``n`` disks."""
+    return (n + QUEUE_GROUP - 1) // QUEUE_GROUP
+
+
+@kernel(inline="always")
+def group_min(dkey, g):
+    """Smallest key of group ``g`` (the scan of one cache line)."""
+    base = g << QUEUE_SHIFT
+    m = dkey[base]
+    for c in range(base + 1, base + QUEUE_GROUP):
+        if dkey[c] < m:
+            m = dkey[c]
+    return m
+
+
+@kernel(inline="always")
+def queue_set(heap, hkey, hpos, dkey, i, k):
+    """Give disk ``i`` the event time ``k``; re-key its group in the heap if the group's minimum changed.
+
+    A nan key becomes its group's key (the heap floats it to the root, where the main loop stops on it).
+    """
+    dkey[i] = k
+    g = i >> QUEUE_SHIFT
+    m = group_min(dkey, g)
+    if k != k:
+        m = k
+    if m != hkey[hpos[g]]:
+        heap_update(heap, hkey, hpos, g, m)
+
+
+@kernel(inline="always")
+def queue_disk(dkey, g, t):
+    """The disk of group ``g`` whose key is ``t`` (the group's minimum; the lowest index on a tie)."""
+    base = g << QUEUE_SHIFT
+    for c in range(base, base + QUEUE_GROUP):
+        if dkey[c] == t:
+            return c
+    return base
+
+
+@kernel
+def queue_build(heap, hkey, hpos, dkey, key):
+    """Fill the queue from the per-disk keys ``key`` (length N; ``dkey`` is padded with ``inf``)."""
+    n = key.shape[0]
+    for c in range(dkey.shape[0]):
+        dkey[c] = key[c] if c < n else math.inf
+    gkey = np.empty(heap.shape[0])
+    for g in range(heap.shape[0]):
+        gkey[g] = group_min(dkey, g)
+    heap_build(heap, hkey, hpos, gkey)
 
 
 # ------------------------------------------------------------------------------------------------- cell lists --
@@ -335,7 +450,7 @@ def predict_after_crossing(i, direction, now, m, s, P, Q, head):
 
 # ------------------------------------------------------------------------------------------------- set-up ------
 @kernel
-def build(x, y, m, s, P, Q, head, heap, hkey, hpos):
+def build(x, y, m, s, P, Q, head, heap, hkey, hpos, dkey):
     """Put disks at global positions ``x, y`` (in ``[0, L)``) into cells, predict every event, build the heap."""
     n = x.shape[0]
     for c in range(head.shape[0]):
@@ -353,7 +468,7 @@ def build(x, y, m, s, P, Q, head, heap, hkey, hpos):
         _link(head, Q, gx + m * gy, i)
     for i in range(n):
         predict_full(i, 0.0, m, s, P, Q, head)
-    heap_build(heap, hkey, hpos, P[:, P_KEY])
+    queue_build(heap, hkey, hpos, dkey, P[:, P_KEY])
 
 
 @kernel
@@ -366,7 +481,7 @@ def global_positions(now, s, P, Q, x, y):
 
 
 @kernel
-def reorigin(clock, counters, rotating, P, w, tlast, hkey):
+def reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey):
     """Move the time origin to now (advance every disk, shift every pending time) and maybe rescale speeds.
 
     Order-preserving: subtracting one number from all keys is monotone in IEEE arithmetic, so the heap stays
@@ -383,9 +498,12 @@ def reorigin(clock, counters, rotating, P, w, tlast, hkey):
         P[i, P_CT] -= now
         P[i, P_XT] -= now
         P[i, P_KEY] -= now
-        hkey[i] -= now
         tlast[i] -= now
         v2 += P[i, P_VX] * P[i, P_VX] + P[i, P_VY] * P[i, P_VY]
+    for c in range(dkey.shape[0]):
+        dkey[c] -= now
+    for g in range(hkey.shape[0]):
+        hkey[g] -= now
     clock[F_PREV] -= now
     clock[F_ORIGIN] += now * clock[F_SCALE]
     clock[F_NOW] = 0.0
@@ -401,8 +519,11 @@ def reorigin(clock, counters, rotating, P, w, tlast, hkey):
             P[i, P_CT] /= f
             P[i, P_XT] /= f
             P[i, P_KEY] /= f
-            hkey[i] /= f
             tlast[i] /= f
+        for c in range(dkey.shape[0]):
+            dkey[c] /= f
+        for g in range(hkey.shape[0]):
+            hkey[g] /= f
         if rotating:
             for i in range(n):
                 w[i] *= f
@@ -419,7 +540,7 @@ def reorigin(clock, counters, rotating, P, w, tlast, hkey):
 # ------------------------------------------------------------------------------------------------- main loop ---
 @kernel
 def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collisions, max_events,
-              m, s, P, Q, w, tlast, head, heap, hkey, hpos, ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un):
+              m, s, P, Q, w, tlast, head, heap, hkey, hpos, dkey, ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un):
     """Process events until ``max_collisions`` collisions (or ``max_events`` events) have happened in this chunk.
 
     Returns a kernel status code. The ring buffers ``ev_*`` (length K) receive every collision at slot
@@ -435,7 +556,6 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
     while done < max_collisions:
         if events >= max_events:
             return st.MAX_EVENTS
-        i = heap[0]
         t = hkey[0]
         if t == math.inf:
             return st.FLEW_APART
@@ -443,14 +563,20 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
             counters[C_PRECISION_WHY] = WHY_NONFINITE
             return st.PRECISION_LOST
         if t > clock[F_REORIGIN_AT]:
-            reorigin(clock, counters, rotating, P, w, tlast, hkey)
+            reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey)
             continue
+        i = queue_disk(dkey, heap[0], t)
         events += 1
         counters[C_EVENTS] += 1
         now = t
         clock[F_NOW] = now
         if P[i, P_CT] <= P[i, P_XT]:
             j = Q[i, Q_CP]
+            prefetch(P, j * 8)
+            prefetch(dkey, j)
+            prefetch(tlast, i)
+            prefetch(tlast, j)
+            prefetch_cells(head, m, Q[i, Q_CX], Q[i, Q_CY])
             if Q[j, Q_NCOLL] != Q[i, Q_CC]:
                 # the partner has collided since this prediction: predict afresh
                 counters[C_INVALID] += 1
@@ -459,9 +585,10 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
                 P[i, P_YL] += P[i, P_VY] * dt
                 P[i, P_TP] = now
                 predict_full(i, now, m, s, P, Q, head)
-                heap_update(heap, hkey, hpos, i, P[i, P_KEY])
+                queue_set(heap, hkey, hpos, dkey, i, P[i, P_KEY])
                 continue
             # ---- a collision of i and j at time now
+            prefetch_cells(head, m, Q[j, Q_CX], Q[j, Q_CY])
             dt = now - P[i, P_TP]
             P[i, P_XL] += P[i, P_VX] * dt
             P[i, P_YL] += P[i, P_VY] * dt
@@ -545,16 +672,16 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
             clock[F_PREV] = now
             done += 1
             predict_full(i, now, m, s, P, Q, head)
-            heap_update(heap, hkey, hpos, i, P[i, P_KEY])
+            queue_set(heap, hkey, hpos, dkey, i, P[i, P_KEY])
             predict_full(j, now, m, s, P, Q, head)
-            heap_update(heap, hkey, hpos, j, P[j, P_KEY])
+            queue_set(heap, hkey, hpos, dkey, j, P[j, P_KEY])
             if has_prev and raw_gap < threshold:
                 counters[C_TRIGGER_I] = min(i, j)
                 counters[C_TRIGGER_J] = max(i, j)
                 clock[F_TRIGGER_GAP] = raw_gap
                 return st.COLLAPSED
             if now > 0.0 and step < RESOLUTION_GUARD * now:
-                reorigin(clock, counters, rotating, P, w, tlast, hkey)
+                reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey)
         else:
             # ---- disk i leaves its cell
             counters[C_CROSSINGS] += 1
@@ -564,6 +691,15 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
             P[i, P_TP] = now
             c_old = Q[i, Q_CX] + m * Q[i, Q_CY]
             direction = Q[i, Q_XD]
+            # the cells entered: the 3 x 3 block two cells ahead covers them (and the new cell's head)
+            if direction == 0:
+                prefetch_cells(head, m, Q[i, Q_CX] + 2 if Q[i, Q_CX] + 2 < m else Q[i, Q_CX] + 2 - m, Q[i, Q_CY])
+            elif direction == 1:
+                prefetch_cells(head, m, Q[i, Q_CX] - 2 if Q[i, Q_CX] >= 2 else Q[i, Q_CX] - 2 + m, Q[i, Q_CY])
+            elif direction == 2:
+                prefetch_cells(head, m, Q[i, Q_CX], Q[i, Q_CY] + 2 if Q[i, Q_CY] + 2 < m else Q[i, Q_CY] + 2 - m)
+            else:
+                prefetch_cells(head, m, Q[i, Q_CX], Q[i, Q_CY] - 2 if Q[i, Q_CY] >= 2 else Q[i, Q_CY] - 2 + m)
             if direction == 0:
                 Q[i, Q_CX] = Q[i, Q_CX] + 1 if Q[i, Q_CX] + 1 < m else 0
                 P[i, P_XL] -= s
@@ -579,7 +715,7 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
             _unlink(head, Q, c_old, i)
             _link(head, Q, Q[i, Q_CX] + m * Q[i, Q_CY], i)
             predict_after_crossing(i, direction, now, m, s, P, Q, head)
-            heap_update(heap, hkey, hpos, i, P[i, P_KEY])
+            queue_set(heap, hkey, hpos, dkey, i, P[i, P_KEY])
     return st.RUNNING
 
 

@@ -213,7 +213,9 @@ def advance(x, v, w, time, last_pair, a_n, a_t, b_w, rotating, gap_threshold, ma
         gap = gap_from_excess(c)
         if 0 < n <= n_rec:
             record[n - 1, COL_NEXT_GAP] = gap
-        if last_pair >= 0 and gap < gap_threshold:
+        # gap_threshold <= 0 switches the criterion off, also for a round-off overlap (gap < 0): that case then
+        # meets the resolution floor below (PRECISION_LOST), not a collapse nobody asked to detect.
+        if last_pair >= 0 and gap_threshold > 0.0 and gap < gap_threshold:
             return st.COLLAPSED, n, time, last_pair, p
         if last_pair >= 0 and gap < gap_floor(x, i, j):
             return st.PRECISION_LOST, n, time, last_pair, p  # the next gap is below what positions resolve

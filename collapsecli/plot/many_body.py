@@ -151,9 +151,11 @@ def energy_figure(energy: dict, reference: dict, *, title: str = ""):
 
 
 def ensemble_figure(result, *, title: str = ""):
-    """Fraction of runs ending in a confirmed collapse against r, with binomial error bars."""
+    """Fraction of runs ending in a confirmed collapse against r, with 95% Wilson intervals."""
     fig, ax = new_figure(6.0, 4.2)
-    ax.errorbar(result.r, result.fraction, yerr=result.stderr, fmt="o-", capsize=3)
+    yerr = np.vstack([result.fraction - result.ci_low, result.ci_high - result.fraction])
+    ax.errorbar(result.r, result.fraction, yerr=yerr, fmt="o-", capsize=3, label="confirmed collapses (95% Wilson)")
+    ax.legend(fontsize=8)
     ax.set_xlabel("r")
     ax.set_ylabel("fraction of runs that collapse")
     ax.set_ylim(-0.05, 1.05)

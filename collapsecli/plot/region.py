@@ -99,8 +99,15 @@ def region_figure(result, *, title: str | None = None):
     ax.legend(handles=legend, loc="lower left", fontsize=8, framealpha=0.9)
     ax.set_xlabel("θ (degrees)")
     ax.set_ylabel("η (tangential restitution)")
-    ax.set_xlim(t_lo, t_hi)
-    ax.set_ylim(float(eta.min()), float(eta.max()))
+    # a single theta or eta value: show its cell (the pcolormesh edges) instead of a zero-width axis
+    if t_hi > t_lo:
+        ax.set_xlim(t_lo, t_hi)
+    else:
+        ax.set_xlim(*_edges(np.array([t_lo]))[[0, -1]])
+    if eta.max() > eta.min():
+        ax.set_ylim(float(eta.min()), float(eta.max()))
+    else:
+        ax.set_ylim(*_edges(eta[:1])[[0, -1]])
     return fig
 
 

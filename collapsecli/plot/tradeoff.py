@@ -64,7 +64,7 @@ def precision_figure(result):
 
 def region_figure(result):
     """Wall time on the timing grid against the largest boundary error, one line per scan resolution."""
-    fig, ax = new_figure(7.5, 5.0)
+    fig, ax = new_figure(7.5, 5.6)
     scans = sorted({s.scan for s in result.settings})
     colours = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown"]
     n_boundaries = len(result.boundaries)
@@ -81,11 +81,20 @@ def region_figure(result):
     grid = result.settings[0].grid_points if result.settings else 0
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel(f"wall time of a {grid}-point (eta, theta) grid (s, this machine)")
+    from matplotlib.ticker import NullFormatter
+
+    walls = [st.wall_s for st in result.settings]
+    if walls:
+        lo, hi = min(walls) / 1.5, max(walls) * 1.5
+        ticks = [m * 10.0 ** e for e in range(-6, 4) for m in (1, 2, 5) if lo <= m * 10.0 ** e <= hi]
+        ax.set_xticks(ticks)
+        ax.set_xticklabels([f"{t:g}" for t in ticks])
+        ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel(f"wall time of a {grid}-point (eta, theta) grid (s, median of interleaved repeats)")
     ax.set_ylabel("largest |r_boundary - 50-digit mpmath| at the probes")
     ax.set_title(f"collapse region (I = {result.I:g}): tolerance / scan against time and error")
     ax.grid(True, which="major", alpha=0.3)
-    ax.legend(fontsize=8)
+    fig.legend(loc="outside lower center", ncol=2, fontsize=8, frameon=False)
     return fig
 
 
@@ -100,6 +109,7 @@ def monte_carlo_figure(result):
                          fontsize=8)
         ax1.set_xscale("log")
         ax1.set_yscale("log")
+        ax1.margins(x=0.25, y=0.1)
     ax1.set_xlabel("wall time (s, one process, this machine)")
     ax1.set_ylabel("width of the Wilson 95% interval of p")
     ax1.set_title(f"Monte Carlo cost (r={result.params.r:g}, eta={result.params.eta:g}, I={result.params.I:g})")
@@ -114,13 +124,15 @@ def monte_carlo_figure(result):
         errv = np.array([[q.p_verified - q.p_verified_low for q in cr], [q.p_verified_high - q.p_verified for q in cr]])
         ax2.errorbar(g * 1.15, pv, yerr=errv, marker="s", capsize=3, color="tab:red",
                      label=f"verified ({result.verify_digits} digits, gap {result.verify_gap:g})")
-        for q in cr:
-            note = f"{q.false_alarms} false, {q.precision_lost} prec. lost"
-            ax2.annotate(note, (q.gap, q.p_high), textcoords="offset points", xytext=(0, 6), fontsize=7, ha="center")
+        for n, q in enumerate(cr):
+            note = f"{q.false_alarms}/{q.checked} false\n{q.precision_lost} prec. lost"
+            ax2.annotate(note, (q.gap, q.p_high), textcoords="offset points", xytext=(0, 6 + 18 * (n % 2)),
+                         fontsize=7, ha="center")
         ax2.set_xscale("log")
         ax2.invert_xaxis()
         top = max(float(np.nanmax([q.p_high for q in cr])), float(np.nanmax(pv + errv[1])))
-        ax2.set_ylim(0, 1.3 * top)
+        ax2.set_ylim(0, 1.45 * top)
+        ax2.margins(x=0.1)
         ax2.legend(fontsize=8, loc="lower left")
     ax2.set_xlabel("separation threshold (gap, units of R)")
     ax2.set_ylabel("collapse probability")
