@@ -62,7 +62,8 @@ def memory_child(n: int) -> None:
     eng.run_chunk(1_000_000, 10 ** 12, 1e-300)
     dt = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    arrays = sum(a.nbytes for a in (eng.P, eng.Q, eng.tlast, eng.heap, eng.hkey, eng.hpos, eng.dkey, eng.head)) / 2 ** 20
+    arrays = sum(a.nbytes for a in (eng.P, eng.Q, eng.tlast, eng.heap, eng.hkey, eng.hpos, eng.dkey, eng.gdisk,
+                                   eng.head)) / 2 ** 20
     print(f"{peak:.1f} {base:.1f} {arrays:.1f} {1e6 / dt:.0f}")
 
 
@@ -83,7 +84,7 @@ def main() -> None:
         memory_child(args.memory_child)
         return
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} (shared: absolute rates are noisy)")
-    sizes = [1024, 4096, 16384, 65536] if args.quick else [1024, 4096, 16384, 65536, 131072]
+    sizes = [1024, 4096, 16384, 65536] if args.quick else [1024, 4096, 16384, 65536, 100000, 131072]
     repeats = 15
     chunk = 200_000
     print(f"\n1. elastic smooth gas, nu = 0.22: collisions per second on one core, {repeats} chunks of {chunk:,}")
@@ -104,6 +105,10 @@ def main() -> None:
               f"{per['crossings_per_collision']:>9.2f}")
     print(f"   targets: N=1024 >= 8e5 -> {results[1024]:.3g}; N=16384 >= 4e5 -> {results[16384]:.3g}; "
           f"cost ratio <= log N ratio up to 1e5")
+    over = [f"{n} ({results[sizes[0]] / results[n]:.2f} > {math.log(n) / math.log(sizes[0]):.2f})" for n in sizes
+            if results[sizes[0]] / results[n] > math.log(n) / math.log(sizes[0])]
+    print("   median cost ratio above the log N ratio at N = " + ", ".join(over) if over else
+          "   median cost ratio within the log N ratio at every N")
     print("\n2. the paper's Fig. 6 run: N = 1024, r = 0.7, eta = 0.3, I = 1.5 to a confirmed collapse")
     for seed in range(3):
         wall, res = paper_run(seed)

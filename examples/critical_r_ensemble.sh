@@ -1,7 +1,7 @@
 #!/bin/sh
 # Sec. V of Schorghofer & Zhou (1996): the critical restitution of many-body collapse. K runs of 1024 disks
 # (area fraction 0.22) at each r, rotating (eta = 0.3, I = 1.5) and nonrotating (eta = 1); the fraction of
-# runs that end in a confirmed collapse within MAX_CPP collisions per disk. The paper: about 0.62 without
+# runs that end in a confirmed collapse within MAX_CPP collisions per disk (counted from ensemble_runs.csv). The paper: about 0.62 without
 # rotation (McNamara & Young), collapse up to r = 0.75 with rotation. Every r sees the same K initial
 # states (common random numbers). The answer depends on the cap: a longer run can still collapse.
 # Printed per series: the largest r with a collapse, where the collapse fraction falls below 1/2, and the
@@ -11,8 +11,9 @@
 # env:   COLLAPSE        the command (default: collapse)
 #        SEEDS           runs per r (default 8); MAX_CPP cap on collisions per disk (default 2000)
 #        COLLAPSE_SMOKE  1: N = 64, r = 0.5,0.8, 2 runs per r, at most 200 collisions per disk (same pipeline)
-# files: OUT/rotating/ and OUT/nonrotating/: ensemble.csv (r, runs, collapsed, fraction, stderr),
-#        ensemble_runs.csv (one row per run), ensemble.png, metadata.json
+# files: OUT/rotating/ and OUT/nonrotating/: ensemble_runs.csv (one row per run: r, member, status, verdict,
+#        collisions_per_particle, straightness, ...), ensemble.csv and ensemble.png (the fraction over the
+#        runs decided before the cap), metadata.json
 set -eu
 COLLAPSE=${COLLAPSE:-collapse}
 root=out
@@ -24,14 +25,22 @@ if [ "${COLLAPSE_SMOKE:-0}" = 1 ]; then n=64 r=0.5,0.8 seeds=2 cpp=200; fi
 $COLLAPSE many-body --n "$n" --nu 0.22 --r "$r" --eta 0.3 --I 1.5 --seeds "$seeds" --max-cpp "$cpp" --out "$out/rotating"
 $COLLAPSE many-body --n "$n" --nu 0.22 --r "$r" --eta 1 --seeds "$seeds" --max-cpp "$cpp" --out "$out/nonrotating"
 
+# Counted from ensemble_runs.csv (one row per run): a run that reached the cap counts as "no collapse within the
+# cap" (ensemble.csv leaves capped runs out of its fraction as undecided).
 for run in rotating nonrotating; do
     awk -F, -v run="$run" 'NR == 1 { for (i = 1; i <= NF; i++) c[$i] = i; next }
-        $c["collapsed"] > 0 && $c["r"] + 0 > top + 0 { top = $c["r"] }
-        $c["fraction"] >= 0.5 { half = $c["r"] }
-        $c["fraction"] < 0.5 && below == "" && half != "" { below = $c["r"] }
-        END { printf "%s: largest r with a collapse: %s; collapse fraction >= 1/2 up to r = %s, below 1/2 from r = %s\n",
-                     run, (top == "" ? "none" : top), (half == "" ? "none" : half), (below == "" ? "none" : below) }' "$out/$run/ensemble.csv"
-    # like with like: the collapses at r <= 0.6, where both series collapse in every run at the default size
+        { r = $c["r"]; if (!(r in n)) order[++k] = r; n[r]++; if ($c["verdict"] == "confirmed collapse") hit[r]++ }
+        END {
+            printf "%s: runs collapsing within the cap, per r:", run
+            for (i = 1; i <= k; i++) {
+                r = order[i]; f = hit[r] / n[r]; printf " %s:%d/%d", r, hit[r], n[r]
+                if (hit[r] > 0) top = r
+                if (f >= 0.5) half = r; else if (below == "" && half != "") below = r
+            }
+            printf "\n%s: largest r with a collapse: %s; fraction >= 1/2 up to r = %s, below 1/2 from r = %s\n",
+                   run, (top == "" ? "none" : top), (half == "" ? "none" : half), (below == "" ? "none" : below)
+        }' "$out/$run/ensemble_runs.csv"
+    # like with like: the collapses at r <= 0.6, where both series collapse in (nearly) every run at the default size
     awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) c[$i] = i; next }
         $c["verdict"] == "confirmed collapse" && $c["r"] <= 0.6 { print $c["straightness"] }' "$out/$run/ensemble_runs.csv" |
         sort -n | awk -v run="$run" '{ a[NR] = $1 } END { if (NR) printf "%s: median line straightness of the %d collapses at r <= 0.6: %.3f\n", run, NR, (NR % 2 ? a[(NR + 1) / 2] : (a[NR / 2] + a[NR / 2 + 1]) / 2) }'

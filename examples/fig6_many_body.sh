@@ -11,7 +11,7 @@
 #        SEED            initial-state seed (default 0)
 #        COLLAPSE_SMOKE  1: N = 128 and at most 300 collisions per disk (same pipeline)
 # files: OUT/rotating/ and OUT/nonrotating/: fig6.png, cooling.png, state.csv, events.csv, energy.csv,
-#        summary.json, metadata.json
+#        summary.json, checkpoint.npz (continue a capped run with collapse many-body --resume --out DIR), metadata.json
 set -eu
 COLLAPSE=${COLLAPSE:-collapse}
 root=out

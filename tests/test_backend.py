@@ -4,7 +4,12 @@ Chunk functions here are stdlib functions (math.factorial, time.sleep): they pic
 every worker without importing the test module. The dask back-end is tested in test_dask.py.
 """
 
+import contextlib
+import gc
+import logging
 import math
+import socket
+import threading
 import time
 
 import pytest
@@ -49,6 +54,16 @@ def test_malformed_scheduler_addresses_name_the_option(address):
     with pytest.raises(ParameterError) as info:
         be.open_backend(scheduler=address)
     assert info.value.name == "scheduler"
+
+
+@pytest.mark.parametrize("address", ["tcp://host:notaport", "xyz://host:1", "tcp://host:70000", "tcp://host",
+                                     "tcp://[::1"])
+def test_addresses_dask_cannot_parse_are_refused_before_any_connection(address):
+    pytest.importorskip("distributed")
+    started = time.monotonic()
+    with pytest.raises(ParameterError) as info:
+        be.check_backend_options(scheduler=address)
+    assert info.value.name == "scheduler" and time.monotonic() - started < 5.0
 
 
 def test_serial_and_local_give_every_result_once_with_its_spec(local):
@@ -97,3 +112,69 @@ def test_interrupt_stops_local_workers_without_waiting_for_running_chunks():
         backend.map(time.sleep, [0.0, 30.0, 30.0, 30.0], on_result)
     assert time.perf_counter() - started < 10.0
     backend.close()  # idempotent after an abort
+
+
+@pytest.mark.parametrize("timeout", [-1, 0, float("nan"), float("inf"), "abc", None, be.MAX_CONNECT_TIMEOUT * 2])
+def test_bad_connect_timeouts_are_refused_with_or_without_a_scheduler(timeout):
+    for scheduler in (None, "tcp://127.0.0.1:1"):
+        with pytest.raises(ParameterError) as info:
+            be.check_backend_options(workers=1, scheduler=scheduler, connect_timeout=timeout)
+        assert info.value.name == "connect-timeout" and "> 0" in info.value.allowed
+
+
+#: --connect-timeout of the fake-server tests (s) and the bound on the whole failure: the probe is bounded by the
+#: timeout, plus one second for its event loop to shut down, plus slack for a loaded machine.
+FAKE_TIMEOUT = 1.0
+FAKE_BOUND = FAKE_TIMEOUT + 1.0 + 3.0
+
+
+@contextlib.contextmanager
+def _fake_server(reply):
+    """A port that accepts TCP connections and then stays silent (``reply=None``) or sends ``reply`` bytes."""
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(0.1)
+    stop, accepted = threading.Event(), []
+
+    def serve():
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                continue
+            accepted.append(conn)
+            if reply is not None:
+                conn.sendall(reply)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        yield f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    finally:
+        stop.set()
+        thread.join(5)
+        for conn in accepted:
+            conn.close()
+        server.close()
+
+
+@pytest.mark.parametrize("reply, needle", [
+    (None, "no answer from a dask scheduler"),
+    (b"HTTP/1.0 200 OK\r\nContent-Length: 6\r\n\r\nhello\n", "is not a dask scheduler"),
+    (b"\xff" * 64, "is not a dask scheduler"),
+], ids=["silent listener", "http server", "binary garbage"])
+def test_a_server_that_is_not_a_dask_scheduler_fails_quietly_in_bounded_time(reply, needle, capfd):
+    """Reachable but not dask: one RunError within the timeout, and nothing on stderr (no logger output, no
+    traceback from a half-built distributed.Client's __del__, even after garbage collection)."""
+    pytest.importorskip("distributed")
+    level_before = logging.getLogger("distributed").level
+    with _fake_server(reply) as address:
+        started = time.monotonic()
+        with pytest.raises(RunError, match=needle) as info:
+            be.open_backend(scheduler=address, connect_timeout=FAKE_TIMEOUT)
+        elapsed = time.monotonic() - started
+    assert address in str(info.value) and "\n" not in str(info.value)
+    assert elapsed < FAKE_BOUND, f"took {elapsed:.1f} s"
+    del info
+    gc.collect()
+    assert capfd.readouterr().err == ""
+    assert logging.getLogger("distributed").level == level_before  # the loggers are handed back as they were

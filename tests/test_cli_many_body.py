@@ -52,10 +52,11 @@ def test_ensemble_on_the_serial_backend(tmp_path, capsys):
                               "--max-cpp", "200", "--workers", "1", "--out", str(out), "--format", "csv"], capsys)
     assert code == 0, err
     lines = stdout.strip().splitlines()
-    assert lines[0] == "r,runs,collapsed,fraction,stderr,ci95_low,ci95_high"
+    assert lines[0] == "r,runs,undecided,collapsed,fraction,stderr,ci95_low,ci95_high"
     rows = [line.split(",") for line in lines[1:]]
-    assert [float(r[0]) for r in rows] == [0.3, 1.0] and all(int(r[1]) == 2 for r in rows)
-    assert int(rows[1][2]) == 0  # elastic disks never collapse
+    assert [float(r[0]) for r in rows] == [0.3, 1.0] and all(int(r[1]) + int(r[2]) == 2 for r in rows)
+    assert int(rows[1][3]) == 0  # elastic disks never collapse
+    assert int(rows[1][2]) == 2  # ... they run into the --max-cpp cap: undecided, not "no collapse"
     assert (out / "ensemble.csv").is_file() and (out / "ensemble.png").is_file()
     assert io.read_csv(out / "ensemble_runs.csv")["member"].size == 4
 
@@ -96,3 +97,80 @@ def test_the_issue_command_ends_in_a_confirmed_collapse(tmp_path, capsys):
     assert summary["status"] == "collapsed" and summary["verdict"] == "confirmed collapse"
     assert summary["trigger_gap"] < 1e-12 and summary["distinct_disks_last_200"] >= 2
     assert (out / "fig6.png").stat().st_size > 10_000
+
+
+# ============================================================================ reliability fixes (issue 9) ==
+def _one_error_line(err):
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+@pytest.mark.parametrize("argv, needles", [
+    (["--n", "2"], ["--n: 2 ", "6 radii"]),
+    (["--n", "100000000000"], ["--n", "2 <= n <= "]),
+    (["--events", "1000000000000"], ["--events", "<= 1e+07"]),
+    (["--max-collisions", "10000000000000000"], ["--max-collisions", "<= 1e+15"]),
+    (["--max-cpp", "-1"], ["--max-cpp", "0 for no cap"]),
+    (["--workers", "0", "--seeds", "2"], ["--workers", "1 <= workers"]),
+    (["--r", "0.5,1.5"], ["--r", "0 <= r <= 1"]),
+    (["--seeds", "10000000"], ["--seeds"]),
+    (["--resume"], ["--resume", "--out"]),
+])
+def test_bad_counts_are_one_line_exit_2_before_any_output(argv, needles, capsys):
+    code, stdout, err = _run(["many-body", *argv], capsys)  # not quiet: no progress bar may come first
+    line = _one_error_line(err)
+    assert code == 2 and stdout == ""
+    for needle in needles:
+        assert needle in line, line
+
+
+def test_resume_without_a_checkpoint_is_an_input_error(tmp_path, capsys):
+    code, _, err = _run(["many-body", "--resume", "--out", str(tmp_path / "none"), "-q"], capsys)
+    assert code == 2 and "no checkpoint" in _one_error_line(err)
+
+
+def test_failed_run_says_why_even_when_quiet(monkeypatch, capsys):
+    """A run ending max_events (here: an event cap of 50 per chunk) exits 1 with its reason on one line."""
+    from collapsecli.cli import many_body as cli_mb
+    from dataclasses import replace
+
+    original = cli_mb._settings
+    monkeypatch.setattr(cli_mb, "_settings", lambda *a: replace(original(*a), max_events_per_chunk=50))
+    code, _, err = _run(["many-body", "--n", "64", "--max-collisions", "2000", "-q"], capsys)
+    line = _one_error_line(err)
+    assert code == 1 and line.startswith("collapse: error: ") and "event" in line, line
+
+
+@pytest.mark.jit
+def test_resume_continues_the_same_run(tmp_path, capsys):
+    base = ["many-body", "--n", "128", "--r", "0.9", "--seed", "4", "-q"]
+    assert _run([*base, "--max-collisions", "3000", "--out", str(tmp_path / "a")], capsys)[0] == 0
+    assert (tmp_path / "a" / "checkpoint.npz").is_file()
+    assert _run([*base, "--max-collisions", "6000", "--out", str(tmp_path / "c")], capsys)[0] == 0
+    # --r is taken from the checkpoint: a different value on the command line changes nothing
+    code, _, err = _run(["many-body", "--resume", "--r", "0.1", "--max-collisions", "6000", "-q",
+                         "--out", str(tmp_path / "a")], capsys)
+    assert code == 0, err
+    for name in ("state.csv", "events.csv"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "c" / name).read_bytes(), name
+    meta = io.read_json(tmp_path / "a" / "metadata.json")
+    assert meta["parameters"]["resume"] is True and meta["parameters"]["r"] == [0.9]
+    assert "checkpoint.npz" in meta["files"]
+
+
+def test_ensemble_without_collapses_writes_its_figure(tmp_path, capsys):
+    out = tmp_path / "ens"
+    code, stdout, err = _run(["many-body", "--n", "16", "--r", "0.5", "--seeds", "2", "--max-collisions", "100",
+                              "--workers", "1", "-q", "--out", str(out), "--format", "csv"], capsys)
+    assert code == 0, err
+    table = io.read_csv(out / "ensemble.csv")
+    assert int(table["undecided"][0]) == 2 and int(table["runs"][0]) == 0  # capped: undecided
+    assert (out / "ensemble.png").is_file() and io.read_json(out / "metadata.json")["status"] == "completed"
+    assert "undecided" in io.read_json(out / "metadata.json")["message"]
+
+
+def test_help_tells_state_from_resume(capsys):
+    code, stdout, _ = _run(["many-body", "--help"], capsys)
+    text = " ".join(stdout.replace("│", " ").split())  # rich draws the options in a panel
+    assert code == 0 and "NEW run from a configuration" in text and "bit for bit" in text

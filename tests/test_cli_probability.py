@@ -54,6 +54,10 @@ def test_help_documents_the_recipe_and_options(capsys):
     (["--verify-max", "-1"], "--verify-max"), (["--verify", "--verify-gap", "1e-3"], "--verify-gap"),
     (["--resume"], "--resume"), (["--seed", "-1"], "--seed"), (["--verify-digits", "10"], "--verify-digits"),
     (["--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", "0"], "--connect-timeout"),
+    (["--connect-timeout", "-1"], "--connect-timeout"), (["--connect-timeout", "nan"], "--connect-timeout"),
+    (["--max-collisions", "1e30"], "--max-collisions"), (["--max-collisions", "1000000001"], "--max-collisions"),
+    (["--trials", "1e16"], "--trials"), (["--chunk-size", "2e9"], "--chunk-size"),
+    (["--verify-max", "1e7"], "--verify-max"), (["--seed", str(2**63)], "--seed"),
 ])
 def test_bad_input_is_one_line_exit_2(args, option, capsys, tmp_path):
     out = tmp_path / "never"
@@ -102,6 +106,22 @@ def test_json_output_and_existing_checkpoint(tmp_path, capsys):
     assert code == 2 and "--resume" in err and len(err.strip().splitlines()) == 1
     code, _, err = _cli([*args, "--resume"], capsys)
     assert code == 0, err
+
+
+def test_a_tampered_checkpoint_is_refused_on_resume_and_left_as_it_was(tmp_path, capsys):
+    args = ["--trials", "500", "--chunk-size", "250", "--workers", "1", "--quiet", "--out", str(tmp_path)]
+    code, _, err = _cli(args, capsys)
+    assert code == 0, err
+    path = tmp_path / "checkpoint.jsonl"
+    lines = path.read_text().splitlines()
+    record = json.loads(lines[2])
+    record["counts"][1] -= 300  # flew_apart negative: the published counts would no longer add up
+    tampered = "\n".join([*lines[:2], json.dumps(record)]) + "\n"
+    path.write_text(tampered)
+    code, out, err = _cli([*args, "--resume"], capsys)
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert str(path) in err and "line 3:" in err
+    assert path.read_text() == tampered  # refused before anything was rewritten
 
 
 def test_a_sweep_without_collapses_still_draws_its_figures(tmp_path, capsys):

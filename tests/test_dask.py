@@ -5,12 +5,14 @@ dashboard, killed at the end whatever happens). The counts must equal the local 
 killed mid-sweep; an unreachable scheduler must give a clear error within a bounded time.
 """
 
+import contextlib
 import json
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -145,3 +147,43 @@ def test_unreachable_scheduler_fails_clearly_in_bounded_time(tmp_path):
     assert "cannot reach the dask scheduler" in run.stderr and "Traceback" not in run.stderr
     assert len(run.stderr.strip().splitlines()) == 1
     assert elapsed < 15
+
+
+def _one_clear_line(run):
+    assert run.returncode == 1, run.stderr
+    assert "Traceback" not in run.stderr and "internal error" not in run.stderr, run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1, run.stderr
+
+
+def test_an_http_server_at_the_scheduler_address_fails_clearly_in_bounded_time():
+    """Something that answers, but not as dask: one line, exit 1, within --connect-timeout (+ start-up)."""
+    server = socket.create_server(("127.0.0.1", 0))
+
+    def serve():
+        with contextlib.suppress(OSError):
+            while True:
+                conn, _ = server.accept()
+                conn.sendall(b"HTTP/1.0 200 OK\r\nContent-Length: 6\r\n\r\nhello\n")
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        started = time.monotonic()
+        run = subprocess.run([str(COLLAPSE), "probability", "--trials", "100", "--scheduler",
+                              f"tcp://127.0.0.1:{server.getsockname()[1]}", "--connect-timeout", "2"],
+                             capture_output=True, text=True, timeout=UNREACHABLE_TIMEOUT, env=_env())
+        elapsed = time.monotonic() - started
+    finally:
+        server.close()
+    _one_clear_line(run)
+    assert "is not a dask scheduler" in run.stderr
+    assert elapsed < 15
+
+
+def test_a_worker_address_is_not_taken_for_a_scheduler(cluster):
+    """A dask worker speaks the protocol but is not a scheduler: refused by the identity check, one line."""
+    with distributed.Client(cluster["address"], timeout=START_TIMEOUT) as client:
+        worker = sorted(client.scheduler_info()["workers"])[0]
+    run = subprocess.run([str(COLLAPSE), "probability", "--trials", "100", "--scheduler", worker,
+                          "--connect-timeout", "5"], capture_output=True, text=True, timeout=RUN_TIMEOUT, env=_env())
+    _one_clear_line(run)
+    assert "not a dask scheduler" in run.stderr and "'Worker'" in run.stderr

@@ -161,10 +161,14 @@ def check_fig6(out: Path, stdout: str):
 
 def check_critical_r(out: Path, stdout: str):
     for run in ("rotating", "nonrotating"):
-        table = _csv(out / run / "ensemble.csv", "r", "runs", "collapsed", "fraction", "stderr")
-        assert np.all(table["runs"] >= 1) and np.all(table["collapsed"] <= table["runs"])
-        _csv(out / run / "ensemble_runs.csv", "r", "member", "verdict", "straightness")
+        summary = _csv(out / run / "ensemble.csv", "r", "runs", "collapsed", "fraction")
+        runs = _csv(out / run / "ensemble_runs.csv", "r", "member", "verdict", "straightness")
+        # smoke: r = 0.5, 0.8 with 2 runs each; every run has a row and a verdict
+        assert sorted(set(runs["r"])) == sorted(summary["r"]) == [0.5, 0.8]
+        assert len(runs["r"]) == 4
+        assert set(runs["verdict"]) <= {"confirmed collapse", "false alarm", "no collapse"}
         _png(out / run / "ensemble.png")
+        assert f"{run}: runs collapsing within the cap, per r: 0.5:" in stdout
         assert f"{run}: largest r with a collapse" in stdout
 
 

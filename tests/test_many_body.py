@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -77,22 +78,24 @@ def test_grouped_queue_pops_in_key_order_under_updates():
     hpos = np.zeros(groups, dtype=np.int64)
     hkey = np.zeros(groups)
     dkey = np.zeros(groups * mbk.QUEUE_GROUP)
-    mbk.queue_build(heap, hkey, hpos, dkey, key)
+    gdisk = np.zeros(groups, dtype=np.int64)
+    mbk.queue_build(heap, hkey, hpos, dkey, gdisk, key)
     assert np.all(dkey[n:] == math.inf)
     for _ in range(500):
         i = int(rng.integers(n))
         key[i] = rng.random() if rng.random() < 0.9 else math.inf
-        mbk.queue_set(heap, hkey, hpos, dkey, i, key[i])
+        mbk.queue_set(heap, hkey, hpos, dkey, gdisk, i, key[i])
         assert np.array_equal(dkey[:n], key)
         assert np.all(hpos[heap] == np.arange(groups))
         assert np.array_equal(hkey, [dkey[g * mbk.QUEUE_GROUP:(g + 1) * mbk.QUEUE_GROUP].min() for g in heap])
         children = np.arange(1, groups)
         assert np.all(hkey[(children - 1) // mbk.HEAP_ARITY] <= hkey[children])
+        assert np.all(dkey[gdisk] == hkey[hpos])  # each group's minimum is at its recorded disk
         if np.isfinite(key).any():
-            first = mbk.queue_disk(dkey, heap[0], hkey[0])
+            first = gdisk[heap[0]]
             assert key[first] == key.min() and first == int(np.argmin(key))  # random keys: no ties
     # a nan key reaches the root, where the main loop stops with PRECISION_LOST
-    mbk.queue_set(heap, hkey, hpos, dkey, 5, math.nan)
+    mbk.queue_set(heap, hkey, hpos, dkey, gdisk, 5, math.nan)
     assert math.isnan(hkey[0])
 
 
@@ -294,4 +297,200 @@ def test_ensemble_is_the_same_on_one_or_two_processes():
     key = lambda m: (m["r"], m["member"])  # noqa: E731
     strip = lambda m: {k: v for k, v in m.items() if k != "wall_time"}  # noqa: E731
     assert [strip(m) for m in sorted(serial.members, key=key)] == [strip(m) for m in sorted(local.members, key=key)]
-    assert serial.runs.tolist() == [2, 2] and serial.collapsed[1] == 0  # elastic disks never collapse
+    assert (serial.runs + serial.undecided).tolist() == [2, 2] and serial.collapsed[1] == 0  # elastic: never
+    # elastic runs end at the collision cap: cut short, so undecided and left out of the fraction
+    assert serial.undecided[1] == 2 and serial.runs[1] == 0 and np.isnan(serial.fraction[1])
+
+
+# ============================================================================ reliability fixes (issue 9) ==
+def test_too_small_box_names_the_disk_count():
+    with pytest.raises(ParameterError) as exc:
+        mb.initial_state(2, 0.22)
+    assert exc.value.name == "n" and exc.value.value == 2 and "6 radii" in exc.value.allowed
+
+
+def test_disk_count_is_bounded_by_memory():
+    limit = mb.max_disks(0.22)
+    # N = 10^6 must fit (issue 6: in 2 GiB), the budget must not: 8 GiB / (bytes per disk) at nu = 0.22.
+    assert 10 ** 6 < limit == int(mb.MEMORY_BUDGET // (mb.BYTES_PER_DISK + mb.BYTES_PER_CELL * math.pi / 0.88))
+    assert mb.check_disk_count(limit, 0.22) == limit
+    with pytest.raises(ParameterError, match=f"2 <= n <= {limit}"):
+        mb.check_disk_count(limit + 1, 0.22)
+    assert mb.max_disks(0.01) < limit  # a dilute box needs more cells per disk
+    with pytest.raises(ParameterError, match="events"):
+        mb.RunSettings(keep_events=mb.MAX_KEEP_EVENTS + 1)
+    with pytest.raises(ParameterError, match="max_collisions"):
+        mb.RunSettings(max_collisions=mb.MAX_COLLISIONS_CAP + 1)
+
+
+@pytest.mark.parametrize("n", [1, 3, 10, 1000])
+def test_wilson_interval_is_exact_at_the_ends(n):
+    k = np.arange(n + 1)
+    low, high = mb.wilson_interval(k, np.full(n + 1, n))
+    assert low[0] == 0.0 and high[-1] == 1.0  # exactly, not 5.55e-17
+    p = k / n
+    assert np.all(low <= p) and np.all(p <= high)
+    # the textbook form (c -+ h) / (1 + z^2/n), away from the ends where it has no cancellation
+    z = 1.959963984540054
+    c = p + z * z / (2 * n)
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    inner = slice(1, n) if n > 1 else slice(0, 0)
+    assert np.allclose(low[inner], ((c - h) / (1 + z * z / n))[inner], rtol=1e-12, atol=0)
+    assert np.allclose(high[inner], ((c + h) / (1 + z * z / n))[inner], rtol=1e-12, atol=0)
+    assert np.isnan(mb.wilson_interval([0], [0])[0][0])
+
+
+def test_cut_short_members_are_undecided():
+    for status in mb.UNDECIDED_STATUSES:
+        assert not mb.member_decided({"status": status})
+    assert mb.member_decided({"status": "collapsed"}) and mb.member_decided({"status": "flew_apart"})
+
+
+def test_ensemble_is_validated_before_any_work():
+    with pytest.raises(ParameterError, match="r"):
+        mb.check_ensemble([0.5, 1.5], 0.3, 1.5, 64, 0.22, seeds=2)
+    with pytest.raises(ParameterError, match="workers"):
+        mb.check_ensemble([0.5], 0.3, 1.5, 64, 0.22, seeds=2, workers=0)
+    with pytest.raises(ParameterError, match="seeds"):
+        mb.check_ensemble([0.5], 0.3, 1.5, 64, 0.22, seeds=mb.MAX_SEEDS + 1)
+
+
+def test_read_state_refuses_a_count_that_does_not_fit_its_metadata(tmp_path):
+    state = mb.initial_state(16, 0.22, seed=1)
+    cols = {k: v[:-1] for k, v in state.columns().items()}
+    io.write_csv(tmp_path / "state.csv", cols)
+    (tmp_path / "metadata.json").write_text(json.dumps({"parameters": {"n": 16}, "box_side": state.box}))
+    with pytest.raises(InputFileError, match="15 disks .* describes 16"):
+        mb.read_state(tmp_path / "state.csv")
+
+
+@pytest.mark.jit
+def test_expected_crossings_per_collision_matches_an_elastic_gas():
+    """The runaway guard's reference: sqrt(2) / (nu g(2) s) crossings per collision (Enskog rate, Maxwellian
+    speeds). Measured on elastic gases over 20000 collisions (relative statistical error ~1%); Henderson's
+    g(2) is good to 1% and a finite box adds a few %: 8% covers it (measured: within 4%)."""
+    for nu in (0.22, 0.01):
+        state = mb.initial_state(256, nu, seed=2, rotating=False)
+        res = mb.simulate(CollisionParams(1.0, 1.0), state,
+                          mb.RunSettings(max_collisions=20000, max_collisions_per_particle=None))
+        expected = mb.expected_crossings_per_collision(state.box, state.n, mb.cell_layout(state.box)[1])
+        assert res.counts["crossings"] / res.collisions == pytest.approx(expected, rel=0.08)
+
+
+@pytest.mark.jit
+def test_dilute_few_disk_box_is_no_runaway():
+    """At nu = 0.004 a gas has ~170 crossings per collision: the old plain cap (100 per collision) stopped it."""
+    state = mb.initial_state(16, 0.004, seed=3, rotating=False)
+    res = mb.simulate(CollisionParams(1.0, 1.0), state,
+                      mb.RunSettings(max_collisions=3000, max_collisions_per_particle=None))
+    assert res.status == "max_collisions", res.message
+    assert res.counts["crossings"] / res.collisions > 100
+
+
+def test_runaway_block_still_stops_max_events():
+    """A block of disks drifting together (one velocity) crosses cells and never collides: a runaway."""
+    box = 40.0
+    x = np.array([10.0, 12.0, 30.0])
+    y = np.array([10.0, 10.0, 30.0])
+    vx, vy = np.full(3, 0.3), np.full(3, 0.1 * math.sqrt(2.0))
+    st = mb.ManyBodyState(x=x, y=y, vx=vx, vy=vy, omega=np.zeros(3), box=box)
+    res = mb.simulate(CollisionParams(0.5, 1.0), st, mb.RunSettings(max_collisions=10,
+                                                                      max_collisions_per_particle=None))
+    assert res.status == "max_events" and res.collisions == 0, res.message
+    assert "crossings per collision" in res.message
+
+
+def test_sticking_pair_never_carries_an_overlap_on():
+    """r = 0, eta = -1: after the first collision the pair has zero normal velocity and no predicted event; the
+    round-off of re-origins lets it drift. The engine checks each disk against its last partner at every
+    re-origin and stops precision_lost instead of carrying an overlap on."""
+    a = math.radians(132.5)
+    n = np.array([math.cos(a), math.sin(a)])
+    pos = np.array([[0.0, 0.0], -2.0 * n, [3.0, 0.0]]) + 10.0
+    v = np.array([[0.0, 0.0], 1e-5 * n, [0.1, -0.2]])
+    st = mb.ManyBodyState(x=pos[:, 0], y=pos[:, 1], vx=v[:, 0], vy=v[:, 1], omega=np.zeros(3), box=20.0)
+    res = mb.simulate(CollisionParams(0.0, -1.0, 1.5), st,
+                      mb.RunSettings(max_collisions=40, max_collisions_per_particle=None, max_wall_time=20.0))
+    if res.status == "precision_lost":
+        assert "drifted into an overlap" in res.message
+    else:
+        assert mb.Engine(res.state, CollisionParams(0.0, -1.0, 1.5), rescale=False).min_gap() \
+            >= -mbk.CONTACT_TOLERANCE
+
+
+def test_partner_overlap_sees_an_overlapping_last_partner():
+    st = mb.ManyBodyState(x=np.array([5.0, 7.0 - 1e-12, 15.0]), y=np.array([5.0, 5.0, 15.0]),
+                          vx=np.zeros(3), vy=np.zeros(3), omega=np.zeros(3), box=20.0)
+    eng = mb.Engine(st, CollisionParams(0.5, 1.0), rescale=False)
+    assert eng.lastp.tolist() == [-1, -1, -1]
+    assert mbk.partner_overlap(0.0, eng.m, eng.s, eng.P, eng.Q, eng.lastp) == math.inf
+    eng.lastp[:2] = [1, 0]
+    gap = mbk.partner_overlap(0.0, eng.m, eng.s, eng.P, eng.Q, eng.lastp)
+    assert gap == pytest.approx(-1e-12, rel=1e-3)
+
+
+@pytest.mark.jit
+def test_resume_continues_bit_for_bit(tmp_path):
+    """N collisions, checkpoint, resume to 2N == 2N in one go (every array, incl. rescaling and re-origins)."""
+    params = CollisionParams(0.8, 0.3, 1.5)
+    state = mb.initial_state(256, 0.22, seed=7)
+    one = mb.simulate(params, state, mb.RunSettings(max_collisions=40000))
+    path = tmp_path / mb.CHECKPOINT_NAME
+    half = mb.simulate(params, state, mb.RunSettings(max_collisions=20000), checkpoint=path)
+    assert half.collisions == 20000 and path.is_file()
+    two = mb.resume(path, mb.RunSettings(max_collisions=40000))
+    assert two.status == one.status and two.collisions == one.collisions
+    assert one.counts["reorigins"] > 0
+    assert two.counts == one.counts
+    for name in ("x", "y", "vx", "vy", "omega"):
+        assert np.array_equal(getattr(two.state, name), getattr(one.state, name)), name
+    for name in one.events:
+        assert np.array_equal(two.events[name], one.events[name]), name
+    assert two.time == one.time
+
+
+@pytest.mark.jit
+def test_interrupted_run_resumes_to_the_same_result(tmp_path):
+    params = CollisionParams(0.9, 1.0)
+    state = mb.initial_state(128, 0.22, seed=5, rotating=False)
+    settings = mb.RunSettings(max_collisions=12000, chunk_collisions=500)
+    one = mb.simulate(params, state, settings)
+    calls = [0]
+
+    def stop():  # interrupt after 6 chunks (the path of Ctrl-C and of should_stop is the same)
+        calls[0] += 1
+        return calls[0] == 6
+
+    path = tmp_path / mb.CHECKPOINT_NAME
+    cut = mb.simulate(params, state, settings, should_stop=stop, checkpoint=path)
+    assert cut.status == "interrupted" and 0 < cut.collisions < 12000
+    two = mb.resume(path, settings)
+    assert two.collisions == one.collisions
+    assert np.array_equal(two.state.x, one.state.x) and np.array_equal(two.state.vy, one.state.vy)
+
+
+def test_broken_checkpoint_is_one_line_input_error(tmp_path):
+    path = tmp_path / mb.CHECKPOINT_NAME
+    with pytest.raises(InputFileError, match="no checkpoint"):
+        mb.load_checkpoint(path)
+    path.write_bytes(b"not a zip")
+    with pytest.raises(InputFileError, match="not a readable checkpoint"):
+        mb.load_checkpoint(path)
+
+
+def test_serial_ensemble_stops_as_a_whole_on_ctrl_c(monkeypatch):
+    """On the serial back-end Ctrl-C lands in a member's simulate(); the ensemble must stop, not go on."""
+    calls = [0]
+    original = mb.Engine.run_chunk
+
+    def chunk(self, *args):
+        calls[0] += 1
+        if calls[0] == 3:
+            raise KeyboardInterrupt
+        return original(self, *args)
+
+    monkeypatch.setattr(mb.Engine, "run_chunk", chunk)
+    res = mb.ensemble([0.5], 1.0, 1.5, 16, seeds=3, workers=1,
+                      settings=mb.RunSettings(max_collisions=300, chunk_collisions=100))
+    assert res.status == "interrupted" and "after 0 of 3" in res.message
+    assert res.runs.tolist() == [0] and res.undecided.tolist() == [0]

@@ -1,6 +1,7 @@
 """Monte Carlo collapse probabilities: sampler, trial loop against its twin, statistics, chunks, checkpoints,
 verification (collapsecli.core.monte_carlo, collapsecli.kernels.monte_carlo)."""
 
+import json
 import math
 import tracemalloc
 
@@ -255,6 +256,89 @@ def test_checkpoint_refuses_other_settings_and_accidental_reuse(tmp_path):
         mc.estimate_probabilities(_small_run(), checkpoint=path, resume=True)
 
 
+def _edit_record(line_number, change):
+    """An edit of one chunk record (1-based line ``line_number`` of the checkpoint) by ``change(record)``."""
+    def edit(lines):
+        record = json.loads(lines[line_number - 1])
+        change(record)
+        lines[line_number - 1] = json.dumps(record)
+        return lines
+    return edit
+
+
+def _negate_largest(record):
+    record["counts"] = [-c if c == max(record["counts"]) else c for c in record["counts"]]
+
+
+def _move_one_outcome(record):  # still summing to n_trials, but no longer matching the collision histogram
+    counts = record["counts"]
+    k = max(range(len(counts)), key=counts.__getitem__)
+    counts[k] -= 1
+    counts[codes.PRECISION_LOST if k != codes.PRECISION_LOST else codes.FLEW_APART] += 1
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (_edit_record(3, _negate_largest), "counts"),
+    (_edit_record(3, lambda r: r["counts"].__setitem__(codes.FLEW_APART, r["counts"][codes.FLEW_APART] + 1)),
+     "sum to"),
+    (_edit_record(3, _move_one_outcome), "collision_hist"),
+    (_edit_record(2, lambda r: r.update(chunk=99)), "chunk index 99"),
+    (_edit_record(2, lambda r: r.update(chunk=-1)), "chunk index -1"),
+    (_edit_record(2, lambda r: r.update(n_trials=51, counts=[c + (k == 1) for k, c in enumerate(r["counts"])])),
+     "n_trials 51"),
+    (_edit_record(2, lambda r: r.pop("theta_hist")), "missing field"),
+    (_edit_record(2, lambda r: r.update(extra=1)), "unknown field"),
+    (_edit_record(2, lambda r: r.update(r="0.02")), "finite numbers"),
+    (_edit_record(2, lambda r: r.update(total_collisions=-5)), "total_collisions"),
+    (_edit_record(2, lambda r: r.update(position_draws=1)), "position_draws"),
+    (_edit_record(2, lambda r: r.update(theta_hist=[0] * (mk.THETA_BINS - 1) + [10**6])), "theta_hist"),
+    (_edit_record(2, lambda r: r["counts"].__setitem__(0, 0.5)), "counts"),
+    (lambda lines: [lines[0], "garbage", *lines[1:]], "not a JSON chunk record"),
+    (lambda lines: [lines[0], "[1, 2]", *lines[1:]], "not a JSON object"),
+], ids=["negative count", "sum off by one", "counts vs histogram", "chunk beyond the run", "negative chunk",
+        "n_trials beyond the chunk", "missing key", "unknown key", "r as text", "negative collisions",
+        "too few draws", "theta histogram", "fractional count", "garbage line", "not an object"])
+def test_a_bad_checkpoint_record_is_refused_naming_file_and_line(edit, needle, tmp_path):
+    """Every reused chunk goes straight into the published counts: a record that fails any consistency check
+    stops the resume with one InputFileError naming the file and the line, before anything is computed."""
+    path = tmp_path / mc.CHECKPOINT_NAME
+    mc.estimate_probabilities(_small_run(), checkpoint=path)
+    lines = edit(path.read_text().splitlines())
+    bad_line = next(k for k, (a, b) in enumerate(zip(lines, path.read_text().splitlines()), start=1) if a != b)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputFileError) as info:
+        mc.estimate_probabilities(_small_run(), checkpoint=path, resume=True)
+    text = str(info.value)
+    assert str(path) in text and f"line {bad_line}:" in text and needle in text, text
+    assert "\n" not in text
+
+
+def test_a_chunk_recorded_twice_must_agree_with_itself(tmp_path):
+    run = _small_run()
+    reference = _tallies(mc.estimate_probabilities(run))
+    path = tmp_path / mc.CHECKPOINT_NAME
+    mc.estimate_probabilities(run, checkpoint=path)
+    lines = path.read_text().splitlines()
+    again = json.loads(lines[1])
+    again["seconds"] = 123.0  # a re-run of the same chunk differs only in its timing: accepted
+    path.write_text("\n".join([*lines, json.dumps(again)]) + "\n")
+    assert _tallies(mc.estimate_probabilities(run, checkpoint=path, resume=True)) == reference
+    lines = path.read_text().splitlines()
+    again["position_draws"] += 1  # a consistent record on its own, but not the same chunk's tallies
+    path.write_text("\n".join([*lines, json.dumps(again)]) + "\n")
+    with pytest.raises(InputFileError, match=r"line \d+: chunk 0 .* recorded twice with different tallies"):
+        mc.estimate_probabilities(run, checkpoint=path, resume=True)
+
+
+def test_a_smaller_last_chunk_of_a_shorter_earlier_run_is_not_refused(tmp_path):
+    """--resume with more --trials: the old partial last chunk is valid but not reused (its n_trials differ)."""
+    path = tmp_path / mc.CHECKPOINT_NAME
+    mc.estimate_probabilities(_small_run(trials=230), checkpoint=path)
+    longer = mc.estimate_probabilities(_small_run(trials=260), checkpoint=path, resume=True)
+    assert _tallies(longer) == _tallies(mc.estimate_probabilities(_small_run(trials=260)))
+    assert longer.trials_resumed == 2 * 4 * 50  # chunks 0-3 of both points; the 30-trial chunk 4 is re-run
+
+
 # --- validation ---------------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("kwargs, name", [
@@ -271,7 +355,8 @@ def test_bad_run_settings_name_the_option(kwargs, name):
 
 
 @pytest.mark.parametrize("kwargs, name", [(dict(nu=0), "nu"), (dict(nu=0.7), "nu"), (dict(gap=1e-16), "gap"),
-                                          (dict(gap=-1), "gap"), (dict(max_collisions=0), "max-collisions")])
+                                          (dict(gap=-1), "gap"), (dict(max_collisions=0), "max-collisions"),
+                                          (dict(max_collisions=10**30), "max-collisions")])
 def test_bad_recipe_names_the_option(kwargs, name):
     with pytest.raises(ParameterError) as info:
         mc.TrialRecipe(**kwargs)
@@ -280,9 +365,34 @@ def test_bad_recipe_names_the_option(kwargs, name):
 
 def test_parse_count_accepts_scientific_notation():
     assert mc.parse_count("trials", "1e7") == 10**7
-    for bad in ("1.5", "abc", "inf", "0"):
+    assert mc.parse_count("seed", str(2**63 - 1), *mc.SEED_RANGE) == 2**63 - 1  # exact, not through a float
+    for bad in ("1.5", "abc", "inf", "0", "", True):
         with pytest.raises(ParameterError):
             mc.parse_count("trials", bad)
+
+
+@pytest.mark.parametrize("name, value, limits, allowed", [
+    ("max-collisions", "1e30", mc.MAX_COLLISIONS_RANGE, "1 <= max-collisions <= 1e9"),
+    ("max-collisions", str(mc.MAX_MAX_COLLISIONS + 1), mc.MAX_COLLISIONS_RANGE, "1 <= max-collisions <= 1e9"),
+    ("trials", "1e16", mc.TRIALS_RANGE, "1 <= trials <= 1e15"),
+    ("chunk-size", "2e9", mc.CHUNK_SIZE_RANGE, "1 <= chunk-size <= 1e9"),
+    ("verify-max", "-1", mc.VERIFY_MAX_RANGE, "0 <= verify-max <= 1e6"),
+    ("seed", str(2**64), mc.SEED_RANGE, "0 <= seed <= 9,223,372,036,854,775,807"),
+])
+def test_every_count_has_a_documented_upper_bound(name, value, limits, allowed):
+    """Counts beyond their range (here: a collision cap that would overflow the kernel's int64) are refused
+    with the range in the message, before any kernel sees them."""
+    with pytest.raises(ParameterError) as info:
+        mc.parse_count(name, value, *limits)
+    assert info.value.name == name and info.value.allowed.endswith(allowed)
+    assert mc.parse_count(name, limits[1], *limits) == limits[1]  # the bound itself is allowed
+
+
+def test_the_largest_collision_cap_fits_the_kernel():
+    """A run at the largest accepted cap goes through the compiled kernel (int64), unlike 1e30 did."""
+    run = mc.ProbabilityRun(points=(PAPER,), trials=20, chunk_size=20,
+                            recipe=mc.TrialRecipe(max_collisions=mc.MAX_MAX_COLLISIONS))
+    assert run.recipe.max_collisions == 10**9 and mc.estimate_probabilities(run).points[0].trials == 20
 
 
 # --- verification --------------------------------------------------------------------------------------------------

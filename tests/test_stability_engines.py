@@ -382,11 +382,6 @@ def test_property_near_degenerate_many_body_scenes(log_gap, direction, log_speed
     check_many_body(CollisionParams(r, eta, 1.5), x, v, collisions=40)
 
 
-@pytest.mark.xfail(strict=True, reason="many_body: r = 0 leaves a touching pair with zero relative normal velocity; "
-                   "while disk 2 crosses cells for ~2.5e5 time units (25629 crossings, then max_events) the pair "
-                   "drifts into an overlap of 6e-13 (> CONTACT_TOLERANCE 1e-13) that no check catches: status "
-                   "max_events with an overlapping final state (pair 0-1 touching at 132.5 degrees, approach speed "
-                   "1e-5, r = 0, eta = -1; disk 2 at gap 1 moving (0.1, -0.2), box 20)")
 def test_many_body_sticking_pair_does_not_drift_into_overlap():
     a = math.radians(132.5)
     n = np.array([math.cos(a), math.sin(a)])

@@ -13,7 +13,8 @@ import typer
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption,
                                     parse_values)
 from collapsecli.core import monte_carlo as mc
-from collapsecli.core.backend import DEFAULT_CONNECT_TIMEOUT, check_backend_options, open_backend
+from collapsecli.core.backend import (DEFAULT_CONNECT_TIMEOUT, MAX_CONNECT_TIMEOUT, MAX_WORKERS,
+                                      check_backend_options, open_backend)
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams
 from collapsecli.kernels.monte_carlo import THETA_BIN_DEG, THETA_BINS, collision_bin_edges
@@ -32,7 +33,8 @@ interval (for no collapse: its upper bound).
 Trials run in chunks of --chunk-size with independent seeded streams, so the counts depend only on (--seed,
 --trials, --chunk-size): identical on 1 process, N processes or a dask cluster (--scheduler tcp://HOST:PORT).
 With --out DIR every finished chunk is appended to DIR/{mc.CHECKPOINT_NAME}; after an interruption (Ctrl-C,
-SIGTERM, a kill) --resume continues to the same counts. Files: probability.csv, theta_hist.csv,
+SIGTERM, a kill) --resume continues to the same counts (a torn last line is re-run; any other line that is not a
+consistent chunk record of this run is refused, naming the line). Files: probability.csv, theta_hist.csv,
 collisions_hist.csv, fig4_probability.png, fig5_theta.png, metadata.json (verification.csv with --verify).
 """
 
@@ -41,7 +43,8 @@ EtaValues = Annotated[str, typer.Option("--eta", help="Tangential restitution(s)
                                         "no spin); list or range like --r.")]
 IOption = Annotated[str, typer.Option("--I", help="Moment of inertia about the centre / (m R^2), > 0, or a body "
                                       "name: paper (1.5, the paper's value), disk (0.5), sphere (0.4), ring (1.0).")]
-TrialsOption = Annotated[str, typer.Option("--trials", help="Trials per (r, eta) point; 1e7 notation accepted.")]
+TrialsOption = Annotated[str, typer.Option("--trials", help="Trials per (r, eta) point, 1 <= trials <= 1e15; "
+                                           "1e7 notation accepted.")]
 
 
 def _install_sigterm():
@@ -65,27 +68,30 @@ def probability_command(
     gap: Annotated[float, typer.Option("--gap", "--threshold", help="Separation criterion: collapse if the gap of the next "
                                        "colliding pair is below this (units of R) right after a collision; "
                                        f"{mc.MIN_GAP:g} <= gap < 1.")] = mc.DEFAULT_GAP,
-    max_collisions: Annotated[str, typer.Option("--max-collisions", help="Collision cap per trial.")] = str(
-        mc.DEFAULT_MAX_COLLISIONS),
-    seed: Annotated[int, typer.Option("--seed", help="Root seed of the chunk streams (>= 0); recorded in "
-                                      "metadata.json.")] = 0,
+    max_collisions: Annotated[str, typer.Option("--max-collisions", help="Collision cap per trial, "
+                                                "1 <= max-collisions <= 1e9.")] = str(mc.DEFAULT_MAX_COLLISIONS),
+    seed: Annotated[int, typer.Option("--seed", help="Root seed of the chunk streams, 0 <= seed <= "
+                                      "2^63 - 1; recorded in metadata.json.")] = 0,
     chunk_size: Annotated[str, typer.Option("--chunk-size", help="Trials per chunk (one random stream and one "
-                                            "checkpoint line each).")] = str(mc.DEFAULT_CHUNK_SIZE),
-    workers: Annotated[Optional[int], typer.Option("--workers", help="Local worker processes (default: all "
-                                                   "cores; 1 runs in this process).")] = None,
+                                            "checkpoint line each), 1 <= chunk-size <= 1e9.")] = str(
+        mc.DEFAULT_CHUNK_SIZE),
+    workers: Annotated[Optional[int], typer.Option("--workers", help="Local worker processes, 1 <= workers <= "
+                                                   f"{MAX_WORKERS} (default: all cores; 1 runs in this "
+                                                   "process).")] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run the chunks on a dask.distributed "
                                                      "cluster at tcp://HOST:PORT instead of local workers.")] = None,
     connect_timeout: Annotated[float, typer.Option("--connect-timeout", help="Seconds to wait for the dask "
-                                                   "scheduler.")] = DEFAULT_CONNECT_TIMEOUT,
+                                                   "scheduler (connection and handshake), 0 < connect-timeout "
+                                                   f"<= {MAX_CONNECT_TIMEOUT:g}.")] = DEFAULT_CONNECT_TIMEOUT,
     resume: Annotated[bool, typer.Option("--resume", help="Continue from the checkpoint in --out, reusing every "
                                          "finished chunk.")] = False,
     verify: Annotated[bool, typer.Option("--verify", help="Re-run candidate collapses in extended precision "
                                          "(mpmath) with a deeper threshold; report real and false collapses.")] = False,
     verify_max: Annotated[str, typer.Option("--verify-max", help="Candidate collapses per point kept and, with "
-                                            "--verify, re-run (the first by trial number).")] = str(
-        mc.DEFAULT_VERIFY_MAX),
+                                            "--verify, re-run (the first by trial number), "
+                                            "0 <= verify-max <= 1e6.")] = str(mc.DEFAULT_VERIFY_MAX),
     verify_digits: Annotated[int, typer.Option("--verify-digits", help="Decimal digits of the extended-precision "
-                                               "runs (>= 20).")] = mc.DEFAULT_VERIFY_DIGITS,
+                                               "runs, 20 <= verify-digits <= 10000.")] = mc.DEFAULT_VERIFY_DIGITS,
     verify_gap: Annotated[float, typer.Option("--verify-gap", help="Collapse threshold of the extended-precision "
                                               "runs (below --gap).")] = mc.DEFAULT_VERIFY_GAP,
     out: OutOption = None,
@@ -94,11 +100,12 @@ def probability_command(
     verbose: VerboseOption = False,
 ):
     points = _points(r, eta, inertia)
-    run = mc.ProbabilityRun(points=points, trials=mc.parse_count("trials", trials, 1, 10**15), seed=seed,
-                            chunk_size=mc.parse_count("chunk-size", chunk_size, 1, 10**9),
+    # Every count is checked against its documented range here, before anything runs or is written.
+    run = mc.ProbabilityRun(points=points, trials=mc.parse_count("trials", trials, *mc.TRIALS_RANGE), seed=seed,
+                            chunk_size=mc.parse_count("chunk-size", chunk_size, *mc.CHUNK_SIZE_RANGE),
                             recipe=mc.TrialRecipe(nu=nu, gap=gap, max_collisions=mc.parse_count(
-                                "max-collisions", max_collisions)),
-                            verify=verify, verify_max=mc.parse_count("verify-max", verify_max, 0, 10**6),
+                                "max-collisions", max_collisions, *mc.MAX_COLLISIONS_RANGE)),
+                            verify=verify, verify_max=mc.parse_count("verify-max", verify_max, *mc.VERIFY_MAX_RANGE),
                             verify_digits=verify_digits, verify_gap=verify_gap)
     if resume and out is None:
         raise ParameterError("resume", True, "--resume together with --out DIR (the checkpoint lives there)")

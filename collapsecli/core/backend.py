@@ -33,8 +33,11 @@ Back-ends:
   process decides) and exit by themselves within a second if the calling process is killed.
 - :class:`DaskBackend` (``scheduler="tcp://HOST:PORT"``): the same chunks as dask tasks on an existing
   ``dask.distributed`` cluster (workers need ``collapsecli`` installed). Tasks lost with a dead worker are
-  re-run by the scheduler on the remaining workers. An unreachable scheduler raises :class:`RunError` within
-  ``connect_timeout`` seconds.
+  re-run by the scheduler on the remaining workers. Before the client is built, a probe asks the address for
+  its identity: an unreachable address, a silent listener, a server of another protocol (HTTP, ...) or a dask
+  worker raise one :class:`RunError` within ``connect_timeout`` seconds (+1 s), with nothing on stderr (dask's
+  loggers are kept at CRITICAL while the back-end is open, a failed client is closed at once and its
+  ``__del__`` cannot print). A malformed address raises :class:`ParameterError` before any connection.
 """
 
 from __future__ import annotations
@@ -54,6 +57,9 @@ from collapsecli.core.errors import ParameterError, RunError
 
 #: Default seconds to wait for a dask scheduler before giving up (connection attempts are retried until then).
 DEFAULT_CONNECT_TIMEOUT = 10.0
+
+#: Longest accepted --connect-timeout (an hour; a guard against typos such as 1e9).
+MAX_CONNECT_TIMEOUT = 3600.0
 
 #: Most local worker processes one run may ask for (a guard against typos such as --workers 1000000).
 MAX_WORKERS = 1024
@@ -224,16 +230,32 @@ class DaskBackend(Backend):
             import distributed
         except ImportError:
             raise RunError("--scheduler needs dask.distributed: pip install 'collapsecli[distributed]'") from None
+        _check_address(address, address)  # so that a ValueError below means a bad reply, not a bad address
         self.address = address
+        self._client = None
+        timeout = float(connect_timeout)
+        # dask's loggers would print warnings and tracebacks to stderr; here every failure reaches the caller as
+        # one RunError instead. Their levels are restored by close().
+        self._saved_levels = _quiet_distributed_loggers()
+        client = None
         try:
-            self._client = distributed.Client(address, timeout=connect_timeout, set_as_default=False)
-        except (OSError, TimeoutError) as exc:
-            raise RunError(f"cannot reach the dask scheduler at {address} within {connect_timeout:g} s "
-                           f"({type(exc).__name__}: {exc})") from None
-        except ValueError as exc:  # malformed address
-            raise ParameterError("scheduler", address, "an address tcp://HOST:PORT", str(exc)) from None
+            # First make sure a dask scheduler answers there, within the timeout: distributed.Client's own
+            # timeout covers the TCP connect only, so a silent listener would hang it, and a non-dask server
+            # (e.g. HTTP) makes it read garbage frame lengths (MemoryError) and leave a half-built client behind.
+            _probe_scheduler(address, timeout)
+            client = _client_class(distributed)(address, timeout=timeout, set_as_default=False)
+            client.start(timeout=timeout)
+            threads = client.nthreads()
+        except BaseException as exc:
+            if client is not None:
+                client.close_quietly()
+            _restore_levels(self._saved_levels)
+            if isinstance(exc, Exception) and not isinstance(exc, (RunError, ParameterError)):
+                raise RunError(f"cannot connect to the dask scheduler at {address} within {timeout:g} s "
+                               f"({_describe(exc)})") from None
+            raise
+        self._client = client
         self._distributed = distributed
-        threads = self._client.nthreads()
         self.workers = max(1, sum(threads.values()))
 
     def describe(self) -> dict:
@@ -283,30 +305,174 @@ class DaskBackend(Backend):
 
     def close(self):
         if self._client is not None:
-            with contextlib.suppress(Exception):
-                self._client.close(timeout=5)
+            self._client.close_quietly()
             self._client = None
+            _restore_levels(self._saved_levels)
+
+
+#: Seconds a failed or finished client may take to shut down before it is abandoned.
+CLIENT_CLOSE_TIMEOUT = 5.0
+
+
+def _describe(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+#: Loggers of dask.distributed (and of the event loops under it) that print to stderr while a client runs.
+_DASK_LOGGERS = ("distributed", "distributed.client", "distributed.comm", "distributed.core", "distributed.utils",
+                 "distributed.batched", "tornado", "asyncio")
+
+
+def _quiet_distributed_loggers() -> dict:
+    """Raise dask's loggers to CRITICAL while a client is open (failures reach the caller as RunError instead of
+    warnings and tracebacks on stderr); returns their previous levels for :func:`_restore_levels`.
+
+    Only loggers at their default level (NOTSET, INFO or WARNING) are changed; one a user configured is kept.
+    """
+    import logging
+
+    saved = {}
+    for name in _DASK_LOGGERS:
+        logger = logging.getLogger(name)
+        if logger.level in (logging.NOTSET, logging.INFO, logging.WARNING):
+            saved[name] = logger.level
+            logger.setLevel(logging.CRITICAL)
+    return saved
+
+
+def _restore_levels(saved: dict) -> None:
+    import logging
+
+    for name, level in saved.items():
+        logging.getLogger(name).setLevel(level)
+    saved.clear()
+
+
+def _probe_scheduler(address: str, timeout: float) -> None:
+    """Raise :class:`RunError` unless a dask scheduler at ``address`` answers an identity request in ``timeout`` s.
+
+    The probe runs in its own thread and event loop, so it is bounded even if a read blocks, and it works when
+    the caller already runs an event loop. Connection refused, a silent listener, a server that speaks another
+    protocol and a dask worker (not a scheduler) all give one clear RunError.
+    """
+    import asyncio
+
+    from distributed.comm import connect
+
+    outcome: list = []
+
+    async def probe():
+        comm = await connect(address, timeout=timeout)  # includes dask's comm handshake (a read)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    def target():
+        try:
+            outcome.append((True, asyncio.run(asyncio.wait_for(probe(), timeout))))
+        except BaseException as exc:  # everything is reported in the calling thread
+            outcome.append((False, exc))
+
+    thread = threading.Thread(target=target, daemon=True, name="dask-scheduler-probe")
+    thread.start()
+    thread.join(timeout + 1.0)  # asyncio.wait_for bounds the probe; the extra second is for loop shutdown
+    if not outcome:
+        raise RunError(f"no answer from a dask scheduler at {address} within {timeout:g} s "
+                       "(something accepts connections there but does not reply)")
+    ok, value = outcome[0]
+    if not ok:
+        if isinstance(value, (asyncio.TimeoutError, TimeoutError)):
+            raise RunError(f"no answer from a dask scheduler at {address} within {timeout:g} s "
+                           "(cannot reach the dask scheduler, or something there does not speak dask)")
+        if isinstance(value, OSError):
+            raise RunError(f"cannot reach the dask scheduler at {address} within {timeout:g} s ({_describe(value)})")
+        raise RunError(f"the server at {address} is not a dask scheduler (its reply could not be read: "
+                       f"{_describe(value)})")
+    if not isinstance(value, dict) or value.get("type") != "Scheduler":
+        kind = value.get("type") if isinstance(value, dict) else type(value).__name__
+        raise RunError(f"the server at {address} is not a dask scheduler (it identifies as {kind!r})")
+
+
+_CLIENT_CLASS = None
+
+
+def _client_class(distributed):
+    """A ``distributed.Client`` that connects only when :meth:`start` is called by us and closes quietly.
+
+    ``Client.__init__`` connects at once; when that fails the half-built client's ``__del__`` later prints a
+    traceback to stderr. Deferring the start gives us the object, so a failure can close it deterministically,
+    and ``__del__`` never lets an exception escape.
+    """
+    global _CLIENT_CLASS
+    if _CLIENT_CLASS is None:
+        class QuietClient(distributed.Client):
+            _defer_start = True
+
+            def start(self, **kwargs):
+                if self._defer_start:  # the call at the end of __init__
+                    self._defer_start = False
+                    return None
+                return super().start(**kwargs)
+
+            def close_quietly(self):
+                with contextlib.suppress(BaseException):
+                    self.close(timeout=CLIENT_CLOSE_TIMEOUT)
+                if self.status != "closed":  # the close timed out: stop the client's event-loop thread anyway
+                    with contextlib.suppress(BaseException):
+                        self._loop_runner.stop()
+                self.status = "closed"  # __del__ then has nothing left to do
+
+            def __del__(self):
+                with contextlib.suppress(BaseException):
+                    super().__del__()
+
+        _CLIENT_CLASS = QuietClient
+    return _CLIENT_CLASS
 
 
 def check_backend_options(workers: int | None = None, scheduler: str | None = None,
                           connect_timeout: float = DEFAULT_CONNECT_TIMEOUT) -> None:
     """Raise :class:`ParameterError` for options :func:`open_backend` would refuse (call it before any output)."""
+    # The timeout is checked whether or not a scheduler is given: a bad value is a typo either way.
+    try:
+        ok = (not isinstance(connect_timeout, bool) and connect_timeout is not None
+              and math.isfinite(float(connect_timeout)) and 0 < float(connect_timeout) <= MAX_CONNECT_TIMEOUT)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ParameterError("connect-timeout", connect_timeout,
+                             f"a finite connect-timeout > 0 seconds, at most {MAX_CONNECT_TIMEOUT:g}")
     if scheduler is not None:
         text = str(scheduler).strip()
         if "://" not in text or not text.split("://", 1)[1]:
             raise ParameterError("scheduler", scheduler, "an address tcp://HOST:PORT")
-        try:
-            ok = connect_timeout is not None and math.isfinite(float(connect_timeout)) and float(connect_timeout) > 0
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            raise ParameterError("connect-timeout", connect_timeout, "a finite connect-timeout > 0 seconds")
+        _check_address(scheduler, text)
         return
     if workers is None:
         return
     if isinstance(workers, bool) or not isinstance(workers, (int, float)) or int(workers) != workers \
             or not 1 <= workers <= MAX_WORKERS:
         raise ParameterError("workers", workers, f"an integer 1 <= workers <= {MAX_WORKERS}")
+
+
+def _check_address(scheduler, text: str) -> None:
+    """The address as dask.distributed parses it: a known scheme and, for network schemes, HOST:PORT."""
+    try:
+        from distributed.comm import registry
+        from distributed.comm.addressing import parse_address, parse_host_port
+    except ImportError:  # DaskBackend reports the missing package
+        return
+    try:
+        scheme, location = parse_address(text, strict=True)
+        registry.get_backend(scheme)
+        _, port = parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        raise ParameterError("scheduler", scheduler, "an address tcp://HOST:PORT", _describe(exc)) from None
+    if not 0 < int(port) < 65536:
+        raise ParameterError("scheduler", scheduler, "an address tcp://HOST:PORT", f"port {port} outside 1..65535")
 
 
 def open_backend(workers: int | None = None, scheduler: str | None = None, *, preload: Sequence[str] = (),

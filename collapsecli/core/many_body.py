@@ -9,11 +9,14 @@ Public API:
 
 - :func:`initial_state`, :func:`read_state`, :class:`ManyBodyState` - scenes (random or file);
 - :class:`RunSettings`, :func:`simulate` -> :class:`ManyBodyResult` - the chunked driver with an observer;
+- :func:`save_checkpoint`, :func:`load_checkpoint`, :func:`resume` - the engine's full state on disk, and the
+  bit-for-bit continuation of an interrupted or capped run (:func:`read_state` instead starts a new run);
 - :func:`confirm_trigger` - tells a collapse cascade from an unrelated near-simultaneous collision;
 - :func:`collapse_line` - the disks of the last collisions and how straight their line is;
 - :func:`henderson_contact_value`, :func:`enskog_collision_frequency`, :func:`homogeneous_cooling` - references;
 - :func:`brute_force_run` - the slow, obviously correct O(N^2) twin of the engine;
-- :func:`ensemble` - the fraction of runs that collapse against r, on the shared back-end.
+- :func:`ensemble`, :func:`check_ensemble` - the fraction of runs that collapse against r (over the decided runs;
+  runs cut short are counted apart), on the shared back-end.
 
 Units: lengths in disk radii R, masses in m, time in R / v0 where the initial translational temperature is
 ``T0 = <v_x^2> = 1`` (k_B = 1, so T is the mean square of one velocity component); spins in v0 / R. Temperatures:
@@ -25,6 +28,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import time as _time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -64,6 +68,22 @@ CONFIRM_WINDOW = 16
 CASCADE_GAP = 1e-6
 #: Number of collisions whose disks are drawn filled in Fig. 6 (the paper's 200).
 LAST_COLLISIONS = 200
+#: Memory one run may plan for (bytes). The machine class of the project has 24 GiB; 8 GiB leaves room for the
+#: figures, the output columns and other processes. N and the cell grid are bounded by it up front.
+MEMORY_BUDGET = 8 * 2 ** 30
+#: Bytes per disk at run time: the P and Q rows (2 x 64), tlast, last partner, queue key (3 x 8), the initial and
+#: final state columns (2 x 5 x 8), placement coordinates (2 x 8), the heap per group (< 8) and the output copies
+#: of positions (2 x 8): about 290; 512 is a safe upper bound.
+BYTES_PER_DISK = 512
+#: Bytes per cell: the cell head (8) and the placement cell list (PLACEMENT_CELL_CAPACITY x 8 + 8) = 80.
+BYTES_PER_CELL = 80
+#: Largest ``--events`` (ring buffer of recorded collisions, 7 x 8 bytes each): 10^7 is 560 MB.
+MAX_KEEP_EVENTS = 10 ** 7
+#: Largest ``--max-collisions``: far beyond any run that ends in a lifetime (10^15 collisions at 10^6 / s are
+#: 30 years) and well inside int64.
+MAX_COLLISIONS_CAP = 10 ** 15
+#: Largest ``--seeds`` (ensemble members per r value; the member list is kept in memory).
+MAX_SEEDS = 10 ** 6
 
 
 # ============================================================================================ references ====
@@ -145,13 +165,42 @@ def box_side(n: int, nu: float) -> float:
     return math.sqrt(n * math.pi / nu)
 
 
-def cell_layout(box: float) -> tuple[int, float]:
-    """``(M, s)``: cells per side and cell side ``s = box / M > 2 (1 + CELL_MARGIN)``; raises if ``M < 3``."""
+def cell_layout(box: float, n: Optional[int] = None) -> tuple[int, float]:
+    """``(M, s)``: cells per side and cell side ``s = box / M > 2 (1 + CELL_MARGIN)``; raises if ``M < 3``.
+
+    ``n`` (the number of disks, if known) is only named in the error message.
+    """
     m = int(math.floor(box / (2.0 * (1.0 + CELL_MARGIN))))
     if m < MIN_CELLS:
-        raise ParameterError("n", None, f"a box at least {2 * MIN_CELLS} radii wide",
+        raise ParameterError("n", n, f"a box at least {2 * MIN_CELLS} radii wide",
                              f"the box side {box:.4g} gives {m} cells per side; use more disks or a lower --nu")
     return m, box / m
+
+
+def max_disks(nu: float) -> int:
+    """Largest N whose engine fits in :data:`MEMORY_BUDGET` at area fraction ``nu`` (disks and cells).
+
+    A box of N disks has ``L^2 / 4 = N pi / (4 nu)`` cells of side ~2, so the memory is about
+    ``N (BYTES_PER_DISK + BYTES_PER_CELL pi / (4 nu))`` bytes.
+    """
+    per_disk = BYTES_PER_DISK + BYTES_PER_CELL * math.pi / (4.0 * nu)
+    return int(MEMORY_BUDGET // per_disk)
+
+
+def check_disk_count(n: int, nu: float) -> int:
+    """``n`` as an int in ``2 <= n <= max_disks(nu)``, else :class:`ParameterError` naming ``--n`` and the range."""
+    limit = max_disks(nu)
+    try:
+        k = int(n)
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError("n", n, f"2 <= n <= {limit}") from None
+    if k < 2:
+        raise ParameterError("n", n, "n >= 2")
+    if k > limit:
+        raise ParameterError("n", n, f"2 <= n <= {limit} at nu = {nu:g}",
+                             f"about {BYTES_PER_DISK + BYTES_PER_CELL * math.pi / (4.0 * nu):.0f} bytes per disk "
+                             f"within a memory budget of {MEMORY_BUDGET / 2 ** 30:g} GiB")
+    return k
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,10 +304,10 @@ def initial_state(n: int, nu: float = DEFAULT_NU, *, seed: int = 0, inertia: flo
       (``rotating=False``) get zero spins - their spins are constants that never enter.
     - Randomness: three independent streams (positions, velocities, spins) from ``SeedSequence(seed)``.
     """
-    n = int(n)
-    if n < 2:
+    if int(n) < 2:
         raise ParameterError("n", n, "n >= 2")
     nu = check_range("nu", nu, 0.0, math.pi / 4, lo_open=True, hi_open=True)
+    n = check_disk_count(n, nu)
     if placement not in PLACEMENTS:
         raise ParameterError("placement", placement, " or ".join(PLACEMENTS))
     if placement == "random" and nu > RSA_MAX_NU:
@@ -266,7 +315,7 @@ def initial_state(n: int, nu: float = DEFAULT_NU, *, seed: int = 0, inertia: flo
                              "use --placement lattice")
     temperature = check_range("temperature", temperature, 0.0, None, lo_open=True)
     box = box_side(n, nu)
-    cell_layout(box)
+    cell_layout(box, n)
     s_pos, s_vel, s_spin = np.random.SeedSequence(int(seed)).spawn(3)
     rng = np.random.default_rng(s_pos)
     x, y = (_place_random if placement == "random" else _place_lattice)(n, box, rng)
@@ -290,7 +339,7 @@ def check_state(state: ManyBodyState, source="state") -> None:
             raise InputFileError(source, f"column {name} has non-finite values")
     if np.any(state.x < 0) or np.any(state.x >= state.box) or np.any(state.y < 0) or np.any(state.y >= state.box):
         raise InputFileError(source, f"positions must lie in [0, {state.box!r}) (the box side)")
-    m, s = cell_layout(state.box)
+    m, s = cell_layout(state.box, state.n)
     eng = Engine(state, CollisionParams(1.0, 1.0), rescale=False)
     gap = eng.min_gap()
     if gap < -mbk.CONTACT_TOLERANCE:
@@ -319,11 +368,21 @@ def _read_columns(path: Path) -> dict:
     return cols
 
 
+def _metadata_disk_count(record) -> Optional[int]:
+    """Disk count recorded in a run's ``metadata.json`` (``parameters.n`` or ``summary.n``), or None."""
+    for where in (record.get("parameters"), record.get("summary"), record):
+        if isinstance(where, dict) and isinstance(where.get("n"), (int, float)) and not isinstance(where.get("n"), bool):
+            return int(where["n"])
+    return None
+
+
 def read_state(path, nu: Optional[float] = None, box: Optional[float] = None) -> ManyBodyState:
     """Read ``state.csv`` (columns x, y, vx, vy, omega) written by a previous run.
 
-    The box side comes from ``box``, else from ``metadata.json`` next to the file (key ``box_side``), else from
-    ``nu`` (``sqrt(N pi / nu)``). The state is checked (finite, inside the box, no overlaps).
+    The box side comes from ``box``, else from ``metadata.json`` next to the file (key ``box_side``; its disk count
+    must match the file's rows), else from ``nu`` (``sqrt(N pi / nu)``). The state is checked (finite, inside the
+    box, no overlaps). This starts a *new* run from a configuration; to continue an interrupted run bit for bit
+    use :func:`resume` with the run's checkpoint.
     """
     path = Path(path)
     if not path.is_file():
@@ -339,9 +398,14 @@ def read_state(path, nu: Optional[float] = None, box: Optional[float] = None) ->
         meta = path.parent / "metadata.json"
         if meta.is_file():
             try:
-                box = float(json.loads(meta.read_text(encoding="utf-8"))["box_side"])
-            except (KeyError, TypeError, ValueError, OSError):
-                box = None
+                record = json.loads(meta.read_text(encoding="utf-8"))
+                box = float(record["box_side"])
+            except (KeyError, TypeError, ValueError, OSError, AttributeError):
+                box, record = None, None
+            saved_n = _metadata_disk_count(record) if box is not None else None
+            if saved_n is not None and saved_n != n:
+                raise InputFileError(path, f"has {n} disks but the metadata.json beside it (box side {box:.6g}) "
+                                           f"describes {saved_n}; the box side would not fit")
     if box is None:
         box = box_side(n, DEFAULT_NU if nu is None else check_range("nu", nu, 0.0, 1.0, lo_open=True))
     state = ManyBodyState(x=cols["x"], y=cols["y"], vx=cols["vx"], vy=cols["vy"], omega=cols["omega"],
@@ -381,12 +445,14 @@ class Engine:
         self.P = _cache_aligned((n, 8))
         self.Q = _cache_aligned((n, 8), np.int64)
         self.tlast = np.full(n, -np.inf)
+        self.lastp = -np.ones(n, dtype=np.int64)
         groups = mbk.queue_groups(n)
         self.heap = np.zeros(groups, dtype=np.int64)
         self.hpos = np.zeros(groups, dtype=np.int64)
         self.hkey = np.zeros(groups)
         self.dkey = _cache_aligned(groups * mbk.QUEUE_GROUP)
         self.dkey[:] = np.inf
+        self.gdisk = np.zeros(groups, dtype=np.int64)
         self.head = -np.ones(self.m * self.m, dtype=np.int64)
         self.P[:, mbk.P_VX] = state.vx
         self.P[:, mbk.P_VY] = state.vy
@@ -405,7 +471,28 @@ class Engine:
         self.clock[mbk.F_VREF] = v_rms if rescale else 0.0
         self.clock[mbk.F_REORIGIN_AT] = mbk.REORIGIN_DISTANCE / v_rms if v_rms > 0 else math.inf
         mbk.build(np.asarray(state.x, dtype=float), np.asarray(state.y, dtype=float), self.m, self.s, self.P,
-                  self.Q, self.head, self.heap, self.hkey, self.hpos, self.dkey)
+                  self.Q, self.head, self.heap, self.hkey, self.hpos, self.dkey, self.gdisk)
+
+    @classmethod
+    def restore(cls, checkpoint: "Checkpoint") -> "Engine":
+        """The engine exactly as saved in ``checkpoint`` (arrays copied into fresh, cache-aligned storage)."""
+        self = cls.__new__(cls)
+        a = checkpoint.arrays
+        self.n = int(a["P"].shape[0])
+        self.params = checkpoint.params
+        self.rotating = bool(self.params.rotating)
+        self.box = float(checkpoint.box)
+        self.m, self.s = cell_layout(self.box, self.n)
+        self.a_n, self.a_t, self.b_w = self.params.coefficients()
+        for name in ENGINE_ARRAYS:
+            src = a[name]
+            if name in ("P", "Q", "dkey"):
+                dst = _cache_aligned(src.shape, src.dtype)
+                dst[...] = src
+            else:
+                dst = np.array(src, copy=True)
+            setattr(self, name, dst)
+        return self
 
     @property
     def vx(self) -> np.ndarray:
@@ -427,8 +514,8 @@ class Engine:
         return int(mbk.run_chunk(
             self.clock, self.counters, self.rotating, self.a_n, self.a_t, self.b_w, float(threshold),
             int(collisions), int(max_events), self.m, self.s, self.P, self.Q, self.w, self.tlast, self.head,
-            self.heap, self.hkey, self.hpos, self.dkey, self.ev_coll, self.ev_time, self.ev_i, self.ev_j,
-            self.ev_gap, self.ev_own, self.ev_un))
+            self.heap, self.hkey, self.hpos, self.dkey, self.gdisk, self.ev_coll, self.ev_time, self.ev_i, self.ev_j,
+            self.ev_gap, self.ev_own, self.ev_un, self.lastp))
 
     # ---------------------------------------------------------------------------------------- observables --
     @property
@@ -653,11 +740,14 @@ class RunSettings:
     """How a many-body run is carried out and when it stops.
 
     threshold:          separation criterion (units of R), default 1e-12, at least MIN_THRESHOLD = 1e-14;
-    max_collisions:     cap on collisions (None: no cap); max_collisions_per_particle: cap on 2 C / N;
+    max_collisions:     cap on collisions, 1 <= max_collisions <= 10^15 (None: no cap);
+    max_collisions_per_particle: cap on 2 C / N, > 0 (None: no cap);
     max_wall_time:      cap in seconds of wall time (None: none);
     chunk_collisions:   collisions per kernel call (None: N/4, i.e. 0.5 collisions per disk, at least 256);
-    max_events_per_chunk: event cap of one chunk (None: 100 x chunk + 10 N), the guard against runaway crossings;
-    keep_events:        collisions kept in the ring buffer (events.csv), at least 200;
+    max_events_per_chunk: event cap of one chunk (None: :func:`runaway_event_cap`: RUNAWAY_FACTOR times the cell
+                        crossings per collision a homogeneous gas at this density has), the guard against runaway
+                        crossings (a cluster drifting as a block);
+    keep_events:        collisions kept in the ring buffer (events.csv), 200 <= keep_events <= 10^7;
     rescale:            rescale velocities of a cooling system by powers of two (exact; recorded);
     stop_on_false_alarm: stop at an unconfirmed trigger too (default: record it and go on).
 
@@ -677,7 +767,8 @@ class RunSettings:
     def __post_init__(self):
         check_range("threshold", self.threshold, MIN_THRESHOLD, 1.0)
         if self.max_collisions is not None:
-            object.__setattr__(self, "max_collisions", int(check_range("max_collisions", self.max_collisions, 1)))
+            object.__setattr__(self, "max_collisions", int(check_range("max_collisions", self.max_collisions, 1,
+                                                                       MAX_COLLISIONS_CAP)))
         if self.max_collisions_per_particle is not None:
             check_range("max_cpp", self.max_collisions_per_particle, 0.0, lo_open=True)
         if self.max_wall_time is not None:
@@ -686,7 +777,31 @@ class RunSettings:
             check_range("chunk_collisions", self.chunk_collisions, 1)
         if self.max_events_per_chunk is not None:
             check_range("max_events_per_chunk", self.max_events_per_chunk, 1)
-        object.__setattr__(self, "keep_events", int(check_range("events", self.keep_events, LAST_COLLISIONS)))
+        object.__setattr__(self, "keep_events", int(check_range("events", self.keep_events, LAST_COLLISIONS,
+                                                                MAX_KEEP_EVENTS)))
+
+
+#: Runaway guard: a chunk may have at most this many times the cell crossings per collision of a homogeneous gas
+#: at the run's density (:func:`expected_crossings_per_collision`). A cluster drifting as a block crosses cells
+#: without colliding; a gas - dense or dilute - stays within a few times the expected ratio.
+RUNAWAY_FACTOR = 100.0
+
+
+def expected_crossings_per_collision(box: float, n: int, cell: float) -> float:
+    """Cell crossings per collision of a homogeneous Maxwellian gas: ``sqrt(2) / (nu g(2) s)``, any temperature.
+
+    Crossing rate per disk ``<|v_x| + |v_y|> / s = 2 sqrt(2 T / pi) / s``; collision rate per disk
+    :func:`enskog_collision_frequency` ``= 4 (nu / pi) g(2) sqrt(pi T)``; each collision involves two disks, so
+    crossings per collision = 2 x ratio = ``sqrt(2) / (nu g(2) s)`` (T cancels). ``s`` is the cell side.
+    """
+    nu = n * math.pi / box ** 2
+    return math.sqrt(2.0) / (nu * henderson_contact_value(nu) * cell)
+
+
+def runaway_event_cap(collisions: int, n: int, expected: float) -> int:
+    """Event cap of a chunk of ``collisions`` collisions: each collision, its invalidated prediction and
+    ``RUNAWAY_FACTOR x expected`` crossings, plus ``10 n`` for the first crossings of every disk."""
+    return int(collisions * (2.0 + RUNAWAY_FACTOR * expected) + 10 * n)
 
 
 @dataclass(frozen=True)
@@ -760,14 +875,95 @@ class ManyBodyResult:
         return out
 
 
+
+# ============================================================================================ checkpoints ===
+#: File name of the checkpoint inside ``--out``.
+CHECKPOINT_NAME = "checkpoint.npz"
+#: Layout version of the checkpoint (bumped when the engine's arrays change).
+CHECKPOINT_VERSION = 1
+#: Wall seconds between checkpoints at chunk boundaries (one more is written at every stop and on interruption).
+#: A checkpoint of N disks is ~ 300 N bytes; every 30 s keeps its cost far below 1% of the run.
+CHECKPOINT_INTERVAL = 30.0
+#: The Engine's arrays that make up its full state (everything the kernels read or write).
+ENGINE_ARRAYS = ("P", "Q", "w", "tlast", "lastp", "head", "heap", "hkey", "hpos", "dkey", "gdisk", "ev_coll",
+                 "ev_time", "ev_i", "ev_j", "ev_gap", "ev_own", "ev_un", "counters", "clock", "omega_const")
+_SERIES = ("time", "collisions", "collisions_per_particle", "t_tr", "t_rot")
+
+
+@dataclass(frozen=True, eq=False)
+class Checkpoint:
+    """A saved run: the engine's full state and the driver's (energy samples, false alarms, next sample).
+
+    Restoring it (:func:`resume`) continues the event sequence bit for bit: the arrays are the kernel's own.
+    """
+
+    params: CollisionParams
+    arrays: dict
+    box: float
+    series: dict
+    next_sample: float
+    false_alarms: list
+    wall_time: float
+
+
+def save_checkpoint(path, engine: "Engine", series: dict, next_sample: float, false_alarms: list,
+                    wall_time: float) -> None:
+    """Write the checkpoint atomically: ``np.savez`` into a temporary file beside ``path``, then ``os.replace``."""
+    path = Path(path)
+    k = min(len(v) for v in series.values())  # an interrupt between two appends leaves unequal lengths
+    meta = {"version": CHECKPOINT_VERSION, "n": engine.n, "box": engine.box, "r": engine.params.r,
+            "eta": engine.params.eta, "I": engine.params.I, "next_sample": float(next_sample),
+            "false_alarms": false_alarms, "wall_time": float(wall_time)}
+    payload = {name: np.ascontiguousarray(getattr(engine, name)) for name in ENGINE_ARRAYS}
+    payload.update({f"series_{name}": np.asarray(series[name][:k], dtype=float) for name in _SERIES})
+    payload["meta"] = np.array(json.dumps(meta))
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as handle:
+            np.savez(handle, **payload)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def load_checkpoint(path) -> Checkpoint:
+    """Read a checkpoint written by :func:`save_checkpoint`; :class:`InputFileError` if it is missing or broken."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(path, "no checkpoint to resume from (run once with --out first)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            arrays = {name: np.array(data[name]) for name in ENGINE_ARRAYS}
+            series = {name: list(np.array(data[f"series_{name}"]).tolist()) for name in _SERIES}
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise InputFileError(path, f"not a readable checkpoint ({type(exc).__name__})") from None
+    if meta.get("version") != CHECKPOINT_VERSION:
+        raise InputFileError(path, f"checkpoint version {meta.get('version')!r}, this version reads "
+                                   f"{CHECKPOINT_VERSION}")
+    n = int(meta["n"])
+    if arrays["P"].shape != (n, 8) or arrays["Q"].shape != (n, 8) or arrays["counters"].shape != (mbk.N_COUNTERS,) \
+            or arrays["clock"].shape != (mbk.N_CLOCK,) or arrays["lastp"].shape != (n,):
+        raise InputFileError(path, "checkpoint arrays do not fit together (truncated or from another version)")
+    series["collisions"] = [int(v) for v in series["collisions"]]
+    return Checkpoint(CollisionParams(float(meta["r"]), float(meta["eta"]), float(meta["I"])), arrays,
+                      float(meta["box"]), series, float(meta["next_sample"]), list(meta["false_alarms"]),
+                      float(meta["wall_time"]))
+
+
 _PRECISION_WHY = {mbk.WHY_CONTACT: "a predicted contact was off by more than the contact tolerance",
                   mbk.WHY_ZERO_PROGRESS: "the clock stopped advancing (many zero time steps)",
-                  mbk.WHY_NONFINITE: "non-finite or past event times appeared"}
+                  mbk.WHY_NONFINITE: "non-finite or past event times appeared",
+                  mbk.WHY_OVERLAP: "a pair left in contact drifted into an overlap beyond the contact tolerance"}
 
 
-def simulate(params: CollisionParams, state: ManyBodyState, settings: RunSettings = RunSettings(), *,
+def simulate(params: CollisionParams, state: Optional[ManyBodyState], settings: RunSettings = RunSettings(), *,
              observer: Optional[Callable[[Progress], None]] = None,
-             should_stop: Optional[Callable[[], bool]] = None) -> ManyBodyResult:
+             should_stop: Optional[Callable[[], bool]] = None, checkpoint=None,
+             restored: Optional[Checkpoint] = None) -> ManyBodyResult:
     """Run the event-driven simulation of ``state`` under ``params`` until a stop condition; see the module doc.
 
     Chunks of ``settings.chunk_collisions`` collisions; after each the observer gets a :class:`Progress` and the
@@ -775,18 +971,39 @@ def simulate(params: CollisionParams, state: ManyBodyState, settings: RunSetting
     the separation criterion is checked by :func:`confirm_trigger`: confirmed -> stop 'collapsed'; not confirmed
     -> recorded as a false alarm and the run goes on (or stops, with ``stop_on_false_alarm``). KeyboardInterrupt
     or ``should_stop()`` end the run with status 'interrupted', keeping everything computed.
+
+    ``checkpoint`` (a file path): the engine's full state is saved there (:func:`save_checkpoint`, atomic) every
+    :data:`CHECKPOINT_INTERVAL` wall seconds at a chunk boundary, at every stop and on interruption.
+    ``restored`` (a :class:`Checkpoint`; ``params`` and ``state`` are then taken from it) continues a saved run bit
+    for bit - :func:`resume`. The collision caps count from the start of the original run.
     """
-    n = state.n
     wall0 = _time.perf_counter()
-    engine = Engine(state, params, ring=settings.keep_events, rescale=settings.rescale)
+    if restored is not None:
+        engine = Engine.restore(restored)
+        params = engine.params
+        wall_before = restored.wall_time
+    else:
+        engine = Engine(state, params, ring=settings.keep_events, rescale=settings.rescale)
+        wall_before = 0.0
+    n = engine.n
     chunk = settings.chunk_collisions or max(256, n // 4)
-    max_events = settings.max_events_per_chunk or (100 * chunk + 10 * n)
+    expected = expected_crossings_per_collision(engine.box, n, engine.s)
     cap = settings.max_collisions
     if settings.max_collisions_per_particle is not None:
         by_cpp = int(math.ceil(settings.max_collisions_per_particle * n / 2.0))
         cap = by_cpp if cap is None else min(cap, by_cpp)
     series = {"time": [], "collisions": [], "collisions_per_particle": [], "t_tr": [], "t_rot": []}
     next_sample = [0.0]
+    if restored is not None:
+        series = {k: list(v) for k, v in restored.series.items()}
+        next_sample = [restored.next_sample]
+    last_saved = [_time.perf_counter()]
+
+    def save():
+        if checkpoint is not None:
+            save_checkpoint(checkpoint, engine, series, next_sample[0], false_alarms,
+                            wall_before + _time.perf_counter() - wall0)
+            last_saved[0] = _time.perf_counter()
 
     def sample(force=False):
         cpp = 2.0 * engine.collisions / n
@@ -801,7 +1018,7 @@ def simulate(params: CollisionParams, state: ManyBodyState, settings: RunSetting
     sample(force=True)
     trigger = None
     confirmation = None
-    false_alarms = []
+    false_alarms = [] if restored is None else list(restored.false_alarms)
     code = codes.RUNNING
     detail = ""
     try:
@@ -811,6 +1028,7 @@ def simulate(params: CollisionParams, state: ManyBodyState, settings: RunSetting
                 code = codes.MAX_COLLISIONS
                 detail = f" ({engine.collisions} collisions, {2.0 * engine.collisions / n:.6g} per disk)"
                 break
+            max_events = settings.max_events_per_chunk or runaway_event_cap(todo, n, expected)
             code = engine.run_chunk(todo, max_events, settings.threshold)
             sample()
             if observer is not None:
@@ -836,8 +1054,10 @@ def simulate(params: CollisionParams, state: ManyBodyState, settings: RunSetting
                     why = _PRECISION_WHY.get(int(engine.counters[mbk.C_PRECISION_WHY]), "")
                     detail = f" ({why}; worst contact gap {engine.clock[mbk.F_WORST_CONTACT]:.3g})" if why else ""
                 elif code == codes.MAX_EVENTS:
-                    detail = (f" ({max_events} events in one chunk of at most {chunk} collisions; "
-                              f"{int(engine.counters[mbk.C_CROSSINGS])} crossings so far)")
+                    detail = (f" ({max_events} events in one chunk of at most {todo} collisions, more than "
+                              f"{RUNAWAY_FACTOR:g} x the {expected:.3g} cell crossings per collision of a "
+                              f"homogeneous gas at this density; {int(engine.counters[mbk.C_CROSSINGS])} crossings "
+                              "so far)")
                 break
             if settings.max_wall_time is not None and _time.perf_counter() - wall0 > settings.max_wall_time:
                 code = codes.WALL_TIME
@@ -845,9 +1065,15 @@ def simulate(params: CollisionParams, state: ManyBodyState, settings: RunSetting
             if should_stop is not None and should_stop():
                 code = codes.INTERRUPTED
                 break
+            if checkpoint is not None and _time.perf_counter() - last_saved[0] > CHECKPOINT_INTERVAL:
+                save()
     except KeyboardInterrupt:
         code = codes.INTERRUPTED
     sample(force=True)
+    try:
+        save()
+    except KeyboardInterrupt:  # a second Ctrl-C while saving: the previous checkpoint stays (atomic replace)
+        code = codes.INTERRUPTED
     wall = _time.perf_counter() - wall0
     final = engine.state()
     events = engine.events()
@@ -873,6 +1099,22 @@ def simulate(params: CollisionParams, state: ManyBodyState, settings: RunSetting
         energy={k: np.asarray(v) for k, v in series.items()}, line=line, counts=counts,
         worst_contact_gap=float(engine.clock[mbk.F_WORST_CONTACT]), wall_time=wall,
         collisions_per_second=engine.collisions / max(wall, 1e-9))
+
+
+def resume(path, settings: RunSettings = RunSettings(), *, observer: Optional[Callable[[Progress], None]] = None,
+           should_stop: Optional[Callable[[], bool]] = None) -> ManyBodyResult:
+    """Continue the run saved in the checkpoint file ``path`` bit for bit, saving new checkpoints to it.
+
+    The physics (r, eta, I, all engine arrays, clock, velocity scale, time origin, counters, event queue) comes
+    from the checkpoint; the stop conditions from ``settings`` (caps count from the start of the original run, so
+    a run cut at N collisions and resumed with ``max_collisions = 2N`` ends exactly as one run of 2N collisions).
+    The ring buffer keeps its saved length (``settings.keep_events`` is not applied).
+    Unlike :func:`read_state` + :func:`simulate` (a *new* run from a configuration: fresh predictions, clock,
+    time origin and velocity scale), this is the same run.
+    """
+    saved = load_checkpoint(path)
+    return simulate(saved.params, None, settings, observer=observer, should_stop=should_stop, checkpoint=path,
+                    restored=saved)
 
 
 # ============================================================================================ brute force ===
@@ -968,6 +1210,7 @@ def run_member(spec: EnsembleSpec) -> dict:
 
     The initial state depends on ``(seed, member)`` only, not on r: every r value sees the same K initial
     states (common random numbers), so differences between r values are not sampling noise of the scenes.
+    A member interrupted by Ctrl-C re-raises KeyboardInterrupt, so the ensemble stops as a whole.
     """
     params = CollisionParams(spec.r, spec.eta, spec.inertia)
     seq = np.random.SeedSequence(spec.seed, spawn_key=(spec.member,))
@@ -975,6 +1218,9 @@ def run_member(spec: EnsembleSpec) -> dict:
     state = initial_state(spec.n, spec.nu, seed=state_seed, inertia=spec.inertia, rotating=params.rotating,
                           placement=spec.placement)
     res = simulate(params, state, spec.settings)
+    if res.status == status_names.status_name(codes.INTERRUPTED):
+        # Ctrl-C in this process (serial back-end): stop the whole ensemble, not just this member.
+        raise KeyboardInterrupt
     return {"r": spec.r, "member": spec.member, "status": res.status, "verdict": res.verdict,
             "collisions_per_particle": res.collisions_per_particle, "time": res.time,
             "distinct_disks": int(res.line.disks.size), "straightness": res.line.straightness,
@@ -985,8 +1231,10 @@ def run_member(spec: EnsembleSpec) -> dict:
 class EnsembleResult:
     """Fraction of runs that end in a confirmed collapse, per r (arrays over ``r``), and every member's summary.
 
-    stderr: binomial standard error ``sqrt(p (1 - p) / K)``; ci_low, ci_high: the 95% Wilson score interval
-    (meaningful also at p = 0 or 1, where the standard error vanishes).
+    runs: decided runs per r (the denominator); undecided: runs cut short (:data:`UNDECIDED_STATUSES`), counted
+    apart and left out of the fraction. stderr: binomial standard error ``sqrt(p (1 - p) / runs)``; ci_low,
+    ci_high: the 95% Wilson score interval (meaningful also at p = 0 or 1, where the standard error vanishes;
+    nan where no run was decided).
     """
 
     status: str
@@ -999,22 +1247,63 @@ class EnsembleResult:
     ci_low: np.ndarray
     ci_high: np.ndarray
     members: list
+    undecided: np.ndarray = None
 
     def columns(self) -> dict:
-        return {"r": self.r, "runs": self.runs, "collapsed": self.collapsed, "fraction": self.fraction,
-                "stderr": self.stderr, "ci95_low": self.ci_low, "ci95_high": self.ci_high}
+        undecided = np.zeros_like(self.runs) if self.undecided is None else self.undecided
+        return {"r": self.r, "runs": self.runs, "undecided": undecided, "collapsed": self.collapsed,
+                "fraction": self.fraction, "stderr": self.stderr, "ci95_low": self.ci_low, "ci95_high": self.ci_high}
 
 
 def wilson_interval(successes, trials, z: float = 1.959963984540054) -> tuple[np.ndarray, np.ndarray]:
-    """95% Wilson score interval of a binomial proportion (arrays; nan where ``trials == 0``)."""
+    """95% Wilson score interval of a binomial proportion (arrays; nan where ``trials == 0``).
+
+    With ``p = k / n``, ``c = p + z^2 / (2n)`` and ``h = z sqrt(p (1 - p) / n + z^2 / (4 n^2))`` the bounds are
+    ``(c -+ h) / (1 + z^2 / n)``. Since ``c^2 - h^2 = p^2 (1 + z^2 / n)``, the lower bound equals ``p^2 / (c + h)``
+    and (by the symmetry p -> 1 - p) the upper bound ``1 - (1 - p)^2 / (c' + h)`` with ``c' = 1 - p + z^2 / (2n)``:
+    no cancellation, exactly 0 at k = 0 and exactly 1 at k = n, and ``low <= p <= high`` always.
+    """
     k = np.asarray(successes, dtype=float)
     n = np.asarray(trials, dtype=float)
     with np.errstate(invalid="ignore", divide="ignore"):
         p = k / n
-        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-        half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return np.where(n > 0, np.maximum(centre - half, 0.0), np.nan), np.where(n > 0, np.minimum(centre + half, 1.0),
-                                                                              np.nan)
+        q = (n - k) / n
+        zz = z * z / (2.0 * n)
+        h = z * np.sqrt(p * q / n + z * z / (4.0 * n * n))
+        low = p * p / (p + zz + h)
+        high = 1.0 - q * q / (q + zz + h)
+    ok = n > 0
+    return (np.where(ok, np.clip(low, 0.0, np.where(ok, p, 0.0)), np.nan),
+            np.where(ok, np.clip(high, np.where(ok, p, 1.0), 1.0), np.nan))
+
+
+#: Member statuses that decide nothing about collapse: the run was cut short (collision or wall-time cap, runaway
+#: event count, lost precision, interruption) before it either collapsed or could be said not to.
+UNDECIDED_STATUSES = ("max_collisions", "max_events", "precision_lost", "interrupted", "wall_time")
+
+
+def member_decided(member: dict) -> bool:
+    """True if an ensemble member's run decided the question (collapsed, or ended without being cut short)."""
+    return member["status"] not in UNDECIDED_STATUSES
+
+
+def check_ensemble(r_values, eta: float, inertia: float, n: int, nu: float, *, seeds: int, workers=None,
+                   scheduler=None) -> list:
+    """Validate everything an ensemble needs before any work or output; returns the r values as floats.
+
+    Raises :class:`ParameterError` for any r outside [0, 1], eta, I, seeds outside 1..MAX_SEEDS, n, nu, the
+    cell layout and the back-end options (--workers, --scheduler).
+    """
+    from collapsecli.core.backend import check_backend_options
+
+    r_list = [check_range("r", r, 0.0, 1.0) for r in np.atleast_1d(np.asarray(r_values, dtype=float))]
+    CollisionParams(r_list[0], eta, inertia)  # validates eta and I
+    check_range("seeds", seeds, 1, MAX_SEEDS)
+    nu = check_range("nu", nu, 0.0, math.pi / 4, lo_open=True, hi_open=True)
+    n = check_disk_count(n, nu)
+    cell_layout(box_side(n, nu), n)
+    check_backend_options(workers, scheduler)
+    return r_list
 
 
 def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_NU, *, seeds: int = 8, seed: int = 0,
@@ -1028,14 +1317,11 @@ def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_N
     """
     from collapsecli.core.backend import open_backend
 
-    r_values = [check_range("r", r, 0.0, 1.0) for r in np.atleast_1d(np.asarray(r_values, dtype=float))]
-    CollisionParams(r_values[0], eta, inertia)  # validates eta and I
-    seeds = int(check_range("seeds", seeds, 1))
+    # fail early on bad input rather than in every worker
+    r_values = check_ensemble(r_values, eta, inertia, n, nu, seeds=seeds, workers=workers, scheduler=scheduler)
+    seeds = int(seeds)
     specs = [EnsembleSpec(float(r), float(eta), float(inertia), int(n), float(nu), int(seed), k, settings, placement)
              for r in r_values for k in range(seeds)]
-    # fail early on a bad scene rather than in every worker
-    box = box_side(int(n), float(nu))
-    cell_layout(box)
     results: list = [None] * len(specs)
     done = [0]
 
@@ -1056,14 +1342,21 @@ def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_N
     r_arr = np.asarray(r_values)
     runs = np.zeros(len(r_values), dtype=np.int64)
     coll = np.zeros(len(r_values), dtype=np.int64)
+    undecided = np.zeros(len(r_values), dtype=np.int64)
     for idx, res in enumerate(results):
         if res is None:
             continue
         ir = idx // seeds
+        if not member_decided(res):
+            undecided[ir] += 1
+            continue
         runs[ir] += 1
         coll[ir] += res["verdict"] == "confirmed collapse"
     frac = np.where(runs > 0, coll / np.maximum(runs, 1), np.nan)
     err = np.where(runs > 0, np.sqrt(frac * (1 - frac) / np.maximum(runs, 1)), np.nan)
     low, high = wilson_interval(coll, runs)
+    if undecided.sum():
+        message += (f"; {int(undecided.sum())} run(s) undecided (cut short: {', '.join(UNDECIDED_STATUSES)}) are "
+                    "counted apart; the fractions and intervals are over the decided runs only")
     return EnsembleResult(status, message, r_arr, runs, coll, frac, err, low, high,
-                          [m for m in results if m is not None])
+                          [m for m in results if m is not None], undecided)

@@ -78,6 +78,26 @@ MIN_GAP = 1e-14
 #: Default collision cap of one trial. Collapses reach the 1e-12 threshold within ~1e2-1e3 collisions
 #: (d_i ~ (r/lambda)^i); the cap only stops pathological trials.
 DEFAULT_MAX_COLLISIONS = 100_000
+#: Largest collision cap accepted. The kernel counts collisions in int64, so the cap must fit one; 1e9
+#: collisions are already ~1e2 s of one core for a single trial (~1e-7 s per collision), far beyond any
+#: collapse (<= 1e3 collisions), so a larger cap can only be a typo.
+MAX_MAX_COLLISIONS = 10**9
+
+# Allowed ranges of the count options (lo, hi), checked before any work; documented in the CLI help.
+#: Trials per parameter point: the tallies are int64 and 1e15 trials are ~10 core-years.
+TRIALS_RANGE = (1, 10**15)
+#: Trials per chunk: a chunk is one task and one checkpoint line; 1e9 trials are ~4 core-minutes at ~4e6/s.
+CHUNK_SIZE_RANGE = (1, 10**9)
+#: Collision cap per trial (see MAX_MAX_COLLISIONS).
+MAX_COLLISIONS_RANGE = (1, MAX_MAX_COLLISIONS)
+#: Candidates kept per point (each is a checkpoint entry and, with --verify, an mpmath run of seconds).
+VERIFY_MAX_RANGE = (0, 10**6)
+#: Decimal digits of the verification runs (20: the least that resolves gaps well below float64's 1e-15).
+VERIFY_DIGITS_RANGE = (20, 10**4)
+#: Collision cap of one verification run.
+VERIFY_MAX_COLLISIONS_RANGE = (1, MAX_MAX_COLLISIONS)
+#: Root seed: numpy.random.SeedSequence takes any non-negative integer; metadata and --seed keep it in int64.
+SEED_RANGE = (0, 2**63 - 1)
 #: Default number of trials per chunk (one random stream, one checkpoint line, ~20-100 ms of work).
 DEFAULT_CHUNK_SIZE = 100_000
 #: Default number of candidate collapses per parameter point kept for verification.
@@ -101,7 +121,7 @@ class TrialRecipe:
 
     nu:             area fraction of the placement square, 0 < nu <= NU_MAX; side ``L = sqrt(3 pi / nu)``.
     gap:            separation criterion (surface gap, units of R), MIN_GAP <= gap < 1.
-    max_collisions: collision cap of one trial (>= 1).
+    max_collisions: collision cap of one trial, 1 <= max_collisions <= MAX_MAX_COLLISIONS (1e9).
     """
 
     nu: float = DEFAULT_NU
@@ -111,7 +131,8 @@ class TrialRecipe:
     def __post_init__(self):
         object.__setattr__(self, "nu", check_range("nu", self.nu, 0.0, NU_MAX, lo_open=True))
         object.__setattr__(self, "gap", check_range("gap", self.gap, MIN_GAP, 1.0, hi_open=True))
-        object.__setattr__(self, "max_collisions", _positive_int("max-collisions", self.max_collisions))
+        object.__setattr__(self, "max_collisions", _positive_int("max-collisions", self.max_collisions,
+                                                                 *MAX_COLLISIONS_RANGE))
 
     @property
     def side(self) -> float:
@@ -119,17 +140,35 @@ class TrialRecipe:
         return math.sqrt(3.0 * math.pi / self.nu)
 
 
+def _bound(n: int) -> str:
+    """An integer bound as the user would type it: 1e15 for a power of ten >= 1e6, else 1,000 style."""
+    n = int(n)
+    if n >= 10**6 and 10 ** (len(str(n)) - 1) == n:
+        return f"1e{len(str(n)) - 1}"
+    return f"{n:,}"
+
+
 def _positive_int(name: str, value, lo: int = 1, hi: int | None = None) -> int:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(name, value, "a whole number") from None
-    if not math.isfinite(x) or x != math.floor(x):
-        raise ParameterError(name, value, "a whole number")
-    allowed = f"{lo} <= {name}" + (f" <= {hi:g}" if hi is not None else "")
-    if x < lo or (hi is not None and x > hi):
+    allowed = f"{_bound(lo)} <= {name}" + (f" <= {_bound(hi)}" if hi is not None else "")
+    if isinstance(value, bool):
+        raise ParameterError(name, value, f"a whole number {allowed}")
+    if isinstance(value, (int, np.integer)):
+        n = int(value)
+    else:
+        text = str(value).strip()
+        try:
+            n = int(text)  # exact for any length of digits
+        except (TypeError, ValueError):
+            try:
+                x = float(text)
+            except (TypeError, ValueError):
+                raise ParameterError(name, value, f"a whole number {allowed}") from None
+            if not math.isfinite(x) or x != math.floor(x):
+                raise ParameterError(name, value, f"a whole number {allowed}")
+            n = int(x)
+    if n < lo or (hi is not None and n > hi):
         raise ParameterError(name, value, allowed)
-    return int(x)
+    return n
 
 
 def parse_count(name: str, value, lo: int = 1, hi: int | None = None) -> int:
@@ -186,9 +225,9 @@ def trial_initial_condition(seed: int, params: CollisionParams | None = None, tr
     Returns an :class:`InitialCondition`, which also unpacks as ``x, v, w = ...``. Cost: replaying up to
     ``chunk_size`` draws of the trial's chunk (milliseconds with numba).
     """
-    seed = parse_count("seed", seed, lo=0, hi=2**63 - 1)
+    seed = parse_count("seed", seed, *SEED_RANGE)
     trial = parse_count("trial", trial, lo=0)
-    chunk_size = parse_count("chunk-size", chunk_size)
+    chunk_size = parse_count("chunk-size", chunk_size, *CHUNK_SIZE_RANGE)
     params = CollisionParams(0.0, 0.0) if params is None else params
     if not isinstance(params, CollisionParams):
         raise ParameterError("params", params, "a CollisionParams")
@@ -449,15 +488,17 @@ class ProbabilityRun:
         if len({p.I for p in points}) != 1:
             raise ParameterError("I", sorted({p.I for p in points}), "one value of I per sweep")
         object.__setattr__(self, "points", points)
-        object.__setattr__(self, "trials", parse_count("trials", self.trials, 1, 10**15))
-        object.__setattr__(self, "seed", parse_count("seed", self.seed, 0, 2**63 - 1))
-        object.__setattr__(self, "chunk_size", parse_count("chunk-size", self.chunk_size, 1, 10**9))
-        object.__setattr__(self, "verify_max", parse_count("verify-max", self.verify_max, 0, 10**6))
-        object.__setattr__(self, "verify_digits", parse_count("verify-digits", self.verify_digits, 20, 10**4))
+        object.__setattr__(self, "trials", parse_count("trials", self.trials, *TRIALS_RANGE))
+        object.__setattr__(self, "seed", parse_count("seed", self.seed, *SEED_RANGE))
+        object.__setattr__(self, "chunk_size", parse_count("chunk-size", self.chunk_size, *CHUNK_SIZE_RANGE))
+        object.__setattr__(self, "verify_max", parse_count("verify-max", self.verify_max, *VERIFY_MAX_RANGE))
+        object.__setattr__(self, "verify_digits", parse_count("verify-digits", self.verify_digits,
+                                                                  *VERIFY_DIGITS_RANGE))
         gap = check_range("verify-gap", self.verify_gap, 0.0, self.recipe.gap, lo_open=True, hi_open=True)
         object.__setattr__(self, "verify_gap", gap)
         object.__setattr__(self, "verify_max_collisions",
-                           parse_count("verify-max-collisions", self.verify_max_collisions, 1))
+                           parse_count("verify-max-collisions", self.verify_max_collisions,
+                                       *VERIFY_MAX_COLLISIONS_RANGE))
         if self.verify and 10.0 ** (-self.verify_digits) * 1e5 > gap:
             raise ParameterError("verify-gap", gap, f"verify-gap >= 1e{5 - self.verify_digits} at "
                                  f"{self.verify_digits} digits (the arithmetic must resolve the gap)")
@@ -586,6 +627,113 @@ def _chunk_from_json(record: dict, point: int) -> ChunkResult:
                        seconds=float(record.get("seconds", 0.0)))
 
 
+#: Keys of a chunk record: all required except ``seconds`` (timing only, not a tally).
+_RECORD_KEYS = frozenset({"r", "eta", "chunk", "n_trials", "counts", "collision_hist", "theta_hist",
+                          "total_collisions", "position_draws", "candidates"})
+_OPTIONAL_RECORD_KEYS = frozenset({"seconds"})
+#: Status codes a Monte Carlo trial can end with (the kernel counts an exhausted cap as MAX_COLLISIONS).
+_TRIAL_OUTCOMES = (codes.FLEW_APART, codes.COLLAPSED, codes.MAX_COLLISIONS, codes.PRECISION_LOST)
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_real(x) -> bool:
+    return (isinstance(x, (int, float)) and not isinstance(x, bool)) and math.isfinite(x)
+
+
+def _without_timing(record: dict) -> dict:
+    return {k: v for k, v in record.items() if k != "seconds"}
+
+
+def _checkpoint_record_problem(record, run: ProbabilityRun) -> str:
+    """What is wrong with one checkpoint chunk record of ``run`` ('' if nothing).
+
+    Checks keys and types; the chunk index within the run (``0 <= chunk < run.n_chunks``) and ``1 <= n_trials <=``
+    the trials of that chunk; outcome counts non-negative, only at trial outcomes, summing to ``n_trials``; the
+    collision histogram's rows summing to the outcome counts and bracketing ``total_collisions``; the theta
+    histogram summing to the collapses; ``n_trials <= position_draws``; and the candidates (exactly
+    ``min(collapses, candidates per chunk)``, trial numbers inside the chunk, ``0 <= theta <= 180``,
+    ``1 <= collisions <= max_collisions``).
+    """
+    if not isinstance(record, dict):
+        return "not a JSON object"
+    missing = sorted(_RECORD_KEYS - record.keys())
+    if missing:
+        return f"missing field(s) {', '.join(missing)}"
+    extra = sorted(record.keys() - _RECORD_KEYS - _OPTIONAL_RECORD_KEYS)
+    if extra:
+        return f"unknown field(s) {', '.join(extra)}"
+    r, eta, chunk, n = record["r"], record["eta"], record["chunk"], record["n_trials"]
+    if not (_is_real(r) and _is_real(eta)):
+        return "r and eta must be finite numbers"
+    if not _is_int(chunk) or not 0 <= chunk < run.n_chunks:
+        return (f"chunk index {chunk!r} outside 0..{run.n_chunks - 1} (--trials {run.trials} at --chunk-size "
+                f"{run.chunk_size}; resume with the same --trials or more)")
+    most = min(run.chunk_size, run.trials - chunk * run.chunk_size)
+    if not _is_int(n) or not 1 <= n <= most:
+        return f"n_trials {n!r} of chunk {chunk} outside 1..{most}"
+    counts = record["counts"]
+    if not (isinstance(counts, list) and len(counts) == mk.N_STATUS and all(_is_int(c) and c >= 0 for c in counts)):
+        return f"counts must be {mk.N_STATUS} non-negative whole numbers"
+    if any(c for code, c in enumerate(counts) if code not in _TRIAL_OUTCOMES):
+        return "counts at a status no trial can end with"
+    if sum(counts) != n:
+        return f"the outcome counts sum to {sum(counts)}, not to the chunk's n_trials {n}"
+    hist = record["collision_hist"]
+    if not isinstance(hist, dict):
+        return "collision_hist must be an object"
+    edges = mk.collision_bin_edges()
+    low = high = 0
+    for code_text, row in hist.items():
+        if not (code_text.isdigit() and int(code_text) < mk.N_STATUS and isinstance(row, dict)):
+            return f"collision_hist has a bad status key {code_text!r}"
+        code = int(code_text)
+        total = 0
+        for bin_text, c in row.items():
+            if not (bin_text.isdigit() and int(bin_text) < mk.COLLISION_BINS and _is_int(c) and c > 0):
+                return f"collision_hist[{code_text}] has a bad entry {bin_text!r}: {c!r}"
+            b = int(bin_text)
+            total += c
+            low += int(edges[b]) * c
+            high += (int(edges[b + 1]) - 1 if b + 1 < mk.COLLISION_BINS else 2**63 - 1) * c
+        if total != counts[code]:
+            return f"collision_hist[{code_text}] sums to {total}, not to counts[{code}] = {counts[code]}"
+    for code, c in enumerate(counts):
+        if c and str(code) not in hist:
+            return f"collision_hist has no row for the {c} trials of status {code}"
+    total_collisions = record["total_collisions"]
+    if not _is_int(total_collisions) or not low <= total_collisions <= min(high, n * run.recipe.max_collisions):
+        return f"total_collisions {total_collisions!r} disagrees with collision_hist"
+    theta = record["theta_hist"]
+    if not (isinstance(theta, list) and len(theta) == mk.THETA_BINS and all(_is_int(c) and c >= 0 for c in theta)):
+        return f"theta_hist must be {mk.THETA_BINS} non-negative whole numbers"
+    if sum(theta) != counts[codes.COLLAPSED]:
+        return f"theta_hist sums to {sum(theta)}, not to the {counts[codes.COLLAPSED]} collapses"
+    draws = record["position_draws"]
+    if not _is_int(draws) or draws < n:
+        return f"position_draws {draws!r} below n_trials {n}"
+    candidates = record["candidates"]
+    expected = min(counts[codes.COLLAPSED], run.verify_max)
+    if not isinstance(candidates, list):
+        return "candidates must be a list"
+    if len(candidates) != expected:
+        return f"expected {expected} candidate collapse(s), found {len(candidates)}"
+    first = chunk * run.chunk_size
+    for item in candidates:
+        if not (isinstance(item, list) and len(item) == mk.CAND_COLUMNS and _is_int(item[0]) and _is_real(item[1])
+                and _is_int(item[2])):
+            return f"bad candidate {item!r}"
+        trial, angle, collisions = item
+        if not (first <= trial < first + n and 0.0 <= angle <= 180.0 and 1 <= collisions <= run.recipe.max_collisions):
+            return f"candidate {item!r} outside chunk {chunk} (trials {first}..{first + n - 1}) or out of range"
+    seconds = record.get("seconds", 0.0)
+    if not _is_real(seconds) or seconds < 0:
+        return f"seconds {seconds!r} is not a finite duration >= 0"
+    return ""
+
+
 def _atomic_write_lines(path: Path, lines: Sequence[str]) -> None:
     """Replace ``path`` by ``lines`` atomically (temporary file in the same folder, fsync, ``os.replace``)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -605,12 +753,15 @@ class Checkpoint:
     """Append-only record of finished chunks (JSON lines: one header, then one line per chunk).
 
     Each line is written, flushed and fsynced as its chunk finishes, so a killed run loses at most the chunks
-    that were running. On resume a torn last line is dropped; chunks are matched by (r, eta, chunk, n_trials)
-    under the same :meth:`ProbabilityRun.signature`.
+    that were running. On resume a torn (unterminated, unparsable) last line is dropped; every other line must
+    be a valid chunk record (:func:`_checkpoint_record_problem`), else :class:`InputFileError` names the file
+    and line: a reused chunk goes straight into the published counts. Chunks are matched by (r, eta, chunk,
+    n_trials) under the same :meth:`ProbabilityRun.signature`.
     """
 
     def __init__(self, path: Path, run: ProbabilityRun, resume: bool):
         self.path = Path(path)
+        self.run = run
         self.signature = run.signature()
         self.finished: dict[tuple, dict] = {}
         lines = []
@@ -640,23 +791,40 @@ class Checkpoint:
             raise InputFileError(self.path, "not a collapse probability checkpoint (bad header line)") from None
         if not isinstance(header, dict) or header.get("kind") != _CHECKPOINT_KIND:
             raise InputFileError(self.path, "not a collapse probability checkpoint")
+        if header.get("version") != _CHECKPOINT_VERSION:
+            raise InputFileError(self.path, f"line 1: checkpoint version {header.get('version')!r}, this program "
+                                 f"reads version {_CHECKPOINT_VERSION}")
         if header.get("signature") != self.signature:
             theirs = header.get("signature") or {}
+            if not isinstance(theirs, dict):
+                theirs = {}
             diff = ", ".join(f"{k}: checkpoint {theirs.get(k)!r} vs now {v!r}" for k, v in self.signature.items()
                              if theirs.get(k) != v)
             raise InputFileError(self.path, f"was written with different settings ({diff}); resume with the "
                                  "same --seed, --chunk-size, --I, --nu, --gap, --max-collisions and --verify-max")
         kept = []
-        for line in raw[1:]:
+        last = len(raw) - 1  # raw[last] is '' when the file ends with a newline, else an unterminated line
+        for number, line in enumerate(raw[1:], start=2):
             if not line.strip():
                 continue
             try:
                 record = json.loads(line)
-                key = (_point_key(float(record["r"]), float(record["eta"])), int(record["chunk"]),
-                       int(record["n_trials"]))
-                _chunk_from_json(record, 0)  # validates the fields
-            except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-                continue  # a line torn by a kill: that chunk is simply run again
+            except json.JSONDecodeError:
+                if number - 1 == last:  # the unterminated last line, torn by a kill: that chunk is run again
+                    continue
+                raise InputFileError(self.path, f"line {number}: not a JSON chunk record; the checkpoint is "
+                                     "damaged (remove it to start afresh)") from None
+            problem = _checkpoint_record_problem(record, self.run)
+            if problem:
+                raise InputFileError(self.path, f"line {number}: {problem}; the checkpoint is damaged or was "
+                                     "edited (remove it to start afresh)")
+            key = (_point_key(float(record["r"]), float(record["eta"])), int(record["chunk"]),
+                   int(record["n_trials"]))
+            if key in self.finished:  # the same chunk twice: harmless if identical (chunks are deterministic)
+                if _without_timing(self.finished[key]) != _without_timing(record):
+                    raise InputFileError(self.path, f"line {number}: chunk {key[1]} at r = {record['r']!r}, eta = "
+                                         f"{record['eta']!r} is recorded twice with different tallies")
+                continue
             self.finished[key] = record
             kept.append(line)
         return kept

@@ -14,9 +14,11 @@ touches together live in one row, so a disk costs two cache lines instead of a d
 - ``Q`` int64 ``(N, 8)``, columns :data:`Q_CX`, :data:`Q_CY` (cell indices), :data:`Q_NCOLL` (collision counter),
   :data:`Q_CP` (predicted partner), :data:`Q_CC` (the partner's counter at prediction), :data:`Q_XD` (crossing
   direction 0 +x, 1 -x, 2 +y, 3 -y), :data:`Q_NXT`, :data:`Q_PRV` (cell list links);
-- ``w`` (spins, empty for smooth disks), ``tlast`` (time of each disk's last collision), ``head`` (first disk of
+- ``w`` (spins, empty for smooth disks), ``tlast`` (time of each disk's last collision), ``lastp`` (its last
+  collision partner, for the contact-overlap check at re-origin), ``head`` (first disk of
   each cell, ``cx + M cy``), the event queue ``dkey`` (per-disk keys, padded with ``inf`` to a multiple of
-  :data:`QUEUE_GROUP`) and the group heap ``heap``/``hkey``/``hpos``, and the collision ring buffers.
+  :data:`QUEUE_GROUP`), the group heap ``heap``/``hkey``/``hpos`` with ``gdisk`` (the disk holding each group's
+  minimum), and the collision ring buffers.
 
 Numerics and algorithm:
 
@@ -44,6 +46,11 @@ Numerics and algorithm:
   and no heap work at all when the group's minimum is unchanged. Events come out in the same order as from a
   heap of disks (time order), except the order among exactly equal times.
 - Cell lists: doubly linked lists ``head[cell]`` and the links in ``Q`` (cell index ``cx + M cy``).
+- Memory: once N outgrows the core's L2 cache (N ~ 10^4) an event is a chain of dependent cache misses. Their
+  addresses are asked for (:func:`prefetch`, a hint that changes no value) as soon as they are known, so that
+  the misses overlap: at each pop the rows of the likely next events' disks (the minima of the root's children,
+  one of which is next unless the popped group pops again), then the partner's row and queue key, the cells of
+  both disks and the cells a crossing enters.
 
 The pair collision time is :func:`collapsecli.kernels.collision.collision_time` (stable root, compensated contact
 excess) and the pair rule :func:`collide` / :func:`collide_smooth` - the project's only collision code. Smooth
@@ -51,7 +58,8 @@ disks (``rotating = False``) never touch the spin array (pass an empty one).
 
 Stops (kernel status codes): RUNNING (chunk done), COLLAPSED (separation criterion: right after a collision the
 next collision's pair had a gap below the threshold), PRECISION_LOST (contact gap off by more than
-``CONTACT_TOLERANCE``, time steps not resolved by the clock, non-finite numbers), MAX_EVENTS (event cap of the
+``CONTACT_TOLERANCE``, a pair left in contact drifting into an overlap beyond it, time steps not resolved by the
+clock, non-finite numbers), MAX_EVENTS (event cap of the
 chunk - runaway cell crossings), FLEW_APART (no future event at all).
 
 The slow, obviously correct twin is :func:`collapsecli.core.many_body.brute_force_run` (O(N^2) event search).
@@ -80,7 +88,7 @@ C_TRIGGER_J = 6
 C_ZERO_STEPS = 7  # consecutive collisions with exactly zero time step
 C_HAS_PREV = 8  # 1 once a collision has happened (the criterion needs a previous collision)
 C_RESCALES = 9  # velocity rescalings
-C_PRECISION_WHY = 10  # reason of PRECISION_LOST: 1 contact gap, 2 zero progress, 3 non-finite
+C_PRECISION_WHY = 10  # reason of PRECISION_LOST: 1 contact gap, 2 zero progress, 3 non-finite, 4 overlap
 N_COUNTERS = 11
 
 F_NOW = 0  # engine time of the last event, since the origin
@@ -113,6 +121,7 @@ MAX_ZERO_STEPS = 64
 WHY_CONTACT = 1
 WHY_ZERO_PROGRESS = 2
 WHY_NONFINITE = 3
+WHY_OVERLAP = 4
 
 
 # ---------------------------------------------------------------------------------------------- prefetching --
@@ -254,50 +263,47 @@ def queue_groups(n):
 
 
 @kernel(inline="always")
-def group_min(dkey, g):
-    """Smallest key of group ``g`` (the scan of one cache line)."""
+def group_argmin(dkey, g):
+    """The disk of group ``g`` with the smallest key (the lowest index on a tie)."""
     base = g << QUEUE_SHIFT
     m = dkey[base]
+    arg = base
     for c in range(base + 1, base + QUEUE_GROUP):
         if dkey[c] < m:
             m = dkey[c]
-    return m
+            arg = c
+    return arg
 
 
 @kernel(inline="always")
-def queue_set(heap, hkey, hpos, dkey, i, k):
+def queue_set(heap, hkey, hpos, dkey, gdisk, i, k):
     """Give disk ``i`` the event time ``k``; re-key its group in the heap if the group's minimum changed.
 
+    ``gdisk[g]`` is the disk holding group g's minimum (the lowest index on a tie), so a pop needs no scan.
     A nan key becomes its group's key (the heap floats it to the root, where the main loop stops on it).
     """
     dkey[i] = k
     g = i >> QUEUE_SHIFT
-    m = group_min(dkey, g)
+    arg = group_argmin(dkey, g)
+    m = dkey[arg]
     if k != k:
         m = k
+        arg = i
+    gdisk[g] = arg
     if m != hkey[hpos[g]]:
         heap_update(heap, hkey, hpos, g, m)
 
 
-@kernel(inline="always")
-def queue_disk(dkey, g, t):
-    """The disk of group ``g`` whose key is ``t`` (the group's minimum; the lowest index on a tie)."""
-    base = g << QUEUE_SHIFT
-    for c in range(base, base + QUEUE_GROUP):
-        if dkey[c] == t:
-            return c
-    return base
-
-
 @kernel
-def queue_build(heap, hkey, hpos, dkey, key):
+def queue_build(heap, hkey, hpos, dkey, gdisk, key):
     """Fill the queue from the per-disk keys ``key`` (length N; ``dkey`` is padded with ``inf``)."""
     n = key.shape[0]
     for c in range(dkey.shape[0]):
         dkey[c] = key[c] if c < n else math.inf
     gkey = np.empty(heap.shape[0])
     for g in range(heap.shape[0]):
-        gkey[g] = group_min(dkey, g)
+        gdisk[g] = group_argmin(dkey, g)
+        gkey[g] = dkey[gdisk[g]]
     heap_build(heap, hkey, hpos, gkey)
 
 
@@ -450,7 +456,7 @@ def predict_after_crossing(i, direction, now, m, s, P, Q, head):
 
 # ------------------------------------------------------------------------------------------------- set-up ------
 @kernel
-def build(x, y, m, s, P, Q, head, heap, hkey, hpos, dkey):
+def build(x, y, m, s, P, Q, head, heap, hkey, hpos, dkey, gdisk):
     """Put disks at global positions ``x, y`` (in ``[0, L)``) into cells, predict every event, build the heap."""
     n = x.shape[0]
     for c in range(head.shape[0]):
@@ -468,7 +474,7 @@ def build(x, y, m, s, P, Q, head, heap, hkey, hpos, dkey):
         _link(head, Q, gx + m * gy, i)
     for i in range(n):
         predict_full(i, 0.0, m, s, P, Q, head)
-    queue_build(heap, hkey, hpos, dkey, P[:, P_KEY])
+    queue_build(heap, hkey, hpos, dkey, gdisk, P[:, P_KEY])
 
 
 @kernel
@@ -537,10 +543,48 @@ def reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey):
         clock[F_REORIGIN_AT] = math.inf
 
 
+@kernel
+def partner_overlap(now, m, s, P, Q, lastp):
+    """Smallest surface gap of each disk with its last collision partner ``lastp[i]`` at engine time ``now``.
+
+    Pairs that stay in contact (r = 0 sticking, zero normal velocity) have no predicted event, so round-off in
+    their positions (each re-origin rounds every position) could let them drift into an overlap that no
+    prediction ever looks at. Checked at every re-origin (O(N), one pair per disk): an overlap beyond
+    ``CONTACT_TOLERANCE`` stops the run with PRECISION_LOST. Partners more than one cell apart are not in contact.
+    """
+    best = math.inf
+    for i in range(P.shape[0]):
+        j = lastp[i]
+        if j < 0:
+            continue
+        ox = Q[j, Q_CX] - Q[i, Q_CX]
+        if ox > 1:
+            ox -= m
+        elif ox < -1:
+            ox += m
+        oy = Q[j, Q_CY] - Q[i, Q_CY]
+        if oy > 1:
+            oy -= m
+        elif oy < -1:
+            oy += m
+        if abs(ox) > 1 or abs(oy) > 1:
+            continue
+        dti = now - P[i, P_TP]
+        dtj = now - P[j, P_TP]
+        dx = (P[j, P_XL] + P[j, P_VX] * dtj) - (P[i, P_XL] + P[i, P_VX] * dti) + ox * s
+        dy = (P[j, P_YL] + P[j, P_VY] * dtj) - (P[i, P_YL] + P[i, P_VY] * dti) + oy * s
+        e = contact_excess(dx, dy)
+        g = e / (math.sqrt(e + 4.0) + 2.0)
+        if g < best:
+            best = g
+    return best
+
+
 # ------------------------------------------------------------------------------------------------- main loop ---
 @kernel
 def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collisions, max_events,
-              m, s, P, Q, w, tlast, head, heap, hkey, hpos, dkey, ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un):
+              m, s, P, Q, w, tlast, head, heap, hkey, hpos, dkey, gdisk, ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un,
+              lastp):
     """Process events until ``max_collisions`` collisions (or ``max_events`` events) have happened in this chunk.
 
     Returns a kernel status code. The ring buffers ``ev_*`` (length K) receive every collision at slot
@@ -548,7 +592,8 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
     of the whole system (``ev_gap``, what the separation criterion tests; ``inf`` for the first one), the pair's gap
     right after the more recent of its own two disks' previous collisions (``ev_own``, the cascade measure) and the
     normal relative velocity before the collision (``ev_un``, physical units). Gaps are in units of R.
-    On COLLAPSED the triggering collision has been carried out and recorded.
+    ``lastp`` (int64, N): each disk's last collision partner (-1: none), checked at every re-origin by
+    :func:`partner_overlap`. On COLLAPSED the triggering collision has been carried out and recorded.
     """
     n_ring = ev_coll.shape[0]
     done = 0
@@ -564,8 +609,18 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
             return st.PRECISION_LOST
         if t > clock[F_REORIGIN_AT]:
             reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey)
+            if not (partner_overlap(0.0, m, s, P, Q, lastp) >= -CONTACT_TOLERANCE):
+                counters[C_PRECISION_WHY] = WHY_OVERLAP
+                return st.PRECISION_LOST
             continue
-        i = queue_disk(dkey, heap[0], t)
+        i = gdisk[heap[0]]
+        # The next event is the new minimum of this group or the minimum of one of the root's children: fetch
+        # the children's disks meanwhile (and i's queue keys, re-scanned once i has its next event).
+        prefetch(dkey, i)
+        for c in range(1, min(HEAP_ARITY + 1, heap.shape[0])):
+            d = gdisk[heap[c]]
+            prefetch(P, 8 * d)
+            prefetch(Q, 8 * d)
         events += 1
         counters[C_EVENTS] += 1
         now = t
@@ -585,7 +640,7 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
                 P[i, P_YL] += P[i, P_VY] * dt
                 P[i, P_TP] = now
                 predict_full(i, now, m, s, P, Q, head)
-                queue_set(heap, hkey, hpos, dkey, i, P[i, P_KEY])
+                queue_set(heap, hkey, hpos, dkey, gdisk, i, P[i, P_KEY])
                 continue
             # ---- a collision of i and j at time now
             prefetch_cells(head, m, Q[j, Q_CX], Q[j, Q_CY])
@@ -658,6 +713,8 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
             Q[j, Q_NCOLL] += 1
             tlast[i] = now
             tlast[j] = now
+            lastp[i] = j
+            lastp[j] = i
             number = counters[C_COLLISIONS]
             slot = number % n_ring
             ev_coll[slot] = number
@@ -672,9 +729,9 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
             clock[F_PREV] = now
             done += 1
             predict_full(i, now, m, s, P, Q, head)
-            queue_set(heap, hkey, hpos, dkey, i, P[i, P_KEY])
+            queue_set(heap, hkey, hpos, dkey, gdisk, i, P[i, P_KEY])
             predict_full(j, now, m, s, P, Q, head)
-            queue_set(heap, hkey, hpos, dkey, j, P[j, P_KEY])
+            queue_set(heap, hkey, hpos, dkey, gdisk, j, P[j, P_KEY])
             if has_prev and raw_gap < threshold:
                 counters[C_TRIGGER_I] = min(i, j)
                 counters[C_TRIGGER_J] = max(i, j)
@@ -682,6 +739,9 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
                 return st.COLLAPSED
             if now > 0.0 and step < RESOLUTION_GUARD * now:
                 reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey)
+                if not (partner_overlap(0.0, m, s, P, Q, lastp) >= -CONTACT_TOLERANCE):
+                    counters[C_PRECISION_WHY] = WHY_OVERLAP
+                    return st.PRECISION_LOST
         else:
             # ---- disk i leaves its cell
             counters[C_CROSSINGS] += 1
@@ -715,7 +775,7 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
             _unlink(head, Q, c_old, i)
             _link(head, Q, Q[i, Q_CX] + m * Q[i, Q_CY], i)
             predict_after_crossing(i, direction, now, m, s, P, Q, head)
-            queue_set(heap, hkey, hpos, dkey, i, P[i, P_KEY])
+            queue_set(heap, hkey, hpos, dkey, gdisk, i, P[i, P_KEY])
     return st.RUNNING
 
 

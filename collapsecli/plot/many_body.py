@@ -153,8 +153,15 @@ def energy_figure(energy: dict, reference: dict, *, title: str = ""):
 def ensemble_figure(result, *, title: str = ""):
     """Fraction of runs ending in a confirmed collapse against r, with 95% Wilson intervals."""
     fig, ax = new_figure(6.0, 4.2)
-    yerr = np.vstack([result.fraction - result.ci_low, result.ci_high - result.fraction])
-    ax.errorbar(result.r, result.fraction, yerr=yerr, fmt="o-", capsize=3, label="confirmed collapses (95% Wilson)")
+    # The Wilson bounds bracket the fraction; clip round-off anyway. r values without a decided run are left out.
+    ok = np.isfinite(result.fraction)
+    frac = np.asarray(result.fraction)[ok]
+    yerr = np.vstack([np.maximum(frac - np.asarray(result.ci_low)[ok], 0.0),
+                      np.maximum(np.asarray(result.ci_high)[ok] - frac, 0.0)])
+    ax.errorbar(np.asarray(result.r)[ok], frac, yerr=yerr, fmt="o-", capsize=3,
+                label="confirmed collapses over decided runs (95% Wilson)")
+    if not ok.any():
+        ax.text(0.5, 0.5, "no decided run", transform=ax.transAxes, ha="center", va="center")
     ax.legend(fontsize=8)
     ax.set_xlabel("r")
     ax.set_ylabel("fraction of runs that collapse")

@@ -86,9 +86,7 @@ def _cases():
         add("probability", ["--gap", v], "--gap", "<= gap < 1" if v != NAN else "finite")
     for v in ("0", "-3", "1e400"):
         add("probability", ["--max-collisions", v], "--max-collisions")
-    add("probability", ["--max-collisions", "1e30"], "--max-collisions",
-        xfail="probability: --max-collisions 1e30 passes parse_count (no upper bound) and fails in the numba "
-              "kernel: exit 1 'chunk 0 failed: TypingError ... non-precise type pyobject' (int64 overflow)")
+    add("probability", ["--max-collisions", "1e30"], "--max-collisions")
     for v in ("-1", str(2**70)):
         add("probability", ["--seed", v], "--seed", "0 <= seed")
     for v in ("0", "-1", "1.5"):
@@ -100,9 +98,7 @@ def _cases():
     for v in ("0", "-1", NAN):
         add("probability", ["--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", v], "--connect-timeout", "> 0")
     for v in ("-1", NAN):
-        add("probability", ["--connect-timeout", v], "--connect-timeout", "> 0",
-            xfail="probability/backend: --connect-timeout is validated only together with --scheduler; "
-                  f"'--connect-timeout {v}' alone is accepted (exit 0) instead of exit 2")
+        add("probability", ["--connect-timeout", v], "--connect-timeout", "> 0")
     add("probability", ["--resume"], "--resume", "--out")
     add("probability", ["--verify-max", "-1"], "--verify-max")
     add("probability", ["--verify-digits", "5"], "--verify-digits", "20 <= verify-digits")
@@ -112,11 +108,8 @@ def _cases():
     # ---- many-body --------------------------------------------------------------------------------------------
     for v in ("1", "0", "-5"):
         add("many-body", ["--n", v], "--n", "n >= 2")
-    add("many-body", ["--n", "2"], "--n: 2 ", "6 radii",
-        xfail="many-body: '--n 2' reports 'invalid value for --n: None' (the value is lost; should be 2)")
-    add("many-body", ["--n", "100000000000"], "--n",
-        xfail="many-body: '--n 100000000000' has no upper bound: exit 1 'internal error: MemoryError: Unable to "
-              "allocate 745 GiB' instead of exit 2 naming the allowed range of --n")
+    add("many-body", ["--n", "2"], "--n: 2 ", "6 radii")
+    add("many-body", ["--n", "100000000000"], "--n")
     for v in ("0", "-0.1", "0.9", NAN, INF):
         add("many-body", ["--nu", v], "--nu", "0 < nu < 0.785398" if v not in (NAN, INF) else "finite")
     add("many-body", ["--nu", "0.46"], "--nu", "nu <= 0.45 for placement 'random'")
@@ -126,30 +119,22 @@ def _cases():
     for v in ("0", "-1"):
         add("many-body", ["--max-collisions", v], "--max-collisions", "1 <= max_collisions")
     add("many-body", ["--max-cpp", NAN], "--max-cpp", "finite")
-    add("many-body", ["--max-cpp", "-1"], "--max-cpp",
-        xfail="many-body: a negative --max-cpp (collision cap per disk) is accepted as 'no cap' (exit 0); only "
-              "0 is documented as 'none'")
+    add("many-body", ["--max-cpp", "-1"], "--max-cpp")
     for v in ("0", "-1", NAN, INF):
         add("many-body", ["--max-wall", v], "--max-wall", "0 < max_wall" if v not in (NAN, INF) else "finite")
     for v in ("0", "-1", "199"):
         add("many-body", ["--events", v], "--events", "200 <= events")
-    add("many-body", ["--events", "1000000000000"], "--events",
-        xfail="many-body: '--events 1000000000000' has no upper bound: exit 1 'internal error: MemoryError: "
-              "Unable to allocate 7.28 TiB' instead of exit 2 naming the range of --events")
+    add("many-body", ["--events", "1000000000000"], "--events")
     add("many-body", ["--seed", "-1"], "--seed", "greater than or equal to 0")
     for v in ("0", "-1"):
         add("many-body", ["--seeds", v], "--seeds", "seeds >= 1")
     add("many-body", ["--placement", "hexagonal"], "--placement", "random or lattice")
     for v in ("0", "-1"):
         add("many-body", ["--workers", v, "--seeds", "2", "-q"], "--workers", "1 <= workers")
-        add("many-body", ["--workers", v, "--seeds", "2"], "--workers", "1 <= workers",
-            xfail="many-body ensemble: the progress bar is drawn before --workers is checked, so stderr has two "
-                  "lines (a '0/2' bar, then the error) instead of one")
+        add("many-body", ["--workers", v, "--seeds", "2"], "--workers", "1 <= workers")
     add("many-body", ["--scheduler", "foo", "--seeds", "2", "-q"], "--scheduler", "tcp://HOST:PORT")
     add("many-body", ["--r", "0.5,1.5", "-q"], "--r", "1.5 (allowed: 0 <= r <= 1)")
-    add("many-body", ["--r", "0.5,1.5"], "--r", "0 <= r <= 1",
-        xfail="many-body ensemble: the progress bar is drawn before every r of the list is checked, so stderr "
-              "has two lines instead of one")
+    add("many-body", ["--r", "0.5,1.5"], "--r", "0 <= r <= 1")
 
     # ---- tradeoff ---------------------------------------------------------------------------------------------
     for v in ("foo", "", ",", "region,bogus"):

@@ -3,10 +3,14 @@
 - probability: SIGINT (twice, as an impatient user does) and SIGTERM mid-run: exit 130, the finished chunks are
   in the checkpoint, metadata.json says 'interrupted', every file present is complete, and ``--resume`` (also a
   second interruption and a second resume) ends with exactly the counts of an uninterrupted run.
-- many-body: SIGINT/SIGTERM mid-run: exit 130, state.csv and metadata.json ('interrupted') on disk, and the run
-  restarts from the saved state. Exact continuation from state.csv is required by issue 9 and does not hold yet
-  (xfail below).
+- region: Ctrl-C mid-sweep keeps exactly the computed points.
+- many-body: SIGINT/SIGTERM mid-run: exit 130, state.csv, checkpoint.npz and metadata.json ('interrupted') on
+  disk, and ``--resume`` continues bit for bit (state.csv and events.csv equal those of an uninterrupted run).
+  SIGTERM works through collapsecli.cli.app.main, which turns it into the same KeyboardInterrupt as Ctrl-C for
+  every command.
 - dask (slow): a worker killed mid-sweep, the sweep still completes with the same counts.
+- Slow set (``-m slow``): the cases that wait on purpose (many-body's fixed 10 s scheduler timeout, a 6 s
+  sleep before an outside SIGTERM), the triple Ctrl-C, the ensemble interrupt and the dask cluster.
 - Unreachable schedulers: a closed port, a port that accepts and stays silent, a port that answers something
   else than dask: one clear line, exit 1, within a bounded time.
 
@@ -113,19 +117,34 @@ def _interrupt(out, signals, workers, after_chunks=3):
 
 
 def test_probability_double_ctrl_c_then_resume(reference, tmp_path):
-    """Ctrl-C twice in a row (the second while the first is being handled): still exit 130 without a traceback,
-    nothing torn, and --resume gives the uninterrupted counts."""
+    """Ctrl-C twice in a row (the second while the first is being handled): the second is held off, so the
+    outputs are written in full; exit 130 with one line saying so (also with --quiet), no traceback, and
+    --resume gives the uninterrupted counts. (Without the hold-off, the second KeyboardInterrupt could cut the
+    import of a compiled module: 'internal error: ImportError: initialization failed' and an interpreter abort
+    at exit, seen in 3 of 12 tries.)"""
     code, err, at_signal = _interrupt(tmp_path, [(signal.SIGINT, True, 0), (signal.SIGINT, True, 0.05)], workers=1)
     assert at_signal < 200, "the run finished before the signal; make LONG longer"
-    assert code == 130, err
-    assert "Traceback" not in err and "internal error" not in err, err
+    assert_one_line_error(code, err, 130, "interrupted (SIGINT")
     _assert_complete_files(tmp_path)
     meta = tmp_path / "metadata.json"
-    if meta.exists():  # the second Ctrl-C may stop the writing of the outputs; then there is no metadata at all
-        assert io.read_json(meta)["status"] == "interrupted"
+    assert io.read_json(meta)["status"] == "interrupted"
     again = run_sub([*LONG, "--workers", "1", "--out", str(tmp_path), "--resume"], timeout=RUN_TIMEOUT, env=_env())
     assert again.returncode == 0, again.stderr
     assert _counts(tmp_path) == reference and io.read_json(meta)["status"] == "completed"
+
+
+@pytest.mark.slow
+def test_probability_triple_ctrl_c_aborts_at_once_and_resumes(reference, tmp_path):
+    """A third Ctrl-C aborts without finishing the outputs: exit 130, no torn file (a hidden temporary file may
+    remain), and --resume still ends with the uninterrupted counts."""
+    code, err, _ = _interrupt(tmp_path, [(signal.SIGINT, True, 0)] + [(signal.SIGINT, True, 0.01)] * 2, workers=1)
+    assert code == 130 and "Traceback" not in err, err
+    for path in tmp_path.glob("*.csv"):
+        text = path.read_text()
+        assert text.endswith("\n") and len({len(r) for r in csv.reader(text.splitlines())}) == 1, path.name
+    again = run_sub([*LONG, "--workers", "1", "--out", str(tmp_path), "--resume"], timeout=RUN_TIMEOUT, env=_env())
+    assert again.returncode == 0, again.stderr
+    assert _counts(tmp_path) == reference
 
 
 def test_probability_sigterm_twice_and_two_resumes(reference, tmp_path):
@@ -148,71 +167,181 @@ def test_probability_sigterm_twice_and_two_resumes(reference, tmp_path):
     _assert_complete_files(tmp_path)
 
 
+def test_region_interrupt_keeps_the_computed_points(cli, tmp_path, monkeypatch):
+    """A real SIGINT in a `region` sweep once 3 chunks are done (raised from the progress observer, so the
+    moment does not depend on the machine's load): exit 130, region.csv holds exactly the points computed, as
+    the metadata says, and the run is marked interrupted."""
+    from collapsecli.core import region as rg
+
+    original = rg.collapse_region
+
+    def interrupted_after_three_chunks(grid, observer=None, **kwargs):
+        calls = []
+
+        def watch(done, total):
+            observer(done, total)
+            calls.append(done)
+            if len(calls) == 3:
+                signal.raise_signal(signal.SIGINT)
+
+        return original(grid, observer=watch, **kwargs)
+
+    monkeypatch.setattr(rg, "collapse_region", interrupted_after_three_chunks)
+    out = tmp_path / "out"
+    code, _, err = cli(["region", "--eta", "-1:1:0.05", "--theta", "0:180:5", "--chunk", "64", "-q",
+                        "--out", str(out)])
+    assert_one_line_error(code, err, 130, "interrupted (SIGINT)")
+    meta = io.read_json(out / "metadata.json")
+    assert meta["status"] == "interrupted"
+    computed = meta["summary"]["computed"]
+    table = io.read_csv(out / "region.csv")
+    assert 3 * 64 <= computed < meta["summary"]["points"] == 41 * 37
+    assert len(set(zip(table["eta"].tolist(), table["theta_deg"].tolist()))) == computed
+    _assert_complete_files(out)
+
+
 # ------------------------------------------------------------------------------------------------ many-body --
 #: A single many-body run that does not end by itself within seconds (r close to 1 cools slowly).
 MB_LONG = ["many-body", "--n", "1024", "--r", "0.9", "--eta", "0.3", "--seed", "2", "--max-collisions", "100000000",
            "--quiet"]
 
 
-@pytest.mark.parametrize("how", [
-    signal.SIGINT,
-    pytest.param(signal.SIGTERM, marks=pytest.mark.xfail(strict=True, reason=(
-        "many-body installs no SIGTERM handler (probability and three-body turn SIGTERM into an interrupt): "
-        "the process dies with -15 and leaves neither state.csv nor metadata.json"))),
-], ids=["sigint", "sigterm"])
-def test_many_body_interrupt_keeps_the_state(how, tmp_path):
+@pytest.mark.slow  # the in-process SIGTERM case below covers the same handler in the default run
+def test_many_body_sigterm_from_outside_keeps_the_state(tmp_path):
+    """SIGTERM (a batch system's stop) delivered to the process: exit 130, one line, state.csv, checkpoint and
+    metadata.json ('interrupted') on disk, nothing torn."""
     out = tmp_path / "out"
     with _started([*MB_LONG, "--out", str(out)]) as process:
-        time.sleep(4.0)  # start-up + numba cache load + placement, then some collisions
+        time.sleep(6.0)  # start-up + numba cache load + placement, then collisions
         assert process.poll() is None, "the run ended before the signal; make MB_LONG longer"
-        (os.killpg if how == signal.SIGINT else os.kill)(process.pid, how)
+        process.send_signal(signal.SIGTERM)
         _, err = process.communicate(timeout=SIGNAL_TIMEOUT)
-    assert process.returncode == 130, err
-    assert "Traceback" not in err
+    assert_one_line_error(process.returncode, err, 130, "interrupted (SIGTERM)")
     meta = io.read_json(out / "metadata.json")
     assert meta["status"] == "interrupted"
-    state = io.read_csv(out / "state.csv")
-    assert len(state["x"]) == 1024 and meta["summary"]["collisions"] > 0
+    assert len(io.read_csv(out / "state.csv")["x"]) == 1024
     _assert_complete_files(out)
-    restart = run_sub(["many-body", "--state", str(out / "state.csv"), "--r", "0.9", "--eta", "0.3",
-                       "--max-collisions", "1000", "-q", "--out", str(tmp_path / "again")], env=_env())
-    assert restart.returncode in (0, 1) and "Traceback" not in restart.stderr, restart.stderr
-    assert io.read_json(tmp_path / "again" / "metadata.json")["parameters"]["n"] == 1024
 
 
-@pytest.mark.xfail(strict=True, reason="many-body: restarting from a saved state.csv does not continue the same "
-                   "run: 20000 collisions + 20000 from the saved state end in a different state than 40000 "
-                   "collisions in one go (positions differ by tens of radii); issue 9 asks that the restart "
-                   "continue to the same result (the engine's full state, incl. the velocity scale and time "
-                   "origin, would have to be saved)")
-def test_many_body_restart_from_state_continues_the_same_run(tmp_path):
-    base = ["many-body", "--n", "256", "--r", "0.9", "--seed", "4", "-q"]
-    for name, extra in (("a", ["--max-collisions", "20000"]), ("c", ["--max-collisions", "40000"])):
-        run = run_sub([*base, *extra, "--out", str(tmp_path / name)], env=_env())
-        assert run.returncode == 0, run.stderr
-    run = run_sub(["many-body", "--state", str(tmp_path / "a" / "state.csv"), "--r", "0.9", "-q",
-                   "--max-collisions", "20000", "--out", str(tmp_path / "b")], env=_env())
-    assert run.returncode == 0, run.stderr
-    b, c = io.read_csv(tmp_path / "b" / "state.csv"), io.read_csv(tmp_path / "c" / "state.csv")
-    for name in ("x", "y", "vx", "vy", "omega"):
-        assert b[name].tolist() == pytest.approx(c[name].tolist(), rel=1e-9, abs=1e-9)
+def _signal_after(monkeypatch, how, chunks):
+    """Make many-body's run raise the real signal ``how`` (through collapsecli.cli.app's handler, as from
+    outside) once its observer has seen ``chunks`` chunks: the moment does not depend on the machine's load."""
+    from collapsecli.core import many_body as mb
+
+    original = mb.simulate
+
+    def simulate(*args, observer=None, **kwargs):
+        seen = []
+
+        def watch(progress):
+            if observer is not None:
+                observer(progress)
+            seen.append(1)
+            if len(seen) == chunks:
+                signal.raise_signal(how)
+
+        return original(*args, observer=watch, **kwargs)
+
+    monkeypatch.setattr(mb, "simulate", simulate)
+
+
+MB_CAPPED = ["many-body", "--n", "256", "--r", "0.9", "--eta", "0.3", "--seed", "6", "--max-collisions", "40000",
+             "-q"]
+
+
+@pytest.fixture(scope="module")
+def many_body_reference(tmp_path_factory):
+    """The uninterrupted capped run."""
+    from collapsecli.cli.app import main
+
+    out = tmp_path_factory.mktemp("mbref")
+    with pytest.raises(SystemExit) as exc:
+        main([*MB_CAPPED, "--out", str(out)])
+    assert exc.value.code == 0
+    return out
+
+
+@pytest.mark.parametrize("how", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_many_body_interrupt_then_resume_is_bit_for_bit(how, many_body_reference, cli, tmp_path, monkeypatch):
+    """Interrupted part-way, then `--resume`: state.csv and events.csv equal, byte for byte, those of the run
+    that was never interrupted."""
+    out = tmp_path / "out"
+    with monkeypatch.context() as patch:
+        _signal_after(patch, how, chunks=20)
+        code, _, err = cli([*MB_CAPPED, "--out", str(out)])
+    assert_one_line_error(code, err, 130, "interrupted")
+    meta = io.read_json(out / "metadata.json")
+    assert meta["status"] == "interrupted" and 0 < meta["summary"]["collisions"] < 40000
+    _assert_complete_files(out)
+    code, _, err = cli(["many-body", "--resume", "--max-collisions", "40000", "-q", "--out", str(out)])
+    assert code == 0, err
+    for name in ("state.csv", "events.csv"):
+        assert (out / name).read_bytes() == (many_body_reference / name).read_bytes(), name
+    assert io.read_json(out / "metadata.json")["summary"]["collisions"] == 40000
+
+
+def test_many_body_capped_run_resumed_equals_one_run(many_body_reference, cli, tmp_path):
+    """N collisions, then --resume to 2N: the same as 2N in one go (issue 9: restarting gives the same result)."""
+    out = tmp_path / "out"
+    code, _, err = cli([*MB_CAPPED[:-3], "--max-collisions", "20000", "-q", "--out", str(out)])
+    assert code == 0, err
+    code, _, err = cli(["many-body", "--resume", "--max-collisions", "40000", "-q", "--out", str(out)])
+    assert code == 0, err
+    assert (out / "state.csv").read_bytes() == (many_body_reference / "state.csv").read_bytes()
+
+
+def test_many_body_resume_refuses_what_it_cannot_continue(cli, tmp_path):
+    code, _, err = cli(["many-body", "--resume", "-q", "--out", str(tmp_path / "empty")])
+    assert_one_line_error(code, err, 2, "checkpoint")
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "checkpoint.npz").write_bytes(b"not a checkpoint")
+    code, _, err = cli(["many-body", "--resume", "-q", "--out", str(tmp_path / "bad")])
+    assert_one_line_error(code, err, 2, "checkpoint.npz")
 
 
 @pytest.mark.slow
 def test_many_body_ensemble_interrupt_then_rerun_gives_the_same_counts(tmp_path):
-    args = ["many-body", "--n", "1024", "--r", "0.6,0.7", "--seeds", "2", "--seed", "1", "--workers", "2", "-q"]
+    """Six runs on two local workers; Ctrl-C part-way: exit 130, the finished members in ensemble_runs.csv agree
+    with the reference run, and running the command again gives the same counts."""
+    args = ["many-body", "--n", "1024", "--r", "0.6,0.7,0.8", "--seeds", "2", "--seed", "1", "--workers", "2", "-q"]
+    started = time.monotonic()
     ref = run_sub([*args, "--out", str(tmp_path / "ref")], timeout=600, env=_env())
     assert ref.returncode == 0, ref.stderr
     with _started([*args, "--out", str(tmp_path / "cut")]) as process:
-        time.sleep(5.0)
+        time.sleep(min(0.4 * (time.monotonic() - started), 30))
+        assert process.poll() is None, "the ensemble ended before the signal"
         os.killpg(process.pid, signal.SIGINT)
         _, err = process.communicate(timeout=SIGNAL_TIMEOUT)
     assert process.returncode == 130, err
     assert io.read_json(tmp_path / "cut" / "metadata.json")["status"] == "interrupted"
+    if (tmp_path / "cut" / "ensemble_runs.csv").exists():
+        done = io.read_csv(tmp_path / "cut" / "ensemble_runs.csv")
+        full = io.read_csv(tmp_path / "ref" / "ensemble_runs.csv")
+        ref_rows = {(r, m): s for r, m, s in zip(full["r"].tolist(), full["member"].tolist(), full["status"])}
+        for r, m, s in zip(done["r"].tolist(), done["member"].tolist(), done["status"]):
+            assert ref_rows[(r, m)] == s
     again = run_sub([*args, "--out", str(tmp_path / "cut")], timeout=600, env=_env())
     assert again.returncode == 0, again.stderr
     a, b = io.read_csv(tmp_path / "ref" / "ensemble.csv"), io.read_csv(tmp_path / "cut" / "ensemble.csv")
     assert a["collapsed"].tolist() == b["collapsed"].tolist() and a["runs"].tolist() == b["runs"].tolist()
+
+
+def test_many_body_serial_ensemble_stops_on_ctrl_c(tmp_path):
+    """An ensemble on one worker (in this process), Ctrl-C while the second member runs: the ensemble stops
+    (it does not go on with the next member), exit 130, metadata 'interrupted', the finished first member kept
+    in ensemble_runs.csv and not counted with the interrupted one."""
+    out = tmp_path / "out"
+    with _started(["many-body", "--n", "1024", "--r", "0.8", "--seeds", "3", "--workers", "1", "--max-wall", "3",
+                   "-q", "--out", str(out)]) as process:
+        time.sleep(8.0)  # start-up ~2 s, member 0 capped at 3 s wall time, then inside member 1
+        assert process.poll() is None, "the ensemble ended before the signal"
+        os.killpg(process.pid, signal.SIGINT)
+        _, err = process.communicate(timeout=SIGNAL_TIMEOUT)
+    assert_one_line_error(process.returncode, err, 130, "interrupted (SIGINT)")
+    meta = io.read_json(out / "metadata.json")
+    assert meta["status"] == "interrupted"
+    members = io.read_csv(out / "ensemble_runs.csv")
+    assert 1 <= len(members["member"]) < 3 and "interrupted" not in list(members["status"])
 
 
 # --------------------------------------------------------------------------------------------------- dask --
@@ -349,29 +478,20 @@ def _unreachable(command, port):
     assert elapsed < UNREACHABLE_BOUND, f"took {elapsed:.1f} s"
 
 
-@pytest.mark.parametrize("command", list(SCHEDULER_COMMANDS))
+@pytest.mark.parametrize("command", ["probability", pytest.param("many-body", marks=pytest.mark.slow)])
 def test_closed_port_fails_clearly_in_bounded_time(command):
     _unreachable(command, _closed_port())
 
 
-_SILENT = ("backend: a scheduler address that accepts the TCP connection but never speaks dask (a silent "
-           "listener) makes the command hang: no error after 40 s, although --connect-timeout is 3 s "
-           "(the timeout covers only the TCP connect, not the dask handshake)")
-
-
-@pytest.mark.slow  # each case waits out the 2 x UNREACHABLE_BOUND subprocess timeout while the bug stands
-@pytest.mark.parametrize("command", [
-    pytest.param("probability", marks=pytest.mark.xfail(strict=True, reason=_SILENT)),
-    pytest.param("many-body", marks=pytest.mark.xfail(strict=True, reason=_SILENT)),
-])
+# A scheduler address that accepts the TCP connection but never speaks dask (a silent listener): the dask
+# handshake must be bounded too, not only the TCP connect. (many-body has no --connect-timeout; its default
+# bound is 10 s, so that case is in the slow set.)
+@pytest.mark.parametrize("command", ["probability", pytest.param("many-body", marks=pytest.mark.slow)])
 def test_silent_listener_fails_clearly_in_bounded_time(command):
     with _fake_server(None) as port:
         _unreachable(command, port)
 
 
-@pytest.mark.xfail(strict=True, reason="backend: a scheduler address answered by something else than dask (here "
-                   "an HTTP reply) gives 'internal error: MemoryError: Unable to allocate 3.01 EiB' plus a "
-                   "'Traceback' from distributed.Client.__del__ on stderr, instead of one clear line")
 def test_non_dask_server_fails_clearly_in_bounded_time():
     with _fake_server(b"HTTP/1.0 200 OK\r\nContent-Length: 6\r\n\r\nhello\n") as port:
         _unreachable("probability", port)

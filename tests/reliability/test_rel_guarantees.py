@@ -70,10 +70,6 @@ def test_many_body_same_seed_same_run(cli, tmp_path):
 
 
 # ------------------------------------------------------------------------------- results that say what they are --
-@pytest.mark.xfail(strict=True, reason="many-body ensemble: when no run collapses, the Wilson interval's lower end "
-                   "comes out as 5.55e-17 instead of 0 (round-off), the error bar below 0 is negative and "
-                   "plot/many_body.ensemble_figure fails: exit 1 'internal error: ValueError: 'yerr' must not "
-                   "contain negative values', no metadata.json")
 def test_many_body_ensemble_without_collapses_still_writes_its_outputs(cli, tmp_path):
     code, _, err = cli(["many-body", "--n", "16", "--r", "0.5", "--seeds", "3", "--max-collisions", "100",
                         "--workers", "1", "-q", "--out", str(tmp_path)])
@@ -81,10 +77,6 @@ def test_many_body_ensemble_without_collapses_still_writes_its_outputs(cli, tmp_
     assert io.read_json(tmp_path / "metadata.json")["status"]
 
 
-@pytest.mark.xfail(strict=True, reason="many-body ensemble: members stopped by the collision cap (status "
-                   "max_collisions, 12.5 collisions per disk) are counted as runs without collapse: ensemble.csv "
-                   "reports runs=2, collapsed=0, fraction 0 with a 95% interval, although no run was decided; "
-                   "capped or failed members should be counted apart (e.g. an 'undecided' column)")
 def test_many_body_ensemble_does_not_count_capped_runs_as_no_collapse(cli, tmp_path):
     code, _, err = cli(["many-body", "--n", "16", "--r", "0.5", "--seeds", "2", "--max-collisions", "100",
                         "--workers", "1", "-q", "--out", str(tmp_path)])

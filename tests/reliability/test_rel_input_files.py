@@ -116,9 +116,6 @@ def test_bad_state_file(case, saved_state, cli, tmp_path):
     assert stdout == "" and not out.exists()
 
 
-@pytest.mark.xfail(strict=True, reason="many-body: read_state takes box_side from the metadata.json beside "
-                   "state.csv but never compares its disk count: a state.csv with 15 rows next to metadata of a "
-                   "16-disk run is accepted (exit 0) and simulated at a different area fraction")
 def test_state_with_wrong_count_for_its_metadata(saved_state, cli, tmp_path):
     header, rows = _state_rows(saved_state)
     folder = tmp_path / "in"
@@ -203,9 +200,6 @@ def test_resume_from_a_damaged_or_partial_checkpoint_gives_the_same_counts(edit,
     assert io.read_json(folder / "metadata.json")["status"] == "completed"
 
 
-@pytest.mark.xfail(strict=True, reason="probability: checkpoint lines are not validated: a chunk whose outcome "
-                   "counts are negative or do not sum to its n_trials (here flew_apart -100 of 100) is reused, "
-                   "and probability.csv reports trials=400 with outcomes summing to 200 (exit 0)")
 def test_tampered_checkpoint_counts_are_refused(finished, cli, tmp_path):
     def edit(lines):
         lines = list(lines)
