@@ -62,8 +62,8 @@ def memory_child(n: int) -> None:
     eng.run_chunk(1_000_000, 10 ** 12, 1e-300)
     dt = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    arrays = sum(a.nbytes for a in (eng.P, eng.Q, eng.tlast, eng.heap, eng.hkey, eng.hpos, eng.dkey, eng.gdisk,
-                                   eng.head)) / 2 ** 20
+    arrays = sum(a.nbytes for a in (eng.P, eng.Q, eng.tlast, eng.lastp, eng.heap, eng.hkey, eng.hpos, eng.dkey,
+                                   eng.gdisk, eng.head)) / 2 ** 20
     print(f"{peak:.1f} {base:.1f} {arrays:.1f} {1e6 / dt:.0f}")
 
 
@@ -73,6 +73,23 @@ def paper_run(seed: int) -> tuple[float, object]:
     t0 = time.perf_counter()
     res = mb.simulate(params, state, mb.RunSettings())
     return time.perf_counter() - t0, res
+
+
+def checkpoint_cost(n: int, repeats: int = 5) -> tuple[float, float]:
+    """Median seconds and MiB of one checkpoint (:func:`save_checkpoint`, atomic) of an N-disk rough engine."""
+    import tempfile
+
+    eng = mb.Engine(mb.initial_state(n, NU, seed=2), CollisionParams(0.9, 0.3, 1.5))
+    eng.run_chunk(2 * n, 10 ** 12, 1e-12)
+    series = {k: [0.0] for k in ("time", "collisions", "collisions_per_particle", "t_tr", "t_rot")}
+    with tempfile.TemporaryDirectory() as folder:
+        path = os.path.join(folder, mb.CHECKPOINT_NAME)
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            mb.save_checkpoint(path, eng, series, 0.0, [], 0.0)
+            times.append(time.perf_counter() - t0)
+        return float(np.median(times)), os.path.getsize(path) / 2 ** 20
 
 
 def main() -> None:
@@ -115,6 +132,11 @@ def main() -> None:
         print(f"   seed {seed}: {res.status}, {res.verdict}, {res.collisions:,} collisions "
               f"({res.collisions_per_particle:.1f} per disk), wall {wall:.2f} s, "
               f"{res.line.disks.size} disks in the last 200 collisions")
+    print(f"\n2b. checkpoint (every {mb.CHECKPOINT_INTERVAL:g} s of wall time, at stops and on Ctrl-C): "
+          "median write time, size, share of the interval")
+    for n in (1024, 65536):
+        sec, mib = checkpoint_cost(n)
+        print(f"   N = {n:>6}: {sec * 1e3:7.1f} ms, {mib:6.1f} MiB, {100 * sec / mb.CHECKPOINT_INTERVAL:.3f}% of the interval")
     if not args.quick:
         print("\n3. memory: N = 10^6 disks (scene + engine + 10^6 collisions), peak RSS of a fresh process")
         out = subprocess.run([sys.executable, __file__, "--memory-child", "1000000"], capture_output=True,

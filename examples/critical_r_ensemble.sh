@@ -26,7 +26,7 @@ $COLLAPSE many-body --n "$n" --nu 0.22 --r "$r" --eta 0.3 --I 1.5 --seeds "$seed
 $COLLAPSE many-body --n "$n" --nu 0.22 --r "$r" --eta 1 --seeds "$seeds" --max-cpp "$cpp" --out "$out/nonrotating"
 
 # Counted from ensemble_runs.csv (one row per run): a run that reached the cap counts as "no collapse within the
-# cap" (ensemble.csv leaves capped runs out of its fraction as undecided).
+# cap", as in ensemble.csv (its fraction column; runs stopped otherwise are left out there as undecided).
 for run in rotating nonrotating; do
     awk -F, -v run="$run" 'NR == 1 { for (i = 1; i <= NF; i++) c[$i] = i; next }
         { r = $c["r"]; if (!(r in n)) order[++k] = r; n[r]++; if ($c["verdict"] == "confirmed collapse") hit[r]++ }

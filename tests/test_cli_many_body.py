@@ -52,11 +52,11 @@ def test_ensemble_on_the_serial_backend(tmp_path, capsys):
                               "--max-cpp", "200", "--workers", "1", "--out", str(out), "--format", "csv"], capsys)
     assert code == 0, err
     lines = stdout.strip().splitlines()
-    assert lines[0] == "r,runs,undecided,collapsed,fraction,stderr,ci95_low,ci95_high"
+    assert lines[0] == "r,runs,collapsed,capped,undecided,fraction,stderr,ci95_low,ci95_high"
     rows = [line.split(",") for line in lines[1:]]
-    assert [float(r[0]) for r in rows] == [0.3, 1.0] and all(int(r[1]) + int(r[2]) == 2 for r in rows)
-    assert int(rows[1][3]) == 0  # elastic disks never collapse
-    assert int(rows[1][2]) == 2  # ... they run into the --max-cpp cap: undecided, not "no collapse"
+    assert [float(r[0]) for r in rows] == [0.3, 1.0] and all(int(r[1]) + int(r[4]) == 2 for r in rows)
+    assert int(rows[1][2]) == 0  # elastic disks never collapse
+    assert int(rows[1][3]) == 2 and float(rows[1][5]) == 0.0  # ... they reach the --max-cpp cap: "no collapse"
     assert (out / "ensemble.csv").is_file() and (out / "ensemble.png").is_file()
     assert io.read_csv(out / "ensemble_runs.csv")["member"].size == 4
 
@@ -165,12 +165,36 @@ def test_ensemble_without_collapses_writes_its_figure(tmp_path, capsys):
                               "--workers", "1", "-q", "--out", str(out), "--format", "csv"], capsys)
     assert code == 0, err
     table = io.read_csv(out / "ensemble.csv")
-    assert int(table["undecided"][0]) == 2 and int(table["runs"][0]) == 0  # capped: undecided
+    assert int(table["capped"][0]) == 2 and int(table["runs"][0]) == 2  # capped: no collapse within the cap
+    assert table["fraction"][0] == 0.0 and table["ci95_low"][0] == 0.0
     assert (out / "ensemble.png").is_file() and io.read_json(out / "metadata.json")["status"] == "completed"
-    assert "undecided" in io.read_json(out / "metadata.json")["message"]
+    assert "collision cap" in io.read_json(out / "metadata.json")["message"]
 
 
 def test_help_tells_state_from_resume(capsys):
     code, stdout, _ = _run(["many-body", "--help"], capsys)
     text = " ".join(stdout.replace("│", " ").split())  # rich draws the options in a panel
     assert code == 0 and "NEW run from a configuration" in text and "bit for bit" in text
+
+
+def test_ctrl_c_while_writing_still_leaves_complete_outputs(tmp_path, capsys, monkeypatch):
+    """A signal that lands in the figure code (the runs had ended): all files, metadata status 'interrupted'."""
+    from collapsecli.plot import many_body as plot_mb
+
+    original = plot_mb.ensemble_figure
+    calls = [0]
+
+    def figure(*args, **kwargs):
+        calls[0] += 1
+        if calls[0] == 1:
+            raise KeyboardInterrupt
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(plot_mb, "ensemble_figure", figure)
+    out = tmp_path / "ens"
+    code, _, err = _run(["many-body", "--n", "16", "--r", "0.5", "--seeds", "2", "--max-collisions", "100",
+                         "--workers", "1", "-q", "--out", str(out)], capsys)
+    assert code == 130, err
+    meta = io.read_json(out / "metadata.json")
+    assert meta["status"] == "interrupted" and "while writing" in meta["message"]
+    assert {"ensemble.csv", "ensemble_runs.csv", "ensemble.png"} <= set(meta["files"])

@@ -298,8 +298,8 @@ def test_ensemble_is_the_same_on_one_or_two_processes():
     strip = lambda m: {k: v for k, v in m.items() if k != "wall_time"}  # noqa: E731
     assert [strip(m) for m in sorted(serial.members, key=key)] == [strip(m) for m in sorted(local.members, key=key)]
     assert (serial.runs + serial.undecided).tolist() == [2, 2] and serial.collapsed[1] == 0  # elastic: never
-    # elastic runs end at the collision cap: cut short, so undecided and left out of the fraction
-    assert serial.undecided[1] == 2 and serial.runs[1] == 0 and np.isnan(serial.fraction[1])
+    # elastic runs end at the collision cap: "no collapse within the run length", decided, fraction 0
+    assert serial.capped[1] == 2 and serial.runs[1] == 2 and serial.fraction[1] == 0.0
 
 
 # ============================================================================ reliability fixes (issue 9) ==
@@ -344,6 +344,7 @@ def test_cut_short_members_are_undecided():
     for status in mb.UNDECIDED_STATUSES:
         assert not mb.member_decided({"status": status})
     assert mb.member_decided({"status": "collapsed"}) and mb.member_decided({"status": "flew_apart"})
+    assert mb.member_decided({"status": mb.CAPPED_STATUS})  # reached the run length without collapsing
 
 
 def test_ensemble_is_validated_before_any_work():

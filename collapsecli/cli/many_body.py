@@ -8,6 +8,7 @@ local worker processes or a dask cluster (``--scheduler``).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -168,30 +169,52 @@ def many_body_command(
                   rows)
     session.info(result.message)
     session.emit_object(summary)
-    if session.out is not None:
-        from collapsecli.plot import many_body as plot_mb
-
-        energy = result.energy
-        ref_tr, ref_rot = mb.homogeneous_cooling(params, result.nu, float(energy["t_tr"][0]),
-                                                 float(energy["t_rot"][0]), energy["time"] - energy["time"][0])
-        session.write_csv("state.csv", result.state.columns())
-        session.write_csv("events.csv", result.events)
-        session.write_csv("energy.csv", {**energy, "t_tr_homogeneous": ref_tr, "t_rot_homogeneous": ref_rot})
-        io.write_json(session.path("summary.json"), {**summary, "false_alarm_list": result.false_alarms})
-        session.files.append("summary.json")
-        title = (f"N = {result.n}, r = {params.r:g}, eta = {params.eta:g}, I = {params.I:g}, nu = {result.nu:.3g}: "
-                 f"{result.verdict}")
-        session.save_figure("fig6.png", plot_mb.configuration_figure(result.state, result.line, result.events,
-                                                                      title=title))
-        session.save_figure("cooling.png", plot_mb.energy_figure(
-            energy, {"time": energy["time"], "t_tr": ref_tr, "t_rot": ref_rot}, title=title))
-        session.write_metadata(parameters, seed=seed, status=result.status, message=result.message,
-                               timings={"run": result.wall_time},
-                               extra={"box_side": result.box, "verdict": result.verdict, "summary": summary})
+    result = _write_outputs(session, result, lambda res: _write_single(session, res, params, parameters, seed))
     if result.status in ("precision_lost", "max_events"):
         raise RunError(result.message)
     if result.status == "interrupted":
         raise typer.Exit(130)
+
+
+def _write_single(session, result, params, parameters, seed):
+    """The files of a single run into --out (nothing without --out)."""
+    if session.out is None:
+        return
+    summary = result.summary()
+    from collapsecli.plot import many_body as plot_mb
+
+    energy = result.energy
+    ref_tr, ref_rot = mb.homogeneous_cooling(params, result.nu, float(energy["t_tr"][0]),
+                                             float(energy["t_rot"][0]), energy["time"] - energy["time"][0])
+    session.write_csv("state.csv", result.state.columns())
+    session.write_csv("events.csv", result.events)
+    session.write_csv("energy.csv", {**energy, "t_tr_homogeneous": ref_tr, "t_rot_homogeneous": ref_rot})
+    io.write_json(session.path("summary.json"), {**summary, "false_alarm_list": result.false_alarms})
+    session.files.append("summary.json")
+    title = (f"N = {result.n}, r = {params.r:g}, eta = {params.eta:g}, I = {params.I:g}, nu = {result.nu:.3g}: "
+             f"{result.verdict}")
+    session.save_figure("fig6.png", plot_mb.configuration_figure(result.state, result.line, result.events,
+                                                                  title=title))
+    session.save_figure("cooling.png", plot_mb.energy_figure(
+        energy, {"time": energy["time"], "t_tr": ref_tr, "t_rot": ref_rot}, title=title))
+    session.write_metadata(parameters, seed=seed, status=result.status, message=result.message,
+                           timings={"run": result.wall_time},
+                           extra={"box_side": result.box, "verdict": result.verdict, "summary": summary})
+
+
+def _write_outputs(session, result, write):
+    """Write the outputs; a Ctrl-C / SIGTERM while writing marks the result interrupted and writes them again.
+
+    The CLI's signal handler raises only for the first signal and holds off the next ones, so the second pass
+    completes: the folder never ends without its metadata.json because the signal came during the figures.
+    """
+    try:
+        write(result)
+    except KeyboardInterrupt:
+        result = replace(result, status="interrupted",
+                         message=result.message + "; interrupted while writing the outputs (the runs had ended)")
+        write(result)
+    return result
 
 
 def _ensemble(session, r_values, eta, I_value, n, nu, seeds, seed, settings, placement, workers, scheduler,
@@ -202,23 +225,29 @@ def _ensemble(session, r_values, eta, I_value, n, nu, seeds, seed, settings, pla
         result = mb.ensemble(r_values, eta, I_value, n, nu, seeds=seeds, seed=seed, settings=settings,
                              placement=placement, workers=workers, scheduler=scheduler,
                              observer=lambda done, tot, member: advance(1))
-    rows = [(f"{r:g}", int(k), int(u), int(c), f"{f:.3f} +- {e:.3f}", f"[{lo:.3f}, {hi:.3f}]")
-            for r, k, u, c, f, e, lo, hi in zip(result.r, result.runs, result.undecided, result.collapsed,
-                                                result.fraction, result.stderr, result.ci_low, result.ci_high)]
+    rows = [(f"{r:g}", int(k), int(c), int(cap), int(u), f"{f:.3f} +- {e:.3f}", f"[{lo:.3f}, {hi:.3f}]")
+            for r, k, c, cap, u, f, e, lo, hi in zip(result.r, result.runs, result.collapsed, result.capped,
+                                                     result.undecided, result.fraction, result.stderr,
+                                                     result.ci_low, result.ci_high)]
     session.table(f"many-body ensemble: N={n}, eta={eta:g}, I={I_value:g}, nu={nu:g}, {seeds} runs per r "
-                  "(fraction over decided runs)", rows,
-                  header=("r", "decided", "undecided", "collapsed", "fraction", "95% interval"))
+                  "(fraction collapsing within the collision cap, over decided runs)", rows,
+                  header=("r", "decided", "collapsed", "capped", "undecided", "fraction", "95% interval"))
     session.info(result.message)
     session.emit(result.columns())
-    if session.out is not None:
+
+    def write(res):
+        if session.out is None:
+            return
         from collapsecli.plot import many_body as plot_mb
 
-        session.write_csv("ensemble.csv", result.columns())
-        if result.members:
-            session.write_csv("ensemble_runs.csv", io.rows_to_columns(result.members))
+        session.write_csv("ensemble.csv", res.columns())
+        if res.members:
+            session.write_csv("ensemble_runs.csv", io.rows_to_columns(res.members))
         session.save_figure("ensemble.png", plot_mb.ensemble_figure(
-            result, title=f"N = {n}, eta = {eta:g}, I = {I_value:g}, nu = {nu:g}, {seeds} runs per r"))
-        session.write_metadata(parameters, seed=seed, status=result.status, message=result.message,
+            res, title=f"N = {n}, eta = {eta:g}, I = {I_value:g}, nu = {nu:g}, {seeds} runs per r"))
+        session.write_metadata(parameters, seed=seed, status=res.status, message=res.message,
                                extra={"seeds": seeds, "workers": workers, "scheduler": scheduler})
+
+    result = _write_outputs(session, result, write)
     if result.status == "interrupted":
         raise typer.Exit(130)

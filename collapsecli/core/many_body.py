@@ -1231,8 +1231,11 @@ def run_member(spec: EnsembleSpec) -> dict:
 class EnsembleResult:
     """Fraction of runs that end in a confirmed collapse, per r (arrays over ``r``), and every member's summary.
 
-    runs: decided runs per r (the denominator); undecided: runs cut short (:data:`UNDECIDED_STATUSES`), counted
-    apart and left out of the fraction. stderr: binomial standard error ``sqrt(p (1 - p) / runs)``; ci_low,
+    The question an ensemble answers is Sec. V's: does a run collapse within its length (the collision caps
+    ``--max-collisions`` / ``--max-cpp``)? A run that reaches the cap without collapsing has answered "no" and is
+    counted (``capped``, part of ``runs``); runs stopped for other reasons (:data:`UNDECIDED_STATUSES`: runaway
+    events, lost precision, interruption, wall time) decided nothing and are counted apart (``undecided``).
+    runs: decided runs per r (the denominator, capped ones included). stderr: binomial standard error ``sqrt(p (1 - p) / runs)``; ci_low,
     ci_high: the 95% Wilson score interval (meaningful also at p = 0 or 1, where the standard error vanishes;
     nan where no run was decided).
     """
@@ -1248,11 +1251,13 @@ class EnsembleResult:
     ci_high: np.ndarray
     members: list
     undecided: np.ndarray = None
+    capped: np.ndarray = None
 
     def columns(self) -> dict:
         undecided = np.zeros_like(self.runs) if self.undecided is None else self.undecided
-        return {"r": self.r, "runs": self.runs, "undecided": undecided, "collapsed": self.collapsed,
-                "fraction": self.fraction, "stderr": self.stderr, "ci95_low": self.ci_low, "ci95_high": self.ci_high}
+        capped = np.zeros_like(self.runs) if self.capped is None else self.capped
+        return {"r": self.r, "runs": self.runs, "collapsed": self.collapsed, "capped": capped,
+                "undecided": undecided, "fraction": self.fraction, "stderr": self.stderr, "ci95_low": self.ci_low, "ci95_high": self.ci_high}
 
 
 def wilson_interval(successes, trials, z: float = 1.959963984540054) -> tuple[np.ndarray, np.ndarray]:
@@ -1277,13 +1282,16 @@ def wilson_interval(successes, trials, z: float = 1.959963984540054) -> tuple[np
             np.where(ok, np.clip(high, np.where(ok, p, 1.0), 1.0), np.nan))
 
 
-#: Member statuses that decide nothing about collapse: the run was cut short (collision or wall-time cap, runaway
-#: event count, lost precision, interruption) before it either collapsed or could be said not to.
-UNDECIDED_STATUSES = ("max_collisions", "max_events", "precision_lost", "interrupted", "wall_time")
+#: Member statuses that decide nothing about collapse within the run length: the run was stopped by something
+#: else than its collision cap (runaway event count, lost precision, interruption, wall time).
+UNDECIDED_STATUSES = ("max_events", "precision_lost", "interrupted", "wall_time")
+
+#: The status of a run that reached its collision cap: "no collapse within the run length", a decided outcome.
+CAPPED_STATUS = "max_collisions"
 
 
 def member_decided(member: dict) -> bool:
-    """True if an ensemble member's run decided the question (collapsed, or ended without being cut short)."""
+    """True if an ensemble member's run decided the question: it collapsed, or reached its collision cap without."""
     return member["status"] not in UNDECIDED_STATUSES
 
 
@@ -1343,6 +1351,7 @@ def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_N
     runs = np.zeros(len(r_values), dtype=np.int64)
     coll = np.zeros(len(r_values), dtype=np.int64)
     undecided = np.zeros(len(r_values), dtype=np.int64)
+    capped = np.zeros(len(r_values), dtype=np.int64)
     for idx, res in enumerate(results):
         if res is None:
             continue
@@ -1352,11 +1361,15 @@ def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_N
             continue
         runs[ir] += 1
         coll[ir] += res["verdict"] == "confirmed collapse"
+        capped[ir] += res["status"] == CAPPED_STATUS
     frac = np.where(runs > 0, coll / np.maximum(runs, 1), np.nan)
     err = np.where(runs > 0, np.sqrt(frac * (1 - frac) / np.maximum(runs, 1)), np.nan)
     low, high = wilson_interval(coll, runs)
     if undecided.sum():
         message += (f"; {int(undecided.sum())} run(s) undecided (cut short: {', '.join(UNDECIDED_STATUSES)}) are "
                     "counted apart; the fractions and intervals are over the decided runs only")
+    if capped.sum():
+        message += (f"; {int(capped.sum())} run(s) reached the collision cap without collapsing and count as "
+                    "'no collapse within the run length'")
     return EnsembleResult(status, message, r_arr, runs, coll, frac, err, low, high,
-                          [m for m in results if m is not None], undecided)
+                          [m for m in results if m is not None], undecided, capped)

@@ -159,12 +159,12 @@ def ensemble_figure(result, *, title: str = ""):
     yerr = np.vstack([np.maximum(frac - np.asarray(result.ci_low)[ok], 0.0),
                       np.maximum(np.asarray(result.ci_high)[ok] - frac, 0.0)])
     ax.errorbar(np.asarray(result.r)[ok], frac, yerr=yerr, fmt="o-", capsize=3,
-                label="confirmed collapses over decided runs (95% Wilson)")
+                label="confirmed collapses within the collision cap (95% Wilson)")
     if not ok.any():
         ax.text(0.5, 0.5, "no decided run", transform=ax.transAxes, ha="center", va="center")
     ax.legend(fontsize=8)
     ax.set_xlabel("r")
-    ax.set_ylabel("fraction of runs that collapse")
+    ax.set_ylabel("fraction of runs that collapse within the cap")
     ax.set_ylim(-0.05, 1.05)
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)

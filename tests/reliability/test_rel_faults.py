@@ -331,7 +331,7 @@ def test_many_body_serial_ensemble_stops_on_ctrl_c(tmp_path):
     (it does not go on with the next member), exit 130, metadata 'interrupted', the finished first member kept
     in ensemble_runs.csv and not counted with the interrupted one."""
     out = tmp_path / "out"
-    with _started(["many-body", "--n", "1024", "--r", "0.8", "--seeds", "3", "--workers", "1", "--max-wall", "3",
+    with _started(["many-body", "--n", "1024", "--r", "0.95", "--seeds", "3", "--workers", "1", "--max-wall", "3",
                    "-q", "--out", str(out)]) as process:
         time.sleep(8.0)  # start-up ~2 s, member 0 capped at 3 s wall time, then inside member 1
         assert process.poll() is None, "the ensemble ended before the signal"

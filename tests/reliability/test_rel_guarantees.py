@@ -77,20 +77,34 @@ def test_many_body_ensemble_without_collapses_still_writes_its_outputs(cli, tmp_
     assert io.read_json(tmp_path / "metadata.json")["status"]
 
 
-def test_many_body_ensemble_does_not_count_capped_runs_as_no_collapse(cli, tmp_path):
+def test_many_body_ensemble_counts_capped_and_undecided_runs_apart(cli, tmp_path):
+    # A run that reaches its collision cap has answered Sec. V's question ("no collapse within the run length"):
+    # it is decided and shown in its own column; runs stopped otherwise decide nothing and are left out.
     code, _, err = cli(["many-body", "--n", "16", "--r", "0.5", "--seeds", "2", "--max-collisions", "100",
                         "--workers", "1", "-q", "--out", str(tmp_path)])
     assert code in (0, 1), err
     members = io.read_csv(tmp_path / "ensemble_runs.csv")
-    decided = sum(s not in ("max_collisions", "max_events", "precision_lost", "interrupted")
-                  for s in members["status"])
+    undecided = sum(s in ("max_events", "precision_lost", "interrupted", "wall_time") for s in members["status"])
+    capped = sum(s == "max_collisions" for s in members["status"])
     table = io.read_csv(tmp_path / "ensemble.csv")
-    assert int(table["runs"][0]) == decided
+    assert int(table["undecided"][0]) == undecided
+    assert int(table["capped"][0]) == capped
+    assert int(table["runs"][0]) == len(members["status"]) - undecided
 
 
-@pytest.mark.xfail(strict=True, reason="many-body: a single run that ends precision_lost or max_events exits 1 "
-                   "through typer.Exit(1) without an error line, so with --quiet the user gets exit 1 and an "
-                   "empty stderr (every other exit 1 prints 'collapse: error: ...')")
-def test_many_body_failed_run_says_why_even_when_quiet(cli, tmp_path):
-    code, _, err = cli(["many-body", "--n", "64", "--r", "0.5", "--max-collisions", "20000", "-q"])
-    assert_one_line_error(code, err, 1)
+@pytest.mark.parametrize("status", ["precision_lost", "max_events"])
+def test_many_body_failed_run_says_why_even_when_quiet(status, cli, monkeypatch):
+    """A single run the engine gives up on (forced here: the real run's result with its status replaced, since
+    the engine rarely gets there) exits 1 with one line saying why, also with --quiet."""
+    import dataclasses
+
+    from collapsecli.core import many_body as mb
+
+    original = mb.simulate
+
+    def failing(*args, **kwargs):
+        return dataclasses.replace(original(*args, **kwargs), status=status, message=f"engine gave up: {status}")
+
+    monkeypatch.setattr(mb, "simulate", failing)
+    code, _, err = cli(["many-body", "--n", "16", "--max-collisions", "100", "-q"])
+    assert_one_line_error(code, err, 1, f"engine gave up: {status}")

@@ -210,8 +210,7 @@ def _check(command, opts, with_out, tmp):
     assert "Traceback" not in stderr and "internal error" not in stderr, (argv, stderr)
     if code in (1, 2):
         lines = stderr.splitlines()
-        known_silent_exit_1 = command == "many-body" and code == 1 and not lines  # see test_rel_faults
-        assert known_silent_exit_1 or (len(lines) == 1 and lines[0].startswith(ERROR_PREFIX)), (argv, stderr)
+        assert len(lines) == 1 and lines[0].startswith(ERROR_PREFIX), (argv, stderr)
     if code == 2:
         assert not out.exists(), (argv, "rejected run created --out")
     if code == 0 and with_out and command != "eigen":
