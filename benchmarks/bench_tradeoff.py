@@ -1,14 +1,14 @@
 """Cost per collision of each three-body arithmetic, measured side by side in one run (medians of repeats).
 
-Run: ``.venv/bin/python benchmarks/bench_tradeoff.py [seconds per point]``. Prints, per case and arithmetic, the
+Run: ``.venv/bin/python benchmarks/bench_tradeoff.py [SECONDS]`` (seconds per point). Prints, per case and arithmetic, the
 median engine time per collision, its ratio to the numba float64 kernel, the collisions a run follows faithfully
 (within 1e-6 of the reference) and the smallest faithful gap. The machine may be shared: compare ratios.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
-import sys
 
 from collapsecli.core import tradeoff as to
 
@@ -30,4 +30,6 @@ def main(seconds: float = 1.0) -> None:
 
 
 if __name__ == "__main__":
-    main(float(sys.argv[1]) if len(sys.argv) > 1 else 1.0)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("seconds", nargs="?", type=float, default=1.0, help="seconds per point (default 1)")
+    main(parser.parse_args().seconds)

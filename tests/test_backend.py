@@ -178,3 +178,12 @@ def test_a_server_that_is_not_a_dask_scheduler_fails_quietly_in_bounded_time(rep
     gc.collect()
     assert capfd.readouterr().err == ""
     assert logging.getLogger("distributed").level == level_before  # the loggers are handed back as they were
+
+
+def test_workers_and_scheduler_together_are_refused():
+    from collapsecli.core.backend import check_backend_options
+    from collapsecli.core.errors import ParameterError
+
+    with pytest.raises(ParameterError) as info:
+        check_backend_options(workers=2, scheduler="tcp://127.0.0.1:8786")
+    assert info.value.name == "workers"

@@ -74,16 +74,17 @@ def eigen_command(
     session = Session("eigen", fmt=fmt, quiet=quiet, verbose=verbose)
     analyses = lr.analyse_points(axes["r"], axes["eta"], axes["I"], axes["theta"])
     if len(analyses) == 1:
-        a = analyses[0]
-        _show_one(session, a)
-        session.emit_object(lr.analysis_record(a, flat=fmt is OutputFormat.csv))
+        _show_one(session, analyses[0])
     else:
         _show_many(session, analyses)
+    # stdout: one JSON object for one point (a list for several); CSV always one row per point, same columns,
+    # so a pipeline reads one point and a range alike
+    if fmt is OutputFormat.json:
+        records = [lr.analysis_record(a) for a in analyses]
+        session.emit_object(records[0] if len(records) == 1 else records)
+    elif fmt is OutputFormat.csv:
         records = [lr.analysis_record(a, flat=True) for a in analyses]
-        if fmt is OutputFormat.json:
-            session.emit_object([lr.analysis_record(a) for a in analyses])
-        else:
-            session.emit({name: [rec[name] for rec in records] for name in records[0]})
+        session.emit({name: [rec[name] for rec in records] for name in records[0]})
 
 
 def _z(z: complex) -> str:

@@ -31,7 +31,11 @@ def save_figure(fig, path, dpi: int = DPI) -> Path:
     path = Path(path)
     if not path.suffix:
         path = path.with_suffix(".png")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    except OSError as exc:
+        plt.close(fig)
+        raise RunError(f"cannot write figure {path}: {exc.strerror or exc}") from exc
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=dpi)
