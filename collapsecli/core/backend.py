@@ -446,13 +446,13 @@ def check_backend_options(workers: int | None = None, scheduler: str | None = No
         raise ParameterError("connect-timeout", connect_timeout,
                              f"a finite connect-timeout > 0 seconds, at most {MAX_CONNECT_TIMEOUT:g}")
     if scheduler is not None:
-        if workers is not None:  # the cluster's own workers run the chunks: a local count would be ignored
-            raise ParameterError("workers", workers, "no --workers together with --scheduler (the cluster's "
-                                 "workers run the chunks)")
         text = str(scheduler).strip()
         if "://" not in text or not text.split("://", 1)[1]:
             raise ParameterError("scheduler", scheduler, "an address tcp://HOST:PORT")
         _check_address(scheduler, text)
+        if workers is not None:  # the cluster's own workers run the chunks: a local count would be ignored
+            raise ParameterError("workers", workers, "no --workers together with --scheduler (the cluster's "
+                                 "workers run the chunks)")
         return
     if workers is None:
         return
