@@ -159,16 +159,22 @@ else:
 
 
 @kernel(inline="always")
+def wrap_cell(g, m):
+    """Periodic cell index: ``g`` in -1..m (a neighbour of a cell 0..m-1) mapped into 0..m-1."""
+    if g < 0:
+        return g + m
+    if g >= m:
+        return g - m
+    return g
+
+
+@kernel(inline="always")
 def prefetch_cells(head, m, cx, cy):
     """Prefetch the cell heads of the 3 x 3 block around cell ``(cx, cy)`` (3 rows of 3 neighbouring cells)."""
     left = cx - 1 if cx > 0 else m - 1
     right = cx + 1 if cx + 1 < m else 0
     for b in range(-1, 2):
-        gy = cy + b
-        if gy < 0:
-            gy += m
-        elif gy >= m:
-            gy -= m
+        gy = wrap_cell(cy + b, m)
         prefetch(head, left + m * gy)
         prefetch(head, right + m * gy)
 
@@ -388,17 +394,9 @@ def predict_full(i, now, m, s, P, Q, head):
     best = math.inf
     partner = -1
     for a in range(-1, 2):
-        gx = Q[i, Q_CX] + a
-        if gx < 0:
-            gx += m
-        elif gx >= m:
-            gx -= m
+        gx = wrap_cell(Q[i, Q_CX] + a, m)
         for b in range(-1, 2):
-            gy = Q[i, Q_CY] + b
-            if gy < 0:
-                gy += m
-            elif gy >= m:
-                gy -= m
+            gy = wrap_cell(Q[i, Q_CY] + b, m)
             best, partner = _scan_cell(i, gx + m * gy, a * s, b * s, now, xi, yi, vxi, vyi, P, head, Q, best, partner)
     if partner >= 0:
         if best < 0.0:
@@ -433,16 +431,8 @@ def predict_after_crossing(i, direction, now, m, s, P, Q, head):
         else:
             a = q
             b = 1 if direction == 2 else -1
-        gx = Q[i, Q_CX] + a
-        if gx < 0:
-            gx += m
-        elif gx >= m:
-            gx -= m
-        gy = Q[i, Q_CY] + b
-        if gy < 0:
-            gy += m
-        elif gy >= m:
-            gy -= m
+        gx = wrap_cell(Q[i, Q_CX] + a, m)
+        gy = wrap_cell(Q[i, Q_CY] + b, m)
         best, partner = _scan_cell(i, gx + m * gy, a * s, b * s, now, xi, yi, vxi, vyi, P, head, Q, best, partner)
     if partner >= 0:
         if best < 0.0:
@@ -789,17 +779,9 @@ def min_gap(now, m, s, P, Q, head):
         xi = P[i, P_XL] + P[i, P_VX] * dti
         yi = P[i, P_YL] + P[i, P_VY] * dti
         for a in range(-1, 2):
-            gx = Q[i, Q_CX] + a
-            if gx < 0:
-                gx += m
-            elif gx >= m:
-                gx -= m
+            gx = wrap_cell(Q[i, Q_CX] + a, m)
             for b in range(-1, 2):
-                gy = Q[i, Q_CY] + b
-                if gy < 0:
-                    gy += m
-                elif gy >= m:
-                    gy -= m
+                gy = wrap_cell(Q[i, Q_CY] + b, m)
                 k = head[gx + m * gy]
                 while k >= 0:
                     if k > i:
