@@ -101,6 +101,12 @@ def contact_excess(dx, dy):
     return (s - 4.0) + (err + ex + ey)  # s - 4 is exact for s in [2, 8] (Sterbenz)
 
 
+@kernel
+def gap_from_excess(c):
+    """Surface gap ``sqrt(4 + c) - 2`` from the contact excess ``c = |dx|^2 - 4``, without cancellation."""
+    return c / (math.sqrt(4.0 + c) + 2.0)
+
+
 #: Below this fraction of b^2 the discriminant b^2 - |dv|^2 c is recomputed without cancellation: the naive form
 #: carries an absolute error of a few eps b^2, which the root amplifies by |b| / (2 sqrt(D)) in relative terms.
 #: At D = b^2 / 16 that factor is 2; below it (near grazes, distant pairs) the compensated form is used.

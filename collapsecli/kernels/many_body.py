@@ -70,7 +70,8 @@ import math
 import numpy as np
 
 from collapsecli.kernels import status as st
-from collapsecli.kernels.collision import collide, collide_smooth, collision_time, contact_excess
+from collapsecli.kernels.collision import (collide, collide_smooth, collision_time, contact_excess,
+                                          gap_from_excess)
 from collapsecli.kernels.jit import jit_disabled, kernel
 
 # -- columns of P (float64) and Q (int64) ------------------------------------------------------------------------
@@ -166,6 +167,16 @@ def wrap_cell(g, m):
     if g >= m:
         return g - m
     return g
+
+
+@kernel(inline="always")
+def image_offset(d, m):
+    """Minimum-image cell offset: a difference ``d`` of cell indices of neighbours mapped into -1..1 (m cells)."""
+    if d > 1:
+        return d - m
+    if d < -1:
+        return d + m
+    return d
 
 
 @kernel(inline="always")
@@ -547,16 +558,8 @@ def partner_overlap(now, m, s, P, Q, lastp):
         j = lastp[i]
         if j < 0:
             continue
-        ox = Q[j, Q_CX] - Q[i, Q_CX]
-        if ox > 1:
-            ox -= m
-        elif ox < -1:
-            ox += m
-        oy = Q[j, Q_CY] - Q[i, Q_CY]
-        if oy > 1:
-            oy -= m
-        elif oy < -1:
-            oy += m
+        ox = image_offset(Q[j, Q_CX] - Q[i, Q_CX], m)
+        oy = image_offset(Q[j, Q_CY] - Q[i, Q_CY], m)
         if abs(ox) > 1 or abs(oy) > 1:
             continue
         dti = now - P[i, P_TP]
@@ -564,7 +567,7 @@ def partner_overlap(now, m, s, P, Q, lastp):
         dx = (P[j, P_XL] + P[j, P_VX] * dtj) - (P[i, P_XL] + P[i, P_VX] * dti) + ox * s
         dy = (P[j, P_YL] + P[j, P_VY] * dtj) - (P[i, P_YL] + P[i, P_VY] * dti) + oy * s
         e = contact_excess(dx, dy)
-        g = e / (math.sqrt(e + 4.0) + 2.0)
+        g = gap_from_excess(e)
         if g < best:
             best = g
     return best
@@ -642,20 +645,12 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
             P[j, P_XL] += P[j, P_VX] * dt
             P[j, P_YL] += P[j, P_VY] * dt
             P[j, P_TP] = now
-            ox = Q[j, Q_CX] - Q[i, Q_CX]
-            if ox > 1:
-                ox -= m
-            elif ox < -1:
-                ox += m
-            oy = Q[j, Q_CY] - Q[i, Q_CY]
-            if oy > 1:
-                oy -= m
-            elif oy < -1:
-                oy += m
+            ox = image_offset(Q[j, Q_CX] - Q[i, Q_CX], m)
+            oy = image_offset(Q[j, Q_CY] - Q[i, Q_CY], m)
             dx = (P[j, P_XL] - P[i, P_XL]) + ox * s
             dy = (P[j, P_YL] - P[i, P_YL]) + oy * s
             excess = contact_excess(dx, dy)
-            contact_gap = excess / (math.sqrt(excess + 4.0) + 2.0)
+            contact_gap = gap_from_excess(excess)
             if not (abs(contact_gap) <= CONTACT_TOLERANCE):
                 counters[C_PRECISION_WHY] = WHY_CONTACT if math.isfinite(contact_gap) else WHY_NONFINITE
                 clock[F_WORST_CONTACT] = max(clock[F_WORST_CONTACT], abs(contact_gap))
@@ -670,13 +665,13 @@ def run_chunk(clock, counters, rotating, a_n, a_t, b_w, threshold, max_collision
             if has_prev:
                 back = now - clock[F_PREV]
                 e = contact_excess(dx - dvx * back, dy - dvy * back)
-                raw_gap = e / (math.sqrt(e + 4.0) + 2.0)
+                raw_gap = gap_from_excess(e)
             t_own = max(tlast[i], tlast[j])
             own_gap = math.inf
             if t_own > -math.inf:
                 back = now - t_own
                 e = contact_excess(dx - dvx * back, dy - dvy * back)
-                own_gap = e / (math.sqrt(e + 4.0) + 2.0)
+                own_gap = gap_from_excess(e)
             step = now - clock[F_PREV]
             if has_prev and step == 0.0:
                 counters[C_ZERO_STEPS] += 1
@@ -789,7 +784,7 @@ def min_gap(now, m, s, P, Q, head):
                         dx = (P[k, P_XL] + P[k, P_VX] * dtk - xi) + a * s
                         dy = (P[k, P_YL] + P[k, P_VY] * dtk - yi) + b * s
                         e = contact_excess(dx, dy)
-                        g = e / (math.sqrt(e + 4.0) + 2.0)
+                        g = gap_from_excess(e)
                         if g < best:
                             best = g
                     k = Q[k, Q_NXT]

@@ -78,7 +78,8 @@ import math
 import numpy as np
 
 from collapsecli.kernels import status as st
-from collapsecli.kernels.collision import collide, collide_smooth, collision_time, contact_excess
+from collapsecli.kernels.collision import (collide, collide_smooth, collision_time, contact_excess,
+                                          gap_from_excess)
 from collapsecli.kernels.jit import kernel
 
 #: Pair k = disks (PAIR_I[k], PAIR_J[k]): the two disks other than k, lower index first.
@@ -139,12 +140,6 @@ def contact_tolerance(x, i, j):
 def gap_floor(x, i, j):
     """Smallest gap of disks i and j that float64 positions resolve to ~5% (see :data:`GAP_FLOOR_ULPS`)."""
     return GAP_FLOOR_ULPS * EPS * (2.0 + _scale(x, i, j))
-
-
-@kernel
-def gap_from_excess(c):
-    """Gap ``sqrt(4 + c) - 2`` from the contact excess ``c``, without cancellation."""
-    return c / (math.sqrt(4.0 + c) + 2.0)
 
 
 @kernel
