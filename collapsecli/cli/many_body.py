@@ -66,6 +66,17 @@ WorkersOption = Annotated[Optional[int], typer.Option("--workers", help="Local w
                                                       "(default: all cores).")]
 SchedulerOption = Annotated[Optional[str], typer.Option("--scheduler", help="dask.distributed scheduler "
                                                         "tcp://HOST:PORT for an ensemble.")]
+TcOption = Annotated[float, typer.Option(
+    "--tc", help="TC model (Luding & McNamara, Granular Matter 1998): contact duration t_c >= 0 in run time units "
+    "(R = 1, initial <v_x^2> = 1; kept in physical time under rescaling). A collision is elastic if either disk "
+    "collided less than t_c before; both disks' last-collision times are stamped at every collision. The "
+    "separation criterion and its confirmation still run, but a confirmed collapse is recorded and the run goes on "
+    "to its caps. The share of elastic collisions goes to energy.csv (tc_share) and the summary. 0 (default): the "
+    "plain model, bit for bit. A single run only.")]
+TcTangentialOption = Annotated[str, typer.Option(
+    "--tc-tangential", help="Tangential coefficient of a TC-elastic collision (its normal one is r = 1): 'smooth' "
+    "(default, eta = +1: spins unchanged, so TC moves no energy between translation and rotation and does not bias "
+    "T_rot/T_tr) or 'rough' (eta = -1, perfectly rough and elastic, as DynamO does).")]
 
 
 @dataclass(frozen=True)
@@ -93,13 +104,14 @@ class ManyBodyJob:
         return len(self.r_values) > 1 or self.seeds > 1
 
 
-def _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm):
+def _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm, tc=0.0,
+              tc_tangential=mb.DEFAULT_TC_TANGENTIAL):
     if max_cpp is not None and max_cpp == max_cpp and max_cpp < 0:  # nan is left to RunSettings ("finite")
         raise ParameterError("max_cpp", max_cpp, "max_cpp > 0, or 0 for no cap")
     return mb.RunSettings(gap_threshold=threshold, max_collisions=max_collisions,
                           max_collisions_per_particle=None if max_cpp == 0 else max_cpp,
                           max_wall_time=max_wall, keep_events=events, rescale=rescale,
-                          stop_on_false_alarm=stop_on_false_alarm)
+                          stop_on_false_alarm=stop_on_false_alarm, tc=tc, tc_tangential=tc_tangential)
 
 
 def _check_modes(job: ManyBodyJob, out) -> None:
@@ -113,6 +125,9 @@ def _check_modes(job: ManyBodyJob, out) -> None:
         raise ParameterError("state", str(job.state), "a single run (one r value, --seeds 1)")
     if job.is_ensemble and job.resume:
         raise ParameterError("resume", True, "a single run (one r value, --seeds 1)")
+    if job.is_ensemble and job.settings.tc > 0:
+        raise ParameterError("tc", job.settings.tc, "0 for an ensemble (it counts collapses, which --tc passes "
+                                                     "over); --tc needs a single run")
 
 
 def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, state, resume, seeds, workers,
@@ -130,7 +145,7 @@ def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, stat
                   "max_collisions": s.max_collisions, "max_cpp": s.max_collisions_per_particle or 0.0,
                   "max_wall": s.max_wall_time, "events": s.keep_events, "placement": placement,
                   "rescale": s.rescale, "stop_on_false_alarm": s.stop_on_false_alarm,
-                  "state": None if state is None else str(state)}
+                  "state": None if state is None else str(state), "tc": s.tc, "tc_tangential": s.tc_tangential}
     job = ManyBodyJob(r_values, eta, inertia, n, nu, seed, settings, placement, state, resume, seeds, workers,
                       scheduler, parameters)
     _check_modes(job, out)
@@ -144,6 +159,7 @@ def many_body_command(n: NOption = 1024, r: ROption = "0.7", eta: EtaOption = 0.
                       resume: ResumeOption = False, placement: PlacementOption = "random",
                       rescale: RescaleOption = True, stop_on_false_alarm: FalseAlarmOption = False,
                       seeds: SeedsOption = 1, workers: WorkersOption = None, scheduler: SchedulerOption = None,
+                      tc: TcOption = 0.0, tc_tangential: TcTangentialOption = mb.DEFAULT_TC_TANGENTIAL,
                       out: OutOption = None, fmt: FormatOption = OutputFormat.table, quiet: QuietOption = False,
                       verbose: VerboseOption = False):
     """Event-driven many-body simulation of rough inelastic disks in a periodic box until inelastic collapse.
@@ -155,7 +171,8 @@ def many_body_command(n: NOption = 1024, r: ROption = "0.7", eta: EtaOption = 0.
     --state FILE starts a new run from a configuration; --resume continues the run saved in --out bit for bit.
     """
     session = Session("many-body", fmt, out, quiet, verbose)
-    settings = _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm)
+    settings = _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm, tc,
+                         tc_tangential)
     job = _job(n, r, eta, inertia, nu, seed, settings, placement, state, resume, seeds, workers, scheduler, out)
     if job.is_ensemble:
         _ensemble(session, job)
@@ -171,7 +188,8 @@ def _start(job: ManyBodyJob, out) -> tuple:
     if job.resume:
         saved = mb.load_checkpoint(Path(out) / mb.CHECKPOINT_NAME)
         p = saved.params
-        parameters.update({"r": [p.r], "eta": p.eta, "I": p.I, "resume": True, "n": saved.n, "box_side": saved.box})
+        parameters.update({"r": [p.r], "eta": p.eta, "I": p.I, "resume": True, "n": saved.n, "box_side": saved.box,
+                           "tc": saved.tc.contact_time, "tc_tangential": saved.tc.tangential})
         return p, None, saved, parameters
     params = CollisionParams(job.r_values[0], job.eta, job.inertia)
     if job.state is not None:
@@ -219,6 +237,10 @@ def _summary_rows(result) -> list:
             ("unconfirmed triggers passed over", len(result.false_alarms)),
             ("collisions / s", f"{result.collisions_per_second:,.0f}"),
             ("velocity scale (power of 2)", f"{result.counts['velocity_scale']:g}")]
+    if result.tc.active:
+        rows.append(("TC model (t_c, tangential)", f"{result.tc.contact_time:g}, {result.tc.tangential}"))
+        rows.append(("TC-elastic collisions (share)", f"{result.tc_elastic:,} ({100.0 * result.tc_share:.3g}%)"))
+        rows.append(("would-be collapses passed (confirmed triggers)", f"{result.would_be_count:,}"))
     if result.trigger is not None:
         t = result.trigger
         rows.insert(2, ("raw trigger", f"collision {t['collision']:,}, disks {t['i']} and {t['j']}, gap {t['gap']:.3g}"))

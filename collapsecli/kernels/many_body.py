@@ -14,7 +14,8 @@ touches together live in one row, so a disk costs two cache lines instead of a d
 - ``Q`` int64 ``(N, 8)``, columns :data:`Q_CX`, :data:`Q_CY` (cell indices), :data:`Q_NCOLL` (collision counter),
   :data:`Q_CP` (predicted partner), :data:`Q_CC` (the partner's counter at prediction), :data:`Q_XD` (crossing
   direction 0 +x, 1 -x, 2 +y, 3 -y), :data:`Q_NXT`, :data:`Q_PRV` (cell list links);
-- ``w`` (spins, empty for smooth disks), ``tlast`` (time of each disk's last collision), ``lastp`` (its last
+- ``w`` (spins, empty for smooth disks), ``tlast`` (engine time of each disk's last collision, stamped for both
+  disks at every collision, elastic or not: the TC model's clock), ``lastp`` (its last
   collision partner, for the contact-overlap check at re-origin), ``head`` (first disk of
   each cell, ``cx + M cy``), the event queue ``dkey`` (per-disk keys, padded with ``inf`` to a multiple of
   :data:`QUEUE_GROUP`), the group heap ``heap``/``hkey``/``hpos`` with ``gdisk`` (the disk holding each group's
@@ -55,6 +56,13 @@ Numerics and algorithm:
 The pair collision time is :func:`collapsecli.kernels.collision.collision_time` (stable root, compensated contact
 excess) and the pair rule :func:`collide` / :func:`collide_smooth` - the project's only collision code. Smooth
 disks (``rotating = False``) never touch the spin array (pass an empty one).
+
+TC model (Luding & McNamara, Granular Matter 1, 113 (1998); the rule and its sources are in
+:mod:`collapsecli.core.many_body.tc`): with a contact duration ``t_c > 0`` (physical time, in ``rule``) a collision
+whose disks include one that collided less than ``t_c`` before (``(now - max(tlast_i, tlast_j)) * scale < t_c``)
+uses the elastic coefficients of ``rule`` instead of the run's; both disks are stamped as at every collision. The
+product by the scale (a power of two) is the physical elapsed time exactly, so rescaling never changes a decision.
+``t_c = 0`` runs the plain rule, bit for bit (the coefficients passed are the run's own).
 
 Stops (kernel status codes): RUNNING (chunk done), COLLAPSED (separation criterion: right after a collision the
 next collision's pair had a gap below the threshold), PRECISION_LOST (contact gap off by more than
@@ -97,7 +105,8 @@ C_HAS_PREV = 8  # 1 once a collision has happened (the criterion needs a previou
 C_RESCALES = 9  # velocity rescalings
 C_PRECISION_WHY = 10  # reason of PRECISION_LOST: 1 contact gap, 2 zero progress, 3 non-finite, 4 overlap
 C_WINDOW_START = 11  # events counter at the start of the current runaway-guard window
-N_COUNTERS = 12
+C_TC_ELASTIC = 12  # collisions made elastic by the TC model (0 without it)
+N_COUNTERS = 13
 
 F_NOW = 0  # engine time of the last event, since the origin
 F_PREV = 1  # engine time of the previous collision
@@ -484,9 +493,10 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                        collision (since the origin), physical time of the origin, velocity scale (a power of two:
                        physical time per engine time unit), next re-origin, reference rms speed, trigger gap,
                        worst contact gap.
-        rule = (rotating, a_n, a_t, b_w)   the collision rule: ``rotating`` False for eta = 1 (smooth disks:
-                       :func:`collide_smooth`, the spin array is empty and never touched); ``a_n, a_t, b_w`` from
-                       ``CollisionParams.coefficients()``.
+        rule = (rotating, a_n, a_t, b_w, tc, tc_a_n, tc_a_t, tc_b_w)   the collision rule: ``rotating`` False
+                       for eta = 1 (smooth disks: :func:`collide_smooth`, the spin array is empty and never
+                       touched); ``a_n, a_t, b_w`` from ``CollisionParams.coefficients()``; the TC model's contact
+                       duration ``tc`` (physical time; 0: off) and the coefficients of a TC-elastic collision.
         limits = (gap_threshold, max_collisions, max_events, window)   the separation criterion (units of R;
                        right after a collision, the pair's gap right after the previous collision below it stops
                        COLLAPSED; ``<= 0`` disables it), the collision budget of this call, and the runaway guard:
@@ -503,13 +513,13 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                        (G,), its keys in heap order ``hkey`` float64 (G,), each group's slot ``hpos`` int64 (G,),
                        per-disk next event times ``dkey`` float64 (8 G,) (padded with inf), the disk holding each
                        group's minimum ``gdisk`` int64 (G,); ``G = queue_groups(N)``.
-        ring = (ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un)   ring buffers of length K: collision ``c``
+        ring = (ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un, ev_tc)   ring buffers of length K: collision ``c``
                        goes to slot ``c % K``: its number (int64; -1 marks an empty slot), physical time, disks
                        i < j (int64), the pair's gap right after the previous collision of the whole system
                        (``ev_gap``, what the separation criterion tests; ``inf`` for the first one), the pair's gap
                        right after the more recent of its own two disks' previous collisions (``ev_own``, the
-                       cascade measure) and the normal relative velocity before the collision (``ev_un``, physical
-                       units). Gaps in units of R.
+                       cascade measure), the normal relative velocity before the collision (``ev_un``, physical
+                       units) and whether the TC model made it elastic (``ev_tc`` int8, 1: yes). Gaps in units of R.
 
     Returns a status code of :mod:`collapsecli.kernels.status`
         RUNNING         the budget of ``max_collisions`` collisions is used up (the run goes on);
@@ -529,12 +539,12 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
     chunks of any sizes gives the same event sequence bit for bit. Units: lengths in R, engine time and velocities
     in engine units (physical = engine / ``clock[F_SCALE]`` for velocities, origin + scale x engine for times).
     """
-    rotating, a_n, a_t, b_w = rule
+    rotating, a_n, a_t, b_w, tc, tc_a_n, tc_a_t, tc_b_w = rule
     threshold, max_collisions, max_events, window = limits
     m, s, head = grid
     P, Q, w, tlast, lastp = disks
     heap, hkey, hpos, dkey, gdisk = queue
-    ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un = ring
+    ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un, ev_tc = ring
     n_ring = ev_coll.shape[0]
     done = 0
     if window <= 0:
@@ -619,6 +629,13 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                 back = now - t_own
                 e = contact_excess(dx - dvx * back, dy - dvy * back)
                 own_gap = gap_from_excess(e)
+            # TC model: elastic if either disk collided less than t_c ago (physical time; t_own = -inf: never)
+            c_n, c_t, c_w = a_n, a_t, b_w
+            elastic = False
+            if tc > 0.0 and (now - t_own) * clock[F_SCALE] < tc:
+                elastic = True
+                c_n, c_t, c_w = tc_a_n, tc_a_t, tc_b_w
+                counters[C_TC_ELASTIC] += 1
             step = now - clock[F_PREV]
             if has_prev and step == 0.0:
                 counters[C_ZERO_STEPS] += 1
@@ -632,11 +649,11 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
             ny = dy / dist
             u_n = dvx * nx + dvy * ny
             if rotating:
-                vix, viy, wi, vjx, vjy, wj = collide(P[i, P_VX], P[i, P_VY], w[i], P[j, P_VX], P[j, P_VY], w[j], nx, ny, a_n, a_t, b_w)
+                vix, viy, wi, vjx, vjy, wj = collide(P[i, P_VX], P[i, P_VY], w[i], P[j, P_VX], P[j, P_VY], w[j], nx, ny, c_n, c_t, c_w)
                 w[i] = wi
                 w[j] = wj
             else:
-                vix, viy, vjx, vjy = collide_smooth(P[i, P_VX], P[i, P_VY], P[j, P_VX], P[j, P_VY], nx, ny, a_n)
+                vix, viy, vjx, vjy = collide_smooth(P[i, P_VX], P[i, P_VY], P[j, P_VX], P[j, P_VY], nx, ny, c_n)
             P[i, P_VX] = vix
             P[i, P_VY] = viy
             P[j, P_VX] = vjx
@@ -656,6 +673,7 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
             ev_gap[slot] = raw_gap
             ev_own[slot] = own_gap
             ev_un[slot] = u_n / clock[F_SCALE]
+            ev_tc[slot] = 1 if elastic else 0
             counters[C_COLLISIONS] += 1
             counters[C_HAS_PREV] = 1
             if window > 0 and counters[C_COLLISIONS] % window == 0:

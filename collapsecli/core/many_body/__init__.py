@@ -16,6 +16,8 @@ Modules (every public name is re-exported here, so ``from collapsecli.core impor
 - :mod:`.analysis` - :func:`confirm_trigger` (a collapse cascade or a false alarm) and :func:`collapse_line`;
 - :mod:`.driver` - :class:`RunSettings`, :func:`simulate` -> :class:`ManyBodyResult` (``tables()``,
   ``summary()``), :func:`resume` (the bit-for-bit continuation of an interrupted or capped run);
+- :mod:`.tc` - :class:`TCModel`, the TC model (Luding & McNamara 1998) that lets runs go on through collapse: the
+  rule and its sources;
 - :mod:`.twin` - :func:`brute_force_run`, the slow, obviously correct O(N^2) twin of the engine;
 - :mod:`.ensemble` - :func:`ensemble`, :func:`check_ensemble`: the fraction of runs that collapse against r
   (over the decided runs; runs cut short are counted apart), on the shared back-end.
@@ -28,8 +30,8 @@ Units: lengths in disk radii R, masses in m, time in R / v0 where the initial tr
 from collapsecli.core.many_body.analysis import (CASCADE_GAP, CONFIRM_WINDOW, LAST_COLLISIONS, CollapseLine,
                                                  Confirmation, collapse_line, confirm_trigger)
 from collapsecli.core.many_body.driver import (CHUNK_SECONDS, DEFAULT_THRESHOLD, MAX_COLLISIONS_CAP,
-                                               MAX_KEEP_EVENTS, MIN_THRESHOLD, ManyBodyResult, RunSettings, resume,
-                                               simulate)
+                                               MAX_KEEP_EVENTS, MIN_THRESHOLD, WOULD_BE_KEEP, ManyBodyResult,
+                                               RunSettings, resume, simulate, tc_share_series)
 from collapsecli.core.many_body.engine import (CHECKPOINT_INTERVAL, CHECKPOINT_NAME, CHECKPOINT_VERSION,
                                                ENGINE_ARRAYS, Checkpoint, Engine, load_checkpoint, save_checkpoint)
 from collapsecli.core.many_body.ensemble import (CAPPED_STATUS, MAX_SEEDS, UNDECIDED_STATUSES, EnsembleResult,
@@ -43,6 +45,7 @@ from collapsecli.core.many_body.scene import (BYTES_PER_CELL, BYTES_PER_DISK, CE
                                               RSA_MAX_NU, ManyBodyState, box_side, cell_layout,
                                               check_area_fraction, check_disk_count, check_state, initial_state,
                                               max_disks, spatial_order)
+from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TC_TANGENTIAL, TCModel
 from collapsecli.core.many_body.twin import brute_force_run, engine_run
 from collapsecli.core.run import Progress
 from collapsecli.core.stats import wilson_interval
@@ -50,7 +53,8 @@ from collapsecli.core.stats import wilson_interval
 __all__ = [
     "BYTES_PER_CELL", "BYTES_PER_DISK", "CAPPED_STATUS", "CASCADE_GAP", "CELL_MARGIN", "CHECKPOINT_INTERVAL",
     "CHECKPOINT_NAME", "CHECKPOINT_VERSION", "CHUNK_SECONDS", "CONFIRM_WINDOW", "Checkpoint", "CollapseLine",
-    "Confirmation", "DEFAULT_NU", "DEFAULT_THRESHOLD", "ENGINE_ARRAYS", "Engine", "EnsembleResult", "EnsembleSpec",
+    "Confirmation", "DEFAULT_NU", "DEFAULT_TC_TANGENTIAL", "WOULD_BE_KEEP", "TCModel", "TC_TANGENTIAL",
+    "tc_share_series", "DEFAULT_THRESHOLD", "ENGINE_ARRAYS", "Engine", "EnsembleResult", "EnsembleSpec",
     "LAST_COLLISIONS", "MAX_COLLISIONS_CAP", "MAX_KEEP_EVENTS", "MAX_SEEDS", "MEMORY_BUDGET", "MIN_CELLS",
     "MIN_THRESHOLD", "ManyBodyResult", "ManyBodyState", "PLACEMENTS", "Progress", "RSA_ATTEMPTS_PER_DISK",
     "RSA_MAX_NU", "RUNAWAY_FACTOR", "RunSettings", "UNDECIDED_STATUSES", "box_side", "brute_force_run",

@@ -26,6 +26,8 @@ from collapsecli.core.many_body.engine import (CHECKPOINT_INTERVAL, SERIES, Chec
 from collapsecli.core.many_body.kinetic import (RUNAWAY_FACTOR, cooling_reference, expected_crossings_per_collision,
                                                 runaway_event_cap)
 from collapsecli.core.many_body.scene import ManyBodyState
+from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TCModel
+from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams, check_range
 from collapsecli.core.precision import FLOAT64_THRESHOLD
 from collapsecli.core.run import Progress, Status, run_chunked
@@ -35,7 +37,7 @@ DEFAULT_THRESHOLD = FLOAT64_THRESHOLD
 #: Smallest threshold offered: float64 follows a collapse down to gaps of about 1e-14 (DESIGN.md section 4);
 #: the cell-local positions of this engine resolve ~4e-16, so below 1e-14 the criterion would test round-off.
 MIN_THRESHOLD = 1e-14
-#: Largest ``--events`` (ring buffer of recorded collisions, 7 x 8 bytes each): 10^7 is 560 MB.
+#: Largest ``--events`` (ring buffer of recorded collisions, 7 x 8 + 1 bytes each): 10^7 is 570 MB.
 MAX_KEEP_EVENTS = 10 ** 7
 #: Largest ``--max-collisions``: far beyond any run that ends in a lifetime (10^15 collisions at 10^6 / s are
 #: 30 years) and well inside int64.
@@ -50,6 +52,10 @@ MIN_FIRST_CHUNK = 256
 #: Energy samples: every SAMPLE_STEP collisions per disk early on, then SAMPLE_GROWTH apart (about 1%).
 SAMPLE_STEP = 0.5
 SAMPLE_GROWTH = 1.01
+#: Would-be collapses of a run with the TC model (confirmed triggers, passed over) kept in full (trigger and
+#: confirmation) in the result and the checkpoint; later ones are only counted (a run through clusters can have
+#: very many).
+WOULD_BE_KEEP = 100
 
 
 @dataclass(frozen=True)
@@ -69,7 +75,12 @@ class RunSettings:
                         crossings (a cluster drifting as a block);
     keep_events:        collisions kept in the ring buffer (events.csv), 200 <= keep_events <= 10^7;
     rescale:            rescale velocities of a cooling system by powers of two (exact; recorded);
-    stop_on_false_alarm: stop at an unconfirmed trigger too (default: record it and go on).
+    stop_on_false_alarm: stop at an unconfirmed trigger too (default: record it and go on);
+    tc:                 the TC model's contact duration t_c >= 0 (physical time in run units; 0: the plain model,
+                        bit for bit), :mod:`collapsecli.core.many_body.tc`. With it no trigger stops the run: a
+                        confirmed one is a would-be collapse, recorded, and the run goes on to its caps (the TC
+                        model cuts the cascade off once its collisions come within t_c) (not together with stop_on_false_alarm);
+    tc_tangential:      'smooth' (default; eta = +1) or 'rough' (eta = -1) for a TC-elastic collision.
 
     Error messages name the CLI options: threshold, max_collisions, max_cpp, max_wall, events.
     """
@@ -83,6 +94,8 @@ class RunSettings:
     keep_events: int = 1000
     rescale: bool = True
     stop_on_false_alarm: bool = False
+    tc: float = 0.0
+    tc_tangential: str = DEFAULT_TC_TANGENTIAL
     threshold: InitVar[Optional[float]] = None
 
     def __post_init__(self, threshold):
@@ -102,6 +115,15 @@ class RunSettings:
             check_range("max_events_per_chunk", self.max_events_per_chunk, 1)
         object.__setattr__(self, "keep_events", int(check_range("events", self.keep_events, LAST_COLLISIONS,
                                                                 MAX_KEEP_EVENTS)))
+        object.__setattr__(self, "tc", self.tc_model.contact_time)
+        if self.tc_model.active and self.stop_on_false_alarm:
+            raise ParameterError("stop_on_false_alarm", True, "not together with --tc (with the TC model no "
+                                 "trigger stops the run)")
+
+    @property
+    def tc_model(self) -> TCModel:
+        """The TC model of these settings (validated)."""
+        return TCModel(self.tc, self.tc_tangential)
 
     def collision_cap(self, n: int) -> Optional[int]:
         """The run's collision cap for ``n`` disks: the smaller of ``max_collisions`` and ``max_cpp N / 2``."""
@@ -124,6 +146,8 @@ class ManyBodyResult:
     false_alarms: unconfirmed raw triggers passed over (list of dicts).
     state:     final state; events: recorded collisions (columns); energy: time series columns;
     line:      the last 200 collisions' disks and line measures; counts: engine counters; timings in s.
+    tc:        the TC model; tc_elastic: collisions it made elastic; would_be: the would-be collapses passed
+               over (confirmed triggers, the first WOULD_BE_KEEP in full), would_be_count: how many in all.
     """
 
     status: Status
@@ -148,6 +172,15 @@ class ManyBodyResult:
     worst_contact_gap: float
     wall_time: float
     collisions_per_second: float
+    tc: TCModel = TCModel()
+    tc_elastic: int = 0
+    would_be: tuple = ()
+    would_be_count: int = 0
+
+    @property
+    def tc_share(self) -> float:
+        """Share of all collisions that the TC model made elastic (nan before the first collision)."""
+        return self.tc_elastic / self.collisions if self.collisions else math.nan
 
     @cached_property
     def cooling_reference(self) -> dict:
@@ -157,8 +190,10 @@ class ManyBodyResult:
     def tables(self) -> dict:
         """The run's CSV files: ``state.csv``, ``events.csv`` and ``energy.csv`` (with the homogeneous law)."""
         ref = self.cooling_reference
-        return {"state.csv": self.state.columns(), "events.csv": self.events,
-                "energy.csv": {**self.energy, "t_tr_homogeneous": ref["t_tr"], "t_rot_homogeneous": ref["t_rot"]}}
+        energy = {**self.energy, "t_tr_homogeneous": ref["t_tr"], "t_rot_homogeneous": ref["t_rot"]}
+        if self.tc.active:
+            energy["tc_share"] = tc_share_series(self.energy["collisions"], self.energy["tc_elastic"])
+        return {"state.csv": self.state.columns(), "events.csv": self.events, "energy.csv": energy}
 
     def summary(self) -> dict:
         """Flat summary (for the table, JSON and metadata)."""
@@ -178,7 +213,21 @@ class ManyBodyResult:
             out.update({f"trigger_{k}": v for k, v in self.trigger.items()})
         if self.confirmation is not None:
             out["confirmation"] = self.confirmation.reason
+        if self.tc.active:
+            out.update({"tc": self.tc.contact_time, "tc_tangential": self.tc.tangential,
+                        "tc_elastic_collisions": self.tc_elastic, "tc_elastic_share": self.tc_share,
+                        "tc_would_be_collapses": self.would_be_count,
+                        "tc_first_would_be_collision": self.would_be[0]["collision"] if self.would_be else None})
         return out
+
+
+def tc_share_series(collisions, tc_elastic) -> np.ndarray:
+    """Share of the collisions since the previous energy sample that the TC model made elastic (the first
+    sample: of all collisions before it; nan where no collision happened in between)."""
+    c = np.diff(np.asarray(collisions, dtype=float), prepend=0.0)
+    k = np.diff(np.asarray(tc_elastic, dtype=float), prepend=0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(c > 0, k / np.where(c > 0, c, 1.0), math.nan)
 
 
 def _next_sample(cpp: float) -> float:
@@ -202,6 +251,9 @@ class _Run:
                                                                           restored.series.items()}
         self.next_sample = 0.0 if restored is None else restored.next_sample
         self.false_alarms = [] if restored is None else list(restored.false_alarms)
+        saved = {} if restored is None or restored.extra is None else restored.extra.get("meta", {})
+        self.would_be = list(saved.get("would_be", []))
+        self.would_be_count = int(saved.get("would_be_count", 0))
         self.wall_before = 0.0 if restored is None else restored.wall_time
         self.started = self.last_saved = _time.perf_counter()
         self.trigger, self.confirmation = None, None
@@ -228,19 +280,29 @@ class _Run:
         if not (due or force) or (self.series["collisions"] and self.series["collisions"][-1] == c):
             return
         t_tr, t_rot = self.engine.temperatures()
-        for k, v in zip(SERIES, (self.engine.time, c, 2.0 * c / self.n, t_tr, t_rot)):
+        for k, v in zip(SERIES, (self.engine.time, c, 2.0 * c / self.n, t_tr, t_rot, self.engine.tc_elastic)):
             self.series[k].append(v)
 
     def save(self) -> None:
         if self.checkpoint is not None:
             save_checkpoint(self.checkpoint, self.engine, self.series, self.next_sample, self.false_alarms,
-                            self.wall_before + _time.perf_counter() - self.started)
+                            self.wall_before + _time.perf_counter() - self.started, self.extra_state())
             self.last_saved = _time.perf_counter()
 
+    def extra_state(self) -> dict:
+        """The driver's state beyond the engine and the energy series, for the checkpoint."""
+        return {"meta": {"would_be": self.would_be, "would_be_count": self.would_be_count}, "arrays": {}}
+
     def _judge_trigger(self) -> Status:
-        """A raw trigger: confirmed (or ``stop_on_false_alarm``) stops the run, else it is recorded and passed."""
+        """A raw trigger: confirmed (or ``stop_on_false_alarm``) stops the run, else it is recorded and passed.
+        With the TC model a confirmed trigger is a would-be collapse: recorded, and the run goes on."""
         trigger = self.engine.trigger()
         confirmation = confirm_trigger(self.engine.events(), trigger["i"], trigger["j"])
+        if confirmation.confirmed and self.engine.tc.active:
+            self.would_be_count += 1
+            if len(self.would_be) < WOULD_BE_KEEP:
+                self.would_be.append({**trigger, "reason": confirmation.reason})
+            return Status.RUNNING
         if confirmation.confirmed or self.settings.stop_on_false_alarm:
             self.trigger, self.confirmation = trigger, confirmation
             return Status.COLLAPSED
@@ -296,13 +358,20 @@ class _Run:
             message += f"; {self.confirmation.reason}"
         if self.false_alarms:
             message += f"; {len(self.false_alarms)} unconfirmed trigger(s) passed over"
+        if e.tc.active:
+            share = e.tc_elastic / e.collisions if e.collisions else 0.0
+            message += (f"; the TC model (t_c = {e.tc.contact_time:g}, {e.tc.tangential}) made {e.tc_elastic} "
+                        f"collisions elastic ({100.0 * share:.3g}% of all) and passed "
+                        f"{self.would_be_count} would-be collapse(s) (confirmed triggers)")
         return ManyBodyResult(
             status=status, message=message, verdict=verdict, params=e.params, settings=self.settings, n=self.n,
             nu=final.nu, box=e.box, collisions=e.collisions, collisions_per_particle=2.0 * e.collisions / self.n,
             time=e.time, trigger=self.trigger, confirmation=self.confirmation, false_alarms=self.false_alarms,
-            state=final, events=events, energy={k: np.asarray(v) for k, v in self.series.items()}, line=line,
+            state=final, events=events, energy={k: np.asarray(v) for k, v in self.series.items()
+                                                if e.tc.active or k != "tc_elastic"}, line=line,
             counts=e.counts(), worst_contact_gap=e.worst_contact_gap, wall_time=wall,
-            collisions_per_second=e.collisions / max(wall, 1e-9))
+            collisions_per_second=e.collisions / max(wall, 1e-9), tc=e.tc, tc_elastic=e.tc_elastic,
+            would_be=tuple(self.would_be), would_be_count=self.would_be_count)
 
 
 def simulate(params: CollisionParams, state: Optional[ManyBodyState], settings: RunSettings = RunSettings(), *,
@@ -326,7 +395,7 @@ def simulate(params: CollisionParams, state: Optional[ManyBodyState], settings: 
     if restored is not None:
         engine = Engine.restore(restored)
     else:
-        engine = Engine(state, params, ring=settings.keep_events, rescale=settings.rescale)
+        engine = Engine(state, params, ring=settings.keep_events, rescale=settings.rescale, tc=settings.tc_model)
     run = _Run(engine, settings, should_stop=should_stop, checkpoint=checkpoint, restored=restored)
     cap = settings.collision_cap(engine.n)
     remaining = MAX_COLLISIONS_CAP if cap is None else cap - engine.collisions
@@ -346,8 +415,8 @@ def resume(path, settings: RunSettings = RunSettings(), *, observer: Optional[Ca
            should_stop: Optional[Callable[[], bool]] = None) -> ManyBodyResult:
     """Continue the run saved in the checkpoint file ``path`` bit for bit, saving new checkpoints to it.
 
-    The physics (r, eta, I, all engine arrays, clock, velocity scale, time origin, counters, event queue) comes
-    from the checkpoint; the stop conditions from ``settings`` (caps count from the start of the original run, so
+    The physics (r, eta, I, the TC model, all engine arrays - the last-collision times of the TC model among
+    them -, clock, velocity scale, time origin, counters, event queue) comes from the checkpoint; the stop conditions from ``settings`` (caps count from the start of the original run, so
     a run cut at N collisions and resumed with ``max_collisions = 2N`` ends exactly as one run of 2N collisions).
     The ring buffer keeps its saved length (``settings.keep_events`` is not applied).
     Unlike :func:`~collapsecli.io.scenes.read_state` + :func:`simulate` (a *new* run from a configuration: fresh

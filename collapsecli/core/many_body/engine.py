@@ -18,23 +18,27 @@ import numpy as np
 from collapsecli._files import atomic_write
 from collapsecli.core.errors import InputFileError
 from collapsecli.core.many_body.scene import ManyBodyState, cell_layout
+from collapsecli.core.many_body.tc import TCModel
 from collapsecli.core.params import CollisionParams
 from collapsecli.kernels import many_body as mbk
 
 #: File name of the checkpoint inside ``--out``.
 CHECKPOINT_NAME = "checkpoint.npz"
-#: Layout version of the checkpoint (bumped when the engine's arrays change).
-CHECKPOINT_VERSION = 1
+#: Layout version of the checkpoint (bumped when the engine's arrays change). Version 2 adds the TC model (its
+#: parameters, counter and per-collision flags); version 1 checkpoints are read as runs without it.
+CHECKPOINT_VERSION = 2
+#: Checkpoint versions this version reads.
+READABLE_VERSIONS = (1, 2)
 #: Wall seconds between checkpoints at chunk boundaries (one more is written at every stop and on interruption).
 #: A checkpoint of N disks is ~ 300 N bytes; every 30 s keeps its cost far below 1% of the run.
 CHECKPOINT_INTERVAL = 30.0
 #: The Engine's arrays that make up its full state (everything the kernels read or write).
 ENGINE_ARRAYS = ("P", "Q", "w", "tlast", "lastp", "head", "heap", "hkey", "hpos", "dkey", "gdisk", "ev_coll",
-                 "ev_time", "ev_i", "ev_j", "ev_gap", "ev_own", "ev_un", "counters", "clock", "omega_const")
+                 "ev_time", "ev_i", "ev_j", "ev_gap", "ev_own", "ev_un", "ev_tc", "counters", "clock", "omega_const")
 #: Arrays that get fresh 64-byte aligned storage (one disk's row, one queue group = one cache line).
 _ALIGNED = ("P", "Q", "dkey")
-#: Columns of the energy series a checkpoint carries.
-SERIES = ("time", "collisions", "collisions_per_particle", "t_tr", "t_rot")
+#: Columns of the energy series a checkpoint carries (``tc_elastic``: TC-elastic collisions so far).
+SERIES = ("time", "collisions", "collisions_per_particle", "t_tr", "t_rot", "tc_elastic")
 
 
 def _cache_aligned(shape, dtype=np.float64) -> np.ndarray:
@@ -55,12 +59,14 @@ class Engine:
 
     Mutable by design (it is the running simulation); :func:`~collapsecli.core.many_body.simulate` is the
     functional interface. ``ring`` is the number of recorded collisions kept (events.csv); ``rescale`` lets a
-    cooling system's velocities be rescaled by exact powers of two.
+    cooling system's velocities be rescaled by exact powers of two; ``tc`` is the TC model
+    (:mod:`collapsecli.core.many_body.tc`; the default is off).
     """
 
-    def __init__(self, state: ManyBodyState, params: CollisionParams, *, ring: int = 1000, rescale: bool = True):
+    def __init__(self, state: ManyBodyState, params: CollisionParams, *, ring: int = 1000, rescale: bool = True,
+                 tc: TCModel = TCModel()):
         n = state.n
-        self._setup(n, params, state.box)
+        self._setup(n, params, state.box, tc)
         self.P = _cache_aligned((n, 8))
         self.Q = _cache_aligned((n, 8), np.int64)
         self.tlast = np.full(n, -np.inf)
@@ -82,6 +88,7 @@ class Engine:
         self.ev_coll = -np.ones(ring, dtype=np.int64)
         self.ev_i, self.ev_j = np.zeros(ring, dtype=np.int64), np.zeros(ring, dtype=np.int64)
         self.ev_time, self.ev_gap, self.ev_own, self.ev_un = (np.zeros(ring) for _ in range(4))
+        self.ev_tc = np.zeros(ring, dtype=np.int8)
         self.counters = np.zeros(mbk.N_COUNTERS, dtype=np.int64)
         self.clock = np.zeros(mbk.N_CLOCK)
         self.clock[mbk.F_ORIGIN] = float(state.time)
@@ -93,9 +100,10 @@ class Engine:
                   self.Q, self.head, self.heap, self.hkey, self.hpos, self.dkey, self.gdisk)
         self._group()
 
-    def _setup(self, n: int, params: CollisionParams, box: float) -> None:
+    def _setup(self, n: int, params: CollisionParams, box: float, tc: TCModel) -> None:
         self.n = int(n)
         self.params = params
+        self.tc = tc
         self.rotating = bool(params.rotating)
         self.box = float(box)
         self.m, self.s = cell_layout(self.box, self.n)
@@ -103,18 +111,20 @@ class Engine:
 
     def _group(self) -> None:
         """The kernel's argument tuples (references to the arrays, built once)."""
-        self._rule = (self.rotating, float(self.a_n), float(self.a_t), float(self.b_w))
+        self._rule = (self.rotating, float(self.a_n), float(self.a_t), float(self.b_w),
+                      *self.tc.kernel_rule(self.params))
         self._grid = (int(self.m), float(self.s), self.head)
         self._disks = (self.P, self.Q, self.w, self.tlast, self.lastp)
         self._queue = (self.heap, self.hkey, self.hpos, self.dkey, self.gdisk)
-        self._ring = (self.ev_coll, self.ev_time, self.ev_i, self.ev_j, self.ev_gap, self.ev_own, self.ev_un)
+        self._ring = (self.ev_coll, self.ev_time, self.ev_i, self.ev_j, self.ev_gap, self.ev_own, self.ev_un,
+                      self.ev_tc)
 
     @classmethod
     def restore(cls, checkpoint: "Checkpoint") -> "Engine":
         """The engine exactly as saved in ``checkpoint`` (arrays copied into fresh, cache-aligned storage)."""
         self = cls.__new__(cls)
         a = checkpoint.arrays
-        self._setup(a["P"].shape[0], checkpoint.params, checkpoint.box)
+        self._setup(a["P"].shape[0], checkpoint.params, checkpoint.box, checkpoint.tc)
         for name in ENGINE_ARRAYS:
             src = a[name]
             if name in _ALIGNED:
@@ -155,6 +165,11 @@ class Engine:
         return int(self.counters[mbk.C_COLLISIONS])
 
     @property
+    def tc_elastic(self) -> int:
+        """Collisions made elastic by the TC model so far."""
+        return int(self.counters[mbk.C_TC_ELASTIC])
+
+    @property
     def scale(self) -> float:
         return float(self.clock[mbk.F_SCALE])
 
@@ -183,7 +198,8 @@ class Engine:
         c = self.counters
         return {"events": int(c[mbk.C_EVENTS]), "crossings": int(c[mbk.C_CROSSINGS]),
                 "invalid_predictions": int(c[mbk.C_INVALID]), "reorigins": int(c[mbk.C_REORIGINS]),
-                "rescalings": int(c[mbk.C_RESCALES]), "velocity_scale": self.scale}
+                "rescalings": int(c[mbk.C_RESCALES]), "velocity_scale": self.scale,
+                **({"tc_elastic": self.tc_elastic} if self.tc.active else {})}
 
     def precision_reason(self) -> str:
         """Why the kernel stopped PRECISION_LOST (empty if it did not say)."""
@@ -234,13 +250,14 @@ class Engine:
         return float(mbk.min_gap(self.clock[mbk.F_NOW], self.m, self.s, self.P, self.Q, self.head))
 
     def events(self) -> dict:
-        """The recorded collisions (ring buffer) in order: columns of ``events.csv``."""
+        """The recorded collisions (ring buffer) in order: columns of ``events.csv`` (with the TC model also
+        ``tc_elastic``, 1 for a collision it made elastic)."""
         valid = self.ev_coll >= 0
         order = np.argsort(self.ev_coll[valid], kind="stable")
         pick = lambda a: a[valid][order]  # noqa: E731
         return {"collision": pick(self.ev_coll), "time": pick(self.ev_time), "i": pick(self.ev_i),
                 "j": pick(self.ev_j), "gap_after_previous": pick(self.ev_gap), "own_gap": pick(self.ev_own),
-                "u_n": pick(self.ev_un)}
+                "u_n": pick(self.ev_un), **({"tc_elastic": pick(self.ev_tc)} if self.tc.active else {})}
 
 
 _PRECISION_WHY = {mbk.WHY_CONTACT: "a predicted contact was off by more than the contact tolerance",
@@ -265,6 +282,8 @@ class Checkpoint:
     next_sample: float
     false_alarms: list
     wall_time: float
+    tc: TCModel = TCModel()
+    extra: dict = None
 
     @property
     def n(self) -> int:
@@ -272,15 +291,23 @@ class Checkpoint:
 
 
 def save_checkpoint(path, engine: Engine, series: dict, next_sample: float, false_alarms: list,
-                    wall_time: float) -> None:
-    """Write the checkpoint atomically (``np.savez`` through :func:`collapsecli._files.atomic_write`)."""
+                    wall_time: float, extra: dict | None = None) -> None:
+    """Write the checkpoint atomically (``np.savez`` through :func:`collapsecli._files.atomic_write`).
+
+    ``extra``: the driver's further state, ``{"meta": json-able dict, "arrays": {name: array}}`` (snapshot
+    tables, would-be collapses), saved under ``extra_meta`` and ``extra_<name>``.
+    """
     k = min(len(v) for v in series.values())  # an interrupt between two appends leaves unequal lengths
     meta = {"version": CHECKPOINT_VERSION, "n": engine.n, "box": engine.box, "r": engine.params.r,
             "eta": engine.params.eta, "I": engine.params.I, "next_sample": float(next_sample),
-            "false_alarms": false_alarms, "wall_time": float(wall_time)}
+            "false_alarms": false_alarms, "wall_time": float(wall_time), "tc": engine.tc.contact_time,
+            "tc_tangential": engine.tc.tangential}
+    extra = extra or {"meta": {}, "arrays": {}}
     payload = {name: np.ascontiguousarray(getattr(engine, name)) for name in ENGINE_ARRAYS}
     payload.update({f"series_{name}": np.asarray(series[name][:k], dtype=float) for name in SERIES})
+    payload.update({f"extra_{name}": np.asarray(v) for name, v in extra["arrays"].items()})
     payload["meta"] = np.array(json.dumps(meta))
+    payload["extra_meta"] = np.array(json.dumps(extra["meta"]))
     atomic_write(Path(path), lambda handle: np.savez(handle, **payload), binary=True)
 
 
@@ -292,20 +319,37 @@ def load_checkpoint(path) -> Checkpoint:
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
-            arrays = {name: np.array(data[name]) for name in ENGINE_ARRAYS}
-            series = {name: list(np.array(data[f"series_{name}"]).tolist()) for name in SERIES}
+            version = meta.get("version")
+            if version not in READABLE_VERSIONS:
+                raise InputFileError(path, f"checkpoint version {version!r}, this version reads "
+                                           f"{', '.join(map(str, READABLE_VERSIONS))}")
+            arrays = {name: np.array(data[name]) for name in ENGINE_ARRAYS if name in data.files}
+            series = {name: list(np.array(data[f"series_{name}"]).tolist()) for name in SERIES
+                      if f"series_{name}" in data.files}
+            extra_arrays = {name[len("extra_"):]: np.array(data[name]) for name in data.files
+                            if name.startswith("extra_") and name != "extra_meta"}
+            extra_meta = json.loads(str(data["extra_meta"])) if "extra_meta" in data.files else {}
+            if version == 1:  # before the TC model: no TC counter, flags or series (a run without TC)
+                arrays["ev_tc"] = np.zeros(arrays["ev_coll"].shape, dtype=np.int8)
+                series["tc_elastic"] = [0.0] * len(series["time"])
+            missing = [name for name in ENGINE_ARRAYS if name not in arrays] + \
+                      [name for name in SERIES if name not in series]
+            if missing:
+                raise KeyError(missing[0])
+    except InputFileError:
+        raise
     except (OSError, KeyError, ValueError, TypeError) as exc:
         raise InputFileError(path, f"not a readable checkpoint ({type(exc).__name__})") from None
-    if meta.get("version") != CHECKPOINT_VERSION:
-        raise InputFileError(path, f"checkpoint version {meta.get('version')!r}, this version reads "
-                                   f"{CHECKPOINT_VERSION}")
-    if arrays["counters"].shape == (mbk.N_COUNTERS - 1,):  # saved before the runaway window was persistent:
+    if arrays["counters"].shape == (mbk.N_COUNTERS - 2,):  # saved before the runaway window was persistent:
         arrays["counters"] = np.append(arrays["counters"], arrays["counters"][mbk.C_EVENTS])  # a fresh window
+    if version == 1 and arrays["counters"].shape == (mbk.N_COUNTERS - 1,):
+        arrays["counters"] = np.append(arrays["counters"], 0)  # no TC-elastic collisions
     n = int(meta["n"])
     if arrays["P"].shape != (n, 8) or arrays["Q"].shape != (n, 8) or arrays["counters"].shape != (mbk.N_COUNTERS,) \
             or arrays["clock"].shape != (mbk.N_CLOCK,) or arrays["lastp"].shape != (n,):
         raise InputFileError(path, "checkpoint arrays do not fit together (truncated or from another version)")
     series["collisions"] = [int(v) for v in series["collisions"]]
+    tc = TCModel(float(meta.get("tc", 0.0)), str(meta.get("tc_tangential", "smooth")))
     return Checkpoint(CollisionParams(float(meta["r"]), float(meta["eta"]), float(meta["I"])), arrays,
                       float(meta["box"]), series, float(meta["next_sample"]), list(meta["false_alarms"]),
-                      float(meta["wall_time"]))
+                      float(meta["wall_time"]), tc, {"meta": extra_meta, "arrays": extra_arrays})
