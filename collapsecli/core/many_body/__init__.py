@@ -10,12 +10,13 @@ Modules (every public name is re-exported here, so ``from collapsecli.core impor
 - :mod:`.scene` - the box and its cells, :class:`ManyBodyState`, :func:`initial_state`, :func:`check_state`
   (state files: :func:`collapsecli.io.scenes.read_state`, :func:`~collapsecli.io.scenes.write_state`);
 - :mod:`.kinetic` - references: :func:`henderson_contact_value`, :func:`enskog_collision_frequency`,
-  :func:`cooling_per_collision`, :func:`homogeneous_cooling`, the crossings per collision of the runaway guard;
+  :func:`cooling_per_collision`, :func:`homogeneous_cooling`, :func:`asymptotic_ratio` (R*), :func:`haff_law`, the crossings per collision of the runaway guard;
 - :mod:`.engine` - :class:`Engine` (the kernel's arrays, one chunk call, observables) and its checkpoint
   (:func:`save_checkpoint`, :func:`load_checkpoint`);
 - :mod:`.analysis` - :func:`confirm_trigger` (a collapse cascade or a false alarm) and :func:`collapse_line`;
 - :mod:`.driver` - :class:`RunSettings`, :func:`simulate` -> :class:`ManyBodyResult` (``tables()``,
   ``summary()``), :func:`resume` (the bit-for-bit continuation of an interrupted or capped run);
+- :mod:`.structure` - clusters, S(k) and vorticity of ``--snapshots`` (:func:`~.structure.measure`);
 - :mod:`.tc` - :class:`TCModel`, the TC model (Luding & McNamara 1998) that lets runs go on through collapse: the
   rule and its sources;
 - :mod:`.twin` - :func:`brute_force_run`, the slow, obviously correct O(N^2) twin of the engine;
@@ -37,7 +38,9 @@ from collapsecli.core.many_body.engine import (CHECKPOINT_INTERVAL, CHECKPOINT_N
 from collapsecli.core.many_body.ensemble import (CAPPED_STATUS, MAX_SEEDS, UNDECIDED_STATUSES, EnsembleResult,
                                                  EnsembleSpec, check_ensemble, ensemble, member_decided,
                                                  member_seed, run_member)
-from collapsecli.core.many_body.kinetic import (RUNAWAY_FACTOR, cooling_per_collision, cooling_reference,
+from collapsecli.core.many_body.kinetic import (RUNAWAY_FACTOR, asymptotic_ratio, cooling_matrix,
+                                                cooling_per_collision, cooling_per_collision_series, haff_law,
+                                                cooling_reference,
                                                 enskog_collision_frequency, expected_crossings_per_collision,
                                                 henderson_contact_value, homogeneous_cooling, runaway_event_cap)
 from collapsecli.core.many_body.scene import (BYTES_PER_CELL, BYTES_PER_DISK, CELL_MARGIN, DEFAULT_NU,
@@ -54,7 +57,7 @@ __all__ = [
     "BYTES_PER_CELL", "BYTES_PER_DISK", "CAPPED_STATUS", "CASCADE_GAP", "CELL_MARGIN", "CHECKPOINT_INTERVAL",
     "CHECKPOINT_NAME", "CHECKPOINT_VERSION", "CHUNK_SECONDS", "CONFIRM_WINDOW", "Checkpoint", "CollapseLine",
     "Confirmation", "DEFAULT_NU", "DEFAULT_TC_TANGENTIAL", "WOULD_BE_KEEP", "TCModel", "TC_TANGENTIAL",
-    "tc_share_series", "DEFAULT_THRESHOLD", "ENGINE_ARRAYS", "Engine", "EnsembleResult", "EnsembleSpec",
+    "tc_share_series", "asymptotic_ratio", "cooling_matrix", "cooling_per_collision_series", "haff_law", "DEFAULT_THRESHOLD", "ENGINE_ARRAYS", "Engine", "EnsembleResult", "EnsembleSpec",
     "LAST_COLLISIONS", "MAX_COLLISIONS_CAP", "MAX_KEEP_EVENTS", "MAX_SEEDS", "MEMORY_BUDGET", "MIN_CELLS",
     "MIN_THRESHOLD", "ManyBodyResult", "ManyBodyState", "PLACEMENTS", "Progress", "RSA_ATTEMPTS_PER_DISK",
     "RSA_MAX_NU", "RUNAWAY_FACTOR", "RunSettings", "UNDECIDED_STATUSES", "box_side", "brute_force_run",

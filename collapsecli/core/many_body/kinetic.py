@@ -123,3 +123,53 @@ def runaway_event_cap(collisions: int, n: int, expected: float) -> int:
     """Event cap of a chunk of ``collisions`` collisions: each collision, its invalidated prediction and
     ``RUNAWAY_FACTOR x expected`` crossings, plus ``10 n`` for the first crossings of every disk."""
     return int(collisions * (2.0 + RUNAWAY_FACTOR * expected) + 10 * n)
+
+
+def cooling_matrix(params: CollisionParams) -> np.ndarray:
+    """The linear map ``d(T_tr, T_rot)/dc = M (T_tr, T_rot)`` of :func:`cooling_per_collision` (2 x 2).
+
+    In the notation of the two-temperature theory (Huthmann & Zippelius, PRE 56, R6275 (1997); Luding, Huthmann,
+    McNamara & Zippelius, PRE 58, 3416 (1998), with ``beta = -eta``): ``M = [[-A, B], [2 B, -2 C]]``.
+    """
+    first = cooling_per_collision(params, 1.0, 0.0)
+    second = cooling_per_collision(params, 0.0, 1.0)
+    return np.array([[first[0], second[0]], [first[1], second[1]]])
+
+
+def asymptotic_ratio(params: CollisionParams) -> float:
+    """``R* = T_rot / T_tr`` of the homogeneous cooling state, ``X + sqrt(X^2 + 2)`` with ``X = (A - 2C) / (2B)``
+    (the ratio at which both temperatures decay at the same rate per collision); nan for smooth disks."""
+    if not params.rotating:
+        return math.nan
+    m = cooling_matrix(params)
+    a, b, c = -m[0, 0], m[0, 1], -m[1, 1] / 2.0
+    if b == 0.0:
+        return math.nan
+    x = (a - 2.0 * c) / (2.0 * b)
+    return x + math.sqrt(x * x + 2.0)
+
+
+def cooling_per_collision_series(params: CollisionParams, t_tr0: float, t_rot0: float, cpp) -> tuple:
+    """``(T_tr, T_rot)`` after ``cpp`` collisions per disk of a homogeneous gas, ``exp(M c) (T_tr0, T_rot0)``
+    (:func:`cooling_matrix`). In collisions rather than time the collision rate (Enskog, Henderson's g(2)) drops
+    out, so only the cooling per collision is tested."""
+    from scipy.linalg import expm
+
+    cpp = np.asarray(cpp, dtype=float)
+    m = cooling_matrix(params)
+    start = np.array([t_tr0, t_rot0])
+    out = np.array([expm(m * c) @ start for c in cpp.ravel()]).reshape(cpp.shape + (2,))
+    return out[..., 0], out[..., 1]
+
+
+def haff_law(params: CollisionParams, nu: float, t_tr0: float, times) -> np.ndarray:
+    """Haff's law ``T_tr(t) = T_tr0 / (1 + t / tau)^2`` of the homogeneous cooling state: ``tau = 2 / (|lambda| omega_E
+    (T_tr0))`` with ``lambda`` the slower decay rate per collision (the larger eigenvalue of :func:`cooling_matrix`;
+    ``-(1 - r^2)/2`` for smooth disks, which gives the Haff time ``t_H`` of :func:`homogeneous_cooling`)."""
+    times = np.asarray(times, dtype=float)
+    rate = float(np.max(np.linalg.eigvals(cooling_matrix(params)).real)) if params.rotating else \
+        -(1.0 - params.r ** 2) / 2.0
+    if rate >= 0.0:
+        return np.full_like(times, t_tr0)
+    tau = 2.0 / (abs(rate) * enskog_collision_frequency(nu, t_tr0))
+    return t_tr0 / (1.0 + times / tau) ** 2
