@@ -64,3 +64,27 @@ def test_bad_tc_input_is_one_line_exit_2(argv, option, capsys):
     code, _, err = _run(argv, capsys)
     assert code == 2, err
     assert err.count("\n") == 1 and option in err and "Traceback" not in err
+
+
+def test_snapshots_write_their_files_and_figures(tmp_path, capsys):
+    out = tmp_path / "snap"
+    code, _, err = _run(["many-body", "--n", "64", "--r", "0.7", "--max-cpp", "20", "--snapshots", "5,20",
+                         "--tc", "1e-3", "--out", str(out), "-q"], capsys)
+    assert code == 0, err
+    for name in ("snapshots.csv", "clusters.csv", "structure_factor.csv", "vorticity.csv", "snapshot_states.csv",
+                 "cooling_log.png", "ratio.png", "snapshots.png", "structure_factor.png"):
+        assert (out / name).is_file(), name
+    rows = io.read_csv(out / "snapshots.csv")
+    assert rows["collisions_per_particle"].tolist() == [5.0, 20.0]
+    assert set(io.read_csv(out / "clusters.csv")) >= {"snapshot", "size", "count"}
+
+
+@pytest.mark.parametrize("argv", [["--max-cpp", "10", "--snapshots", "20"], ["--snapshots", "0"],
+                                  ["--snapshots", "-5"], ["--snapshots", "5", "--seeds", "2"],
+                                  ["--cluster-gap", "0"]])
+def test_bad_snapshots_are_one_line_exit_2(argv, capsys, tmp_path):
+    out = tmp_path / "never"
+    code, _, err = _run(["many-body", "--n", "64", *argv, "--out", str(out)], capsys)
+    assert code == 2, err
+    assert err.count("\n") == 1 and ("--snapshots" in err or "--cluster-gap" in err) and "Traceback" not in err
+    assert not out.exists() or not any(out.iterdir())  # a refused command writes nothing

@@ -10,6 +10,7 @@ import pytest
 
 from collapsecli.core import many_body as mb
 from collapsecli.core.many_body import structure as st
+from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams
 
 
@@ -101,3 +102,50 @@ def test_ratio_in_collisions_relaxes_to_the_fixed_point():
     t_tr, t_rot = mb.cooling_per_collision_series(params, 1.0, 1.0, c)
     assert t_rot[-1] / t_tr[-1] == pytest.approx(mb.asymptotic_ratio(params), rel=1e-6)
     assert np.all(np.diff(t_tr + t_rot / 2) < 0)  # energy only decreases
+
+
+# ------------------------------------------------------------------------------------------ in a run ------
+def test_snapshots_sit_at_their_collision_counts_whatever_the_chunks(tmp_path):
+    params = CollisionParams(0.7, 0.3, 1.5)
+    state = mb.initial_state(128, 0.22, seed=2)
+    tables = []
+    for chunk in (None, 37):
+        res = mb.simulate(params, state, mb.RunSettings(max_collisions_per_particle=40, snapshots=(5, 12.5, 40),
+                                                        chunk_collisions=chunk, tc=1e-3))
+        assert [s.collisions for s in res.snapshots] == [320, 800, 2560]
+        tables.append(res.tables())
+    for name in ("snapshots.csv", "clusters.csv", "structure_factor.csv", "vorticity.csv", "snapshot_states.csv"):
+        for col in tables[0][name]:
+            assert np.array_equal(tables[0][name][col], tables[1][name][col], equal_nan=True), (name, col)
+    snap = res.snapshots[-1]
+    assert np.array_equal(snap.state.x, res.state.x)  # the last snapshot is at the end of the run
+    assert snap.cluster_size @ snap.cluster_count == 128  # every disk in one cluster
+    row = tables[0]["snapshots.csv"]
+    assert row["ratio"][0] == pytest.approx(row["t_rot"][0] / row["t_tr"][0])
+
+
+@pytest.mark.jit
+def test_snapshots_survive_resume(tmp_path):
+    params = CollisionParams(0.8, 0.3, 1.5)
+    state = mb.initial_state(128, 0.22, seed=3)
+    settings = dict(snapshots=(10, 30, 60), tc=1e-2)
+    one = mb.simulate(params, state, mb.RunSettings(max_collisions_per_particle=60, **settings))
+    path = tmp_path / mb.CHECKPOINT_NAME
+    first = dict(settings, snapshots=(10,))  # the first part's snapshots lie within its own cap
+    mb.simulate(params, state, mb.RunSettings(max_collisions_per_particle=20, **first), checkpoint=path)
+    two = mb.resume(path, mb.RunSettings(max_collisions_per_particle=60, **settings))
+    assert [s.collisions for s in two.snapshots] == [s.collisions for s in one.snapshots] == [640, 1920, 3840]
+    a, b = one.tables(), two.tables()
+    for name in ("snapshots.csv", "clusters.csv", "structure_factor.csv", "vorticity.csv", "snapshot_states.csv"):
+        for col in a[name]:
+            assert np.array_equal(a[name][col], b[name][col], equal_nan=True), (name, col)
+
+
+def test_snapshots_out_of_range_are_refused():
+    state = mb.initial_state(30, 0.22, seed=1)
+    with pytest.raises(ParameterError) as exc:
+        mb.simulate(CollisionParams(0.8, 0.3), state, mb.RunSettings(max_collisions_per_particle=10, snapshots=(20,)))
+    assert exc.value.name == "snapshots"
+    for bad in ((0,), (-1,), (math.nan,)):
+        with pytest.raises(ParameterError):
+            mb.RunSettings(snapshots=bad)

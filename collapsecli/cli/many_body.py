@@ -77,6 +77,13 @@ TcTangentialOption = Annotated[str, typer.Option(
     "--tc-tangential", help="Tangential coefficient of a TC-elastic collision (its normal one is r = 1): 'smooth' "
     "(default, eta = +1: spins unchanged, so TC moves no energy between translation and rotation and does not bias "
     "T_rot/T_tr) or 'rough' (eta = -1, perfectly rough and elastic, as DynamO does).")]
+SnapshotsOption = Annotated[Optional[str], typer.Option(
+    "--snapshots", help="Collisions per disk at which to measure the structure (a list or range, e.g. "
+    "10,100,1000 or 100:1000:100), each > 0 and within --max-cpp: cluster sizes (clusters.csv), structure factor "
+    "(structure_factor.csv), coarse vorticity (vorticity.csv), one row each in snapshots.csv, the disks in "
+    "snapshot_states.csv; figures snapshots.png and structure_factor.png.")]
+ClusterGapOption = Annotated[float, typer.Option(
+    "--cluster-gap", help="Two disks belong to one cluster when their surface gap is below this (units of R), > 0.")]
 
 
 @dataclass(frozen=True)
@@ -105,13 +112,15 @@ class ManyBodyJob:
 
 
 def _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm, tc=0.0,
-              tc_tangential=mb.DEFAULT_TC_TANGENTIAL):
+              tc_tangential=mb.DEFAULT_TC_TANGENTIAL, snapshots=None, cluster_gap=mb.CLUSTER_GAP):
     if max_cpp is not None and max_cpp == max_cpp and max_cpp < 0:  # nan is left to RunSettings ("finite")
         raise ParameterError("max_cpp", max_cpp, "max_cpp > 0, or 0 for no cap")
     return mb.RunSettings(gap_threshold=threshold, max_collisions=max_collisions,
                           max_collisions_per_particle=None if max_cpp == 0 else max_cpp,
                           max_wall_time=max_wall, keep_events=events, rescale=rescale,
-                          stop_on_false_alarm=stop_on_false_alarm, tc=tc, tc_tangential=tc_tangential)
+                          stop_on_false_alarm=stop_on_false_alarm, tc=tc, tc_tangential=tc_tangential,
+                          snapshots=() if snapshots is None else tuple(parse_values(snapshots, "snapshots")),
+                          cluster_gap=cluster_gap)
 
 
 def _check_modes(job: ManyBodyJob, out) -> None:
@@ -125,6 +134,8 @@ def _check_modes(job: ManyBodyJob, out) -> None:
         raise ParameterError("state", str(job.state), "a single run (one r value, --seeds 1)")
     if job.is_ensemble and job.resume:
         raise ParameterError("resume", True, "a single run (one r value, --seeds 1)")
+    if job.is_ensemble and job.settings.snapshots:
+        raise ParameterError("snapshots", list(job.settings.snapshots), "a single run (one r value, --seeds 1)")
     if job.is_ensemble and job.settings.tc > 0:
         raise ParameterError("tc", job.settings.tc, "0 for an ensemble (it counts collapses, which --tc passes "
                                                      "over); --tc needs a single run")
@@ -145,7 +156,8 @@ def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, stat
                   "max_collisions": s.max_collisions, "max_cpp": s.max_collisions_per_particle or 0.0,
                   "max_wall": s.max_wall_time, "events": s.keep_events, "placement": placement,
                   "rescale": s.rescale, "stop_on_false_alarm": s.stop_on_false_alarm,
-                  "state": None if state is None else str(state), "tc": s.tc, "tc_tangential": s.tc_tangential}
+                  "state": None if state is None else str(state), "tc": s.tc, "tc_tangential": s.tc_tangential,
+                  "snapshots": list(s.snapshots), "cluster_gap": s.cluster_gap}
     job = ManyBodyJob(r_values, eta, inertia, n, nu, seed, settings, placement, state, resume, seeds, workers,
                       scheduler, parameters)
     _check_modes(job, out)
@@ -160,6 +172,7 @@ def many_body_command(n: NOption = 1024, r: ROption = "0.7", eta: EtaOption = 0.
                       rescale: RescaleOption = True, stop_on_false_alarm: FalseAlarmOption = False,
                       seeds: SeedsOption = 1, workers: WorkersOption = None, scheduler: SchedulerOption = None,
                       tc: TcOption = 0.0, tc_tangential: TcTangentialOption = mb.DEFAULT_TC_TANGENTIAL,
+                      snapshots: SnapshotsOption = None, cluster_gap: ClusterGapOption = mb.CLUSTER_GAP,
                       out: OutOption = None, fmt: FormatOption = OutputFormat.table, quiet: QuietOption = False,
                       verbose: VerboseOption = False):
     """Event-driven many-body simulation of rough inelastic disks in a periodic box until inelastic collapse.
@@ -172,7 +185,7 @@ def many_body_command(n: NOption = 1024, r: ROption = "0.7", eta: EtaOption = 0.
     """
     session = Session("many-body", fmt, out, quiet, verbose)
     settings = _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm, tc,
-                         tc_tangential)
+                         tc_tangential, snapshots, cluster_gap)
     job = _job(n, r, eta, inertia, nu, seed, settings, placement, state, resume, seeds, workers, scheduler, out)
     if job.is_ensemble:
         _ensemble(session, job)
@@ -190,6 +203,7 @@ def _start(job: ManyBodyJob, out) -> tuple:
         p = saved.params
         parameters.update({"r": [p.r], "eta": p.eta, "I": p.I, "resume": True, "n": saved.n, "box_side": saved.box,
                            "tc": saved.tc.contact_time, "tc_tangential": saved.tc.tangential})
+        mb.check_snapshots(job.settings, saved.n)
         return p, None, saved, parameters
     params = CollisionParams(job.r_values[0], job.eta, job.inertia)
     if job.state is not None:
@@ -198,6 +212,7 @@ def _start(job: ManyBodyJob, out) -> tuple:
         scene = mb.initial_state(job.n, job.nu, seed=job.seed, inertia=job.inertia, rotating=params.rotating,
                                  placement=job.placement)
     parameters.update({"n": scene.n, "box_side": scene.box})
+    mb.check_snapshots(job.settings, scene.n)
     return params, scene, None, parameters
 
 
@@ -266,6 +281,20 @@ def _single_figures(result):
     title = f"N = {result.n}, r = {p.r:g}, eta = {p.eta:g}, I = {p.I:g}, nu = {result.nu:.3g}: {result.verdict}"
     yield "fig6.png", plot_mb.configuration_figure(result.state, result.line, result.events, title=title)
     yield "cooling.png", plot_mb.energy_figure(result.energy, result.cooling_reference, title=title)
+    yield from _cooling_figures(result, title)
+
+
+def _cooling_figures(result, title):
+    """The figures of a run past collapse (--tc) or with --snapshots (plot/cooling.py)."""
+    if not (result.tc.active or result.snapshots):
+        return
+    from collapsecli.plot import cooling as plot_cooling
+
+    yield "cooling_log.png", plot_cooling.cooling_log_figure(result.cooling_curves, title=title)
+    yield "ratio.png", plot_cooling.ratio_figure(result.cooling_curves, title=title)
+    if result.snapshots:
+        yield "snapshots.png", plot_cooling.snapshots_figure(result.snapshots, title=title)
+        yield "structure_factor.png", plot_cooling.structure_factor_figure(result.snapshots, title=title)
 
 
 # -- an ensemble -------------------------------------------------------------------------------------------------

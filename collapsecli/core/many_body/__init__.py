@@ -31,7 +31,7 @@ Units: lengths in disk radii R, masses in m, time in R / v0 where the initial tr
 from collapsecli.core.many_body.analysis import (CASCADE_GAP, CONFIRM_WINDOW, LAST_COLLISIONS, CollapseLine,
                                                  Confirmation, collapse_line, confirm_trigger)
 from collapsecli.core.many_body.driver import (CHUNK_SECONDS, DEFAULT_THRESHOLD, MAX_COLLISIONS_CAP,
-                                               MAX_KEEP_EVENTS, MIN_THRESHOLD, WOULD_BE_KEEP, ManyBodyResult,
+                                               MAX_KEEP_EVENTS, MIN_THRESHOLD, WOULD_BE_KEEP, ManyBodyResult, check_snapshots,
                                                RunSettings, resume, simulate, tc_share_series)
 from collapsecli.core.many_body.engine import (CHECKPOINT_INTERVAL, CHECKPOINT_NAME, CHECKPOINT_VERSION,
                                                ENGINE_ARRAYS, Checkpoint, Engine, load_checkpoint, save_checkpoint)
@@ -48,6 +48,7 @@ from collapsecli.core.many_body.scene import (BYTES_PER_CELL, BYTES_PER_DISK, CE
                                               RSA_MAX_NU, ManyBodyState, box_side, cell_layout,
                                               check_area_fraction, check_disk_count, check_state, initial_state,
                                               max_disks, spatial_order)
+from collapsecli.core.many_body.structure import CLUSTER_GAP, Snapshot
 from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TC_TANGENTIAL, TCModel
 from collapsecli.core.many_body.twin import brute_force_run, engine_run
 from collapsecli.core.run import Progress
@@ -57,7 +58,7 @@ __all__ = [
     "BYTES_PER_CELL", "BYTES_PER_DISK", "CAPPED_STATUS", "CASCADE_GAP", "CELL_MARGIN", "CHECKPOINT_INTERVAL",
     "CHECKPOINT_NAME", "CHECKPOINT_VERSION", "CHUNK_SECONDS", "CONFIRM_WINDOW", "Checkpoint", "CollapseLine",
     "Confirmation", "DEFAULT_NU", "DEFAULT_TC_TANGENTIAL", "WOULD_BE_KEEP", "TCModel", "TC_TANGENTIAL",
-    "tc_share_series", "asymptotic_ratio", "cooling_matrix", "cooling_per_collision_series", "haff_law", "DEFAULT_THRESHOLD", "ENGINE_ARRAYS", "Engine", "EnsembleResult", "EnsembleSpec",
+    "tc_share_series", "check_snapshots", "CLUSTER_GAP", "Snapshot", "asymptotic_ratio", "cooling_matrix", "cooling_per_collision_series", "haff_law", "DEFAULT_THRESHOLD", "ENGINE_ARRAYS", "Engine", "EnsembleResult", "EnsembleSpec",
     "LAST_COLLISIONS", "MAX_COLLISIONS_CAP", "MAX_KEEP_EVENTS", "MAX_SEEDS", "MEMORY_BUDGET", "MIN_CELLS",
     "MIN_THRESHOLD", "ManyBodyResult", "ManyBodyState", "PLACEMENTS", "Progress", "RSA_ATTEMPTS_PER_DISK",
     "RSA_MAX_NU", "RUNAWAY_FACTOR", "RunSettings", "UNDECIDED_STATUSES", "box_side", "brute_force_run",

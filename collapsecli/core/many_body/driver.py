@@ -23,9 +23,11 @@ from collapsecli.core.many_body.analysis import (LAST_COLLISIONS, CollapseLine, 
                                                  confirm_trigger)
 from collapsecli.core.many_body.engine import (CHECKPOINT_INTERVAL, SERIES, Checkpoint, Engine, load_checkpoint,
                                                save_checkpoint)
-from collapsecli.core.many_body.kinetic import (RUNAWAY_FACTOR, cooling_reference, expected_crossings_per_collision,
+from collapsecli.core.many_body.kinetic import (RUNAWAY_FACTOR, asymptotic_ratio, cooling_per_collision_series,
+                                                cooling_reference, expected_crossings_per_collision, haff_law,
                                                 runaway_event_cap)
 from collapsecli.core.many_body.scene import ManyBodyState
+from collapsecli.core.many_body.structure import CLUSTER_GAP, measure, snapshot_tables, snapshots_from_tables
 from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TCModel
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams, check_range
@@ -80,7 +82,11 @@ class RunSettings:
                         bit for bit), :mod:`collapsecli.core.many_body.tc`. With it no trigger stops the run: a
                         confirmed one is a would-be collapse, recorded, and the run goes on to its caps (the TC
                         model cuts the cascade off once its collisions come within t_c) (not together with stop_on_false_alarm);
-    tc_tangential:      'smooth' (default; eta = +1) or 'rough' (eta = -1) for a TC-elastic collision.
+    tc_tangential:      'smooth' (default; eta = +1) or 'rough' (eta = -1) for a TC-elastic collision;
+    snapshots:          collisions per disk at which the structure is measured (clusters, S(k), vorticity:
+                        :mod:`collapsecli.core.many_body.structure`), each > 0 and within the run's cap
+                        (:func:`check_snapshots`); chunks end there, so they sit at exact collision counts;
+    cluster_gap:        surface gap below which two disks belong to one cluster (units of R), > 0.
 
     Error messages name the CLI options: threshold, max_collisions, max_cpp, max_wall, events.
     """
@@ -96,6 +102,8 @@ class RunSettings:
     stop_on_false_alarm: bool = False
     tc: float = 0.0
     tc_tangential: str = DEFAULT_TC_TANGENTIAL
+    snapshots: tuple = ()
+    cluster_gap: float = CLUSTER_GAP
     threshold: InitVar[Optional[float]] = None
 
     def __post_init__(self, threshold):
@@ -116,6 +124,9 @@ class RunSettings:
         object.__setattr__(self, "keep_events", int(check_range("events", self.keep_events, LAST_COLLISIONS,
                                                                 MAX_KEEP_EVENTS)))
         object.__setattr__(self, "tc", self.tc_model.contact_time)
+        values = sorted({check_range("snapshots", v, 0.0, lo_open=True) for v in self.snapshots})
+        object.__setattr__(self, "snapshots", tuple(values))
+        check_range("cluster_gap", self.cluster_gap, 0.0, lo_open=True)
         if self.tc_model.active and self.stop_on_false_alarm:
             raise ParameterError("stop_on_false_alarm", True, "not together with --tc (with the TC model no "
                                  "trigger stops the run)")
@@ -125,6 +136,10 @@ class RunSettings:
         """The TC model of these settings (validated)."""
         return TCModel(self.tc, self.tc_tangential)
 
+    def snapshot_collisions(self, n: int) -> list:
+        """The collision counts of the snapshots for ``n`` disks: ``ceil(cpp N / 2)``."""
+        return [int(math.ceil(v * n / 2.0)) for v in self.snapshots]
+
     def collision_cap(self, n: int) -> Optional[int]:
         """The run's collision cap for ``n`` disks: the smaller of ``max_collisions`` and ``max_cpp N / 2``."""
         cap = self.max_collisions
@@ -132,6 +147,17 @@ class RunSettings:
             by_cpp = int(math.ceil(self.max_collisions_per_particle * n / 2.0))
             cap = by_cpp if cap is None else min(cap, by_cpp)
         return cap
+
+
+def check_snapshots(settings: RunSettings, n: int) -> None:
+    """:class:`ParameterError` (``snapshots``) if a snapshot lies beyond the run's collision cap for ``n`` disks."""
+    cap = settings.collision_cap(n)
+    if cap is None:
+        return
+    for value, due in zip(settings.snapshots, settings.snapshot_collisions(n)):
+        if due > cap:
+            raise ParameterError("snapshots", value, f"0 < snapshots <= {2.0 * cap / n:g} (the run's cap in "
+                                                     f"collisions per disk)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,6 +202,7 @@ class ManyBodyResult:
     tc_elastic: int = 0
     would_be: tuple = ()
     would_be_count: int = 0
+    snapshots: tuple = ()
 
     @property
     def tc_share(self) -> float:
@@ -187,13 +214,38 @@ class ManyBodyResult:
         """The homogeneous cooling law from the first energy sample: ``{time, t_tr, t_rot}`` (kinetic theory)."""
         return cooling_reference(self.params, self.nu, self.energy)
 
+    @cached_property
+    def cooling_curves(self) -> dict:
+        """Everything the cooling figures draw (plot/cooling.py computes nothing): the series ``time, cpp, t_tr,
+        t_rot, ratio`` (R = T_rot / T_tr), the kinetic theory from the first sample in time (``theory_t_tr,
+        theory_t_rot``) and in collisions per disk (``theory_cpp_t_tr, theory_cpp_t_rot, theory_ratio``), Haff's
+        law of the homogeneous cooling state (``haff_t_tr``), the asymptotic ratio ``r_star`` (nan for smooth
+        disks) and the TC share per sample (``tc_share``, or None without TC)."""
+        e = self.energy
+        cpp = np.asarray(e["collisions_per_particle"], dtype=float)
+        t_tr, t_rot = np.asarray(e["t_tr"], dtype=float), np.asarray(e["t_rot"], dtype=float)
+        ref = self.cooling_reference
+        start = (float(t_tr[0]), float(t_rot[0])) if t_tr.size else (1.0, 0.0)
+        th_tr, th_rot = cooling_per_collision_series(self.params, *start, cpp - (cpp[0] if cpp.size else 0.0))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = np.where(t_tr > 0, t_rot / np.where(t_tr > 0, t_tr, 1.0), np.nan)
+            theory_ratio = np.where(th_tr > 0, th_rot / np.where(th_tr > 0, th_tr, 1.0), np.nan)
+        time = np.asarray(e["time"], dtype=float)
+        return {"time": time, "cpp": cpp, "t_tr": t_tr, "t_rot": t_rot, "ratio": ratio,
+                "theory_t_tr": ref["t_tr"], "theory_t_rot": ref["t_rot"], "theory_cpp_t_tr": th_tr,
+                "theory_cpp_t_rot": th_rot, "theory_ratio": theory_ratio,
+                "haff_t_tr": haff_law(self.params, self.nu, start[0], time - (time[0] if time.size else 0.0)),
+                "r_star": asymptotic_ratio(self.params), "rotating": self.params.rotating,
+                "tc_share": tc_share_series(e["collisions"], e["tc_elastic"]) if self.tc.active else None}
+
     def tables(self) -> dict:
         """The run's CSV files: ``state.csv``, ``events.csv`` and ``energy.csv`` (with the homogeneous law)."""
         ref = self.cooling_reference
         energy = {**self.energy, "t_tr_homogeneous": ref["t_tr"], "t_rot_homogeneous": ref["t_rot"]}
         if self.tc.active:
             energy["tc_share"] = tc_share_series(self.energy["collisions"], self.energy["tc_elastic"])
-        return {"state.csv": self.state.columns(), "events.csv": self.events, "energy.csv": energy}
+        return {"state.csv": self.state.columns(), "events.csv": self.events, "energy.csv": energy,
+                **snapshot_tables(self.snapshots)}
 
     def summary(self) -> dict:
         """Flat summary (for the table, JSON and metadata)."""
@@ -218,6 +270,11 @@ class ManyBodyResult:
                         "tc_elastic_collisions": self.tc_elastic, "tc_elastic_share": self.tc_share,
                         "tc_would_be_collapses": self.would_be_count,
                         "tc_first_would_be_collision": self.would_be[0]["collision"] if self.would_be else None})
+        if self.snapshots:
+            last = self.snapshots[-1].scalars()
+            out.update({"snapshots": len(self.snapshots), "last_snapshot_cpp": last["collisions_per_particle"],
+                        "last_snapshot_largest_cluster_share": last["largest_cluster_share"],
+                        "last_snapshot_ratio": last["ratio"]})
         return out
 
 
@@ -254,6 +311,10 @@ class _Run:
         saved = {} if restored is None or restored.extra is None else restored.extra.get("meta", {})
         self.would_be = list(saved.get("would_be", []))
         self.would_be_count = int(saved.get("would_be_count", 0))
+        self.snapshots = [] if restored is None else _restored_snapshots(restored)
+        taken = {s.collisions for s in self.snapshots}
+        self.snapshot_plan = [due for due in settings.snapshot_collisions(self.n)
+                              if due > engine.collisions or (due == engine.collisions and due not in taken)]
         self.wall_before = 0.0 if restored is None else restored.wall_time
         self.started = self.last_saved = _time.perf_counter()
         self.trigger, self.confirmation = None, None
@@ -291,7 +352,18 @@ class _Run:
 
     def extra_state(self) -> dict:
         """The driver's state beyond the engine and the energy series, for the checkpoint."""
-        return {"meta": {"would_be": self.would_be, "would_be_count": self.would_be_count}, "arrays": {}}
+        arrays = {f"{name[:-len('.csv')]}__{col}": np.asarray(v) for name, table in
+                  snapshot_tables(self.snapshots).items() for col, v in table.items()}
+        return {"meta": {"would_be": self.would_be, "would_be_count": self.would_be_count}, "arrays": arrays}
+
+    def take_snapshot(self) -> None:
+        """Measure the structure if the next planned snapshot is due (exactly at its collision count)."""
+        e = self.engine
+        if not self.snapshot_plan or e.collisions < self.snapshot_plan[0]:
+            return
+        self.snapshot_plan.pop(0)
+        self.snapshots.append(measure(len(self.snapshots), e.collisions, self.n, e.time, e.temperatures(),
+                                      e.tc_elastic, e.state(), self.settings.cluster_gap))
 
     def _judge_trigger(self) -> Status:
         """A raw trigger: confirmed (or ``stop_on_false_alarm``) stops the run, else it is recorded and passed.
@@ -312,10 +384,14 @@ class _Run:
     def step(self, budget: int) -> tuple[Status, int]:
         """One kernel call of at most ``budget`` collisions, ending at the next planned sample."""
         before = self.engine.collisions
-        todo = max(1, min(int(budget), self._sample_due() - before))
+        todo = min(int(budget), self._sample_due() - before)
+        if self.snapshot_plan:
+            todo = min(todo, self.snapshot_plan[0] - before)
+        todo = max(1, todo)
         code = self.engine.run_chunk(todo, self.max_events, self.settings.gap_threshold, self.window)
         status = Status.from_code(code)
         self.sample()
+        self.take_snapshot()
         if status is Status.COLLAPSED:
             status = self._judge_trigger()
         if status is Status.RUNNING and self.should_stop is not None and self.should_stop():
@@ -371,7 +447,18 @@ class _Run:
                                                 if e.tc.active or k != "tc_elastic"}, line=line,
             counts=e.counts(), worst_contact_gap=e.worst_contact_gap, wall_time=wall,
             collisions_per_second=e.collisions / max(wall, 1e-9), tc=e.tc, tc_elastic=e.tc_elastic,
-            would_be=tuple(self.would_be), would_be_count=self.would_be_count)
+            would_be=tuple(self.would_be), would_be_count=self.would_be_count, snapshots=tuple(self.snapshots))
+
+
+def _restored_snapshots(restored: Checkpoint) -> list:
+    """The snapshots a checkpoint carries (its ``extra`` arrays ``<table>__<column>``)."""
+    arrays = {} if restored.extra is None else restored.extra.get("arrays", {})
+    tables: dict = {}
+    for key, value in arrays.items():
+        table, _, column = key.partition("__")
+        if column:
+            tables.setdefault(f"{table}.csv", {})[column] = value
+    return snapshots_from_tables(tables, restored.box) if "snapshots.csv" in tables else []
 
 
 def simulate(params: CollisionParams, state: Optional[ManyBodyState], settings: RunSettings = RunSettings(), *,
@@ -396,6 +483,7 @@ def simulate(params: CollisionParams, state: Optional[ManyBodyState], settings: 
         engine = Engine.restore(restored)
     else:
         engine = Engine(state, params, ring=settings.keep_events, rescale=settings.rescale, tc=settings.tc_model)
+    check_snapshots(settings, engine.n)
     run = _Run(engine, settings, should_stop=should_stop, checkpoint=checkpoint, restored=restored)
     cap = settings.collision_cap(engine.n)
     remaining = MAX_COLLISIONS_CAP if cap is None else cap - engine.collisions

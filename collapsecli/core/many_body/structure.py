@@ -209,3 +209,27 @@ def snapshot_tables(snapshots) -> dict:
         "vorticity.csv": stack([tagged(s, s.vorticity) for s in snapshots]),
         "snapshot_states.csv": stack([tagged(s, s.state.columns()) for s in snapshots]),
     }
+
+
+def snapshots_from_tables(tables: dict, box: float) -> list:
+    """The :class:`Snapshot` objects back from their :func:`snapshot_tables` (a resumed run's earlier snapshots)."""
+    if not tables:
+        return []
+    rows = tables["snapshots.csv"]
+    out = []
+    for k, index in enumerate(np.asarray(rows["snapshot"]).astype(int)):
+        def part(name, columns):
+            table = tables[name]
+            pick = np.asarray(table["snapshot"]).astype(int) == index
+            return {c: np.asarray(table[c])[pick] for c in columns}
+
+        cl = part("clusters.csv", ("size", "count"))
+        sf = part("structure_factor.csv", ("k", "s_k", "modes"))
+        field = part("vorticity.csv", ("x", "y", "u_x", "u_y", "vorticity", "disks"))
+        cols = part("snapshot_states.csv", ("x", "y", "vx", "vy", "omega"))
+        state = ManyBodyState(box=float(box), time=float(rows["time"][k]), **cols)
+        out.append(Snapshot(int(index), int(rows["collisions"][k]), float(rows["collisions_per_particle"][k]),
+                            float(rows["time"][k]), float(rows["t_tr"][k]), float(rows["t_rot"][k]),
+                            int(rows["tc_elastic"][k]), state, cl["size"].astype(np.int64),
+                            cl["count"].astype(np.int64), sf["k"], sf["s_k"], sf["modes"].astype(np.int64), field))
+    return out
