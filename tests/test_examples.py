@@ -191,6 +191,20 @@ def check_numbers(out: Path, stdout: str):
     np.testing.assert_allclose(ratios["measured"], ratios["theory"], rtol=FIG2_RATIO_RTOL)
 
 
+def check_past_collapse(out: Path, stdout: str):
+    assert _json(out / "plain" / "summary.json")["eta"] == 0.3
+    summary = _json(out / "tc" / "summary.json")
+    assert summary["tc"] == 1e-4 and summary["status"] == "max_collisions" and summary["snapshots"] == 2
+    _csv(out / "tc" / "energy.csv", "tc_elastic", "tc_share")
+    rows = _csv(out / "tc" / "snapshots.csv", "collisions_per_particle", "ratio", "largest_cluster_share")
+    assert list(rows["collisions_per_particle"]) == [5.0, 30.0]
+    for name in ("clusters.csv", "structure_factor.csv", "vorticity.csv"):
+        _csv(out / "tc" / name, "snapshot")
+    for name in ("cooling_log.png", "ratio.png", "snapshots.png", "structure_factor.png"):
+        _png(out / "tc" / name)
+    assert "snapshot tau=30" in stdout
+
+
 CHECKS = {
     "fig2_three_body.sh": check_fig2,
     "fig3_region.sh": check_fig3,
@@ -200,6 +214,7 @@ CHECKS = {
     "fig6_many_body.sh": check_fig6,
     "critical_r_ensemble.sh": check_critical_r,
     "paper_numbers.sh": check_numbers,
+    "past_collapse_tc.sh": check_past_collapse,
 }
 
 

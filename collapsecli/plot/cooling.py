@@ -7,6 +7,7 @@ structure.Snapshot` objects).
 
 from __future__ import annotations
 
+import matplotlib
 import numpy as np
 from matplotlib.collections import EllipseCollection
 
@@ -37,6 +38,10 @@ def cooling_log_figure(curves: dict, *, title: str = ""):
     if curves["rotating"]:
         bx.semilogy(c, curves["t_rot"], "-", color=_ROT, label="T_rot")
         bx.semilogy(c, curves["theory_cpp_t_rot"], ":", color=_ROT, lw=1.2, label="T_rot kinetic theory")
+    data = np.concatenate([curves["t_tr"], curves["t_rot"] if curves["rotating"] else curves["t_tr"]])
+    data = data[data > 0]
+    if data.size:  # the theory in collisions falls by many decades once the gas clusters: keep the data in view
+        bx.set_ylim(data.min() / 30.0, data.max() * 3.0)
     bx.set_xlabel("collisions per disk")
     bx.set_ylabel("temperature / T0")
     bx.legend(fontsize=8)
@@ -56,7 +61,7 @@ def ratio_figure(curves: dict, *, title: str = ""):
     ax.set_xlabel("collisions per disk tau")
     ax.set_ylabel("T_rot / T_tr")
     ax.set_title(title, fontsize=10)
-    if curves["tc_share"] is not None:
+    if curves["tc_share"] is not None and np.any(curves["tc_share"] > 0):
         bx = ax.twinx()
         bx.semilogy(c, np.where(curves["tc_share"] > 0, curves["tc_share"], np.nan), ".", ms=2, color="tab:red",
                     label="TC-elastic share")
@@ -99,11 +104,10 @@ def structure_factor_figure(snapshots, *, title: str = ""):
     """S(k) of each snapshot (log-log), the ideal gas S = 1 for reference."""
     fig, ax = new_figure(6.4, 4.4)
     colours = iter(np.linspace(0.1, 0.9, max(len(snapshots), 1)))
-    import matplotlib
-
     cmap = matplotlib.colormaps["viridis"]
     for snap in snapshots:
-        ax.loglog(snap.k, snap.s_k, "-", lw=1, color=cmap(next(colours)), label=f"tau = {snap.collisions_per_particle:.4g}")
+        ax.loglog(snap.k, snap.s_k, "-", lw=1, color=cmap(next(colours)),
+                  label=f"tau = {snap.collisions_per_particle:.4g}")
     ax.axhline(1.0, color="0.5", lw=0.8, ls="--", label="ideal gas")
     ax.set_xlabel("k R")
     ax.set_ylabel("S(k)")
