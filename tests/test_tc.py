@@ -313,3 +313,32 @@ def test_homogeneous_phase_with_and_without_tc():
 def test_tc_share_series():
     share = mb.tc_share_series([0, 10, 30, 30], [0, 1, 1, 1])
     assert share[0] != share[0] and share[1] == 0.1 and share[2] == 0.0 and share[3] != share[3]
+
+
+@pytest.mark.slow
+def test_fig6_gas_runs_through_its_collapse_with_tc():
+    """The paper's Fig. 6 gas at N = 4096 (r = 0.7, eta = 0.3, I = 1.5, nu = 0.22) with t_c = 1e-4 to 300
+    collisions per disk. Checks of what is known: the run passes its would-be collapses and reaches its cap; R
+    follows the kinetic theory in collisions per disk over the first 2 (a T_rot snapshot fluctuates by
+    sqrt(2/N) = 2.2%: 3 sigma = 7%); the TC share is ~0 while the gas is homogeneous (below 10 x the estimate
+    2 omega_E t_c = 1.5e-4 over the first 5 per disk) and grows in clusters; the largest cluster grows; and
+    Haff's t^-2 fails: the local exponent d ln T_tr / d ln t late in the run is far from -2 (clustered
+    gases cool as ~t^-1)."""
+    params = CollisionParams(0.7, 0.3, 1.5)
+    state = mb.initial_state(4096, 0.22, seed=0, inertia=1.5)
+    res = mb.simulate(params, state, mb.RunSettings(max_collisions_per_particle=300, tc=1e-4,
+                                                    snapshots=(1, 300)))
+    assert res.status == "max_collisions" and res.would_be_count >= 1
+    curves = res.cooling_curves
+    early = curves["cpp"] <= 2
+    assert np.all(np.abs(curves["ratio"][early] / curves["theory_ratio"][early] - 1) < 0.07)
+    homogeneous = curves["cpp"] <= 5
+    share_h = res.energy["tc_elastic"][homogeneous][-1] / res.energy["collisions"][homogeneous][-1]
+    assert share_h < 10 * 1.5e-4
+    late = curves["cpp"] >= 100
+    assert np.nanmean(curves["tc_share"][late]) > 10 * max(share_h, 1e-5)
+    first, last = res.snapshots
+    assert last.largest_cluster_share > 10 * first.largest_cluster_share
+    t, temp = curves["time"][late], curves["t_tr"][late]
+    exponent = np.polyfit(np.log(t), np.log(temp), 1)[0]
+    assert -1.6 < exponent < -0.6, exponent

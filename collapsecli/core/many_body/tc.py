@@ -30,10 +30,10 @@ Sources:
   for rough spheres it uses ``e = 1, et = -1``, which in DynamO's convention (the contact-point tangential
   velocity becomes ``et`` times itself) is our ``eta = -1``: ``--tc-tangential rough``.
 - S. McNamara and S. Luding, "Energy nonequipartition in systems of inelastic, rough spheres", PRE 58, 2247
-  (1998), which runs rough particles with TC; Luding's papers write the elastic TC collision as ``r = 1,
-  beta = -1``, and in their convention (``beta = -eta``) that is smooth: our default. (Their full text was not
-  available to check while this was written; the conversion table: ``beta = -1`` -> ``eta = +1`` -> ``smooth``,
-  ``beta = +1`` -> ``eta = -1`` -> ``rough``.)
+  (1998), which runs rough particles with TC. Our recollection (not checked against the full text, which was not
+  available when this was written) is that Luding's rough-particle papers write the elastic TC collision as
+  ``r = 1, beta = -1``; in their convention (``beta = -eta``) that is smooth, our default. Conversion table for
+  reading them: ``beta = -1`` -> ``eta = +1`` -> ``smooth``; ``beta = +1`` -> ``eta = -1`` -> ``rough``.
 
 Why smooth is the default: a smooth elastic collision exchanges no energy between translation and rotation, so
 TC changes the ratio ``R = T_rot / T_tr`` only by removing dissipative collisions. A rough elastic collision
