@@ -6,8 +6,8 @@ Run:  .venv/bin/python benchmarks/bench_tc.py            (about 5 minutes on a q
 
 1. Overhead: two engines on the same scene, one with ``t_c = 1e-4`` and one without, advanced in alternating
    chunks (so both see the same machine load), CPU time (``time.process_time``) summed per engine; the
-   homogeneous phase (r = 0.95, eta = 0.5: 100 collisions per disk at N = 1024, 20 at larger N). Target: at most 5% more time
-   per collision with TC, at N = 1024 and 16384.
+   homogeneous phase (r = 0.95, eta = 0.5: 100 collisions per disk at N = 1024, 20 at larger N). Target: at
+   most 5% more time per collision with TC, at N = 1024 and 16384.
 2. A long run: N = 16384, r = 0.8, eta = 0.3, t_c = 1e-4 to 1000 collisions per disk, CPU time per collision in
    windows of collisions per disk: the homogeneous start against the clustered late phase (target: the whole run
    within about 20 minutes on one core).

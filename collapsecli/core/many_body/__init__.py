@@ -10,7 +10,8 @@ Modules (every public name is re-exported here, so ``from collapsecli.core impor
 - :mod:`.scene` - the box and its cells, :class:`ManyBodyState`, :func:`initial_state`, :func:`check_state`
   (state files: :func:`collapsecli.io.scenes.read_state`, :func:`~collapsecli.io.scenes.write_state`);
 - :mod:`.kinetic` - references: :func:`henderson_contact_value`, :func:`enskog_collision_frequency`,
-  :func:`cooling_per_collision`, :func:`homogeneous_cooling`, :func:`asymptotic_ratio` (R*), :func:`haff_law`, the crossings per collision of the runaway guard;
+  :func:`cooling_per_collision`, :func:`homogeneous_cooling`, :func:`asymptotic_ratio` (R*), :func:`haff_law`,
+  the crossings per collision of the runaway guard;
 - :mod:`.engine` - :class:`Engine` (the kernel's arrays, one chunk call, observables) and its checkpoint
   (:func:`save_checkpoint`, :func:`load_checkpoint`);
 - :mod:`.analysis` - :func:`confirm_trigger` (a collapse cascade or a false alarm) and :func:`collapse_line`;
@@ -31,18 +32,18 @@ Units: lengths in disk radii R, masses in m, time in R / v0 where the initial tr
 from collapsecli.core.many_body.analysis import (CASCADE_GAP, CONFIRM_WINDOW, LAST_COLLISIONS, CollapseLine,
                                                  Confirmation, collapse_line, confirm_trigger)
 from collapsecli.core.many_body.driver import (CHUNK_SECONDS, DEFAULT_THRESHOLD, MAX_COLLISIONS_CAP,
-                                               MAX_KEEP_EVENTS, MIN_THRESHOLD, WOULD_BE_KEEP, ManyBodyResult, check_snapshots,
-                                               RunSettings, resume, simulate, tc_share_series)
+                                               MAX_KEEP_EVENTS, MIN_THRESHOLD, WOULD_BE_KEEP, ManyBodyResult,
+                                               RunSettings, check_snapshots, resume, simulate, tc_share_series)
 from collapsecli.core.many_body.engine import (CHECKPOINT_INTERVAL, CHECKPOINT_NAME, CHECKPOINT_VERSION,
                                                ENGINE_ARRAYS, Checkpoint, Engine, load_checkpoint, save_checkpoint)
 from collapsecli.core.many_body.ensemble import (CAPPED_STATUS, MAX_SEEDS, UNDECIDED_STATUSES, EnsembleResult,
                                                  EnsembleSpec, check_ensemble, ensemble, member_decided,
                                                  member_seed, run_member)
 from collapsecli.core.many_body.kinetic import (RUNAWAY_FACTOR, asymptotic_ratio, cooling_matrix,
-                                                cooling_per_collision, cooling_per_collision_series, haff_law,
-                                                cooling_reference,
-                                                enskog_collision_frequency, expected_crossings_per_collision,
-                                                henderson_contact_value, homogeneous_cooling, runaway_event_cap)
+                                                cooling_per_collision, cooling_per_collision_series,
+                                                cooling_reference, enskog_collision_frequency,
+                                                expected_crossings_per_collision, haff_law, henderson_contact_value,
+                                                homogeneous_cooling, runaway_event_cap)
 from collapsecli.core.many_body.scene import (BYTES_PER_CELL, BYTES_PER_DISK, CELL_MARGIN, DEFAULT_NU,
                                               MEMORY_BUDGET, MIN_CELLS, PLACEMENTS, RSA_ATTEMPTS_PER_DISK,
                                               RSA_MAX_NU, ManyBodyState, box_side, cell_layout,
@@ -56,15 +57,16 @@ from collapsecli.core.stats import wilson_interval
 
 __all__ = [
     "BYTES_PER_CELL", "BYTES_PER_DISK", "CAPPED_STATUS", "CASCADE_GAP", "CELL_MARGIN", "CHECKPOINT_INTERVAL",
-    "CHECKPOINT_NAME", "CHECKPOINT_VERSION", "CHUNK_SECONDS", "CONFIRM_WINDOW", "Checkpoint", "CollapseLine",
-    "Confirmation", "DEFAULT_NU", "DEFAULT_TC_TANGENTIAL", "WOULD_BE_KEEP", "TCModel", "TC_TANGENTIAL",
-    "tc_share_series", "check_snapshots", "CLUSTER_GAP", "Snapshot", "asymptotic_ratio", "cooling_matrix", "cooling_per_collision_series", "haff_law", "DEFAULT_THRESHOLD", "ENGINE_ARRAYS", "Engine", "EnsembleResult", "EnsembleSpec",
-    "LAST_COLLISIONS", "MAX_COLLISIONS_CAP", "MAX_KEEP_EVENTS", "MAX_SEEDS", "MEMORY_BUDGET", "MIN_CELLS",
-    "MIN_THRESHOLD", "ManyBodyResult", "ManyBodyState", "PLACEMENTS", "Progress", "RSA_ATTEMPTS_PER_DISK",
-    "RSA_MAX_NU", "RUNAWAY_FACTOR", "RunSettings", "UNDECIDED_STATUSES", "box_side", "brute_force_run",
-    "cell_layout", "check_area_fraction", "check_disk_count", "check_ensemble", "check_state", "collapse_line",
-    "confirm_trigger", "cooling_per_collision", "cooling_reference", "engine_run", "enskog_collision_frequency",
-    "ensemble", "expected_crossings_per_collision", "henderson_contact_value", "homogeneous_cooling",
-    "initial_state", "load_checkpoint", "max_disks", "member_decided", "member_seed", "resume", "run_member",
-    "runaway_event_cap", "save_checkpoint", "simulate", "spatial_order", "wilson_interval",
+    "CHECKPOINT_NAME", "CHECKPOINT_VERSION", "CHUNK_SECONDS", "CLUSTER_GAP", "CONFIRM_WINDOW", "Checkpoint",
+    "CollapseLine", "Confirmation", "DEFAULT_NU", "DEFAULT_TC_TANGENTIAL", "DEFAULT_THRESHOLD", "ENGINE_ARRAYS",
+    "Engine", "EnsembleResult", "EnsembleSpec", "LAST_COLLISIONS", "MAX_COLLISIONS_CAP", "MAX_KEEP_EVENTS",
+    "MAX_SEEDS", "MEMORY_BUDGET", "MIN_CELLS", "MIN_THRESHOLD", "ManyBodyResult", "ManyBodyState", "PLACEMENTS",
+    "Progress", "RSA_ATTEMPTS_PER_DISK", "RSA_MAX_NU", "RUNAWAY_FACTOR", "RunSettings", "Snapshot", "TCModel",
+    "TC_TANGENTIAL", "UNDECIDED_STATUSES", "WOULD_BE_KEEP", "asymptotic_ratio", "box_side", "brute_force_run",
+    "cell_layout", "check_area_fraction", "check_disk_count", "check_ensemble", "check_snapshots", "check_state",
+    "collapse_line", "confirm_trigger", "cooling_matrix", "cooling_per_collision", "cooling_per_collision_series",
+    "cooling_reference", "engine_run", "ensemble", "enskog_collision_frequency", "expected_crossings_per_collision",
+    "haff_law", "henderson_contact_value", "homogeneous_cooling", "initial_state", "load_checkpoint", "max_disks",
+    "member_decided", "member_seed", "resume", "run_member", "runaway_event_cap", "save_checkpoint", "simulate",
+    "spatial_order", "tc_share_series", "wilson_interval",
 ]

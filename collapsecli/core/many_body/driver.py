@@ -81,7 +81,8 @@ class RunSettings:
     tc:                 the TC model's contact duration t_c >= 0 (physical time in run units; 0: the plain model,
                         bit for bit), :mod:`collapsecli.core.many_body.tc`. With it no trigger stops the run: a
                         confirmed one is a would-be collapse, recorded, and the run goes on to its caps (the TC
-                        model cuts the cascade off once its collisions come within t_c) (not together with stop_on_false_alarm);
+                        model cuts the cascade off once its collisions come within t_c); not together with
+                        stop_on_false_alarm;
     tc_tangential:      'smooth' (default; eta = +1) or 'rough' (eta = -1) for a TC-elastic collision;
     snapshots:          collisions per disk at which the structure is measured (clusters, S(k), vorticity:
                         :mod:`collapsecli.core.many_body.structure`), each > 0 and within the run's cap
@@ -504,7 +505,8 @@ def resume(path, settings: RunSettings = RunSettings(), *, observer: Optional[Ca
     """Continue the run saved in the checkpoint file ``path`` bit for bit, saving new checkpoints to it.
 
     The physics (r, eta, I, the TC model, all engine arrays - the last-collision times of the TC model among
-    them -, clock, velocity scale, time origin, counters, event queue) comes from the checkpoint; the stop conditions from ``settings`` (caps count from the start of the original run, so
+    them -, clock, velocity scale, time origin, counters, event queue) comes from the checkpoint; the stop
+    conditions and the snapshot plan from ``settings`` (caps count from the start of the original run, so
     a run cut at N collisions and resumed with ``max_collisions = 2N`` ends exactly as one run of 2N collisions).
     The ring buffer keeps its saved length (``settings.keep_events`` is not applied).
     Unlike :func:`~collapsecli.io.scenes.read_state` + :func:`simulate` (a *new* run from a configuration: fresh
