@@ -17,11 +17,13 @@ from __future__ import annotations
 import math
 import re
 import shlex
+import subprocess
+import warnings
 
 import pytest
 
 from collapsecli import io
-from conftest import assert_one_line_error
+from conftest import COLLAPSE, assert_one_line_error, subprocess_env
 from round2_helpers import EXIT_OF_STATUS, OUT_COMMANDS, cheap, reference_run
 
 # ------------------------------------------------------------------------------------------------ replays --
@@ -143,6 +145,9 @@ def test_many_body_small_gas_with_the_defaults(n, cli, tmp_path):
 
 
 # ---------------------------------------------------------------------------------------- absurd scenes --
+#: Seconds a 100-collision run of an absurd scene may take, start-up included (a loaded machine: ~20 s).
+ABSURD_BOUND = 120
+
 def _no_numpy_warning(err):
     assert "RuntimeWarning" not in err and "overflow" not in err.lower(), err
 
@@ -168,7 +173,11 @@ def test_three_body_scene_with_velocities_1e300(fmt, cli, tmp_path):
     else:
         path.write_text('{"x": [[0, 0], [3, 0], [-3, 0]], "v": [[0, 0], [-1e300, 0], [1e300, 0]]}')
     out = tmp_path / "out"
-    code, _, err = cli(["three-body", "--scene", str(path), "-q", "--out", str(out)])
+    with warnings.catch_warnings(record=True) as caught:  # in-process, a numpy warning is not on stderr
+        warnings.simplefilter("always")
+        code, _, err = cli(["three-body", "--scene", str(path), "-q", "--out", str(out)])
+    numpy_warnings = [f"{w.category.__name__}: {w.message}" for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert not numpy_warnings, numpy_warnings
     _absurd_outcome(code, err, out)
 
 
@@ -203,11 +212,20 @@ def _fast_pair(text):
     return "\n".join(lines) + "\n"
 
 
-def test_many_body_state_with_velocities_1e300(saved_state, cli, tmp_path):
+@pytest.mark.jit
+def test_many_body_state_with_velocities_1e300(saved_state, tmp_path):
+    """In a subprocess with a time bound: today this run does not end (it was seen stuck for 20 minutes with
+    --max-collisions 100), which an in-process test could not survive."""
     path = _state_copy(saved_state, tmp_path / "in", _fast_pair)
     out = tmp_path / "out"
-    code, _, err = cli(["many-body", "--state", str(path), "--max-collisions", "100", "-q", "--out", str(out)])
-    _absurd_outcome(code, err, out)
+    env = subprocess_env()
+    env.pop("NUMBA_DISABLE_JIT", None)
+    try:
+        run = subprocess.run([str(COLLAPSE), "many-body", "--state", str(path), "--max-collisions", "100", "-q",
+                              "--out", str(out)], capture_output=True, text=True, timeout=ABSURD_BOUND, env=env)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"many-body with 1e300 velocities did not end within {ABSURD_BOUND} s (100 collisions)")
+    _absurd_outcome(run.returncode, run.stderr, out)
 
 
 # ---------------------------------------------------------------------------------- collapse-line stats --
