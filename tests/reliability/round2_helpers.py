@@ -124,10 +124,15 @@ def one_line_or_warning(code: int, err: str, option: str) -> str:
     naming ``option``, or a finished run (exit 0) whose stderr has exactly one line naming ``option``, and that
     line is a warning. Returns that line."""
     assert "Traceback" not in err and "internal error" not in err, err
+    # the option is named as typed ('--resume'), or, for a long name, as the word ('resume')
+    spelled = [option] + ([option.lstrip("-")] if len(option.lstrip("-")) >= 4 else [])
+    pattern = "|".join(rf"(?<![a-z-]){re.escape(s)}(?![a-z-])" for s in spelled)
     if code == 2:
-        return assert_one_line_error(code, err, 2, option)
+        line = assert_one_line_error(code, err, 2)
+        assert re.search(pattern, line), f"the refusal does not name {option}: {line}"
+        return line
     assert code == 0, f"exit {code}; stderr: {err!r}"
-    lines = [line for line in err.splitlines() if re.search(re.escape(option) + r"(?![a-z-])", line)]
+    lines = [line for line in err.splitlines() if re.search(pattern, line)]
     assert len(lines) == 1, f"expected exactly one line naming {option}, got {lines!r} in {err!r}"
     assert re.search(r"warn|ignor", lines[0], re.I), f"not a warning: {lines[0]!r}"
     return lines[0]

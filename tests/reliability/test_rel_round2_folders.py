@@ -86,7 +86,8 @@ def test_probability_new_run_over_another_runs_checkpoint(cli, tmp_path):
 def test_probability_resume_with_other_settings_changes_nothing(cli, tmp_path):
     out = tmp_path / "out"
     before = _good_run(cli, cheap("probability"), out)
-    _assert_refused_unchanged(cli, [*cheap("probability"), "--r", "0.3", "--resume"], out, before)
+    # --nu is part of the checkpoint's signature (a new --r is a new point, which a resume may add)
+    _assert_refused_unchanged(cli, [*cheap("probability"), "--nu", "0.3", "--resume"], out, before, "nu")
 
 
 def test_probability_resume_of_a_broken_checkpoint_changes_nothing(cli, tmp_path):

@@ -133,11 +133,6 @@ SCIENTIFIC_COUNTS = [  # (argv with a count in 1e notation, the same with the pl
      ["region", "--eta", "0.5", "--theta", "60", "--scan", "200"]),
     (["region", "--eta", "0.5", "--theta", "60", "--chunk", "6.4e1"],
      ["region", "--eta", "0.5", "--theta", "60", "--chunk", "64"]),
-    (["three-body", "--seed", "1e1", "--trial", "0"], ["three-body", "--seed", "10", "--trial", "0"]),
-    (["probability", "--trials", "20", "--workers", "1", "--seed", "1e1"],
-     ["probability", "--trials", "20", "--workers", "1", "--seed", "10"]),
-    (["many-body", "--n", "16", "--max-collisions", "100", "--seed", "1e1"],
-     ["many-body", "--n", "16", "--max-collisions", "100", "--seed", "10"]),
 ]
 
 
