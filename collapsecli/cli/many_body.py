@@ -36,14 +36,16 @@ EtaOption = Annotated[float, typer.Option("--eta", help="Tangential restitution 
                                           "(1 smooth: no spins; -1 perfectly rough).")]
 InertiaOption = Annotated[str, typer.Option("--I", help="Moment of inertia about the centre / (m R^2), or a body: "
                                             "paper (1.5, default), disk (0.5), sphere (0.4), ring (1.0).")]
-NuOption = Annotated[float, typer.Option("--nu", help="Area fraction of the disks.")]
+NuOption = Annotated[float, typer.Option("--nu", help="Area fraction of the disks, 0 < nu < pi/4.")]
 GapOption = Annotated[float, typer.Option("--gap", "--threshold", help="Separation criterion: collapse when right "
-                                          "after a collision the next pair's gap is below this (units of R).")]
+                                          "after a collision the next pair's gap is below this (units of R), "
+                                          "1e-14 <= gap <= 1.")]
 MaxCollisionsOption = Annotated[Optional[int], typer.Option("--max-collisions", help="Cap on collisions, "
                                                             "1 <= max-collisions <= 1e15.")]
 MaxCppOption = Annotated[float, typer.Option("--max-cpp", help="Cap on collisions per disk (2 C / N), > 0; "
                                              "0: none.")]
-MaxWallOption = Annotated[Optional[float], typer.Option("--max-wall", help="Cap on wall time per run, seconds.")]
+MaxWallOption = Annotated[Optional[float], typer.Option("--max-wall", help="Cap on wall time per run, seconds, "
+                                                        "max-wall > 0.")]
 EventsOption = Annotated[int, typer.Option("--events", help="Last collisions kept in events.csv, "
                                            "200 <= events <= 1e7.")]
 StateOption = Annotated[Optional[Path], typer.Option(
@@ -63,7 +65,7 @@ FalseAlarmOption = Annotated[bool, typer.Option("--stop-on-false-alarm", help="S
                                                 "if it is not confirmed.")]
 SeedsOption = Annotated[int, typer.Option("--seeds", help="Runs per r value (ensemble), 1 <= seeds <= 1e6.")]
 WorkersOption = Annotated[Optional[int], typer.Option("--workers", help="Local worker processes for an ensemble "
-                                                      "(default: all cores).")]
+                                                      "(default: all cores), 1 <= workers <= 1024.")]
 SchedulerOption = Annotated[Optional[str], typer.Option("--scheduler", help="dask.distributed scheduler "
                                                         "tcp://HOST:PORT for an ensemble.")]
 
@@ -119,6 +121,7 @@ def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, stat
          scheduler, out) -> ManyBodyJob:
     """The validated job (ParameterError, exit 2, before any work or output)."""
     r_values = tuple(float(v) for v in parse_values(r, "r"))
+    placement = placement.strip().lower()  # choices ignore case, like --I and --format
     inertia = inertia_coefficient(inertia)
     CollisionParams(r_values[0], eta, inertia)
     if seeds < 1:

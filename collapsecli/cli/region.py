@@ -39,11 +39,12 @@ def region_command(
     = "-1:1:0.01",
     theta: Annotated[str, typer.Option("--theta", help="theta values in degrees, 0..180 (beyond 120: prohibited, "
                                        "continued formally): list or range.")] = "0:180:1",
-    tol: Annotated[float, typer.Option("--tol", help="Tolerance of the interval ends in r.")] = rg.DEFAULT_TOL,
-    scan: Annotated[int, typer.Option("--scan", help="Scan cells over r in [0, 1] before refinement.")]
+    tol: Annotated[float, typer.Option("--tol", help="Tolerance of the interval ends in r, 1e-15 <= tol <= 0.1.")] = rg.DEFAULT_TOL,
+    scan: Annotated[int, typer.Option("--scan", help="Scan cells over r in [0, 1] before refinement, "
+                                     "2 <= scan <= 1e6.")]
     = rg.DEFAULT_SCAN,
     chunk: Annotated[int, typer.Option("--chunk", help="Grid points per compiled call (memory and progress "
-                                       "step).")] = rg.DEFAULT_CHUNK,
+                                       "step), 1 <= chunk <= 1e7.")] = rg.DEFAULT_CHUNK,
     out: OutOption = None,
     fmt: FormatOption = OutputFormat.table,
     quiet: QuietOption = False,

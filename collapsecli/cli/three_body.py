@@ -70,14 +70,15 @@ def three_body_command(
                                                        "and optionally w of three disks.")] = None,
     seed: Annotated[Optional[int], typer.Option("--seed", min=0, help="Scene of a Monte Carlo trial: the root seed "
                                                 "of `collapse probability`.")] = None,
-    trial: Annotated[int, typer.Option("--trial", min=0, help="With --seed: the trial number (0-based).")] = 0,
+    trial: Annotated[int, typer.Option("--trial", min=0, help="With --seed: the trial number (0-based), "
+                                                   "trial >= 0.")] = 0,
     gap_threshold: Annotated[Optional[float], typer.Option(
         "--gap", "--threshold", help="Separation criterion: collapse if the gap of the next colliding pair is below "
         "this (units of R) right after a collision; 0 disables it (default: "
         f"{precision.FLOAT64_THRESHOLD:g} in float64, 1e-(N-4) with N digits).")] = None,
     digits: Annotated[str, typer.Option("--digits", help="Arithmetic: float64, auto (from --gap) or the "
                                         "number of decimal digits of mpmath (16..300).")] = "float64",
-    max_collisions: Annotated[int, typer.Option("--max-collisions", min=1, help="Collision cap.")] =
+    max_collisions: Annotated[int, typer.Option("--max-collisions", min=1, help="Collision cap, max-collisions >= 1.")] =
         tb.DEFAULT_MAX_COLLISIONS,
     out: OutOption = None,
     fmt: FormatOption = OutputFormat.table,

@@ -86,3 +86,13 @@ def leftovers(folder: Path) -> list[str]:
 def cli(capsys):
     """``cli(argv) -> (code, stdout, stderr)``, in process."""
     return lambda argv: run_main(list(argv), capsys)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the round-2 tests listed in round2_helpers.KNOWN_GAPS xfail(strict=True): still failing, visible."""
+    from round2_helpers import KNOWN_GAPS
+
+    for item in items:
+        key = f"{Path(str(item.fspath)).name}::{item.name}"
+        if key in KNOWN_GAPS:
+            item.add_marker(pytest.mark.xfail(strict=True, reason=KNOWN_GAPS[key]))

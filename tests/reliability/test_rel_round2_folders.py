@@ -17,8 +17,8 @@ import pytest
 
 from collapsecli import io
 from conftest import assert_one_line_error
-from round2_helpers import (OUT_COMMANDS, cheap, reference_run, snapshot, snapshot_diff, unlisted_files,
-                            visible_files)
+from round2_helpers import (OUT_COMMANDS, cheap, reference_run, representatives, snapshot, snapshot_diff,
+                            unlisted_files, visible_files)
 
 #: A value each command refuses (exit 2) once its options are parsed.
 BAD_VALUE = {
@@ -45,7 +45,7 @@ def _assert_refused_unchanged(cli, argv, out, before, *needles):
 
 
 # ------------------------------------------------------------------------------------------------ refusals --
-@pytest.mark.parametrize("command", OUT_COMMANDS)
+@pytest.mark.parametrize("command", representatives(OUT_COMMANDS, ["three-body", "probability"]))
 def test_bad_value_after_a_good_run_changes_nothing(command, cli, tmp_path):
     out = tmp_path / "out"
     before = _good_run(cli, cheap(command), out)
@@ -213,7 +213,8 @@ def _blocked_cases():
     return cases
 
 
-@pytest.mark.parametrize("command,blocked", _blocked_cases(), ids=lambda x: x)
+@pytest.mark.parametrize("command,blocked", representatives(_blocked_cases(), [("three-body", "metadata.json"),
+                         ("probability", "checkpoint.jsonl"), ("region", "fig3_region.png")]), ids=lambda x: x)
 def test_a_folder_where_a_file_must_go(command, blocked, cli, tmp_path):
     """out/BLOCKED is a folder (with a file in it, so that it cannot be replaced by a rename): exit 1 or 2 with
     one line naming the path, never an internal error; the folder in the way is left alone."""

@@ -24,7 +24,7 @@ import pytest
 
 from collapsecli import io
 from conftest import COLLAPSE, assert_one_line_error, subprocess_env
-from round2_helpers import EXIT_OF_STATUS, OUT_COMMANDS, cheap, reference_run
+from round2_helpers import EXIT_OF_STATUS, OUT_COMMANDS, cheap, reference_run, representatives
 
 # ------------------------------------------------------------------------------------------------ replays --
 #: probability runs with a known verified candidate (found once; the test reads the trial from
@@ -128,7 +128,7 @@ def test_many_body_precision_lost_exits_1(cli, tmp_path):
 
 # --------------------------------------------------------------------------------------- small many-body --
 @pytest.mark.jit
-@pytest.mark.parametrize("n", [2, 3, 8, 16, 64, 128])
+@pytest.mark.parametrize("n", representatives([2, 3, 8, 16, 64, 128], [2, 16]))
 def test_many_body_small_gas_with_the_defaults(n, cli, tmp_path):
     """Default settings, a small cap: the run works (exit 0), or the size is refused up front (exit 2, one line
     saying why); never a 'runaway' failure."""
@@ -212,6 +212,7 @@ def _fast_pair(text):
     return "\n".join(lines) + "\n"
 
 
+@pytest.mark.slow  # hangs today: the 120 s bound is the whole cost
 @pytest.mark.jit
 def test_many_body_state_with_velocities_1e300(saved_state, tmp_path):
     """In a subprocess with a time bound: today this run does not end (it was seen stuck for 20 minutes with

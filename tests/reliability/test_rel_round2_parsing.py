@@ -18,7 +18,7 @@ import pytest
 
 from collapsecli import io
 from conftest import assert_one_line_error
-from round2_helpers import cheap, one_line_or_warning, reference_run, snapshot, snapshot_diff
+from round2_helpers import cheap, one_line_or_warning, reference_run, representatives, snapshot, snapshot_diff
 
 # ------------------------------------------------------------------------------------- extreme numbers (10) --
 #: List/range options of each command (a cheap context for the others).
@@ -33,7 +33,7 @@ EXTREME_RANGES = {"tiny-step": "0:1:1e-99999999", "tiny-start": "1e-99999999:1:0
                   "huge-exponent-value": "1e99999999", "negative-tiny-step": "0:1:-1e-99999999"}
 
 
-@pytest.mark.parametrize("kind", list(EXTREME_RANGES))
+@pytest.mark.parametrize("kind", representatives(list(EXTREME_RANGES), ["tiny-step", "huge-exponent-value"]))
 @pytest.mark.parametrize("command,context,option", RANGE_OPTIONS, ids=lambda x: x if isinstance(x, str) else None)
 def test_extreme_range_is_exit_2_or_a_run(command, context, option, kind, cli, tmp_path):
     """A range at the limits of number parsing: exit 2 naming the option, or (a start that underflows to 0) a
@@ -69,7 +69,8 @@ COUNT_OPTIONS = [  # (command, cheap context, count option)
 ]
 
 
-@pytest.mark.parametrize("value", [HUGE, "99999999999999999999999999999999", "1e300", "-1e300", "inf", "nan"])
+@pytest.mark.parametrize("value", representatives([HUGE, "99999999999999999999999999999999", "1e300", "-1e300", "inf",
+                                                    "nan"], [HUGE, "nan"]))
 @pytest.mark.parametrize("command,context,option", COUNT_OPTIONS, ids=lambda x: x if isinstance(x, str) else None)
 def test_huge_count_is_exit_2(command, context, option, value, cli):
     code, _, err = cli([command, *context, option, value, "-q"])
