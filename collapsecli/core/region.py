@@ -80,6 +80,14 @@ MIN_TOL = 1e-15
 MAX_POINTS = 1_000_000
 
 
+def _first_occurrences(values: np.ndarray) -> np.ndarray:
+    """``values`` without repeats, each kept at its first position (a copy)."""
+    if values.size == 0:
+        return values.copy()
+    _, first = np.unique(values, return_index=True)
+    return values[np.sort(first)].copy()
+
+
 @dataclass(frozen=True)
 class RegionGrid:
     """A grid of (eta, theta) at fixed I and the settings of the region computation.
@@ -98,8 +106,9 @@ class RegionGrid:
     chunk: int = DEFAULT_CHUNK
 
     def __post_init__(self):
-        eta = np.atleast_1d(np.asarray(self.eta, dtype=float)).copy()
-        theta = np.atleast_1d(np.asarray(self.theta_deg, dtype=float)).copy()
+        # a value given twice is one grid line (as in eigen and probability): first occurrences, in order
+        eta = _first_occurrences(np.atleast_1d(np.asarray(self.eta, dtype=float)))
+        theta = _first_occurrences(np.atleast_1d(np.asarray(self.theta_deg, dtype=float)))
         if eta.size == 0 or not np.all(np.isfinite(eta)) or eta.min() < -1 or eta.max() > 1:
             raise ParameterError("eta", _show(eta), "values in -1 <= eta <= 1")
         if theta.size == 0 or not np.all(np.isfinite(theta)) or theta.min() < 0 or theta.max() > lr.THETA_MAX:

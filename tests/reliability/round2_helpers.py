@@ -273,12 +273,6 @@ KNOWN_GAPS = {
         "issue 16 class 11: this count option does not accept 1e5 notation",
     'test_rel_round2_parsing.py::test_1e_notation_for_every_count[region --chunk#13]':
         "issue 16 class 11: this count option does not accept 1e5 notation",
-    'test_rel_round2_parsing.py::test_duplicates_collapse_in_every_list_option[region --eta 0.5,0.5-region --eta 0.5]':
-        "issue 16 class 11: region does not collapse duplicate values",
-    'test_rel_round2_parsing.py::test_duplicates_collapse_in_every_list_option[region --eta 0.5-region --eta 0.5_0]':
-        "issue 16 class 11: region does not collapse duplicate values",
-    'test_rel_round2_parsing.py::test_duplicates_collapse_in_every_list_option[region --eta 0.5-region --eta 0.5_1]':
-        "issue 16 class 11: region does not collapse duplicate values",
     'test_rel_round2_parsing.py::test_the_same_seed_bounds_everywhere[many-body]':
         "issue 16 class 11: seed bounds differ from the shared seed parser",
     'test_rel_round2_parsing.py::test_the_same_seed_bounds_everywhere[tradeoff]':
