@@ -277,10 +277,6 @@ KNOWN_GAPS = {
         "issue 16 class 11: seed bounds differ from the shared seed parser",
     'test_rel_round2_parsing.py::test_the_same_seed_bounds_everywhere[tradeoff]':
         "issue 16 class 11: seed bounds differ from the shared seed parser",
-    'test_rel_round2_parsing.py::test_gap_errors_name_gap[many-body --n 16 --gap 0]':
-        "issue 16 class 12: many-body --gap errors name --threshold",
-    'test_rel_round2_parsing.py::test_gap_errors_name_gap[many-body --n 16 --gap -1]':
-        "issue 16 class 12: many-body --gap errors name --threshold",
     'test_rel_round2_parsing.py::test_many_body_nu_errors_name_nu[1e-9]':
         "issue 16 class 12: many-body --nu 1e-9 is reported as --n",
     'test_rel_round2_parsing.py::test_ensemble_resume_message':

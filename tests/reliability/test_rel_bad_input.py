@@ -115,7 +115,8 @@ def _cases():
     add("many-body", ["--nu", "0.46"], "--nu", "nu <= 0.45 for placement 'random'")
     add("many-body", ["--nu", "0.95", "--placement", "lattice"], "--nu", "0 < nu < 0.785398")
     for v in ("-1", "5", NAN, INF, "0"):
-        add("many-body", ["--threshold", v], "--threshold", "threshold <= 1" if v not in (NAN, INF) else "finite")
+        # --threshold is an alias of --gap: the message names the option, --gap (issue 16 class 12)
+        add("many-body", ["--threshold", v], "--gap", "gap <= 1" if v not in (NAN, INF) else "finite")
     for v in ("0", "-1"):
         add("many-body", ["--max-collisions", v], "--max-collisions", "1 <= max_collisions")
     add("many-body", ["--max-cpp", NAN], "--max-cpp", "finite")

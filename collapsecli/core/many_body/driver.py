@@ -88,7 +88,7 @@ class RunSettings:
     def __post_init__(self, threshold):
         if threshold is not None:
             object.__setattr__(self, "gap_threshold", threshold)
-        check_range("threshold", self.gap_threshold, MIN_THRESHOLD, 1.0)
+        check_range("gap", self.gap_threshold, MIN_THRESHOLD, 1.0)  # named as the option, --gap
         if self.max_collisions is not None:
             object.__setattr__(self, "max_collisions", int(check_range("max_collisions", self.max_collisions, 1,
                                                                        MAX_COLLISIONS_CAP)))
