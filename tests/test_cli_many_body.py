@@ -66,8 +66,8 @@ def test_ensemble_on_the_serial_backend(tmp_path, capsys):
     (["--eta", "-2"], "--eta"),
     (["--nu", "0.6"], "--nu"),
     (["--n", "2"], "--n"),
-    (["--threshold", "0"], "--threshold"),
-    (["--threshold", "1e-15"], "--threshold"),  # below what float64 resolves
+    (["--threshold", "0"], "--gap"),  # --threshold is an alias: the message names --gap
+    (["--threshold", "1e-15"], "--gap"),  # below what float64 resolves
     (["--events", "10"], "--events"),
     (["--I", "brick"], "--I"),
     (["--seeds", "0"], "--seeds"),
@@ -80,7 +80,7 @@ def test_bad_input_is_one_line_exit_2(argv, option, capsys):
 
 def test_bad_state_file_is_exit_2(tmp_path, capsys):
     code, _, err = _run(["many-body", "--state", str(tmp_path / "none.csv")], capsys)
-    assert code == 2 and "no such file" in err
+    assert code == 2 and "no such file" in err.lower()  # the OS text: "No such file or directory"
     io.write_csv(tmp_path / "bad.csv", {"x": [1.0, 2.0]})
     code, _, err = _run(["many-body", "--state", str(tmp_path / "bad.csv")], capsys)
     assert code == 2 and "missing" in err
