@@ -295,8 +295,8 @@ def test_many_body_resume_without_a_checkpoint(cli, tmp_path):
     one_line_or_warning(code, err, "--resume")
 
 
-@pytest.mark.parametrize("option,value,key", [("--r", "0.5", "r"), ("--eta", "0.9", "eta"), ("--n", "32", "n"),
-                                              ("--nu", "0.3", "nu"), ("--I", "disk", "I")])
+@pytest.mark.parametrize("option,value,key", representatives([("--r", "0.5", "r"), ("--eta", "0.9", "eta"), ("--n", "32", "n"),
+                                              ("--nu", "0.3", "nu"), ("--I", "disk", "I")], [("--r", "0.5", "r")]))
 def test_many_body_run_options_under_resume(option, value, key, cli, tmp_path):
     """--r/--eta/--n/... come from the checkpoint under --resume: a different value is refused (folder unchanged),
     or warned about in one line and not recorded in metadata.json as if it had been used."""

@@ -157,7 +157,7 @@ def test_outputs_follow_the_umask(command, mask, cli, tmp_path):
 
 
 @pytest.mark.jit
-@pytest.mark.parametrize("mask", [0o022, 0o077], ids=["022", "077"])
+@pytest.mark.parametrize("mask", [pytest.param(0o022, id="022", marks=pytest.mark.slow), pytest.param(0o077, id="077")])
 def test_probability_checkpoint_follows_the_umask_in_a_subprocess(mask, tmp_path):
     """The same through the console script, as a user's shell runs it (checkpoint.jsonl included)."""
     out = tmp_path / "out"
