@@ -225,8 +225,6 @@ KNOWN_GAPS = {
         "issue 16 class 5: verification.csv has no replay command column",
     'test_rel_round2_outcomes.py::test_replay_that_cannot_match_is_refused':
         "issue 16 class 5: an impossible --trial is not refused",
-    'test_rel_round2_outcomes.py::test_many_body_precision_lost_exits_1':
-        "issue 16 class 6: many-body --gap 1e-17 neither refused nor exiting by its status",
     'test_rel_round2_outcomes.py::test_many_body_small_gas_with_the_defaults[3]':
         "issue 16 class 7: the runaway guard does not scale with the geometry of small gases",
     'test_rel_round2_outcomes.py::test_many_body_small_gas_with_the_defaults[8]':
