@@ -6,7 +6,9 @@ Every file the tool writes goes through here, so one set of rules holds for all 
   into place with :func:`os.replace` (a reader, or an interrupted run, never sees a torn file);
 - new files follow the umask, like any Unix tool (created with mode 0o666 & ~umask, never a fixed 0o600);
 - an append (a checkpoint ledger line) is flushed and fsynced before it returns;
-- a failure raises :class:`FileWriteError`, an :class:`OSError` whose text is one line naming the path.
+- a failure raises :class:`FileWriteError`, an :class:`OSError` whose text is one line naming the path;
+- a folder may ask for an action just before its first file is created (:func:`before_first_write`): an output
+  folder retires an earlier run's ``metadata.json`` there, so a command refused before it writes changes nothing.
 """
 
 from __future__ import annotations
@@ -31,6 +33,37 @@ class FileWriteError(OSError):
 
     def __str__(self) -> str:  # OSError's own text would be "[Errno None] ..."
         return self.args[0]
+
+
+#: Folder (absolute path text) -> the action to run once, just before the first file is created in it or below it.
+_FIRST_WRITE: dict[str, Callable[[], None]] = {}
+
+
+def before_first_write(folder, action: Callable[[], None] | None) -> None:
+    """Run ``action()`` once, just before this module first creates a file in ``folder`` (or below it); ``None``
+    cancels a pending action. The action may create the folder; an exception it raises aborts that write."""
+    key = os.path.abspath(folder)
+    if action is None:
+        _FIRST_WRITE.pop(key, None)
+    else:
+        _FIRST_WRITE[key] = action
+
+
+def announce_write(path) -> None:
+    """Run (and forget) the pending :func:`before_first_write` action of every folder that holds ``path``: for a
+    change that is not a write (removing a file) and must come after that action."""
+    _first_write(Path(path))
+
+
+def _first_write(path: Path) -> None:
+    """Run (and forget) the pending action of every folder that holds ``path``."""
+    if not _FIRST_WRITE:
+        return
+    target = os.path.abspath(path)
+    for key in [k for k in _FIRST_WRITE if os.path.commonpath([k, target]) == k]:
+        action = _FIRST_WRITE.pop(key, None)
+        if action is not None:
+            action()
 
 
 def _reason(exc: BaseException) -> str:
@@ -60,6 +93,7 @@ def atomic_write(path, write: Callable, *, binary: bool = False) -> Path:
     as it was. Returns ``path``.
     """
     path = Path(path)
+    _first_write(path)
     tmp = temporary_path(path)
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, CREATE_MODE)
@@ -93,6 +127,7 @@ def atomic_write_via_path(path, produce: Callable[[Path], None]) -> Path:
     over; it is fsynced before the rename and removed on any failure.
     """
     path = Path(path)
+    _first_write(path)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}")
     try:
         os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, CREATE_MODE))
@@ -137,6 +172,7 @@ class AppendLog:
 
     def __init__(self, path):
         self.path = Path(path)
+        _first_write(self.path)
         try:
             fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, CREATE_MODE)
             self._handle = os.fdopen(fd, "a", encoding="utf-8", newline="")

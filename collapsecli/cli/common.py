@@ -164,7 +164,11 @@ def _human_console() -> Console:
 
 @dataclass
 class Session:
-    """Output of one command run: stderr console, stdout data, the ``--out`` folder and its metadata."""
+    """Output of one command run: stderr console, stdout data, the ``--out`` folder and its metadata.
+
+    ``writes``: the names of every file the command can write into ``--out`` (its own files: those of an earlier
+    run that this run does not write again are removed before ``metadata.json``, see :func:`run_command`).
+    """
 
     command: str
     fmt: OutputFormat = OutputFormat.table
@@ -174,26 +178,45 @@ class Session:
     console: Console = field(default_factory=_human_console)
     started: float = field(default_factory=time.perf_counter)
     files: list = field(default_factory=list)
+    writes: tuple = ()
     _created: bool = field(default=False, init=False, repr=False)
+    _earlier: list = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self):
         if self.out is not None:  # checked now (exit 2 before any work), created on the first write
-            self.out = io.check_output_dir(self.out)
+            self.out = io.check_output_dir(self.out, self.writes)
+            self._earlier = io.listed_files(self.out)  # the files of the run whose metadata.json is there
+            io.release_output_dir(self.out)  # nothing pending from an earlier command of this process
 
     def folder(self) -> Path:
-        """The ``--out`` folder, created on first use.
+        """The ``--out`` folder, claimed on first use (:func:`collapsecli.io.claim_output_dir`).
 
-        Output policy: nothing is created before the first file is written, so a run rejected for bad input
-        leaves nothing behind. On first use a ``metadata.json`` left there by an earlier run is removed:
-        every command writes ``metadata.json`` last, so the folder holds a metadata.json only when it belongs
-        to the files next to it (a folder without one holds an unfinished or failed run).
+        Output policy: nothing is created or removed before the first file is actually written (by this session
+        or by the core, e.g. a checkpoint), so a run refused for bad input or a mismatching checkpoint leaves the
+        folder as it was. Just before that first write the folder is created and an earlier run's
+        ``metadata.json`` removed: every command writes ``metadata.json`` last, so the folder holds a
+        metadata.json only when it belongs to the files next to it (a folder without one holds an unfinished or
+        failed run).
         """
         if not self._created:
-            io.prepare_output_dir(self.out)
-            with contextlib.suppress(FileNotFoundError):
-                (self.out / "metadata.json").unlink()
+            io.claim_output_dir(self.out)
             self._created = True
         return self.out
+
+    def release(self) -> None:
+        """Forget a pending claim on ``--out`` (the command ends; nothing more is written)."""
+        if self.out is not None:
+            io.release_output_dir(self.out)
+
+    def remove_stale_files(self) -> list[str]:
+        """Remove the files of an earlier run (this command's own names, and those the earlier metadata.json
+        listed) that this run did not write; checkpoints are kept. Returns the names removed."""
+        if self.out is None or not self.out.is_dir():
+            return []
+        removed = io.remove_stale_files(self.out, {*self.writes, *self._earlier}, self.files)
+        if removed:
+            self.detail(f"removed files of an earlier run that this run did not write: {', '.join(removed)}")
+        return removed
 
     # -- people (stderr) ------------------------------------------------------------------------------
     def info(self, message: str) -> None:
@@ -320,6 +343,14 @@ def run_command(session: Session, run, *, parameters: dict, report=None, figures
     ``metadata.json`` (always last) records status ``interrupted``; the command then exits 130. Otherwise the exit
     code is the status's (:attr:`Status.exit_code`). Returns the result (for callers that embed the command).
     """
+    try:
+        return _run_and_write(session, run, parameters=parameters, report=report, figures=figures, stdout=stdout,
+                              seed=seed, extra_metadata=extra_metadata)
+    finally:
+        session.release()
+
+
+def _run_and_write(session: Session, run, *, parameters, report, figures, stdout, seed, extra_metadata):
     result = run()
     with signals.holding():
         status = Status.parse(result.status)
@@ -341,6 +372,7 @@ def run_command(session: Session, run, *, parameters: dict, report=None, figures
             message = f"{result.message}; interrupted ({signals.describe()}) while the outputs were written"
         else:
             message = result.message
+        session.remove_stale_files()
         session.write_metadata(parameters, seed=seed, status=status.value, message=message,
                                extra={"summary": result.summary(),
                                       **(extra_metadata(result) if extra_metadata else {})})

@@ -27,6 +27,10 @@ from collapsecli.core.params import CollisionParams, inertia_coefficient
 from collapsecli.core.run import Progress
 from collapsecli.io.scenes import read_state
 
+#: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
+OUTPUT_FILES = ("state.csv", "events.csv", "energy.csv", "summary.json", "fig6.png", "cooling.png", "ensemble.csv",
+                "ensemble_runs.csv", "ensemble.png", "checkpoint.npz")
+
 # -- options -----------------------------------------------------------------------------------------------------
 NOption = Annotated[int, typer.Option("--n", help="Number of disks, 2 <= n <= about 1e7 at nu = 0.22 (the bound "
                                       "follows from memory per disk; ignored with --state).")]
@@ -157,7 +161,7 @@ def many_body_command(n: NOption = 1024, r: ROption = "0.7", eta: EtaOption = 0.
 
     --state FILE starts a new run from a configuration; --resume continues the run saved in --out bit for bit.
     """
-    session = Session("many-body", fmt, out, quiet, verbose)
+    session = Session("many-body", fmt, out, quiet, verbose, writes=OUTPUT_FILES)
     settings = _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm)
     job = _job(n, r, eta, inertia, nu, seed, settings, placement, state, resume, seeds, workers, scheduler, out)
     if job.is_ensemble:

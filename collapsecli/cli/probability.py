@@ -23,6 +23,10 @@ from collapsecli.core.backend import (DEFAULT_CONNECT_TIMEOUT, MAX_CONNECT_TIMEO
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.run import Status
 
+#: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
+OUTPUT_FILES = ("probability.csv", "theta_hist.csv", "collisions_hist.csv", "verification.csv",
+                "fig4_probability.png", "fig4_probability_verified.png", "fig5_theta.png")
+
 HELP = f"""Collapse probability of three rough inelastic disks by Monte Carlo (paper Figs. 4 and 5).
 
 Each trial: three disks (radius 1, mass 1) with centres uniform in a square of side L = sqrt(3 pi / nu),
@@ -101,7 +105,7 @@ def probability_command(
     if resume and out is None:
         raise ParameterError("resume", True, "--resume together with --out DIR (the checkpoint lives there)")
     check_backend_options(workers, scheduler, connect_timeout)
-    session = Session("probability", fmt=fmt, out=out, quiet=quiet, verbose=verbose)
+    session = Session("probability", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
     checkpoint = session.path(mc.CHECKPOINT_NAME)
 
     def compute() -> mc.ProbabilityResult:

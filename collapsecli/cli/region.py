@@ -14,6 +14,9 @@ from collapsecli.core import region as rg
 from collapsecli.core.params import inertia_coefficient
 from collapsecli.core.run import Progress
 
+#: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
+OUTPUT_FILES = ("region.csv", "fig3_region.png")
+
 _TEXT = f"""Where collapse is possible in the linear theory: every interval of r in [0, 1], on a grid of (eta, theta).
 
 For each (eta, theta) the restitution r is scanned on --scan equal cells of [0, 1] and every change of the verdict
@@ -52,7 +55,7 @@ def region_command(
 ):
     grid = rg.RegionGrid(grid_values(eta, "eta"), grid_values(theta, "theta"), inertia_coefficient(inertia),
                          tol=tol, scan=scan, chunk=chunk)
-    session = Session("region", fmt=fmt, out=out, quiet=quiet, verbose=verbose)
+    session = Session("region", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
     run_command(session, lambda: _run(session, grid), parameters=grid.as_dict(), report=_report,
                 figures=_figures, stdout=None if fmt is OutputFormat.table else "region.csv",
                 extra_metadata=lambda result: {"timings_s": {"region": result.elapsed_s,

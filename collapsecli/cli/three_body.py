@@ -22,6 +22,9 @@ from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams
 from collapsecli.io.scenes import load_scene
 
+#: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
+OUTPUT_FILES = ("sequence.csv", "ratios.csv", "summary.json", "fig2.png")
+
 HELP = f"""Three rough inelastic disks in free space, event by event, until they collapse or fly apart (Fig. 2).
 
 Disks of radius 1 and mass 1 (2D, scalar spins), centre-of-mass frame. Each collision follows eq. (1):
@@ -94,7 +97,7 @@ def three_body_command(
     scene = _scene(params, theta, spectator_gap, off_mode, scene_file, seed, trial)
     settings = tb.RunSettings(gap_threshold=gap_threshold, max_collisions=max_collisions, digits=chosen_digits,
                               climb=climb)
-    session = Session("three-body", fmt=fmt, out=out, quiet=quiet, verbose=verbose)
+    session = Session("three-body", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
     _warn_below_floor(session, settings)
     run_command(session, lambda: _run(session, params, scene, settings),
                 parameters=tb.run_parameters(params, scene, settings), report=_outputs, figures=_figures,

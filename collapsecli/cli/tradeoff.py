@@ -14,6 +14,11 @@ from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, Quiet
                                     run_command)
 from collapsecli.studies import tradeoff as to
 
+#: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
+OUTPUT_FILES = ("summary.csv", "validity.csv", "region.csv", "region_boundaries.csv", "monte_carlo.csv",
+                "monte_carlo_criterion.csv", "many_body.csv", "many_body_runs.csv", "precision.csv", "precision.png",
+                "region.png", "monte_carlo.png", "many_body.png")
+
 HELP = f"""Speed against accuracy: measure each method on this machine and chart cost against accuracy or reach.
 
 Charts (--charts, comma-separated; default all):
@@ -59,7 +64,7 @@ def tradeoff_command(
 ):
     settings = to.TradeoffSettings(charts=tuple(c for c in charts.split(",") if c.strip()), quick=quick,
                                    budget_s=budget, seed=seed)
-    session = Session("tradeoff", fmt=fmt, out=out, quiet=quiet, verbose=verbose)
+    session = Session("tradeoff", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
     load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
     session.info(f"measuring {', '.join(settings.charts)} ({'quick, ' if quick else ''}budget {settings.budget:g} s "
                  f"per chart; load average {load[0]:.2f} on {os.cpu_count()} cores)")

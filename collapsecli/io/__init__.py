@@ -9,11 +9,11 @@ below ``cli``. Writing goes through :mod:`collapsecli._files` (atomic, umask-res
 """
 
 from collapsecli._files import FileWriteError, atomic_write_text
-from collapsecli.io.folders import (OutputFolderError, check_output_dir, metadata, prepare_output_dir,
-                                    write_metadata)
+from collapsecli.io.folders import (OutputFolderError, check_output_dir, claim_output_dir, listed_files, metadata,
+                                    prepare_output_dir, release_output_dir, remove_stale_files, write_metadata)
 from collapsecli.io.tables import (csv_text, format_number, read_csv, read_json, rows_to_columns, to_json,
                                    write_csv, write_json, _jsonable)
 
 __all__ = ["FileWriteError", "OutputFolderError", "atomic_write_text", "check_output_dir", "csv_text",
-           "format_number", "metadata", "prepare_output_dir", "read_csv", "read_json", "rows_to_columns",
+           "format_number", "claim_output_dir", "listed_files", "metadata", "release_output_dir", "remove_stale_files", "prepare_output_dir", "read_csv", "read_json", "rows_to_columns",
            "to_json", "write_csv", "write_json", "write_metadata"]

@@ -185,30 +185,6 @@ def representatives(values, keep):
 #: Round-2 tests that still fail (issue 16), marked xfail(strict=True) by conftest.py so that the gap stays
 #: visible and the suite green: "file::test[id]" -> "issue 16 class N: what is missing".
 KNOWN_GAPS = {
-    'test_rel_round2_folders.py::test_probability_new_run_over_another_runs_checkpoint':
-        "issue 16 class 4: a new probability run over another run's checkpoint neither refuses nor removes the stale files",
-    'test_rel_round2_folders.py::test_probability_resume_with_other_settings_changes_nothing':
-        "issue 16 class 3: a refused probability --resume still changes --out (metadata.json)",
-    'test_rel_round2_folders.py::test_probability_resume_of_a_broken_checkpoint_changes_nothing':
-        "issue 16 class 3: a refused probability --resume still changes --out (metadata.json)",
-    'test_rel_round2_folders.py::test_three_body_flew_apart_after_collapse_leaves_no_ratios':
-        "issue 16 class 4: run_command does not yet remove owned files not written this time",
-    'test_rel_round2_folders.py::test_probability_without_verify_after_verify_leaves_no_verification':
-        "issue 16 class 4: run_command does not yet remove owned files not written this time",
-    'test_rel_round2_folders.py::test_many_body_ensemble_after_single_run_leaves_no_fig6':
-        "issue 16 class 4: run_command does not yet remove owned files not written this time",
-    'test_rel_round2_folders.py::test_many_body_single_run_after_ensemble_leaves_no_ensemble':
-        "issue 16 class 4: run_command does not yet remove owned files not written this time",
-    'test_rel_round2_folders.py::test_a_folder_where_a_file_must_go[region-metadata.json]':
-        "issue 16 class 10: a folder where metadata.json goes is an internal error, not one line",
-    'test_rel_round2_folders.py::test_a_folder_where_a_file_must_go[three-body-metadata.json]':
-        "issue 16 class 10: a folder where metadata.json goes is an internal error, not one line",
-    'test_rel_round2_folders.py::test_a_folder_where_a_file_must_go[probability-metadata.json]':
-        "issue 16 class 10: a folder where metadata.json goes is an internal error, not one line",
-    'test_rel_round2_folders.py::test_a_folder_where_a_file_must_go[many-body-metadata.json]':
-        "issue 16 class 10: a folder where metadata.json goes is an internal error, not one line",
-    'test_rel_round2_folders.py::test_a_folder_where_a_file_must_go[tradeoff-metadata.json]':
-        "issue 16 class 10: a folder where metadata.json goes is an internal error, not one line",
     'test_rel_round2_help.py::test_help_at_80_columns_shows_every_option_name[many-body]':
         "issue 16 class 15: many-body help truncates long option names at 80 columns",
     'test_rel_round2_help.py::test_confidence_intervals_have_even_precision':

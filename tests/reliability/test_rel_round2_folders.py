@@ -226,3 +226,15 @@ def test_a_folder_where_a_file_must_go(command, blocked, cli, tmp_path):
     assert_one_line_error(code, err, code, blocked)
     assert (out / blocked / "keep").read_text() == "mine\n"
     assert "PosixPath(" not in err
+
+
+@pytest.mark.parametrize("command", OUT_COMMANDS)
+def test_every_file_written_is_declared(command, tmp_path_factory):
+    """The stale-file rule removes a command's own files by name (its OUTPUT_FILES), so every file a run lists
+    must be declared there (a new output file that is not would survive as stale after a run without it)."""
+    import importlib
+
+    declared = set(importlib.import_module(f"collapsecli.cli.{command.replace('-', '_')}").OUTPUT_FILES)
+    code, out = reference_run(tmp_path_factory, cheap(command))
+    listed = set(io.read_json(out / "metadata.json")["files"])
+    assert listed <= declared, f"written but not in OUTPUT_FILES: {sorted(listed - declared)}"
