@@ -109,8 +109,8 @@ def _one_error_line(err):
 @pytest.mark.parametrize("argv, needles", [
     (["--n", "2"], ["--n: 2 ", "6 radii"]),
     (["--n", "100000000000"], ["--n", "2 <= n <= "]),
-    (["--events", "1000000000000"], ["--events", "<= 1e+07"]),
-    (["--max-collisions", "10000000000000000"], ["--max-collisions", "<= 1e+15"]),
+    (["--events", "1000000000000"], ["--events", "<= 1e7"]),  # the shared count parser states 1e7
+    (["--max-collisions", "10000000000000000"], ["--max-collisions", "<= 1e15"]),
     (["--max-cpp", "-1"], ["--max-cpp", "0 for no cap"]),
     (["--workers", "0", "--seeds", "2"], ["--workers", "1 <= workers"]),
     (["--r", "0.5,1.5"], ["--r", "0 <= r <= 1"]),

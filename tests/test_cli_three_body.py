@@ -69,7 +69,8 @@ def test_seed_scene(capsys):
                        "--format", "json", "-q")
     assert code == 0
     summary = json.loads(out)
-    assert summary["scene"] == {"kind": "seed", "seed": 5, "trial": 2}
+    # the scene records every option of the probability run's random stream, so the replay can be checked
+    assert summary["scene"] == {"kind": "seed", "seed": 5, "trial": 2, "nu": 0.2, "chunk_size": 100000}
 
 
 def test_threshold_below_float64_floor_warns_and_stops_precision_lost(capsys):

@@ -29,6 +29,7 @@ from collapsecli.cli import signals
 from collapsecli.core.errors import ParameterError, RunError
 from collapsecli.core.run import Progress as RunProgress
 from collapsecli.core.run import Status
+from collapsecli.core.trials import SEED_RANGE, parse_count
 
 #: Most values one list/range option may expand to (a guard against typos such as 0:1:1e-9).
 MAX_VALUES = 1_000_000
@@ -42,7 +43,8 @@ class OutputFormat(str, enum.Enum):
     json = "json"
 
 
-SeedOption = Annotated[int, typer.Option("--seed", min=0, help="Random seed; recorded in metadata.json.")]
+SeedOption = Annotated[str, typer.Option("--seed", metavar="INTEGER", help="Random seed, 0 <= seed <= 2^63 - 1; "
+                                         "recorded in metadata.json.")]
 OutOption = Annotated[
     Optional[Path],
     typer.Option("--out", help="Output folder for CSV files, figures (PNG) and metadata.json; created if needed."),
@@ -54,6 +56,18 @@ FormatOption = Annotated[
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No summary or progress on stderr.")]
 VerboseOption = Annotated[bool, typer.Option("--verbose", "-v", help="More detail on stderr.")]
+
+
+def count_value(value, name: str, lo: int = 1, hi: int | None = None) -> int | None:
+    """The one parser of whole-number options (counts, seeds, trial numbers) in every command: ``100000``,
+    ``1e5`` and ``1.0e5`` are the same count; a value outside ``lo..hi`` (or no whole number) is exit 2 naming the
+    option (``name`` as typed without the dashes, e.g. 'max-collisions') and its range. None stays None."""
+    return None if value is None else parse_count(name, value, lo, hi)
+
+
+def seed_value(value, name: str = "seed") -> int:
+    """A root seed, 0 <= seed <= 2^63 - 1 in every command (numpy's SeedSequence takes any, metadata keeps int64)."""
+    return count_value(value, name, *SEED_RANGE)
 
 
 def _number(text: str, name: str) -> float:

@@ -20,7 +20,7 @@ import typer
 
 from collapsecli import io
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, SeedOption, Session,
-                                    VerboseOption, parse_values, run_command)
+                                    VerboseOption, count_value, parse_values, run_command, seed_value)
 from collapsecli.core import many_body as mb
 from collapsecli.core.errors import ParameterError, RunError
 from collapsecli.core.params import CollisionParams, inertia_coefficient
@@ -31,8 +31,14 @@ from collapsecli.io.scenes import read_state
 OUTPUT_FILES = ("state.csv", "events.csv", "energy.csv", "summary.json", "fig6.png", "cooling.png", "ensemble.csv",
                 "ensemble_runs.csv", "ensemble.png", "checkpoint.npz")
 
+#: Ranges of the count options (as the help states them; the core checks them again).
+MAX_COLLISIONS_RANGE = (1, 10**15)
+EVENTS_RANGE = (200, 10**7)
+SEEDS_RANGE = (1, 10**6)
+WORKERS_RANGE = (1, 1024)
+
 # -- options -----------------------------------------------------------------------------------------------------
-NOption = Annotated[int, typer.Option("--n", help="Number of disks, 2 <= n <= about 1e7 at nu = 0.22 (the bound "
+NOption = Annotated[str, typer.Option("--n", metavar="INTEGER", help="Number of disks, 2 <= n <= about 1e7 at nu = 0.22 (the bound "
                                       "follows from memory per disk; ignored with --state).")]
 ROption = Annotated[str, typer.Option("--r", help="Normal restitution 0 <= r <= 1; a list or range "
                                       "(0.5,0.6 or 0.5:0.8:0.05) runs an ensemble.")]
@@ -44,13 +50,13 @@ NuOption = Annotated[float, typer.Option("--nu", help="Area fraction of the disk
 GapOption = Annotated[float, typer.Option("--gap", "--threshold", help="Separation criterion: collapse when right "
                                           "after a collision the next pair's gap is below this (units of R), "
                                           "1e-14 <= gap <= 1.")]
-MaxCollisionsOption = Annotated[Optional[int], typer.Option("--max-collisions", help="Cap on collisions, "
+MaxCollisionsOption = Annotated[Optional[str], typer.Option("--max-collisions", metavar="INTEGER", help="Cap on collisions, "
                                                             "1 <= max-collisions <= 1e15.")]
 MaxCppOption = Annotated[float, typer.Option("--max-cpp", help="Cap on collisions per disk (2 C / N), > 0; "
                                              "0: none.")]
 MaxWallOption = Annotated[Optional[float], typer.Option("--max-wall", help="Cap on wall time per run, seconds, "
                                                         "max-wall > 0.")]
-EventsOption = Annotated[int, typer.Option("--events", help="Last collisions kept in events.csv, "
+EventsOption = Annotated[str, typer.Option("--events", metavar="INTEGER", help="Last collisions kept in events.csv, "
                                            "200 <= events <= 1e7.")]
 StateOption = Annotated[Optional[Path], typer.Option(
     "--state", help="Start a NEW run from a configuration state.csv (x, y, vx, vy, omega): fresh predictions, "
@@ -67,8 +73,8 @@ RescaleOption = Annotated[bool, typer.Option("--rescale/--no-rescale", help="Res
                                              "system by powers of two (exact; the factor is recorded).")]
 FalseAlarmOption = Annotated[bool, typer.Option("--stop-on-false-alarm", help="Stop at the first raw trigger even "
                                                 "if it is not confirmed.")]
-SeedsOption = Annotated[int, typer.Option("--seeds", help="Runs per r value (ensemble), 1 <= seeds <= 1e6.")]
-WorkersOption = Annotated[Optional[int], typer.Option("--workers", help="Local worker processes for an ensemble "
+SeedsOption = Annotated[str, typer.Option("--seeds", metavar="INTEGER", help="Runs per r value (ensemble), 1 <= seeds <= 1e6.")]
+WorkersOption = Annotated[Optional[str], typer.Option("--workers", metavar="INTEGER", help="Local worker processes for an ensemble "
                                                       "(default: all cores), 1 <= workers <= 1024.")]
 SchedulerOption = Annotated[Optional[str], typer.Option("--scheduler", help="dask.distributed scheduler "
                                                         "tcp://HOST:PORT for an ensemble.")]
@@ -144,13 +150,13 @@ def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, stat
     return job
 
 
-def many_body_command(n: NOption = 1024, r: ROption = "0.7", eta: EtaOption = 0.3, inertia: InertiaOption = "paper",
-                      nu: NuOption = mb.DEFAULT_NU, seed: SeedOption = 0, threshold: GapOption = mb.DEFAULT_THRESHOLD,
+def many_body_command(n: NOption = "1024", r: ROption = "0.7", eta: EtaOption = 0.3, inertia: InertiaOption = "paper",
+                      nu: NuOption = mb.DEFAULT_NU, seed: SeedOption = "0", threshold: GapOption = mb.DEFAULT_THRESHOLD,
                       max_collisions: MaxCollisionsOption = None, max_cpp: MaxCppOption = 1e5,
-                      max_wall: MaxWallOption = None, events: EventsOption = 1000, state: StateOption = None,
+                      max_wall: MaxWallOption = None, events: EventsOption = "1000", state: StateOption = None,
                       resume: ResumeOption = False, placement: PlacementOption = "random",
                       rescale: RescaleOption = True, stop_on_false_alarm: FalseAlarmOption = False,
-                      seeds: SeedsOption = 1, workers: WorkersOption = None, scheduler: SchedulerOption = None,
+                      seeds: SeedsOption = "1", workers: WorkersOption = None, scheduler: SchedulerOption = None,
                       out: OutOption = None, fmt: FormatOption = OutputFormat.table, quiet: QuietOption = False,
                       verbose: VerboseOption = False):
     """Event-driven many-body simulation of rough inelastic disks in a periodic box until inelastic collapse.
@@ -162,6 +168,10 @@ def many_body_command(n: NOption = 1024, r: ROption = "0.7", eta: EtaOption = 0.
     --state FILE starts a new run from a configuration; --resume continues the run saved in --out bit for bit.
     """
     session = Session("many-body", fmt, out, quiet, verbose, writes=OUTPUT_FILES)
+    # counts and seeds through the one shared parser (1e5 notation, ranges named in the message)
+    n, seed, seeds = count_value(n, "n", 2), seed_value(seed), count_value(seeds, "seeds", *SEEDS_RANGE)
+    max_collisions = count_value(max_collisions, "max-collisions", *MAX_COLLISIONS_RANGE)
+    events, workers = count_value(events, "events", *EVENTS_RANGE), count_value(workers, "workers", *WORKERS_RANGE)
     settings = _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm)
     job = _job(n, r, eta, inertia, nu, seed, settings, placement, state, resume, seeds, workers, scheduler, out)
     if job.is_ensemble:

@@ -16,7 +16,7 @@ from typing import Annotated, Optional
 import typer
 
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption,
-                                    parse_values, run_command)
+                                    count_value, parse_values, run_command)
 from collapsecli.core import monte_carlo as mc
 from collapsecli.core.backend import (DEFAULT_CONNECT_TIMEOUT, MAX_CONNECT_TIMEOUT, MAX_WORKERS,
                                       check_backend_options, open_backend)
@@ -59,11 +59,11 @@ GapOption = Annotated[float, typer.Option("--gap", "--threshold", help="Separati
                                           f"collision; {mc.MIN_GAP:g} <= gap < 1.")]
 MaxCollisionsOption = Annotated[str, typer.Option("--max-collisions", help="Collision cap per trial, "
                                                   "1 <= max-collisions <= 1e9.")]
-SeedOption = Annotated[int, typer.Option("--seed", help="Root seed of the chunk streams, 0 <= seed <= 2^63 - 1; "
+SeedOption = Annotated[str, typer.Option("--seed", metavar="INTEGER", help="Root seed of the chunk streams, 0 <= seed <= 2^63 - 1; "
                                          "recorded in metadata.json.")]
 ChunkSizeOption = Annotated[str, typer.Option("--chunk-size", help="Trials per chunk (one random stream and one "
                                               "checkpoint line each), 1 <= chunk-size <= 1e9.")]
-WorkersOption = Annotated[Optional[int], typer.Option("--workers", help=f"Local worker processes, 1 <= workers <= "
+WorkersOption = Annotated[Optional[str], typer.Option("--workers", metavar="INTEGER", help=f"Local worker processes, 1 <= workers <= "
                                                       f"{MAX_WORKERS} (default: all cores; 1 runs in this "
                                                       "process).")]
 SchedulerOption = Annotated[Optional[str], typer.Option("--scheduler", help="Run the chunks on a dask.distributed "
@@ -88,7 +88,7 @@ VerifyGapOption = Annotated[float, typer.Option("--verify-gap", help="Collapse t
 def probability_command(
     r: RValues = "0.1", eta: EtaValues = "0.05", inertia: IOption = "1.5", trials: TrialsOption = "1e5",
     nu: NuOption = mc.DEFAULT_NU, gap: GapOption = mc.DEFAULT_GAP,
-    max_collisions: MaxCollisionsOption = str(mc.DEFAULT_MAX_COLLISIONS), seed: SeedOption = 0,
+    max_collisions: MaxCollisionsOption = str(mc.DEFAULT_MAX_COLLISIONS), seed: SeedOption = "0",
     chunk_size: ChunkSizeOption = str(mc.DEFAULT_CHUNK_SIZE), workers: WorkersOption = None,
     scheduler: SchedulerOption = None, connect_timeout: ConnectTimeoutOption = DEFAULT_CONNECT_TIMEOUT,
     resume: ResumeOption = False, verify: VerifyOption = False,
@@ -104,6 +104,7 @@ def probability_command(
                                  verify_digits=verify_digits, verify_gap=verify_gap)
     if resume and out is None:
         raise ParameterError("resume", True, "--resume together with --out DIR (the checkpoint lives there)")
+    workers = count_value(workers, "workers", 1, MAX_WORKERS)  # the shared count parser (1e0 notation too)
     check_backend_options(workers, scheduler, connect_timeout)
     session = Session("probability", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
     checkpoint = session.path(mc.CHECKPOINT_NAME)

@@ -9,13 +9,16 @@ from typing import Annotated
 import typer
 
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption,
-                                    grid_values, run_command)
+                                    count_value, grid_values, run_command)
 from collapsecli.core import region as rg
 from collapsecli.core.params import inertia_coefficient
 from collapsecli.core.run import Progress
 
 #: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
 OUTPUT_FILES = ("region.csv", "fig3_region.png")
+#: Ranges of the count options, as the help states them (the core checks them again).
+SCAN_RANGE = (2, 10**6)
+CHUNK_RANGE = (1, 10**7)
 
 _TEXT = f"""Where collapse is possible in the linear theory: every interval of r in [0, 1], on a grid of (eta, theta).
 
@@ -43,18 +46,19 @@ def region_command(
     theta: Annotated[str, typer.Option("--theta", help="theta values in degrees, 0..180 (beyond 120: prohibited, "
                                        "continued formally): list or range.")] = "0:180:1",
     tol: Annotated[float, typer.Option("--tol", help="Tolerance of the interval ends in r, 1e-15 <= tol <= 0.1.")] = rg.DEFAULT_TOL,
-    scan: Annotated[int, typer.Option("--scan", help="Scan cells over r in [0, 1] before refinement, "
+    scan: Annotated[str, typer.Option("--scan", metavar="INTEGER", help="Scan cells over r in [0, 1] before refinement, "
                                      "2 <= scan <= 1e6.")]
-    = rg.DEFAULT_SCAN,
-    chunk: Annotated[int, typer.Option("--chunk", help="Grid points per compiled call (memory and progress "
-                                       "step), 1 <= chunk <= 1e7.")] = rg.DEFAULT_CHUNK,
+    = str(rg.DEFAULT_SCAN),
+    chunk: Annotated[str, typer.Option("--chunk", metavar="INTEGER", help="Grid points per compiled call (memory "
+                                       "and progress step), 1 <= chunk <= 1e7.")] = str(rg.DEFAULT_CHUNK),
     out: OutOption = None,
     fmt: FormatOption = OutputFormat.table,
     quiet: QuietOption = False,
     verbose: VerboseOption = False,
 ):
     grid = rg.RegionGrid(grid_values(eta, "eta"), grid_values(theta, "theta"), inertia_coefficient(inertia),
-                         tol=tol, scan=scan, chunk=chunk)
+                         tol=tol, scan=count_value(scan, "scan", *SCAN_RANGE),
+                         chunk=count_value(chunk, "chunk", *CHUNK_RANGE))
     session = Session("region", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
     run_command(session, lambda: _run(session, grid), parameters=grid.as_dict(), report=_report,
                 figures=_figures, stdout=None if fmt is OutputFormat.table else "region.csv",

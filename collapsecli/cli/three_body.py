@@ -15,9 +15,10 @@ from typing import Annotated, Optional
 import typer
 
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption,
-                                    run_command, write_json_file)
+                                    count_value, run_command, seed_value, write_json_file)
 from collapsecli.core import precision
 from collapsecli.core import three_body as tb
+from collapsecli.core import trials
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams
 from collapsecli.io.scenes import load_scene
@@ -36,7 +37,9 @@ Scenes (one of): --theta DEG (default 84.8): disks 1 and 2 next to disk 0 at ang
 dominant eigenmode of the linear recursion (--off-mode starts off it, --spectator-gap sets the
 spectator's initial gap);
 --scene FILE: a JSON or CSV file with x, y, vx, vy (and w) for three disks; --seed S (with --trial N): one
-random initial condition drawn exactly as `collapse probability --seed S` draws trial N.
+random initial condition drawn exactly as `collapse probability --seed S` draws trial N. A replay takes
+every option that changes that run's random stream under the same name: --chunk-size and --nu (and --I, --eta:
+spins are drawn only for eta < 1); verification.csv of `collapse probability --verify` gives the full line.
 
 Arithmetic (--digits, the precision ladder): float64 (default; --gap down to {precision.FLOAT64_GAP_LIMIT:g}),
 dd (compiled double-double, ~32 digits, --gap down to {precision.DD_GAP_LIMIT:g}; default --gap
@@ -67,17 +70,25 @@ def three_body_command(
     theta: Annotated[Optional[float], typer.Option("--theta", help="Eigenmode scene: angle at the central disk in "
                                                    "degrees, 0 <= theta < 120 (default: 84.8 when no --scene or "
                                                    "--seed is given).")] = None,
-    spectator_gap: Annotated[float, typer.Option("--spectator-gap", help="Eigenmode scene: initial gap of the "
-                                                 "spectator (units of R), 0 < gap <= 1.")] = tb.EIGENMODE_GAP,
-    off_mode: Annotated[float, typer.Option("--off-mode", help="Eigenmode scene: add this amount (0..10) of a fixed "
-                                            "unit direction orthogonal to the eigenmode, to watch the approach to "
-                                            "it.")] = 0.0,
+    spectator_gap: Annotated[Optional[float], typer.Option("--spectator-gap", help="Eigenmode scene: initial gap "
+                                                           "of the spectator (units of R), 0 < gap <= 1 "
+                                                           f"(default {tb.EIGENMODE_GAP:g}).")] = None,
+    off_mode: Annotated[Optional[float], typer.Option("--off-mode", help="Eigenmode scene: add this amount (0..10) of "
+                                                      "a fixed unit direction orthogonal to the eigenmode, to watch "
+                                                      "the approach to it (default 0).")] = None,
     scene_file: Annotated[Optional[Path], typer.Option("--scene", help="Scene file (JSON or CSV) with x, y, vx, vy "
                                                        "and optionally w of three disks.")] = None,
-    seed: Annotated[Optional[int], typer.Option("--seed", min=0, help="Scene of a Monte Carlo trial: the root seed "
-                                                "of `collapse probability`.")] = None,
-    trial: Annotated[int, typer.Option("--trial", min=0, help="With --seed: the trial number (0-based), "
-                                                   "trial >= 0.")] = 0,
+    seed: Annotated[Optional[str], typer.Option("--seed", metavar="INTEGER", help="Scene of a Monte Carlo trial: "
+                                                "the root seed of `collapse probability`, 0 <= seed <= 2^63 - 1.")]
+    = None,
+    trial: Annotated[Optional[str], typer.Option("--trial", metavar="INTEGER", help="With --seed: the trial number "
+                                                 "(0-based) of that run, 0 <= trial < 1e15 (default 0).")] = None,
+    chunk_size: Annotated[Optional[str], typer.Option("--chunk-size", metavar="INTEGER", help="With --seed: the "
+                                                      "--chunk-size of that probability run, 1 <= chunk-size <= 1e9 "
+                                                      f"(default {trials.DEFAULT_CHUNK_SIZE}).")] = None,
+    nu: Annotated[Optional[float], typer.Option("--nu", help="With --seed: the --nu of that probability run, "
+                                                f"0 < nu <= {trials.NU_MAX:g} (default {trials.DEFAULT_NU:g}).")]
+    = None,
     gap_threshold: Annotated[Optional[float], typer.Option(
         "--gap", "--threshold", help="Separation criterion: collapse if the gap of the next colliding pair is below "
         "this (units of R) right after a collision; 0 disables it (default: "
@@ -85,8 +96,8 @@ def three_body_command(
     digits: Annotated[str, typer.Option("--digits", help="Arithmetic: float64, dd (double-double), auto (the "
                                         "cheapest that resolves --gap; climbs on precision loss) or the number of "
                                         "decimal digits of mpmath (16..300).")] = "float64",
-    max_collisions: Annotated[int, typer.Option("--max-collisions", min=1, help="Collision cap, max-collisions >= 1.")] =
-        tb.DEFAULT_MAX_COLLISIONS,
+    max_collisions: Annotated[str, typer.Option("--max-collisions", metavar="INTEGER", help="Collision cap, "
+                                                "1 <= max-collisions <= 1e15.")] = str(tb.DEFAULT_MAX_COLLISIONS),
     out: OutOption = None,
     fmt: FormatOption = OutputFormat.table,
     quiet: QuietOption = False,
@@ -94,7 +105,8 @@ def three_body_command(
 ):
     params = CollisionParams(r, eta, inertia)
     chosen_digits, gap_threshold, climb = precision.resolve_ladder(digits, gap_threshold)
-    scene = _scene(params, theta, spectator_gap, off_mode, scene_file, seed, trial)
+    max_collisions = count_value(max_collisions, "max-collisions", *tb.MAX_COLLISIONS_RANGE)
+    scene = _scene(params, theta, spectator_gap, off_mode, scene_file, seed, trial, chunk_size, nu)
     settings = tb.RunSettings(gap_threshold=gap_threshold, max_collisions=max_collisions, digits=chosen_digits,
                               climb=climb)
     session = Session("three-body", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
@@ -109,16 +121,28 @@ def three_body_command(
 three_body_command.__doc__ = HELP
 
 
-def _scene(params, theta, gap, off_mode, scene_file, seed, trial) -> tb.Scene:
+def _scene(params, theta, gap, off_mode, scene_file, seed, trial, chunk_size, nu) -> tb.Scene:
+    """The one scene the options ask for. An option of another scene kind is refused (it would be ignored):
+    --spectator-gap/--off-mode belong to the eigenmode scene, --trial/--chunk-size/--nu to --seed."""
     given = [name for name, value in (("theta", theta), ("scene", scene_file), ("seed", seed)) if value is not None]
     if len(given) > 1:
         raise ParameterError(given[1], {"theta": theta, "scene": scene_file, "seed": seed}[given[1]],
                              "one scene: --theta, --scene or --seed", f"--{given[0]} is given too")
+    kind = given[0] if given else "theta"
+    for name, value, needs in (("spectator-gap", gap, "theta"), ("off-mode", off_mode, "theta"),
+                               ("trial", trial, "seed"), ("chunk-size", chunk_size, "seed"), ("nu", nu, "seed")):
+        if value is not None and kind != needs:
+            what = ("the eigenmode scene (--theta, the default), not --" + kind if needs == "theta"
+                    else "--seed S (the trial of a probability run)")
+            raise ParameterError(name, value, f"only with {what}", "it would be ignored")
     if scene_file is not None:
         return load_scene(scene_file)
     if seed is not None:
-        return tb.seeded_scene(seed, params, trial)
-    return tb.eigenmode_scene(params, DEFAULT_THETA if theta is None else theta, gap=gap, off_mode=off_mode)
+        return tb.seeded_scene(seed_value(seed), params, count_value(trial or 0, "trial", *trials.TRIAL_RANGE),
+                               nu=nu, chunk_size=count_value(chunk_size, "chunk-size", *trials.CHUNK_SIZE_RANGE))
+    return tb.eigenmode_scene(params, DEFAULT_THETA if theta is None else theta,
+                              gap=tb.EIGENMODE_GAP if gap is None else gap,
+                              off_mode=0.0 if off_mode is None else off_mode)
 
 
 def _warn_below_floor(session: Session, settings: tb.RunSettings) -> None:

@@ -11,7 +11,7 @@ from typing import Annotated, Optional
 import typer
 
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption,
-                                    run_command)
+                                    run_command, seed_value)
 from collapsecli.studies import tradeoff as to
 
 #: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
@@ -55,15 +55,15 @@ def tradeoff_command(
     budget: Annotated[Optional[float], typer.Option("--budget", help="Time budget per chart in seconds (default: "
                                                     f"{to.QUICK_BUDGET_S:g} with --quick, {to.FULL_BUDGET_S:g} "
                                                     "otherwise).")] = None,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the Monte Carlo and many-body initial "
-                                      "conditions.")] = 0,
+    seed: Annotated[str, typer.Option("--seed", metavar="INTEGER", help="Seed of the Monte Carlo and many-body "
+                                      "initial conditions, 0 <= seed <= 2^63 - 1.")] = "0",
     out: OutOption = None,
     fmt: FormatOption = OutputFormat.table,
     quiet: QuietOption = False,
     verbose: VerboseOption = False,
 ):
     settings = to.TradeoffSettings(charts=tuple(c for c in charts.split(",") if c.strip()), quick=quick,
-                                   budget_s=budget, seed=seed)
+                                   budget_s=budget, seed=seed_value(seed))
     session = Session("tradeoff", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
     load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
     session.info(f"measuring {', '.join(settings.charts)} ({'quick, ' if quick else ''}budget {settings.budget:g} s "

@@ -63,6 +63,9 @@ SEQUENCE_COLUMNS = COLUMNS
 DEFAULT_GAP_THRESHOLD = FLOAT64_THRESHOLD
 #: Default collision cap of a run.
 DEFAULT_MAX_COLLISIONS = 100_000
+#: Collision caps accepted (``--max-collisions``): the kernel counts in int64, and 1e15 collisions are years of one
+#: core (~1e7 collisions/s in float64), so a larger cap can only be a typo.
+MAX_COLLISIONS_RANGE = (1, 10**15)
 #: Collisions per chunk: the kernel does ~5e6 collisions/s, so 20 000 keep a chunk at a few ms; the mpmath twin
 #: does ~1e4/s, so 200 keep progress reports a few times a second.
 KERNEL_CHUNK = 20_000
@@ -203,15 +206,21 @@ def eigenmode_scene(params: CollisionParams, theta_deg: float, gap: float = EIGE
     return Scene(x, v, np.zeros(3), "eigenmode", info)
 
 
-def seeded_scene(seed: int, params: CollisionParams, trial: int = 0) -> Scene:
+def seeded_scene(seed: int, params: CollisionParams, trial: int = 0, *, nu: float | None = None,
+                 chunk_size: int | None = None) -> Scene:
     """The initial condition of trial ``trial`` of a Monte Carlo run with root seed ``seed``, drawn exactly as
-    ``collapse probability --seed S`` draws it (:func:`collapsecli.core.monte_carlo.trial_initial_condition`, with
-    that module's default area fraction and chunk size).
+    ``collapse probability --seed S`` draws it (:func:`collapsecli.core.trials.trial_initial_condition`). ``nu``
+    and ``chunk_size`` must be the run's (None: the probability defaults); ``params`` gives I and whether spins
+    are drawn (eta < 1), so they must be the run's too.
     """
-    from collapsecli.core.trials import trial_initial_condition
+    from collapsecli.core import trials
 
-    x, v, w = trial_initial_condition(seed, params, trial)
-    return Scene(x, v, w, "seed", {"seed": int(seed), "trial": int(trial)})
+    nu = trials.DEFAULT_NU if nu is None else nu
+    chunk_size = trials.DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size
+    x, v, w = trials.trial_initial_condition(seed, params, trial, nu=nu, chunk_size=chunk_size)
+    return Scene(x, v, w, "seed", {"seed": int(seed), "trial": int(trial), "nu": float(nu),
+                                   "chunk_size": int(trials.parse_count("chunk-size", chunk_size,
+                                                                        *trials.CHUNK_SIZE_RANGE))})
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -20,7 +20,9 @@ Random streams
 
 Reproducing one trial (used by ``collapse three-body --seed S`` and by the verification of candidates)
     :func:`trial_initial_condition` returns the state global trial number ``trial`` (0-based) of a run with root
-    seed ``seed`` started from.
+    seed ``seed`` started from. Everything that changes the stream must be the run's: ``seed``, ``chunk_size``,
+    ``nu`` (the square's side), ``I`` (the spin variance) and whether spins are drawn (eta < 1).
+    :func:`replay_command` writes the ``collapse three-body`` command line that replays one trial.
 
 This module sits below both :mod:`collapsecli.core.monte_carlo` (which runs the trials) and
 :mod:`collapsecli.core.three_body` (which replays one), so neither has to import the other for it.
@@ -69,14 +71,20 @@ CHUNK_SIZE_RANGE = (1, 10**9)
 MAX_COLLISIONS_RANGE = (1, MAX_MAX_COLLISIONS)
 #: Root seed: numpy.random.SeedSequence takes any non-negative integer; metadata and --seed keep it in int64.
 SEED_RANGE = (0, 2**63 - 1)
+#: Global trial numbers (0-based) a run can have: below the largest --trials per point, so a replay of a trial
+#: no run can have is refused rather than replaying a stream no run drew.
+TRIAL_RANGE = (0, TRIALS_RANGE[1] - 1)
 
 
 def _bound(n: int) -> str:
-    """An integer bound as the user would type it: 1e15 for a power of ten >= 1e6, else 1,000 style."""
+    """An integer bound as the user would type it: 1e15 for a power of ten >= 1e6 (1e15 - 1 just below one),
+    else 1024 or 12,345 style."""
     n = int(n)
     if n >= 10**6 and 10 ** (len(str(n)) - 1) == n:
         return f"1e{len(str(n)) - 1}"
-    return f"{n:,}"
+    if n >= 10**6 and 10 ** len(str(n)) == n + 1:  # 999999999999999 -> 1e15 - 1
+        return f"1e{len(str(n))} - 1"
+    return f"{n:,}" if n >= 10**4 else str(n)
 
 
 def _whole_number(text: str):
@@ -197,7 +205,7 @@ def trial_initial_condition(seed: int, params: CollisionParams | None = None, tr
     as ``x, v, w = ...``. Cost: replaying up to ``chunk_size`` draws of the trial's chunk (milliseconds).
     """
     seed = parse_count("seed", seed, *SEED_RANGE)
-    trial = parse_count("trial", trial, lo=0)
+    trial = parse_count("trial", trial, *TRIAL_RANGE)
     chunk_size = parse_count("chunk-size", chunk_size, *CHUNK_SIZE_RANGE)
     params = CollisionParams(0.0, 0.0) if params is None else params
     if not isinstance(params, CollisionParams):
@@ -209,3 +217,29 @@ def trial_initial_condition(seed: int, params: CollisionParams | None = None, tr
     x, v, w = np.empty((3, 2)), np.empty((3, 2)), np.empty(3)
     mk.sample_initial_condition(rng, side, spin_scale(params), params.rotating, x, v, w)
     return InitialCondition(x=x, v=v, w=w)
+
+
+def _number_text(x: float) -> str:
+    """The shortest text that reads back as the float ``x`` (0.1, 1e-12, 1.5)."""
+    x = float(x)
+    return str(int(x)) if x.is_integer() and abs(x) < 1e15 else repr(x)
+
+
+def replay_command(seed: int, trial: int, params: CollisionParams, nu: float = DEFAULT_NU,
+                   chunk_size: int = DEFAULT_CHUNK_SIZE, gap_threshold: float = DEFAULT_GAP,
+                   max_collisions: int = DEFAULT_MAX_COLLISIONS) -> str:
+    """The ``collapse three-body`` command that replays global trial ``trial`` of a probability run with root
+    seed ``seed`` at ``params`` (r, eta, I), placement density ``nu``, ``chunk_size`` trials per stream, and the
+    same stop rules (``gap_threshold``, ``max_collisions``): the same initial condition, run by the same float64
+    engine. Every option is written out, defaults included, so the line stays right if a default changes."""
+    seed = parse_count("seed", seed, *SEED_RANGE)
+    trial = parse_count("trial", trial, *TRIAL_RANGE)
+    chunk_size = parse_count("chunk-size", chunk_size, *CHUNK_SIZE_RANGE)
+    recipe = TrialRecipe(nu=nu, gap_threshold=gap_threshold, max_collisions=max_collisions)
+    if not isinstance(params, CollisionParams):
+        raise ParameterError("params", params, "a CollisionParams")
+    words = ["collapse", "three-body", "--r", _number_text(params.r), "--eta", _number_text(params.eta),
+             "--I", _number_text(params.I), "--seed", str(seed), "--trial", str(trial),
+             "--chunk-size", str(chunk_size), "--nu", _number_text(recipe.nu),
+             "--gap", _number_text(recipe.gap_threshold), "--max-collisions", str(recipe.max_collisions)]
+    return " ".join(words)

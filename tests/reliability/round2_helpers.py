@@ -195,12 +195,8 @@ KNOWN_GAPS = {
         "issue 16 class 15: eigen --format json is an object for one point",
     'test_rel_round2_help.py::test_many_body_csv_stdout_is_the_same_for_the_same_seed[single]':
         "issue 16 class 15: many-body --format csv carries wall time in the data",
-    'test_rel_round2_outcomes.py::test_replay_with_non_default_chunk_size_and_nu':
-        "issue 16 class 5: three-body replay does not take --chunk-size/--nu",
     'test_rel_round2_outcomes.py::test_verification_csv_carries_the_replay_command':
         "issue 16 class 5: verification.csv has no replay command column",
-    'test_rel_round2_outcomes.py::test_replay_that_cannot_match_is_refused':
-        "issue 16 class 5: an impossible --trial is not refused",
     'test_rel_round2_outcomes.py::test_many_body_small_gas_with_the_defaults[3]':
         "issue 16 class 7: the runaway guard does not scale with the geometry of small gases",
     'test_rel_round2_outcomes.py::test_many_body_small_gas_with_the_defaults[8]':
@@ -217,40 +213,8 @@ KNOWN_GAPS = {
         "issue 16 class 8: many-body hangs on 1e300 velocities",
     'test_rel_round2_outcomes.py::test_no_collapse_line_statistics_without_a_collapse':
         "issue 16 class 9: collapse-line statistics reported for a run that did not collapse",
-    'test_rel_round2_parsing.py::test_huge_count_is_exit_2[three-body-context0---max-collisions-99999999999999999999999999999999]':
-        "issue 16 class 11: three-body counts do not use the shared count parser",
-    'test_rel_round2_parsing.py::test_huge_count_is_exit_2[three-body-context1---trial-99999999999999999999999999999999]':
-        "issue 16 class 11: three-body counts do not use the shared count parser",
-    'test_rel_round2_parsing.py::test_bad_seed_is_exit_2[99999999999999999999999999999999-many-body]':
-        "issue 16 class 11: many-body/tradeoff seeds do not use the shared seed parser",
-    'test_rel_round2_parsing.py::test_bad_seed_is_exit_2[99999999999999999999999999999999-tradeoff]':
-        "issue 16 class 11: many-body/tradeoff seeds do not use the shared seed parser",
     'test_rel_round2_parsing.py::test_deeply_nested_probability_checkpoint':
         "issue 16 class 10: a deeply nested checkpoint reaches an internal error",
-    'test_rel_round2_parsing.py::test_1e_notation_for_every_count[three-body --max-collisions#0]':
-        "issue 16 class 11: this count option does not accept 1e5 notation",
-    'test_rel_round2_parsing.py::test_1e_notation_for_every_count[three-body --trial#1]':
-        "issue 16 class 11: this count option does not accept 1e5 notation",
-    'test_rel_round2_parsing.py::test_1e_notation_for_every_count[probability --workers#6]':
-        "issue 16 class 11: this count option does not accept 1e5 notation",
-    'test_rel_round2_parsing.py::test_1e_notation_for_every_count[many-body --max-collisions#7]':
-        "issue 16 class 11: this count option does not accept 1e5 notation",
-    'test_rel_round2_parsing.py::test_1e_notation_for_every_count[many-body --max-collisions#8]':
-        "issue 16 class 11: this count option does not accept 1e5 notation",
-    'test_rel_round2_parsing.py::test_1e_notation_for_every_count[many-body --events#9]':
-        "issue 16 class 11: this count option does not accept 1e5 notation",
-    'test_rel_round2_parsing.py::test_1e_notation_for_every_count[many-body --seeds#10]':
-        "issue 16 class 11: this count option does not accept 1e5 notation",
-    'test_rel_round2_parsing.py::test_1e_notation_for_every_count[many-body --workers#11]':
-        "issue 16 class 11: this count option does not accept 1e5 notation",
-    'test_rel_round2_parsing.py::test_1e_notation_for_every_count[region --scan#12]':
-        "issue 16 class 11: this count option does not accept 1e5 notation",
-    'test_rel_round2_parsing.py::test_1e_notation_for_every_count[region --chunk#13]':
-        "issue 16 class 11: this count option does not accept 1e5 notation",
-    'test_rel_round2_parsing.py::test_the_same_seed_bounds_everywhere[many-body]':
-        "issue 16 class 11: seed bounds differ from the shared seed parser",
-    'test_rel_round2_parsing.py::test_the_same_seed_bounds_everywhere[tradeoff]':
-        "issue 16 class 11: seed bounds differ from the shared seed parser",
     'test_rel_round2_parsing.py::test_many_body_nu_errors_name_nu[1e-9]':
         "issue 16 class 12: many-body --nu 1e-9 is reported as --n",
     'test_rel_round2_parsing.py::test_ensemble_resume_message':
@@ -267,18 +231,6 @@ KNOWN_GAPS = {
         "issue 16 class 13: run options under many-body --resume are silently ignored",
     'test_rel_round2_parsing.py::test_many_body_run_options_under_resume[--I-disk-I]':
         "issue 16 class 13: run options under many-body --resume are silently ignored",
-    'test_rel_round2_parsing.py::test_option_without_effect_is_refused_or_warned[three-body --trial 5---trial]':
-        "issue 16 class 13: the option without effect is neither refused nor warned about",
-    'test_rel_round2_parsing.py::test_option_without_effect_is_refused_or_warned[three-body --theta 60 --trial 5---trial]':
-        "issue 16 class 13: the option without effect is neither refused nor warned about",
-    'test_rel_round2_parsing.py::test_option_without_effect_is_refused_or_warned[three-body --scene SCENE --off-mode 0.5---off-mode]':
-        "issue 16 class 13: the option without effect is neither refused nor warned about",
-    'test_rel_round2_parsing.py::test_option_without_effect_is_refused_or_warned[three-body --scene SCENE --spectator-gap 0.5---spectator-gap]':
-        "issue 16 class 13: the option without effect is neither refused nor warned about",
-    'test_rel_round2_parsing.py::test_option_without_effect_is_refused_or_warned[three-body --seed 1 --off-mode 0.5---off-mode]':
-        "issue 16 class 13: the option without effect is neither refused nor warned about",
-    'test_rel_round2_parsing.py::test_option_without_effect_is_refused_or_warned[three-body --seed 1 --spectator-gap 0.5---spectator-gap]':
-        "issue 16 class 13: the option without effect is neither refused nor warned about",
     'test_rel_round2_parsing.py::test_option_without_effect_is_refused_or_warned[probability --trials 10 --workers 1 --verify-digits 40---verify-digits]':
         "issue 16 class 13: the option without effect is neither refused nor warned about",
     'test_rel_round2_parsing.py::test_option_without_effect_is_refused_or_warned[probability --trials 10 --workers 1 --verify-gap 1e-20---verify-gap]':

@@ -71,10 +71,10 @@ def _cases():
         add("three-body", ["--digits", v], "--digits", "16..300")
     add("three-body", ["--digits", "auto", "--gap", "0"], "--gap", "positive")
     for v in ("0", "-1"):
-        add("three-body", ["--max-collisions", v], "--max-collisions", "greater than or equal to 1")
-    add("three-body", ["--seed", "-1"], "--seed", "greater than or equal to 0")
+        add("three-body", ["--max-collisions", v], "--max-collisions", "1 <= max-collisions")
+    add("three-body", ["--seed", "-1"], "--seed", "0 <= seed <=")  # the one seed parser
     add("three-body", ["--seed", str(2**70)], "--seed", "seed <=")
-    add("three-body", ["--trial", "-1"], "--trial", "greater than or equal to 0")
+    add("three-body", ["--seed", "1", "--trial", "-1"], "--trial", "0 <= trial")
     add("three-body", ["--seed", "1", "--theta", "30"], "one scene")
 
     # ---- probability ------------------------------------------------------------------------------------------
@@ -107,7 +107,7 @@ def _cases():
 
     # ---- many-body --------------------------------------------------------------------------------------------
     for v in ("1", "0", "-5"):
-        add("many-body", ["--n", v], "--n", "n >= 2")
+        add("many-body", ["--n", v], "--n", "2 <= n")  # the shared count parser
     add("many-body", ["--n", "2"], "--n: 2 ", "6 radii")
     add("many-body", ["--n", "100000000000"], "--n")
     for v in ("0", "-0.1", "0.9", NAN, INF):
@@ -118,7 +118,7 @@ def _cases():
         # --threshold is an alias of --gap: the message names the option, --gap (issue 16 class 12)
         add("many-body", ["--threshold", v], "--gap", "gap <= 1" if v not in (NAN, INF) else "finite")
     for v in ("0", "-1"):
-        add("many-body", ["--max-collisions", v], "--max-collisions", "1 <= max_collisions")
+        add("many-body", ["--max-collisions", v], "--max-collisions", "1 <= max-collisions")  # named as typed
     add("many-body", ["--max-cpp", NAN], "--max-cpp", "finite")
     add("many-body", ["--max-cpp", "-1"], "--max-cpp")
     for v in ("0", "-1", NAN, INF):
@@ -126,9 +126,9 @@ def _cases():
     for v in ("0", "-1", "199"):
         add("many-body", ["--events", v], "--events", "200 <= events")
     add("many-body", ["--events", "1000000000000"], "--events")
-    add("many-body", ["--seed", "-1"], "--seed", "greater than or equal to 0")
+    add("many-body", ["--seed", "-1"], "--seed", "0 <= seed <=")
     for v in ("0", "-1"):
-        add("many-body", ["--seeds", v], "--seeds", "seeds >= 1")
+        add("many-body", ["--seeds", v], "--seeds", "1 <= seeds")
     add("many-body", ["--placement", "hexagonal"], "--placement", "random or lattice")
     for v in ("0", "-1"):
         add("many-body", ["--workers", v, "--seeds", "2", "-q"], "--workers", "1 <= workers")
@@ -142,7 +142,7 @@ def _cases():
         add("tradeoff", ["--charts", v], "--charts", "precision,region,monte-carlo,many-body")
     for v in ("0", "-1", NAN, INF):
         add("tradeoff", ["--budget", v], "--budget", "positive number of seconds")
-    add("tradeoff", ["--seed", "-1"], "--seed", "greater than or equal to 0")
+    add("tradeoff", ["--seed", "-1"], "--seed", "0 <= seed <=")
 
     # ---- the root and usage errors ------------------------------------------------------------------------
     for cmd in COMMANDS:
@@ -150,7 +150,7 @@ def _cases():
         if COMMANDS[cmd].get("format", True):
             add(cmd, ["--format", "xml"], "--format", "'table', 'csv', 'json'")
     for cmd in ("three-body", "probability", "many-body", "tradeoff"):
-        add(cmd, ["--seed", "abc"], "--seed", "valid integer")
+        add(cmd, ["--seed", "abc"], "--seed", "abc")  # click's int or the shared count parser: both show the value
     return c
 
 

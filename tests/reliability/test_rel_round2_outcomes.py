@@ -255,3 +255,39 @@ def test_no_collapse_line_statistics_without_a_collapse(cli, tmp_path):
     for line in err.splitlines():
         if re.search("straight|bend", line):
             assert "last" in line.lower(), f"stderr reports a collapse line: {line.strip()}"
+
+
+def test_replay_command_of_core_trials_replays_the_candidate(cli, tmp_path):
+    """collapsecli.core.trials.replay_command (what verification.csv is to carry): for a candidate of a run with
+    non-default --chunk-size and --nu, the line names every stream option and replays the collapse."""
+    from collapsecli.core import trials
+    from collapsecli.core.params import CollisionParams
+
+    table = _candidates(cli, OTHER_RUN, tmp_path / "p")
+    trial = int(table["trial"][0])
+    line = trials.replay_command(3, trial, CollisionParams(0.1, 0.05, 1.5), nu=0.3, chunk_size=50)
+    command = shlex.split(line)
+    assert command[:2] == ["collapse", "three-body"], command
+    for option, value in (("--seed", 3), ("--trial", trial), ("--chunk-size", 50), ("--nu", 0.3), ("--r", 0.1),
+                          ("--eta", 0.05), ("--I", 1.5)):
+        assert float(command[command.index(option) + 1]) == float(value), (option, command)
+    assert _replay_status(cli, command[1:], tmp_path / "t") == "collapsed"
+    # the same trial replayed with the default chunking draws another initial condition: the options matter
+    other = ["three-body", "--r", "0.1", "--eta", "0.05", "--seed", "3", "--trial", str(trial)]
+    code, _, err = cli([*other, "-q", "--out", str(tmp_path / "d")])
+    assert code in (0, 1), err
+    assert io.read_json(tmp_path / "d" / "metadata.json")["parameters"]["scene"] != \
+        io.read_json(tmp_path / "t" / "metadata.json")["parameters"]["scene"]
+
+
+@pytest.mark.parametrize("argv,option", [
+    (["three-body", "--chunk-size", "50"], "--chunk-size"),
+    (["three-body", "--nu", "0.3"], "--nu"),
+    (["three-body", "--theta", "60", "--nu", "0.3"], "--nu"),
+    (["three-body", "--seed", "1", "--trial", "-1"], "--trial"),
+    (["three-body", "--seed", "1", "--chunk-size", "0"], "--chunk-size"),
+    (["three-body", "--seed", "1", "--nu", "0.7"], "--nu"),
+], ids=lambda a: " ".join(a) if isinstance(a, list) else a)
+def test_replay_options_outside_a_replay_or_their_range_are_refused(argv, option, cli):
+    code, _, err = cli([*argv, "-q"])
+    assert_one_line_error(code, err, 2, option)
