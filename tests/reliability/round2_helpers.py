@@ -197,14 +197,6 @@ KNOWN_GAPS = {
         "issue 16 class 15: many-body --format csv carries wall time in the data",
     'test_rel_round2_outcomes.py::test_verification_csv_carries_the_replay_command':
         "issue 16 class 5: verification.csv has no replay command column",
-    'test_rel_round2_outcomes.py::test_many_body_small_gas_with_the_defaults[3]':
-        "issue 16 class 7: the runaway guard does not scale with the geometry of small gases",
-    'test_rel_round2_outcomes.py::test_many_body_small_gas_with_the_defaults[8]':
-        "issue 16 class 7: the runaway guard does not scale with the geometry of small gases",
-    'test_rel_round2_outcomes.py::test_many_body_small_gas_with_the_defaults[16]':
-        "issue 16 class 7: the runaway guard does not scale with the geometry of small gases",
-    'test_rel_round2_outcomes.py::test_many_body_small_gas_with_the_defaults[64]':
-        "issue 16 class 7: the runaway guard does not scale with the geometry of small gases",
     'test_rel_round2_outcomes.py::test_three_body_scene_with_velocities_1e300[csv]':
         "issue 16 class 8: velocities whose squares overflow are not refused",
     'test_rel_round2_outcomes.py::test_three_body_scene_with_velocities_1e300[json]':

@@ -130,8 +130,14 @@ def test_many_body_precision_lost_exits_1(cli, tmp_path):
 @pytest.mark.jit
 @pytest.mark.parametrize("n", representatives([2, 3, 8, 16, 64, 128], [2, 16]))
 def test_many_body_small_gas_with_the_defaults(n, cli, tmp_path):
-    """Default settings, a small cap: the run works (exit 0), or the size is refused up front (exit 2, one line
-    saying why); never a 'runaway' failure."""
+    """Default settings, a small cap: the run works, or the size is refused up front (exit 2, one line saying
+    why); never a 'runaway' failure.
+
+    "Works" means the run reaches an outcome of its own physics with the exit code of that status. (The first
+    version of this test asked for exit 0. That was wrong: at the defaults (r = 0.7, eta = 0.3) every gas of
+    3..64 disks measured freezes within ~250 collisions per disk, its energy falling by ~1e31, and float64 then
+    loses the contacts, so the honest status is precision_lost, exit 1. Whether it happens depends on r, eta
+    and the seed, so it cannot be refused up front.)"""
     code, _, err = cli(["many-body", "--n", str(n), "--max-collisions", "20000", "-q", "--out", str(tmp_path / "o")])
     assert "runaway" not in err, err
     if code == 2:
@@ -139,9 +145,10 @@ def test_many_body_small_gas_with_the_defaults(n, cli, tmp_path):
         assert len(line) > len("collapse: error: invalid value for --n: 2") + 10, f"no reason given: {line}"
         assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
         return
-    assert code == 0, f"exit {code}: {err!r}"
     meta = io.read_json(tmp_path / "o" / "metadata.json")
-    assert "runaway" not in meta["message"]
+    assert "runaway" not in meta["message"] and meta["status"] != "max_events", meta["message"]
+    assert meta["status"] in ("collapsed", "max_collisions", "precision_lost"), meta["status"]
+    assert code == EXIT_OF_STATUS[meta["status"]], f"{meta['status']} exited {code}: {err!r}"
 
 
 # ---------------------------------------------------------------------------------------- absurd scenes --

@@ -47,6 +47,13 @@ CHUNK_SECONDS = 0.15
 #: First chunk and runaway-guard window (the fixed chunk of earlier versions): half a collision per disk, at least
 #: this many.
 MIN_FIRST_CHUNK = 256
+#: Runaway guard of a small box (at most SMALL_BOX_CELLS cells per side: N <~ 128 at nu = 0.22): the homogeneous
+#: crossings per collision hold only while the gas is homogeneous, and a small inelastic gas soon moves in lanes
+#: with ~50 box traversals per disk per collision (measured for N = 3..64 at the defaults: every run then ends in
+#: lost precision as it freezes, ~250 collisions per disk). Such a box costs little per event, so its guard allows
+#: SMALL_BOX_TRAVERSALS traversals of the box by every disk per collision (issue 16 class 7).
+SMALL_BOX_CELLS = 24
+SMALL_BOX_TRAVERSALS = 200
 #: Energy samples: every SAMPLE_STEP collisions per disk early on, then SAMPLE_GROWTH apart (about 1%).
 SAMPLE_STEP = 0.5
 SAMPLE_GROWTH = 1.01
@@ -209,6 +216,11 @@ class _Run:
         # kernel across calls (the windows of earlier versions' fixed chunks), so the stop does not depend on chunks.
         self.window = settings.chunk_collisions or max(MIN_FIRST_CHUNK, self.n // 4)
         self.max_events = settings.max_events_per_chunk or runaway_event_cap(self.window, self.n, self.expected)
+        cells = int(round(engine.box / engine.s))  # cells per side
+        if settings.max_events_per_chunk is None and cells <= SMALL_BOX_CELLS:
+            # a small box leaves the homogeneous state soon (its disks move in lanes that rarely collide) and is
+            # cheap to follow: every disk may cross the whole box SMALL_BOX_TRAVERSALS times per collision
+            self.max_events = max(self.max_events, self.window * SMALL_BOX_TRAVERSALS * self.n * cells)
         self.sample(force=True)
 
     def _sample_due(self) -> int:
