@@ -93,6 +93,28 @@ GIVEN_FRAME = "given (velocities not shifted: the centre-of-mass shift would los
 # Scenes
 # ---------------------------------------------------------------------------------------------------------------
 
+#: Largest speed (and spin) of a scene, units of R per time unit. The collision time squares products of relative
+#: position and velocity (b = dx.dv, b^2, |dv|^2 |dx|^2): with |v|, |omega| <= MAX_SPEED and |x| <= MAX_POSITION
+#: they stay below 1e302, clear of float64 overflow (1.8e308). The dynamics is scale-free in velocity, so a
+#: smaller speed is the same run in another time unit; beyond the bound float64 can only give a wrong verdict.
+MAX_SPEED = 1e100
+#: Largest coordinate of a scene, units of R (see MAX_SPEED).
+MAX_POSITION = 1e50
+
+
+def magnitude_problem(x: np.ndarray, v: np.ndarray, w: np.ndarray) -> str | None:
+    """Why positions ``x``, velocities ``v`` and spins ``w`` are too large for float64 event times, or ``None``."""
+    for name, a, limit in (("position", x, MAX_POSITION), ("velocity", v, MAX_SPEED), ("spin", w, MAX_SPEED)):
+        finite = np.abs(a[np.isfinite(a)])  # non-finite numbers have their own message
+        largest = float(finite.max()) if finite.size else 0.0
+        if largest > limit:
+            return (f"a {name} of magnitude {largest:.3g} is beyond {limit:.0e}, the largest float64 can square in "
+                    "the collision times (the dynamics is scale-free: divide all velocities and spins by one "
+                    "factor)" if name != "position" else f"a position of magnitude {largest:.3g} is beyond "
+                    f"{limit:.0e} (units of R), the largest float64 can square in the collision times")
+    return None
+
+
 def scene_problem(x: np.ndarray, v: np.ndarray, w: np.ndarray) -> str | None:
     """Why ``(x, v, w)`` is not a valid three-disk scene, or ``None``.
 
@@ -104,6 +126,9 @@ def scene_problem(x: np.ndarray, v: np.ndarray, w: np.ndarray) -> str | None:
     for name, a in (("position", x), ("velocity", v), ("spin", w)):
         if not np.all(np.isfinite(a)):
             return f"a {name} is not a finite number"
+    too_large = magnitude_problem(x, v, w)
+    if too_large:
+        return too_large
     scale = 2.0 + float(np.abs(x).max())
     for k in range(3):
         i, j = kernel.pair_disks(k)

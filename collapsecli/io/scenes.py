@@ -22,7 +22,7 @@ import numpy as np
 from collapsecli.core.errors import InputFileError
 from collapsecli.core.many_body import DEFAULT_NU, ManyBodyState, box_side, check_state
 from collapsecli.core.params import check_range
-from collapsecli.core.three_body import Scene, scene_problem
+from collapsecli.core.three_body import Scene, magnitude_problem, scene_problem
 from collapsecli.io.tables import read_user_csv, read_user_json, write_csv
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -182,6 +182,9 @@ def read_state(path, nu: Optional[float] = None, box: Optional[float] = None) ->
     n = cols["x"].shape[0]
     if n < 2:
         raise InputFileError(path, "needs at least 2 disks")
+    too_large = magnitude_problem(np.zeros(0), np.concatenate([cols["vx"], cols["vy"]]), cols["omega"])
+    if too_large:  # the same float64 bound as three-body scenes (the positions are bounded by the box)
+        raise InputFileError(path, too_large)
     if box is None:
         box = _box_from_metadata(path, n)
     if box is None:

@@ -197,12 +197,6 @@ KNOWN_GAPS = {
         "issue 16 class 15: many-body --format csv carries wall time in the data",
     'test_rel_round2_outcomes.py::test_verification_csv_carries_the_replay_command':
         "issue 16 class 5: verification.csv has no replay command column",
-    'test_rel_round2_outcomes.py::test_three_body_scene_with_velocities_1e300[csv]':
-        "issue 16 class 8: velocities whose squares overflow are not refused",
-    'test_rel_round2_outcomes.py::test_three_body_scene_with_velocities_1e300[json]':
-        "issue 16 class 8: velocities whose squares overflow are not refused",
-    'test_rel_round2_outcomes.py::test_many_body_state_with_velocities_1e300':
-        "issue 16 class 8: many-body hangs on 1e300 velocities",
     'test_rel_round2_outcomes.py::test_no_collapse_line_statistics_without_a_collapse':
         "issue 16 class 9: collapse-line statistics reported for a run that did not collapse",
     'test_rel_round2_parsing.py::test_deeply_nested_probability_checkpoint':
