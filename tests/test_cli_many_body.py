@@ -148,9 +148,15 @@ def test_resume_continues_the_same_run(tmp_path, capsys):
     assert _run([*base, "--max-collisions", "3000", "--out", str(tmp_path / "a")], capsys)[0] == 0
     assert (tmp_path / "a" / "checkpoint.npz").is_file()
     assert _run([*base, "--max-collisions", "6000", "--out", str(tmp_path / "c")], capsys)[0] == 0
-    # --r is taken from the checkpoint: a different value on the command line changes nothing
+    # --r is taken from the checkpoint: typing one under --resume is refused (issue 16 class 13: it would be
+    # silently ignored), and the folder is left as it was
+    before = (tmp_path / "a" / "metadata.json").read_bytes()
     code, _, err = _run(["many-body", "--resume", "--r", "0.1", "--max-collisions", "6000", "-q",
                          "--out", str(tmp_path / "a")], capsys)
+    assert code == 2 and "--r" in err and "--resume" in err, err
+    assert (tmp_path / "a" / "metadata.json").read_bytes() == before
+    code, _, err = _run(["many-body", "--resume", "--max-collisions", "6000", "-q", "--out", str(tmp_path / "a")],
+                        capsys)
     assert code == 0, err
     for name in ("state.csv", "events.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "c" / name).read_bytes(), name

@@ -70,6 +70,46 @@ def seed_value(value, name: str = "seed") -> int:
     return count_value(value, name, *SEED_RANGE)
 
 
+def typed_options(names) -> set[str]:
+    """Which of the command's parameters ``names`` the user typed (command line or environment), as opposed to
+    left at their defaults; empty when the command function is called from Python (no click context)."""
+    import importlib
+
+    ctx = None
+    for module in ("typer._click.globals", "click.globals"):  # typer's vendored click, or the click package
+        try:
+            ctx = importlib.import_module(module).get_current_context(silent=True)
+        except ImportError:
+            continue
+        if ctx is not None:
+            break
+    if ctx is None:
+        return set()
+    typed = set()
+    for name in names:
+        source = ctx.get_parameter_source(name)
+        if source is not None and source.name in ("COMMANDLINE", "ENVIRONMENT", "PROMPT"):
+            typed.add(name)
+    return typed
+
+
+def refuse_typed(options: dict, allowed: str, detail: str = "") -> None:
+    """Refuse (exit 2) the first of ``options`` ({parameter name: (option name as in messages, value)}) that the
+    user typed: for an option that cannot take effect in this mode (it would be silently ignored otherwise)."""
+    typed = typed_options(options)
+    for name, (option, value) in options.items():
+        if name in typed:
+            raise ParameterError(option, value, allowed, detail)
+
+
+class OptionConflict(typer.BadParameter):
+    """A flag that cannot be used in this mode (``--resume`` with an ensemble): one line naming the flag, without
+    showing a value such as 'True' (a usage error, exit 2)."""
+
+    def __init__(self, option: str, message: str):
+        super().__init__(message, param_hint=option)
+
+
 def _number(text: str, name: str) -> float:
     try:
         x = float(text)

@@ -11,6 +11,7 @@ simulate`, :func:`~collapsecli.core.many_body.resume` or :func:`~collapsecli.cor
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +21,8 @@ import typer
 
 from collapsecli import io
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, SeedOption, Session,
-                                    VerboseOption, count_value, parse_values, run_command, seed_value)
+                                    OptionConflict, VerboseOption, count_value, parse_values, refuse_typed,
+                                    run_command, seed_value)
 from collapsecli.core import many_body as mb
 from collapsecli.core.errors import ParameterError, RunError
 from collapsecli.core.params import CollisionParams, inertia_coefficient
@@ -117,14 +119,15 @@ def _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, sto
 def _check_modes(job: ManyBodyJob, out) -> None:
     """--state, --resume and an ensemble exclude one another; --resume needs --out."""
     if job.resume and out is None:
-        raise ParameterError("resume", True, "--resume together with --out DIR (the checkpoint lives there)")
+        raise OptionConflict("--resume", "needs --out DIR (the checkpoint lives there)")
     if job.resume and job.state is not None:
         raise ParameterError("state", str(job.state), "either --state (a new run) or --resume (the same run), not "
                                                       "both")
     if job.is_ensemble and job.state is not None:
         raise ParameterError("state", str(job.state), "a single run (one r value, --seeds 1)")
     if job.is_ensemble and job.resume:
-        raise ParameterError("resume", True, "a single run (one r value, --seeds 1)")
+        raise OptionConflict("--resume", "continues a single run (one --r value, --seeds 1), not an ensemble "
+                             "(an ensemble is not checkpointed: run it again)")
 
 
 def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, state, resume, seeds, workers,
@@ -137,7 +140,10 @@ def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, stat
     if seeds < 1:
         raise ParameterError("seeds", seeds, "seeds >= 1")
     if state is None:
-        mb.check_disk_count(n, mb.check_area_fraction(nu))
+        if mb.max_disks(mb.check_area_fraction(nu)) < 2:  # a box so large that no gas fits the memory budget
+            raise ParameterError("nu", nu, f"0 < nu < {math.pi / 4:.6g} and large enough for {n} disks in the "
+                                 "memory budget", "the cell grid of the box grows as N / nu")
+        mb.check_disk_count(n, nu)
     s = settings
     parameters = {"n": n, "r": list(r_values), "eta": eta, "I": inertia, "nu": nu, "threshold": s.gap_threshold,
                   "max_collisions": s.max_collisions, "max_cpp": s.max_collisions_per_particle or 0.0,
@@ -174,6 +180,10 @@ def many_body_command(n: NOption = "1024", r: ROption = "0.7", eta: EtaOption = 
     events, workers = count_value(events, "events", *EVENTS_RANGE), count_value(workers, "workers", *WORKERS_RANGE)
     settings = _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm)
     job = _job(n, r, eta, inertia, nu, seed, settings, placement, state, resume, seeds, workers, scheduler, out)
+    if resume:  # the physics and the scene come from the checkpoint: a typed value would be ignored
+        refuse_typed({"n": ("n", n), "r": ("r", r), "eta": ("eta", eta), "inertia": ("I", inertia), "nu": ("nu", nu),
+                      "seed": ("seed", seed), "placement": ("placement", placement)},
+                     "not with --resume: the run continues with the value in its checkpoint")
     if job.is_ensemble:
         _ensemble(session, job)
     else:

@@ -16,11 +16,10 @@ from typing import Annotated, Optional
 import typer
 
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption,
-                                    count_value, parse_values, run_command)
+                                    OptionConflict, count_value, parse_values, refuse_typed, run_command)
 from collapsecli.core import monte_carlo as mc
 from collapsecli.core.backend import (DEFAULT_CONNECT_TIMEOUT, MAX_CONNECT_TIMEOUT, MAX_WORKERS,
                                       check_backend_options, open_backend)
-from collapsecli.core.errors import ParameterError
 from collapsecli.core.run import Status
 
 #: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
@@ -102,8 +101,12 @@ def probability_command(
     run = mc.ProbabilityRun.grid(parse_values(r, "r"), parse_values(eta, "eta"), inertia, trials=trials, seed=seed,
                                  chunk_size=chunk_size, recipe=recipe, verify=verify, verify_max=verify_max,
                                  verify_digits=verify_digits, verify_gap=verify_gap)
-    if resume and out is None:
-        raise ParameterError("resume", True, "--resume together with --out DIR (the checkpoint lives there)")
+    if resume and (out is None or not (out / mc.CHECKPOINT_NAME).is_file()):  # nothing to continue: refused
+        raise OptionConflict("--resume", "needs --out DIR (the checkpoint lives there)" if out is None else
+                             f"no checkpoint {mc.CHECKPOINT_NAME} in {out} to continue (leave out --resume to start)")
+    if not verify:  # options of the verification only: typed without --verify they would be ignored
+        refuse_typed({"verify_digits": ("verify_digits", verify_digits), "verify_gap": ("verify_gap", verify_gap)},
+                     "only with --verify")
     workers = count_value(workers, "workers", 1, MAX_WORKERS)  # the shared count parser (1e0 notation too)
     check_backend_options(workers, scheduler, connect_timeout)
     session = Session("probability", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)

@@ -201,26 +201,6 @@ KNOWN_GAPS = {
         "issue 16 class 9: collapse-line statistics reported for a run that did not collapse",
     'test_rel_round2_parsing.py::test_deeply_nested_probability_checkpoint':
         "issue 16 class 10: a deeply nested checkpoint reaches an internal error",
-    'test_rel_round2_parsing.py::test_many_body_nu_errors_name_nu[1e-9]':
-        "issue 16 class 12: many-body --nu 1e-9 is reported as --n",
-    'test_rel_round2_parsing.py::test_ensemble_resume_message':
-        "issue 16 class 12: ensemble --resume gives 'invalid value for --resume: True'",
-    'test_rel_round2_parsing.py::test_probability_resume_without_a_checkpoint':
-        "issue 16 class 13: --resume with no checkpoint starts fresh",
-    'test_rel_round2_parsing.py::test_many_body_run_options_under_resume[--r-0.5-r]':
-        "issue 16 class 13: run options under many-body --resume are silently ignored",
-    'test_rel_round2_parsing.py::test_many_body_run_options_under_resume[--eta-0.9-eta]':
-        "issue 16 class 13: run options under many-body --resume are silently ignored",
-    'test_rel_round2_parsing.py::test_many_body_run_options_under_resume[--n-32-n]':
-        "issue 16 class 13: run options under many-body --resume are silently ignored",
-    'test_rel_round2_parsing.py::test_many_body_run_options_under_resume[--nu-0.3-nu]':
-        "issue 16 class 13: run options under many-body --resume are silently ignored",
-    'test_rel_round2_parsing.py::test_many_body_run_options_under_resume[--I-disk-I]':
-        "issue 16 class 13: run options under many-body --resume are silently ignored",
-    'test_rel_round2_parsing.py::test_option_without_effect_is_refused_or_warned[probability --trials 10 --workers 1 --verify-digits 40---verify-digits]':
-        "issue 16 class 13: the option without effect is neither refused nor warned about",
-    'test_rel_round2_parsing.py::test_option_without_effect_is_refused_or_warned[probability --trials 10 --workers 1 --verify-gap 1e-20---verify-gap]':
-        "issue 16 class 13: the option without effect is neither refused nor warned about",
     'test_rel_round2_writing.py::test_stderr_closed_before_the_run[warmup]':
         "issue 16 class 2: warmup with stderr closed does not exit as the run deserves",
 }
