@@ -21,7 +21,7 @@ def run_cli(*args):
 def test_eigen_json_single_point():
     out = run_cli("eigen", "--r", "0.1", "--eta", "0.05", "--theta", "84.8", "--I", "1.5", "--format", "json")
     assert out.returncode == 0, out.stderr
-    rec = json.loads(out.stdout)
+    (rec,) = json.loads(out.stdout)  # a list of one record per point, one point here
     assert rec["verdict"] == "collapse_possible" and rec["reason"] == "collapse possible"
     np.testing.assert_array_equal(np.array(rec["matrix"]), lr.recursion_matrix(CollisionParams(0.1, 0.05), 84.8))
     assert len(rec["eigenvalues"]) == 4 and all(e["counted"] for e in rec["eigenvalues"])
@@ -43,7 +43,7 @@ def test_eigen_range_prints_a_table_and_csv():
 def test_eigen_nonrotating_drops_the_tangential_modes():
     out = run_cli("eigen", "--r", "0.05", "--eta", "1", "--theta", "0", "--format", "json", "-q")
     assert out.returncode == 0, out.stderr
-    rec = json.loads(out.stdout)
+    (rec,) = json.loads(out.stdout)  # a list of one record per point, one point here
     assert sum(not e["counted"] for e in rec["eigenvalues"]) == 2
     assert len(rec["k_plus_minus"]) == 2 and rec["collapse_possible"]
     assert "eta = 1" in rec["notes"]
@@ -51,7 +51,7 @@ def test_eigen_nonrotating_drops_the_tangential_modes():
 
 def test_eigen_near_one_shows_perturbative_values_and_critical_angle():
     out = run_cli("eigen", "--r", "0.5", "--eta", "0.999", "--theta", "60", "--format", "json", "-q")
-    rec = json.loads(out.stdout)
+    (rec,) = json.loads(out.stdout)  # a list of one record per point, one point here
     plus, minus = lr.perturbative_eigenvalues(CollisionParams(0.5, 0.999), 60)
     assert rec["perturbative_lambda_plus"] == pytest.approx(plus)
     assert rec["perturbative_lambda_minus"] == pytest.approx(minus)

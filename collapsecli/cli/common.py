@@ -51,7 +51,7 @@ OutOption = Annotated[
 ]
 FormatOption = Annotated[
     OutputFormat,
-    typer.Option("--format", case_sensitive=False,
+    typer.Option("--format", case_sensitive=False, metavar="FORMAT",  # a short metavar keeps option names whole
                  help="Data on stdout: 'table' (none; the summary goes to stderr), 'csv' or 'json'."),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No summary or progress on stderr.")]
@@ -383,7 +383,7 @@ class Session:
 
 
 def run_command(session: Session, run, *, parameters: dict, report=None, figures=None, stdout: str | None = None,
-                seed=None, extra_metadata=None) -> object:
+                seed=None, extra_metadata=None, timings: tuple = ()) -> object:
     """The one way a command runs: compute, then write every output under held signals, then exit by status.
 
     ``run()`` makes the one core call and returns a result with ``status`` (a :class:`Status` or its name),
@@ -391,20 +391,23 @@ def run_command(session: Session, run, *, parameters: dict, report=None, figures
     summary record). ``report(session, result)`` prints the people's summary on stderr; ``figures(result)`` yields
     ``(file name, figure)`` pairs for ``--out`` (drawn only when there is a folder); ``stdout`` names the table that
     ``--format csv|json`` puts on stdout (``'summary'`` for the summary record). ``extra_metadata(result)`` adds
-    keys to ``metadata.json``.
+    keys to ``metadata.json``. ``timings`` names keys of the summary record that are wall-clock measurements: they
+    stay in ``metadata.json`` but are left out of the stdout record, so the same run gives the same stdout.
 
     A signal that arrives while the outputs are written is held off: every file is still written, and
     ``metadata.json`` (always last) records status ``interrupted``; the command then exits 130. Otherwise the exit
-    code is the status's (:attr:`Status.exit_code`). Returns the result (for callers that embed the command).
+    code is the status's (:attr:`Status.exit_code`). Just before ``metadata.json`` the files of an earlier run in
+    ``--out`` that this run did not write are removed (:meth:`Session.remove_stale_files`), so every file beside
+    it is listed in it. Returns the result (for callers that embed the command).
     """
     try:
         return _run_and_write(session, run, parameters=parameters, report=report, figures=figures, stdout=stdout,
-                              seed=seed, extra_metadata=extra_metadata)
+                              seed=seed, extra_metadata=extra_metadata, timings=timings)
     finally:
         session.release()
 
 
-def _run_and_write(session: Session, run, *, parameters, report, figures, stdout, seed, extra_metadata):
+def _run_and_write(session: Session, run, *, parameters, report, figures, stdout, seed, extra_metadata, timings):
     result = run()
     with signals.holding():
         status = Status.parse(result.status)
@@ -418,7 +421,7 @@ def _run_and_write(session: Session, run, *, parameters, report, figures, stdout
         if report is not None:
             report(session, result)
         if stdout == "summary":
-            session.emit_object(result.summary())
+            session.emit_object({k: v for k, v in result.summary().items() if k not in timings})
         elif stdout is not None:
             session.emit(tables[stdout])
         if signals.interrupted() and status is not Status.INTERRUPTED:

@@ -67,7 +67,7 @@ def eigen_command(
     # so a pipeline reads one point and a range alike
     if fmt is OutputFormat.json:
         records = [lr.analysis_record(a) for a in analyses]
-        session.emit_object(records[0] if len(records) == 1 else records)
+        session.emit_object(records)  # always a list (one record per point), like probability
     elif fmt is OutputFormat.csv:
         records = [lr.analysis_record(a, flat=True) for a in analyses]
         session.emit({name: [rec[name] for rec in records] for name in records[0]})

@@ -144,7 +144,7 @@ def _progress_bars(session: Session):
 
 
 def _sci(x: float) -> str:
-    return "nan" if not math.isfinite(x) else ("0" if x == 0 else f"{x:.3g}")
+    return "nan" if not math.isfinite(x) else ("0" if x == 0 else f"{x:#.3g}")  # 3 digits, zeros kept
 
 
 def _report(session: Session, result: mc.ProbabilityResult) -> None:

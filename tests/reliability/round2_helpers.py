@@ -185,16 +185,6 @@ def representatives(values, keep):
 #: Round-2 tests that still fail (issue 16), marked xfail(strict=True) by conftest.py so that the gap stays
 #: visible and the suite green: "file::test[id]" -> "issue 16 class N: what is missing".
 KNOWN_GAPS = {
-    'test_rel_round2_help.py::test_help_at_80_columns_shows_every_option_name[many-body]':
-        "issue 16 class 15: many-body help truncates long option names at 80 columns",
-    'test_rel_round2_help.py::test_confidence_intervals_have_even_precision':
-        "issue 16 class 15: interval ends printed with uneven precision",
-    'test_rel_round2_help.py::test_eigen_json_is_always_a_list[one]':
-        "issue 16 class 15: eigen --format json is an object for one point",
-    'test_rel_round2_help.py::test_eigen_json_is_always_a_list[default]':
-        "issue 16 class 15: eigen --format json is an object for one point",
-    'test_rel_round2_help.py::test_many_body_csv_stdout_is_the_same_for_the_same_seed[single]':
-        "issue 16 class 15: many-body --format csv carries wall time in the data",
     'test_rel_round2_outcomes.py::test_verification_csv_carries_the_replay_command':
         "issue 16 class 5: verification.csv has no replay command column",
     'test_rel_round2_outcomes.py::test_no_collapse_line_statistics_without_a_collapse':
