@@ -224,7 +224,7 @@ def _single(session: Session, job: ManyBodyJob) -> None:
                                  restored=saved)
         if checkpoint is not None:
             session.files.append(mb.CHECKPOINT_NAME)
-        return result
+        return _Reported(result)
 
     def extra(result):
         return {"box_side": result.box, "verdict": result.verdict,
@@ -234,15 +234,46 @@ def _single(session: Session, job: ManyBodyJob) -> None:
          seed=job.seed, extra_metadata=extra, timings=("wall_time_s", "collisions_per_second"))
 
 
+#: Keys of the summary that describe the line of a collapse (renamed for a run that did not collapse).
+LINE_KEYS = ("line_straightness", "line_transverse_rms_diameters", "line_mean_bend_deg")
+
+
+def _collapsed(result) -> bool:
+    return result.verdict == "confirmed collapse"
+
+
+def _labelled_summary(result) -> dict:
+    """``result.summary()``; for a run without a confirmed collapse the collapse-line statistics are renamed
+    ``last_collisions_*``: they then describe the disks of the last collisions, not a collapse (issue 16 class 9)."""
+    summary = result.summary()
+    if _collapsed(result):
+        return summary
+    return {(f"last_collisions_{k}" if k in LINE_KEYS else k): v for k, v in summary.items()}
+
+
+class _Reported:
+    """A many-body result as the command reports it: the result itself, with :func:`_labelled_summary`."""
+
+    def __init__(self, result):
+        self._result = result
+
+    def __getattr__(self, name):
+        return getattr(self._result, name)
+
+    def summary(self) -> dict:
+        return _labelled_summary(self._result)
+
+
 def _summary_rows(result) -> list:
     line = result.line
+    of = "" if _collapsed(result) else "last collisions' "  # no collapse: the line of the last collisions
     rows = [("status", result.status), ("verdict", result.verdict), ("collisions", f"{result.collisions:,}"),
             ("collisions per disk", f"{result.collisions_per_particle:.6g}"), ("time", f"{result.time:.6g}"),
             ("distinct disks in the last 200 collisions", line.disks.size),
-            ("disks in the collapse cluster / line", f"{line.cluster.size} / {line.chain.size}"),
-            ("line straightness (end-to-end / contour)", f"{line.straightness:.3f}"),
-            ("line transverse rms / diameter", f"{line.transverse_rms:.3f}"),
-            ("line mean bend angle (deg)", f"{line.mean_bend_deg:.1f}"),
+            (f"disks in the {of or 'collapse '}cluster / line", f"{line.cluster.size} / {line.chain.size}"),
+            (f"{of}line straightness (end-to-end / contour)", f"{line.straightness:.3f}"),
+            (f"{of}line transverse rms / diameter", f"{line.transverse_rms:.3f}"),
+            (f"{of}line mean bend angle (deg)", f"{line.mean_bend_deg:.1f}"),
             ("unconfirmed triggers passed over", len(result.false_alarms)),
             ("collisions / s", f"{result.collisions_per_second:,.0f}"),
             ("velocity scale (power of 2)", f"{result.counts['velocity_scale']:g}")]
