@@ -153,7 +153,7 @@ def _box_from_metadata(path: Path, n: int) -> Optional[float]:
     try:
         record = json.loads(meta.read_text(encoding="utf-8"))
         box = float(record["box_side"])
-    except (KeyError, TypeError, ValueError, OSError, AttributeError):
+    except (KeyError, TypeError, ValueError, OSError, AttributeError, RecursionError):  # unusable: no box side
         return None
     saved_n = _metadata_disk_count(record)
     if saved_n is not None and saved_n != n:

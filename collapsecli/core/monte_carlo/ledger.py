@@ -248,7 +248,7 @@ class Checkpoint:
     def _check_header(self, line: str) -> None:
         try:
             header = json.loads(line)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):  # a hostile nesting depth is a bad line too
             raise InputFileError(self.path, "not a collapse probability checkpoint (bad header line)") from None
         if not isinstance(header, dict) or header.get("kind") != CHECKPOINT_KIND:
             raise InputFileError(self.path, "not a collapse probability checkpoint")
@@ -277,7 +277,7 @@ class Checkpoint:
         """Check line ``number`` and note its chunk; False for a torn last line or a repeat of a chunk."""
         try:
             record = json.loads(line)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
             if torn_ok:  # the unterminated last line, torn by a kill: that chunk is run again
                 return False
             raise InputFileError(self.path, f"line {number}: not a JSON chunk record; the checkpoint is "
