@@ -16,6 +16,7 @@ from typing import Annotated
 
 import typer
 
+from collapsecli.cli.common import HumanStream
 from collapsecli.core.errors import RunError
 
 #: One tiny run per command that compiles kernels (eigen uses numpy only; tradeoff drives the same engines).
@@ -33,6 +34,13 @@ NOTICE_PREFIX = "collapse: compiling kernels"
 #: Seconds one step may take before it counts as hung (a cold compile on a loaded machine takes ~1 min).
 STEP_TIMEOUT_S = 900
 
+def _say(text: str, nl: bool = True) -> None:
+    """A line for people on stderr, dropped if stderr is gone (the warmup goes on: issue 16 class 2)."""
+    stream = HumanStream()
+    stream.write(text + ("\n" if nl else ""))
+    stream.flush()
+
+
 def warmup_command(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Only the total time on stderr.")] = False,
 ):
@@ -40,27 +48,27 @@ def warmup_command(
     the time. Run it once after installing (or updating) collapse: the first real run of a command is then as
     fast as any later one. Safe to repeat: cached kernels load in about a second per command."""
     if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
-        typer.echo("collapse warmup: NUMBA_DISABLE_JIT is set: kernels run as Python, nothing to compile", err=True)
+        _say("collapse warmup: NUMBA_DISABLE_JIT is set: kernels run as Python, nothing to compile")
         return
     env = {**os.environ, "COLLAPSE_COMPILE_NOTICE": "1"}  # the step tells whether it compiled
     started = time.perf_counter()
     compiled = 0
     for k, (label, argv) in enumerate(STEPS, 1):
         if not quiet:
-            typer.echo(f"collapse warmup: [{k}/{len(STEPS)}] {label} ...", err=True, nl=False)
+            _say(f"collapse warmup: [{k}/{len(STEPS)}] {label} ...", nl=False)
         t0 = time.perf_counter()
         run = subprocess.run([sys.executable, "-m", "collapsecli", *argv, "--quiet"], env=env,
                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                              text=True, timeout=STEP_TIMEOUT_S)
         if run.returncode != 0:
             if not quiet:
-                typer.echo(" failed", err=True)
+                _say(" failed")
             last = (run.stderr.strip().splitlines() or [f"exit code {run.returncode}"])[-1]
             raise RunError(f"warmup step '{' '.join(argv)}' failed: {last}")
         did_compile = NOTICE_PREFIX in run.stderr
         compiled += did_compile
         if not quiet:
-            typer.echo(f" {'compiled' if did_compile else 'cached'} in {time.perf_counter() - t0:.1f} s", err=True)
+            _say(f" {'compiled' if did_compile else 'cached'} in {time.perf_counter() - t0:.1f} s")
     total = time.perf_counter() - started
     what = f"compiled the kernels of {compiled} of {len(STEPS)} steps" if compiled else "every kernel was cached"
-    typer.echo(f"collapse warmup: {what}; {total:.1f} s in all", err=True)
+    _say(f"collapse warmup: {what}; {total:.1f} s in all")

@@ -187,6 +187,4 @@ def representatives(values, keep):
 KNOWN_GAPS = {
     'test_rel_round2_outcomes.py::test_verification_csv_carries_the_replay_command':
         "issue 16 class 5: verification.csv has no replay command column",
-    'test_rel_round2_writing.py::test_stderr_closed_before_the_run[warmup]':
-        "issue 16 class 2: warmup with stderr closed does not exit as the run deserves",
 }

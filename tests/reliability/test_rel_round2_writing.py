@@ -97,7 +97,9 @@ def test_stderr_closed_before_the_run(command, cli, tmp_path, tmp_path_factory):
     read_end, write_end = os.pipe()
     os.close(read_end)
     out = tmp_path / "out"
-    argv = [*cheap(command), "--format", "csv"] + (["--out", str(out)] if COMMANDS[command]["out"] else [])
+    # (warmup has no --format: passing it made this case a usage error, which the first version did by mistake)
+    fmt = ["--format", "csv"] if COMMANDS[command].get("format", True) else []
+    argv = [*cheap(command), *fmt] + (["--out", str(out)] if COMMANDS[command]["out"] else [])
     try:
         run = subprocess.run([str(COLLAPSE), *argv], stdout=subprocess.PIPE, stderr=write_end, text=True,
                              timeout=300, env=_sub_env())
@@ -111,7 +113,7 @@ def test_stderr_closed_before_the_run(command, cli, tmp_path, tmp_path_factory):
         assert io.read_json(out / "metadata.json")["status"] == io.read_json(ref / "metadata.json")["status"]
         assert leftovers(out) == []
     else:
-        code, expected, _ = cli([*cheap(command), "--format", "csv"])
+        code, expected, _ = cli([*cheap(command), *fmt])
         assert run.returncode == code == 0
         assert run.stdout == expected
 
