@@ -277,6 +277,10 @@ class Session:
         if not self.quiet:
             self.console.print(message)
 
+    def warn(self, message: str) -> None:
+        """One line ``warning: MESSAGE`` on stderr, never wrapped, shown with --quiet too (it is not the summary)."""
+        self.console.print(f"warning: {message}", style="yellow", soft_wrap=True, markup=False, highlight=False)
+
     def detail(self, message: str) -> None:
         if self.verbose and not self.quiet:
             self.console.print(message)

@@ -101,9 +101,8 @@ def probability_command(
     run = mc.ProbabilityRun.grid(parse_values(r, "r"), parse_values(eta, "eta"), inertia, trials=trials, seed=seed,
                                  chunk_size=chunk_size, recipe=recipe, verify=verify, verify_max=verify_max,
                                  verify_digits=verify_digits, verify_gap=verify_gap)
-    if resume and (out is None or not (out / mc.CHECKPOINT_NAME).is_file()):  # nothing to continue: refused
-        raise OptionConflict("--resume", "needs --out DIR (the checkpoint lives there)" if out is None else
-                             f"no checkpoint {mc.CHECKPOINT_NAME} in {out} to continue (leave out --resume to start)")
+    if resume and out is None:
+        raise OptionConflict("--resume", "needs --out DIR (the checkpoint lives there)")
     if not verify:  # options of the verification only: typed without --verify they would be ignored
         refuse_typed({"verify_digits": ("verify_digits", verify_digits), "verify_gap": ("verify_gap", verify_gap)},
                      "only with --verify")
@@ -111,6 +110,8 @@ def probability_command(
     check_backend_options(workers, scheduler, connect_timeout)
     session = Session("probability", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
     checkpoint = session.path(mc.CHECKPOINT_NAME)
+    if resume and not checkpoint.is_file():  # a script may always pass --resume: say that this run starts afresh
+        session.warn(f"--resume: no checkpoint {mc.CHECKPOINT_NAME} in {out}; starting a new run")
 
     def compute() -> mc.ProbabilityResult:
         with open_backend(workers=workers, scheduler=scheduler, connect_timeout=connect_timeout,
