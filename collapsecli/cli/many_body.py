@@ -40,7 +40,8 @@ SEEDS_RANGE = (1, 10**6)
 WORKERS_RANGE = (1, 1024)
 
 # -- options -----------------------------------------------------------------------------------------------------
-NOption = Annotated[str, typer.Option("--n", metavar="INTEGER", help="Number of disks, 2 <= n <= about 1e7 at nu = 0.22 (the bound "
+NOption = Annotated[str, typer.Option("--n", metavar="INTEGER",
+                                      help="Number of disks, 2 <= n <= about 1e7 at nu = 0.22 (the bound "
                                       "follows from memory per disk; ignored with --state).")]
 ROption = Annotated[str, typer.Option("--r", help="Normal restitution 0 <= r <= 1; a list or range "
                                       "(0.5,0.6 or 0.5:0.8:0.05) runs an ensemble.")]
@@ -52,7 +53,8 @@ NuOption = Annotated[float, typer.Option("--nu", help="Area fraction of the disk
 GapOption = Annotated[float, typer.Option("--gap", "--threshold", help="Separation criterion: collapse when right "
                                           "after a collision the next pair's gap is below this (units of R), "
                                           "1e-14 <= gap <= 1.")]
-MaxCollisionsOption = Annotated[Optional[str], typer.Option("--max-collisions", metavar="INTEGER", help="Cap on collisions, "
+MaxCollisionsOption = Annotated[Optional[str], typer.Option("--max-collisions", metavar="INTEGER",
+                                                            help="Cap on collisions, "
                                                             "1 <= max-collisions <= 1e15.")]
 MaxCppOption = Annotated[float, typer.Option("--max-cpp", help="Cap on collisions per disk (2 C / N), > 0; "
                                              "0: none.")]
@@ -75,8 +77,10 @@ RescaleOption = Annotated[bool, typer.Option("--rescale/--no-rescale", help="Res
                                              "system by powers of two (exact; the factor is recorded).")]
 FalseAlarmOption = Annotated[bool, typer.Option("--stop-on-false-alarm", help="Stop at the first raw trigger even "
                                                 "if it is not confirmed.")]
-SeedsOption = Annotated[str, typer.Option("--seeds", metavar="INTEGER", help="Runs per r value (ensemble), 1 <= seeds <= 1e6.")]
-WorkersOption = Annotated[Optional[str], typer.Option("--workers", metavar="INTEGER", help="Local worker processes for an ensemble "
+SeedsOption = Annotated[str, typer.Option("--seeds", metavar="INTEGER",
+                                          help="Runs per r value (ensemble), 1 <= seeds <= 1e6.")]
+WorkersOption = Annotated[Optional[str], typer.Option("--workers", metavar="INTEGER",
+                                                      help="Local worker processes for an ensemble "
                                                       "(default: all cores), 1 <= workers <= 1024.")]
 SchedulerOption = Annotated[Optional[str], typer.Option("--scheduler", help="dask.distributed scheduler "
                                                         "tcp://HOST:PORT for an ensemble.")]

@@ -58,11 +58,13 @@ GapOption = Annotated[float, typer.Option("--gap", "--threshold", help="Separati
                                           f"collision; {mc.MIN_GAP:g} <= gap < 1.")]
 MaxCollisionsOption = Annotated[str, typer.Option("--max-collisions", help="Collision cap per trial, "
                                                   "1 <= max-collisions <= 1e9.")]
-SeedOption = Annotated[str, typer.Option("--seed", metavar="INTEGER", help="Root seed of the chunk streams, 0 <= seed <= 2^63 - 1; "
+SeedOption = Annotated[str, typer.Option("--seed", metavar="INTEGER",
+                                         help="Root seed of the chunk streams, 0 <= seed <= 2^63 - 1; "
                                          "recorded in metadata.json.")]
 ChunkSizeOption = Annotated[str, typer.Option("--chunk-size", help="Trials per chunk (one random stream and one "
                                               "checkpoint line each), 1 <= chunk-size <= 1e9.")]
-WorkersOption = Annotated[Optional[str], typer.Option("--workers", metavar="INTEGER", help=f"Local worker processes, 1 <= workers <= "
+WorkersOption = Annotated[Optional[str], typer.Option("--workers", metavar="INTEGER",
+                                                      help=f"Local worker processes, 1 <= workers <= "
                                                       f"{MAX_WORKERS} (default: all cores; 1 runs in this "
                                                       "process).")]
 SchedulerOption = Annotated[Optional[str], typer.Option("--scheduler", help="Run the chunks on a dask.distributed "

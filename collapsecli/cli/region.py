@@ -46,7 +46,8 @@ def region_command(
     theta: Annotated[str, typer.Option("--theta", help="theta values in degrees, 0..180 (beyond 120: prohibited, "
                                        "continued formally): list or range.")] = "0:180:1",
     tol: Annotated[float, typer.Option("--tol", help="Tolerance of the interval ends in r, 1e-15 <= tol <= 0.1.")] = rg.DEFAULT_TOL,
-    scan: Annotated[str, typer.Option("--scan", metavar="INTEGER", help="Scan cells over r in [0, 1] before refinement, "
+    scan: Annotated[str, typer.Option("--scan", metavar="INTEGER",
+                                      help="Scan cells over r in [0, 1] before refinement, "
                                      "2 <= scan <= 1e6.")]
     = str(rg.DEFAULT_SCAN),
     chunk: Annotated[str, typer.Option("--chunk", metavar="INTEGER", help="Grid points per compiled call (memory "

@@ -15,5 +15,6 @@ from collapsecli.io.tables import (csv_text, format_number, read_csv, read_json,
                                    write_csv, write_json, _jsonable)
 
 __all__ = ["FileWriteError", "OutputFolderError", "atomic_write_text", "check_output_dir", "csv_text",
-           "format_number", "claim_output_dir", "listed_files", "metadata", "release_output_dir", "remove_stale_files", "prepare_output_dir", "read_csv", "read_json", "rows_to_columns",
+           "format_number", "claim_output_dir", "listed_files", "metadata", "release_output_dir",
+           "remove_stale_files", "prepare_output_dir", "read_csv", "read_json", "rows_to_columns",
            "to_json", "write_csv", "write_json", "write_metadata"]
