@@ -66,8 +66,8 @@ def test_ensemble_on_the_serial_backend(tmp_path, capsys):
     (["--eta", "-2"], "--eta"),
     (["--nu", "0.6"], "--nu"),
     (["--n", "2"], "--n"),
-    (["--threshold", "0"], "--threshold"),
-    (["--threshold", "1e-15"], "--threshold"),  # below what float64 resolves
+    (["--threshold", "0"], "--gap"),  # --threshold is an alias: the message names --gap
+    (["--threshold", "1e-15"], "--gap"),  # below what float64 resolves
     (["--events", "10"], "--events"),
     (["--I", "brick"], "--I"),
     (["--seeds", "0"], "--seeds"),
@@ -80,7 +80,7 @@ def test_bad_input_is_one_line_exit_2(argv, option, capsys):
 
 def test_bad_state_file_is_exit_2(tmp_path, capsys):
     code, _, err = _run(["many-body", "--state", str(tmp_path / "none.csv")], capsys)
-    assert code == 2 and "no such file" in err
+    assert code == 2 and "no such file" in err.lower()  # the OS text: "No such file or directory"
     io.write_csv(tmp_path / "bad.csv", {"x": [1.0, 2.0]})
     code, _, err = _run(["many-body", "--state", str(tmp_path / "bad.csv")], capsys)
     assert code == 2 and "missing" in err
@@ -109,8 +109,8 @@ def _one_error_line(err):
 @pytest.mark.parametrize("argv, needles", [
     (["--n", "2"], ["--n: 2 ", "6 radii"]),
     (["--n", "100000000000"], ["--n", "2 <= n <= "]),
-    (["--events", "1000000000000"], ["--events", "<= 1e+07"]),
-    (["--max-collisions", "10000000000000000"], ["--max-collisions", "<= 1e+15"]),
+    (["--events", "1000000000000"], ["--events", "<= 1e7"]),  # the shared count parser states 1e7
+    (["--max-collisions", "10000000000000000"], ["--max-collisions", "<= 1e15"]),
     (["--max-cpp", "-1"], ["--max-cpp", "0 for no cap"]),
     (["--workers", "0", "--seeds", "2"], ["--workers", "1 <= workers"]),
     (["--r", "0.5,1.5"], ["--r", "0 <= r <= 1"]),
@@ -148,9 +148,15 @@ def test_resume_continues_the_same_run(tmp_path, capsys):
     assert _run([*base, "--max-collisions", "3000", "--out", str(tmp_path / "a")], capsys)[0] == 0
     assert (tmp_path / "a" / "checkpoint.npz").is_file()
     assert _run([*base, "--max-collisions", "6000", "--out", str(tmp_path / "c")], capsys)[0] == 0
-    # --r is taken from the checkpoint: a different value on the command line changes nothing
+    # --r is taken from the checkpoint: typing one under --resume is refused (issue 16 class 13: it would be
+    # silently ignored), and the folder is left as it was
+    before = (tmp_path / "a" / "metadata.json").read_bytes()
     code, _, err = _run(["many-body", "--resume", "--r", "0.1", "--max-collisions", "6000", "-q",
                          "--out", str(tmp_path / "a")], capsys)
+    assert code == 2 and "--r" in err and "--resume" in err, err
+    assert (tmp_path / "a" / "metadata.json").read_bytes() == before
+    code, _, err = _run(["many-body", "--resume", "--max-collisions", "6000", "-q", "--out", str(tmp_path / "a")],
+                        capsys)
     assert code == 0, err
     for name in ("state.csv", "events.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "c" / name).read_bytes(), name

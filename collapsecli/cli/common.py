@@ -29,6 +29,7 @@ from collapsecli.cli import signals
 from collapsecli.core.errors import ParameterError, RunError
 from collapsecli.core.run import Progress as RunProgress
 from collapsecli.core.run import Status
+from collapsecli.core.trials import SEED_RANGE, parse_count
 
 #: Most values one list/range option may expand to (a guard against typos such as 0:1:1e-9).
 MAX_VALUES = 1_000_000
@@ -42,18 +43,71 @@ class OutputFormat(str, enum.Enum):
     json = "json"
 
 
-SeedOption = Annotated[int, typer.Option("--seed", min=0, help="Random seed; recorded in metadata.json.")]
+SeedOption = Annotated[str, typer.Option("--seed", metavar="INTEGER", help="Random seed, 0 <= seed <= 2^63 - 1; "
+                                         "recorded in metadata.json.")]
 OutOption = Annotated[
     Optional[Path],
     typer.Option("--out", help="Output folder for CSV files, figures (PNG) and metadata.json; created if needed."),
 ]
 FormatOption = Annotated[
     OutputFormat,
-    typer.Option("--format", case_sensitive=False,
+    typer.Option("--format", case_sensitive=False, metavar="FORMAT",  # a short metavar keeps option names whole
                  help="Data on stdout: 'table' (none; the summary goes to stderr), 'csv' or 'json'."),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No summary or progress on stderr.")]
 VerboseOption = Annotated[bool, typer.Option("--verbose", "-v", help="More detail on stderr.")]
+
+
+def count_value(value, name: str, lo: int = 1, hi: int | None = None) -> int | None:
+    """The one parser of whole-number options (counts, seeds, trial numbers) in every command: ``100000``,
+    ``1e5`` and ``1.0e5`` are the same count; a value outside ``lo..hi`` (or no whole number) is exit 2 naming the
+    option (``name`` as typed without the dashes, e.g. 'max-collisions') and its range. None stays None."""
+    return None if value is None else parse_count(name, value, lo, hi)
+
+
+def seed_value(value, name: str = "seed") -> int:
+    """A root seed, 0 <= seed <= 2^63 - 1 in every command (numpy's SeedSequence takes any, metadata keeps int64)."""
+    return count_value(value, name, *SEED_RANGE)
+
+
+def typed_options(names) -> set[str]:
+    """Which of the command's parameters ``names`` the user typed (command line or environment), as opposed to
+    left at their defaults; empty when the command function is called from Python (no click context)."""
+    import importlib
+
+    ctx = None
+    for module in ("typer._click.globals", "click.globals"):  # typer's vendored click, or the click package
+        try:
+            ctx = importlib.import_module(module).get_current_context(silent=True)
+        except ImportError:
+            continue
+        if ctx is not None:
+            break
+    if ctx is None:
+        return set()
+    typed = set()
+    for name in names:
+        source = ctx.get_parameter_source(name)
+        if source is not None and source.name in ("COMMANDLINE", "ENVIRONMENT", "PROMPT"):
+            typed.add(name)
+    return typed
+
+
+def refuse_typed(options: dict, allowed: str, detail: str = "") -> None:
+    """Refuse (exit 2) the first of ``options`` ({parameter name: (option name as in messages, value)}) that the
+    user typed: for an option that cannot take effect in this mode (it would be silently ignored otherwise)."""
+    typed = typed_options(options)
+    for name, (option, value) in options.items():
+        if name in typed:
+            raise ParameterError(option, value, allowed, detail)
+
+
+class OptionConflict(typer.BadParameter):
+    """A flag that cannot be used in this mode (``--resume`` with an ensemble): one line naming the flag, without
+    showing a value such as 'True' (a usage error, exit 2)."""
+
+    def __init__(self, option: str, message: str):
+        super().__init__(message, param_hint=option)
 
 
 def _number(text: str, name: str) -> float:
@@ -164,7 +218,11 @@ def _human_console() -> Console:
 
 @dataclass
 class Session:
-    """Output of one command run: stderr console, stdout data, the ``--out`` folder and its metadata."""
+    """Output of one command run: stderr console, stdout data, the ``--out`` folder and its metadata.
+
+    ``writes``: the names of every file the command can write into ``--out`` (its own files: those of an earlier
+    run that this run does not write again are removed before ``metadata.json``, see :func:`run_command`).
+    """
 
     command: str
     fmt: OutputFormat = OutputFormat.table
@@ -174,31 +232,54 @@ class Session:
     console: Console = field(default_factory=_human_console)
     started: float = field(default_factory=time.perf_counter)
     files: list = field(default_factory=list)
+    writes: tuple = ()
     _created: bool = field(default=False, init=False, repr=False)
+    _earlier: list = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self):
         if self.out is not None:  # checked now (exit 2 before any work), created on the first write
-            self.out = io.check_output_dir(self.out)
+            self.out = io.check_output_dir(self.out, self.writes)
+            self._earlier = io.listed_files(self.out)  # the files of the run whose metadata.json is there
+            io.release_output_dir(self.out)  # nothing pending from an earlier command of this process
 
     def folder(self) -> Path:
-        """The ``--out`` folder, created on first use.
+        """The ``--out`` folder, claimed on first use (:func:`collapsecli.io.claim_output_dir`).
 
-        Output policy: nothing is created before the first file is written, so a run rejected for bad input
-        leaves nothing behind. On first use a ``metadata.json`` left there by an earlier run is removed:
-        every command writes ``metadata.json`` last, so the folder holds a metadata.json only when it belongs
-        to the files next to it (a folder without one holds an unfinished or failed run).
+        Output policy: nothing is created or removed before the first file is actually written (by this session
+        or by the core, e.g. a checkpoint), so a run refused for bad input or a mismatching checkpoint leaves the
+        folder as it was. Just before that first write the folder is created and an earlier run's
+        ``metadata.json`` removed: every command writes ``metadata.json`` last, so the folder holds a
+        metadata.json only when it belongs to the files next to it (a folder without one holds an unfinished or
+        failed run).
         """
         if not self._created:
-            io.prepare_output_dir(self.out)
-            with contextlib.suppress(FileNotFoundError):
-                (self.out / "metadata.json").unlink()
+            io.claim_output_dir(self.out)
             self._created = True
         return self.out
+
+    def release(self) -> None:
+        """Forget a pending claim on ``--out`` (the command ends; nothing more is written)."""
+        if self.out is not None:
+            io.release_output_dir(self.out)
+
+    def remove_stale_files(self) -> list[str]:
+        """Remove the files of an earlier run (this command's own names, and those the earlier metadata.json
+        listed) that this run did not write; checkpoints are kept. Returns the names removed."""
+        if self.out is None or not self.out.is_dir():
+            return []
+        removed = io.remove_stale_files(self.out, {*self.writes, *self._earlier}, self.files)
+        if removed:
+            self.detail(f"removed files of an earlier run that this run did not write: {', '.join(removed)}")
+        return removed
 
     # -- people (stderr) ------------------------------------------------------------------------------
     def info(self, message: str) -> None:
         if not self.quiet:
             self.console.print(message)
+
+    def warn(self, message: str) -> None:
+        """One line ``warning: MESSAGE`` on stderr, never wrapped, shown with --quiet too (it is not the summary)."""
+        self.console.print(f"warning: {message}", style="yellow", soft_wrap=True, markup=False, highlight=False)
 
     def detail(self, message: str) -> None:
         if self.verbose and not self.quiet:
@@ -306,7 +387,7 @@ class Session:
 
 
 def run_command(session: Session, run, *, parameters: dict, report=None, figures=None, stdout: str | None = None,
-                seed=None, extra_metadata=None) -> object:
+                seed=None, extra_metadata=None, timings: tuple = ()) -> object:
     """The one way a command runs: compute, then write every output under held signals, then exit by status.
 
     ``run()`` makes the one core call and returns a result with ``status`` (a :class:`Status` or its name),
@@ -314,12 +395,23 @@ def run_command(session: Session, run, *, parameters: dict, report=None, figures
     summary record). ``report(session, result)`` prints the people's summary on stderr; ``figures(result)`` yields
     ``(file name, figure)`` pairs for ``--out`` (drawn only when there is a folder); ``stdout`` names the table that
     ``--format csv|json`` puts on stdout (``'summary'`` for the summary record). ``extra_metadata(result)`` adds
-    keys to ``metadata.json``.
+    keys to ``metadata.json``. ``timings`` names keys of the summary record that are wall-clock measurements: they
+    stay in ``metadata.json`` but are left out of the stdout record, so the same run gives the same stdout.
 
     A signal that arrives while the outputs are written is held off: every file is still written, and
     ``metadata.json`` (always last) records status ``interrupted``; the command then exits 130. Otherwise the exit
-    code is the status's (:attr:`Status.exit_code`). Returns the result (for callers that embed the command).
+    code is the status's (:attr:`Status.exit_code`). Just before ``metadata.json`` the files of an earlier run in
+    ``--out`` that this run did not write are removed (:meth:`Session.remove_stale_files`), so every file beside
+    it is listed in it. Returns the result (for callers that embed the command).
     """
+    try:
+        return _run_and_write(session, run, parameters=parameters, report=report, figures=figures, stdout=stdout,
+                              seed=seed, extra_metadata=extra_metadata, timings=timings)
+    finally:
+        session.release()
+
+
+def _run_and_write(session: Session, run, *, parameters, report, figures, stdout, seed, extra_metadata, timings):
     result = run()
     with signals.holding():
         status = Status.parse(result.status)
@@ -333,7 +425,7 @@ def run_command(session: Session, run, *, parameters: dict, report=None, figures
         if report is not None:
             report(session, result)
         if stdout == "summary":
-            session.emit_object(result.summary())
+            session.emit_object({k: v for k, v in result.summary().items() if k not in timings})
         elif stdout is not None:
             session.emit(tables[stdout])
         if signals.interrupted() and status is not Status.INTERRUPTED:
@@ -341,6 +433,7 @@ def run_command(session: Session, run, *, parameters: dict, report=None, figures
             message = f"{result.message}; interrupted ({signals.describe()}) while the outputs were written"
         else:
             message = result.message
+        session.remove_stale_files()
         session.write_metadata(parameters, seed=seed, status=status.value, message=message,
                                extra={"summary": result.summary(),
                                       **(extra_metadata(result) if extra_metadata else {})})

@@ -11,6 +11,7 @@ simulate`, :func:`~collapsecli.core.many_body.resume` or :func:`~collapsecli.cor
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,15 +21,30 @@ import typer
 
 from collapsecli import io
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, SeedOption, Session,
-                                    VerboseOption, parse_values, run_command)
+                                    OptionConflict, VerboseOption, count_value, parse_values, refuse_typed,
+                                    run_command, seed_value)
 from collapsecli.core import many_body as mb
 from collapsecli.core.errors import ParameterError, RunError
 from collapsecli.core.params import CollisionParams, inertia_coefficient
 from collapsecli.core.run import Progress
 from collapsecli.io.scenes import read_state
 
+#: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
+OUTPUT_FILES = ("state.csv", "events.csv", "energy.csv", "summary.json", "fig6.png", "cooling.png", "ensemble.csv",
+                "ensemble_runs.csv", "ensemble.png", "checkpoint.npz",
+                # with --tc / --snapshots (the TC model and the structure of the cooling gas)
+                "clusters.csv", "structure_factor.csv", "vorticity.csv", "snapshots.csv", "snapshot_states.csv",
+                "cooling_log.png", "ratio.png", "snapshots.png", "structure_factor.png")
+
+#: Ranges of the count options (as the help states them; the core checks them again).
+MAX_COLLISIONS_RANGE = (1, 10**15)
+EVENTS_RANGE = (200, 10**7)
+SEEDS_RANGE = (1, 10**6)
+WORKERS_RANGE = (1, 1024)
+
 # -- options -----------------------------------------------------------------------------------------------------
-NOption = Annotated[int, typer.Option("--n", help="Number of disks, 2 <= n <= about 1e7 at nu = 0.22 (the bound "
+NOption = Annotated[str, typer.Option("--n", metavar="INTEGER",
+                                      help="Number of disks, 2 <= n <= about 1e7 at nu = 0.22 (the bound "
                                       "follows from memory per disk; ignored with --state).")]
 ROption = Annotated[str, typer.Option("--r", help="Normal restitution 0 <= r <= 1; a list or range "
                                       "(0.5,0.6 or 0.5:0.8:0.05) runs an ensemble.")]
@@ -36,15 +52,18 @@ EtaOption = Annotated[float, typer.Option("--eta", help="Tangential restitution 
                                           "(1 smooth: no spins; -1 perfectly rough).")]
 InertiaOption = Annotated[str, typer.Option("--I", help="Moment of inertia about the centre / (m R^2), or a body: "
                                             "paper (1.5, default), disk (0.5), sphere (0.4), ring (1.0).")]
-NuOption = Annotated[float, typer.Option("--nu", help="Area fraction of the disks.")]
+NuOption = Annotated[float, typer.Option("--nu", help="Area fraction of the disks, 0 < nu < pi/4.")]
 GapOption = Annotated[float, typer.Option("--gap", "--threshold", help="Separation criterion: collapse when right "
-                                          "after a collision the next pair's gap is below this (units of R).")]
-MaxCollisionsOption = Annotated[Optional[int], typer.Option("--max-collisions", help="Cap on collisions, "
+                                          "after a collision the next pair's gap is below this (units of R), "
+                                          "1e-14 <= gap <= 1.")]
+MaxCollisionsOption = Annotated[Optional[str], typer.Option("--max-collisions", metavar="INTEGER",
+                                                            help="Cap on collisions, "
                                                             "1 <= max-collisions <= 1e15.")]
 MaxCppOption = Annotated[float, typer.Option("--max-cpp", help="Cap on collisions per disk (2 C / N), > 0; "
                                              "0: none.")]
-MaxWallOption = Annotated[Optional[float], typer.Option("--max-wall", help="Cap on wall time per run, seconds.")]
-EventsOption = Annotated[int, typer.Option("--events", help="Last collisions kept in events.csv, "
+MaxWallOption = Annotated[Optional[float], typer.Option("--max-wall", help="Cap on wall time per run, seconds, "
+                                                        "max-wall > 0.")]
+EventsOption = Annotated[str, typer.Option("--events", metavar="INTEGER", help="Last collisions kept in events.csv, "
                                            "200 <= events <= 1e7.")]
 StateOption = Annotated[Optional[Path], typer.Option(
     "--state", help="Start a NEW run from a configuration state.csv (x, y, vx, vy, omega): fresh predictions, "
@@ -61,9 +80,11 @@ RescaleOption = Annotated[bool, typer.Option("--rescale/--no-rescale", help="Res
                                              "system by powers of two (exact; the factor is recorded).")]
 FalseAlarmOption = Annotated[bool, typer.Option("--stop-on-false-alarm", help="Stop at the first raw trigger even "
                                                 "if it is not confirmed.")]
-SeedsOption = Annotated[int, typer.Option("--seeds", help="Runs per r value (ensemble), 1 <= seeds <= 1e6.")]
-WorkersOption = Annotated[Optional[int], typer.Option("--workers", help="Local worker processes for an ensemble "
-                                                      "(default: all cores).")]
+SeedsOption = Annotated[str, typer.Option("--seeds", metavar="INTEGER",
+                                          help="Runs per r value (ensemble), 1 <= seeds <= 1e6.")]
+WorkersOption = Annotated[Optional[str], typer.Option("--workers", metavar="INTEGER",
+                                                      help="Local worker processes for an ensemble "
+                                                      "(default: all cores), 1 <= workers <= 1024.")]
 SchedulerOption = Annotated[Optional[str], typer.Option("--scheduler", help="dask.distributed scheduler "
                                                         "tcp://HOST:PORT for an ensemble.")]
 TcOption = Annotated[float, typer.Option(
@@ -126,14 +147,15 @@ def _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, sto
 def _check_modes(job: ManyBodyJob, out) -> None:
     """--state, --resume and an ensemble exclude one another; --resume needs --out."""
     if job.resume and out is None:
-        raise ParameterError("resume", True, "--resume together with --out DIR (the checkpoint lives there)")
+        raise OptionConflict("--resume", "needs --out DIR (the checkpoint lives there)")
     if job.resume and job.state is not None:
         raise ParameterError("state", str(job.state), "either --state (a new run) or --resume (the same run), not "
                                                       "both")
     if job.is_ensemble and job.state is not None:
         raise ParameterError("state", str(job.state), "a single run (one r value, --seeds 1)")
     if job.is_ensemble and job.resume:
-        raise ParameterError("resume", True, "a single run (one r value, --seeds 1)")
+        raise OptionConflict("--resume", "continues a single run (one --r value, --seeds 1), not an ensemble "
+                             "(an ensemble is not checkpointed: run it again)")
     if job.is_ensemble and job.settings.snapshots:
         raise ParameterError("snapshots", list(job.settings.snapshots), "a single run (one r value, --seeds 1)")
     if job.is_ensemble and job.settings.tc > 0:
@@ -145,12 +167,16 @@ def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, stat
          scheduler, out) -> ManyBodyJob:
     """The validated job (ParameterError, exit 2, before any work or output)."""
     r_values = tuple(float(v) for v in parse_values(r, "r"))
+    placement = placement.strip().lower()  # choices ignore case, like --I and --format
     inertia = inertia_coefficient(inertia)
     CollisionParams(r_values[0], eta, inertia)
     if seeds < 1:
         raise ParameterError("seeds", seeds, "seeds >= 1")
     if state is None:
-        mb.check_disk_count(n, mb.check_area_fraction(nu))
+        if mb.max_disks(mb.check_area_fraction(nu)) < 2:  # a box so large that no gas fits the memory budget
+            raise ParameterError("nu", nu, f"0 < nu < {math.pi / 4:.6g} and large enough for {n} disks in the "
+                                 "memory budget", "the cell grid of the box grows as N / nu")
+        mb.check_disk_count(n, nu)
     s = settings
     parameters = {"n": n, "r": list(r_values), "eta": eta, "I": inertia, "nu": nu, "threshold": s.gap_threshold,
                   "max_collisions": s.max_collisions, "max_cpp": s.max_collisions_per_particle or 0.0,
@@ -164,13 +190,13 @@ def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, stat
     return job
 
 
-def many_body_command(n: NOption = 1024, r: ROption = "0.7", eta: EtaOption = 0.3, inertia: InertiaOption = "paper",
-                      nu: NuOption = mb.DEFAULT_NU, seed: SeedOption = 0, threshold: GapOption = mb.DEFAULT_THRESHOLD,
+def many_body_command(n: NOption = "1024", r: ROption = "0.7", eta: EtaOption = 0.3, inertia: InertiaOption = "paper",
+                      nu: NuOption = mb.DEFAULT_NU, seed: SeedOption = "0", threshold: GapOption = mb.DEFAULT_THRESHOLD,
                       max_collisions: MaxCollisionsOption = None, max_cpp: MaxCppOption = 1e5,
-                      max_wall: MaxWallOption = None, events: EventsOption = 1000, state: StateOption = None,
+                      max_wall: MaxWallOption = None, events: EventsOption = "1000", state: StateOption = None,
                       resume: ResumeOption = False, placement: PlacementOption = "random",
                       rescale: RescaleOption = True, stop_on_false_alarm: FalseAlarmOption = False,
-                      seeds: SeedsOption = 1, workers: WorkersOption = None, scheduler: SchedulerOption = None,
+                      seeds: SeedsOption = "1", workers: WorkersOption = None, scheduler: SchedulerOption = None,
                       tc: TcOption = 0.0, tc_tangential: TcTangentialOption = mb.DEFAULT_TC_TANGENTIAL,
                       snapshots: SnapshotsOption = None, cluster_gap: ClusterGapOption = mb.CLUSTER_GAP,
                       out: OutOption = None, fmt: FormatOption = OutputFormat.table, quiet: QuietOption = False,
@@ -183,10 +209,18 @@ def many_body_command(n: NOption = 1024, r: ROption = "0.7", eta: EtaOption = 0.
 
     --state FILE starts a new run from a configuration; --resume continues the run saved in --out bit for bit.
     """
-    session = Session("many-body", fmt, out, quiet, verbose)
+    session = Session("many-body", fmt, out, quiet, verbose, writes=OUTPUT_FILES)
+    # counts and seeds through the one shared parser (1e5 notation, ranges named in the message)
+    n, seed, seeds = count_value(n, "n", 2), seed_value(seed), count_value(seeds, "seeds", *SEEDS_RANGE)
+    max_collisions = count_value(max_collisions, "max-collisions", *MAX_COLLISIONS_RANGE)
+    events, workers = count_value(events, "events", *EVENTS_RANGE), count_value(workers, "workers", *WORKERS_RANGE)
     settings = _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm, tc,
                          tc_tangential, snapshots, cluster_gap)
     job = _job(n, r, eta, inertia, nu, seed, settings, placement, state, resume, seeds, workers, scheduler, out)
+    if resume:  # the physics and the scene come from the checkpoint: a typed value would be ignored
+        refuse_typed({"n": ("n", n), "r": ("r", r), "eta": ("eta", eta), "inertia": ("I", inertia), "nu": ("nu", nu),
+                      "seed": ("seed", seed), "placement": ("placement", placement)},
+                     "not with --resume: the run continues with the value in its checkpoint")
     if job.is_ensemble:
         _ensemble(session, job)
     else:
@@ -230,25 +264,56 @@ def _single(session: Session, job: ManyBodyJob) -> None:
                                  restored=saved)
         if checkpoint is not None:
             session.files.append(mb.CHECKPOINT_NAME)
-        return result
+        return _Reported(result)
 
     def extra(result):
         return {"box_side": result.box, "verdict": result.verdict,
                 "timings_s": {"run": result.wall_time, "total": time.perf_counter() - session.started}}
 
     run_command(session, run, parameters=parameters, report=_report_single, figures=_single_figures, stdout="summary",
-         seed=job.seed, extra_metadata=extra)
+         seed=job.seed, extra_metadata=extra, timings=("wall_time_s", "collisions_per_second"))
+
+
+#: Keys of the summary that describe the line of a collapse (renamed for a run that did not collapse).
+LINE_KEYS = ("line_straightness", "line_transverse_rms_diameters", "line_mean_bend_deg")
+
+
+def _collapsed(result) -> bool:
+    return result.verdict == "confirmed collapse"
+
+
+def _labelled_summary(result) -> dict:
+    """``result.summary()``; for a run without a confirmed collapse the collapse-line statistics are renamed
+    ``last_collisions_*``: they then describe the disks of the last collisions, not a collapse (issue 16 class 9)."""
+    summary = result.summary()
+    if _collapsed(result):
+        return summary
+    return {(f"last_collisions_{k}" if k in LINE_KEYS else k): v for k, v in summary.items()}
+
+
+class _Reported:
+    """A many-body result as the command reports it: the result itself, with :func:`_labelled_summary`."""
+
+    def __init__(self, result):
+        self._result = result
+
+    def __getattr__(self, name):
+        return getattr(self._result, name)
+
+    def summary(self) -> dict:
+        return _labelled_summary(self._result)
 
 
 def _summary_rows(result) -> list:
     line = result.line
+    of = "" if _collapsed(result) else "last collisions' "  # no collapse: the line of the last collisions
     rows = [("status", result.status), ("verdict", result.verdict), ("collisions", f"{result.collisions:,}"),
             ("collisions per disk", f"{result.collisions_per_particle:.6g}"), ("time", f"{result.time:.6g}"),
             ("distinct disks in the last 200 collisions", line.disks.size),
-            ("disks in the collapse cluster / line", f"{line.cluster.size} / {line.chain.size}"),
-            ("line straightness (end-to-end / contour)", f"{line.straightness:.3f}"),
-            ("line transverse rms / diameter", f"{line.transverse_rms:.3f}"),
-            ("line mean bend angle (deg)", f"{line.mean_bend_deg:.1f}"),
+            (f"disks in the {of or 'collapse '}cluster / line", f"{line.cluster.size} / {line.chain.size}"),
+            (f"{of}line straightness (end-to-end / contour)", f"{line.straightness:.3f}"),
+            (f"{of}line transverse rms / diameter", f"{line.transverse_rms:.3f}"),
+            (f"{of}line mean bend angle (deg)", f"{line.mean_bend_deg:.1f}"),
             ("unconfirmed triggers passed over", len(result.false_alarms)),
             ("collisions / s", f"{result.collisions_per_second:,.0f}"),
             ("velocity scale (power of 2)", f"{result.counts['velocity_scale']:g}")]

@@ -11,8 +11,13 @@ from typing import Annotated, Optional
 import typer
 
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption,
-                                    run_command)
+                                    run_command, seed_value)
 from collapsecli.studies import tradeoff as to
+
+#: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
+OUTPUT_FILES = ("summary.csv", "validity.csv", "region.csv", "region_boundaries.csv", "monte_carlo.csv",
+                "monte_carlo_criterion.csv", "many_body.csv", "many_body_runs.csv", "precision.csv", "precision.png",
+                "region.png", "monte_carlo.png", "many_body.png")
 
 HELP = f"""Speed against accuracy: measure each method on this machine and chart cost against accuracy or reach.
 
@@ -50,16 +55,16 @@ def tradeoff_command(
     budget: Annotated[Optional[float], typer.Option("--budget", help="Time budget per chart in seconds (default: "
                                                     f"{to.QUICK_BUDGET_S:g} with --quick, {to.FULL_BUDGET_S:g} "
                                                     "otherwise).")] = None,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the Monte Carlo and many-body initial "
-                                      "conditions.")] = 0,
+    seed: Annotated[str, typer.Option("--seed", metavar="INTEGER", help="Seed of the Monte Carlo and many-body "
+                                      "initial conditions, 0 <= seed <= 2^63 - 1.")] = "0",
     out: OutOption = None,
     fmt: FormatOption = OutputFormat.table,
     quiet: QuietOption = False,
     verbose: VerboseOption = False,
 ):
     settings = to.TradeoffSettings(charts=tuple(c for c in charts.split(",") if c.strip()), quick=quick,
-                                   budget_s=budget, seed=seed)
-    session = Session("tradeoff", fmt=fmt, out=out, quiet=quiet, verbose=verbose)
+                                   budget_s=budget, seed=seed_value(seed))
+    session = Session("tradeoff", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
     load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
     session.info(f"measuring {', '.join(settings.charts)} ({'quick, ' if quick else ''}budget {settings.budget:g} s "
                  f"per chart; load average {load[0]:.2f} on {os.cpu_count()} cores)")

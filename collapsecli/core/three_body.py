@@ -63,6 +63,9 @@ SEQUENCE_COLUMNS = COLUMNS
 DEFAULT_GAP_THRESHOLD = FLOAT64_THRESHOLD
 #: Default collision cap of a run.
 DEFAULT_MAX_COLLISIONS = 100_000
+#: Collision caps accepted (``--max-collisions``): the kernel counts in int64, and 1e15 collisions are years of one
+#: core (~1e7 collisions/s in float64), so a larger cap can only be a typo.
+MAX_COLLISIONS_RANGE = (1, 10**15)
 #: Collisions per chunk: the kernel does ~5e6 collisions/s, so 20 000 keep a chunk at a few ms; the mpmath twin
 #: does ~1e4/s, so 200 keep progress reports a few times a second.
 KERNEL_CHUNK = 20_000
@@ -90,6 +93,28 @@ GIVEN_FRAME = "given (velocities not shifted: the centre-of-mass shift would los
 # Scenes
 # ---------------------------------------------------------------------------------------------------------------
 
+#: Largest speed (and spin) of a scene, units of R per time unit. The collision time squares products of relative
+#: position and velocity (b = dx.dv, b^2, |dv|^2 |dx|^2): with |v|, |omega| <= MAX_SPEED and |x| <= MAX_POSITION
+#: they stay below 1e302, clear of float64 overflow (1.8e308). The dynamics is scale-free in velocity, so a
+#: smaller speed is the same run in another time unit; beyond the bound float64 can only give a wrong verdict.
+MAX_SPEED = 1e100
+#: Largest coordinate of a scene, units of R (see MAX_SPEED).
+MAX_POSITION = 1e50
+
+
+def magnitude_problem(x: np.ndarray, v: np.ndarray, w: np.ndarray) -> str | None:
+    """Why positions ``x``, velocities ``v`` and spins ``w`` are too large for float64 event times, or ``None``."""
+    for name, a, limit in (("position", x, MAX_POSITION), ("velocity", v, MAX_SPEED), ("spin", w, MAX_SPEED)):
+        finite = np.abs(a[np.isfinite(a)])  # non-finite numbers have their own message
+        largest = float(finite.max()) if finite.size else 0.0
+        if largest > limit:
+            return (f"a {name} of magnitude {largest:.3g} is beyond {limit:.0e}, the largest float64 can square in "
+                    "the collision times (the dynamics is scale-free: divide all velocities and spins by one "
+                    "factor)" if name != "position" else f"a position of magnitude {largest:.3g} is beyond "
+                    f"{limit:.0e} (units of R), the largest float64 can square in the collision times")
+    return None
+
+
 def scene_problem(x: np.ndarray, v: np.ndarray, w: np.ndarray) -> str | None:
     """Why ``(x, v, w)`` is not a valid three-disk scene, or ``None``.
 
@@ -101,6 +126,9 @@ def scene_problem(x: np.ndarray, v: np.ndarray, w: np.ndarray) -> str | None:
     for name, a in (("position", x), ("velocity", v), ("spin", w)):
         if not np.all(np.isfinite(a)):
             return f"a {name} is not a finite number"
+    too_large = magnitude_problem(x, v, w)
+    if too_large:
+        return too_large
     scale = 2.0 + float(np.abs(x).max())
     for k in range(3):
         i, j = kernel.pair_disks(k)
@@ -203,15 +231,21 @@ def eigenmode_scene(params: CollisionParams, theta_deg: float, gap: float = EIGE
     return Scene(x, v, np.zeros(3), "eigenmode", info)
 
 
-def seeded_scene(seed: int, params: CollisionParams, trial: int = 0) -> Scene:
+def seeded_scene(seed: int, params: CollisionParams, trial: int = 0, *, nu: float | None = None,
+                 chunk_size: int | None = None) -> Scene:
     """The initial condition of trial ``trial`` of a Monte Carlo run with root seed ``seed``, drawn exactly as
-    ``collapse probability --seed S`` draws it (:func:`collapsecli.core.monte_carlo.trial_initial_condition`, with
-    that module's default area fraction and chunk size).
+    ``collapse probability --seed S`` draws it (:func:`collapsecli.core.trials.trial_initial_condition`). ``nu``
+    and ``chunk_size`` must be the run's (None: the probability defaults); ``params`` gives I and whether spins
+    are drawn (eta < 1), so they must be the run's too.
     """
-    from collapsecli.core.trials import trial_initial_condition
+    from collapsecli.core import trials
 
-    x, v, w = trial_initial_condition(seed, params, trial)
-    return Scene(x, v, w, "seed", {"seed": int(seed), "trial": int(trial)})
+    nu = trials.DEFAULT_NU if nu is None else nu
+    chunk_size = trials.DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size
+    x, v, w = trials.trial_initial_condition(seed, params, trial, nu=nu, chunk_size=chunk_size)
+    return Scene(x, v, w, "seed", {"seed": int(seed), "trial": int(trial), "nu": float(nu),
+                                   "chunk_size": int(trials.parse_count("chunk-size", chunk_size,
+                                                                        *trials.CHUNK_SIZE_RANGE))})
 
 
 # ---------------------------------------------------------------------------------------------------------------
