@@ -57,7 +57,7 @@ def test_help_documents_the_recipe_and_options(capsys):
     (["--connect-timeout", "-1"], "--connect-timeout"), (["--connect-timeout", "nan"], "--connect-timeout"),
     (["--max-collisions", "1e30"], "--max-collisions"), (["--max-collisions", "1000000001"], "--max-collisions"),
     (["--trials", "1e16"], "--trials"), (["--chunk-size", "2e9"], "--chunk-size"),
-    (["--verify-max", "1e7"], "--verify-max"), (["--seed", str(2**63)], "--seed"),
+    (["--verify-max", "2e9"], "--verify-max"), (["--verify-max", "some"], "--verify-max"), (["--seed", str(2**63)], "--seed"),
 ])
 def test_bad_input_is_one_line_exit_2(args, option, capsys, tmp_path):
     out = tmp_path / "never"

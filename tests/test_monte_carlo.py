@@ -163,24 +163,51 @@ def test_collision_bins_cover_every_count():
 
 @pytest.mark.jit
 def test_a_candidate_reproduces_from_its_trial_number():
-    run = mc.ProbabilityRun(points=(PAPER,), trials=20_000, seed=1, chunk_size=5_000, verify_max=3)
+    """The replayed initial condition, run by the float64 kernel as the trial loop runs it, gives the candidate's
+    collisions and theta bit for bit; the driver (which moves the scene to its centre of mass at 50 digits, a
+    change of ~1e-17) agrees on the outcome and the collision count."""
+    from collapsecli.kernels.three_body import advance, collapse_geometry, empty_record
+
+    run = mc.ProbabilityRun(points=(PAPER,), trials=20_000, seed=1, chunk_size=5_000, verify_max=3, verify=False)
     point = mc.estimate_probabilities(run).points[0]
     assert point.candidates
+    a_n, a_t, b_w = PAPER.coefficients()
     for cand in point.candidates:
         start = mc.trial_initial_condition(1, PAPER, cand.trial, chunk_size=5_000)
+        x, v, w = start.x.copy(), start.v.copy(), start.w.copy()
+        code, n, _, last, nxt = advance(x, v, w, 0.0, -1, a_n, a_t, b_w, True, run.recipe.gap, 10**5, empty_record())
+        assert n == cand.collisions and collapse_geometry(x, last, nxt)[1] == cand.theta_deg
         again = run_three_body(PAPER, Scene(start.x, start.v, start.w, "seed", {}),
                                RunSettings(gap_threshold=run.recipe.gap, record=False))
         assert again.status == "collapsed" and again.n_collisions == cand.collisions
-        assert again.theta_deg == pytest.approx(cand.theta_deg, abs=1e-9)
 
 
 # --- chunks, determinism, memory ------------------------------------------------------------------------------
 
 def _small_run(**kw):
     base = dict(points=(CollisionParams(0.02, 0.3), CollisionParams(0.05, 1.0)), trials=230, seed=9,
-                chunk_size=50, recipe=mc.TrialRecipe(nu=0.6), verify_max=5)
+                chunk_size=50, recipe=mc.TrialRecipe(nu=0.6), verify_max=5, verify=False)
     base.update(kw)
     return mc.ProbabilityRun(**base)
+
+
+@pytest.mark.jit
+def test_resume_keeps_the_verdicts_without_verifying_again(tmp_path):
+    """Each chunk verifies its own candidates and its checkpoint line carries the verdicts: a resumed run reads
+    them back (no verification time of its own) and publishes the same verdicts as an uninterrupted run."""
+    path = tmp_path / mc.CHECKPOINT_NAME
+    run = _small_run(points=(CollisionParams(0.05, 0.05),), trials=2_000, chunk_size=500, verify=True, verify_max=2)
+    first = mc.estimate_probabilities(run, checkpoint=path)
+    again = mc.estimate_probabilities(run, checkpoint=path, resume=True)
+    from collapsecli.core.monte_carlo.ledger import _verification_to_json
+
+    def verdicts(result):  # NaN-safe: compare the checkpoint's own encoding
+        return [[_verification_to_json(v) for v in p.verifications] for p in result.points]
+
+    assert again.trials_computed == 0 and again.verify_seconds == 0.0
+    assert verdicts(again) == verdicts(first)
+    assert sum(p.checked for p in first.points) == 8  # 2 per chunk
+    assert verdicts(mc.estimate_probabilities(run)) == verdicts(first)
 
 
 def _tallies(result):
@@ -336,10 +363,12 @@ def test_a_checkpoint_of_another_version_is_refused_in_one_line(tmp_path):
     path = tmp_path / mc.CHECKPOINT_NAME
     mc.estimate_probabilities(_small_run(), checkpoint=path)
     lines = path.read_text().splitlines()
-    path.write_text("\n".join([lines[0].replace('"version":1', '"version":2'), *lines[1:]]) + "\n")
-    with pytest.raises(InputFileError) as info:
-        mc.estimate_probabilities(_small_run(), checkpoint=path, resume=True)
-    assert "line 1: checkpoint version 2, this program reads version 1" in str(info.value)
+    # version 1 (before the verdicts travelled with the chunks) and a future version 3
+    for version in (1, 3):
+        path.write_text("\n".join([lines[0].replace('"version":2', f'"version":{version}'), *lines[1:]]) + "\n")
+        with pytest.raises(InputFileError) as info:
+            mc.estimate_probabilities(_small_run(), checkpoint=path, resume=True)
+        assert f"line 1: checkpoint version {version}, this program reads version 2" in str(info.value)
     assert "\n" not in str(info.value)
 
 
@@ -374,7 +403,8 @@ def test_a_smaller_last_chunk_of_a_shorter_earlier_run_is_not_refused(tmp_path):
 @pytest.mark.parametrize("kwargs, name", [
     (dict(trials=0), "trials"), (dict(trials=1.5), "trials"), (dict(trials=float("nan")), "trials"),
     (dict(seed=-1), "seed"), (dict(chunk_size=0), "chunk-size"), (dict(verify_gap=1e-3), "verify-gap"),
-    (dict(verify=True, verify_digits=20, verify_gap=1e-30), "verify-gap"), (dict(points=()), "r"),
+    (dict(verify=True, verify_digits=20), "verify-digits"), (dict(verify_gap=1e-300), "verify-gap"),
+    (dict(verify_max=-1), "verify-max"), (dict(points=()), "r"),
 ])
 def test_bad_run_settings_name_the_option(kwargs, name):
     base = dict(points=(PAPER,), trials=10)
@@ -406,7 +436,7 @@ def test_parse_count_accepts_scientific_notation():
     ("max-collisions", str(mc.MAX_MAX_COLLISIONS + 1), mc.MAX_COLLISIONS_RANGE, "1 <= max-collisions <= 1e9"),
     ("trials", "1e16", mc.TRIALS_RANGE, "1 <= trials <= 1e15"),
     ("chunk-size", "2e9", mc.CHUNK_SIZE_RANGE, "1 <= chunk-size <= 1e9"),
-    ("verify-max", "-1", mc.VERIFY_MAX_RANGE, "0 <= verify-max <= 1e6"),
+    ("verify-max", "-1", mc.VERIFY_MAX_RANGE, "0 <= verify-max <= 1e9"),
     ("seed", str(2**64), mc.SEED_RANGE, "0 <= seed <= 9,223,372,036,854,775,807"),
 ])
 def test_every_count_has_a_documented_upper_bound(name, value, limits, allowed):
@@ -444,7 +474,7 @@ def test_a_point_is_its_collision_params_everywhere():
     specs = list(run.chunk_specs())
     assert len(specs) == 4 * 3 and all(any(s.params is p for p in run.points) for s in specs)
     assert [s.n_trials for s in specs[:3]] == [50, 50, 20]
-    assert run.verify_spec(run.points[2], 7).params is run.points[2]
+    assert all(s.verify == run.plan() for s in specs)
     with pytest.raises(ParameterError) as info:
         mc.ProbabilityRun(points=(PAPER, CollisionParams(0.1, 0.05)), trials=10)
     assert info.value.name == "r"
@@ -456,15 +486,15 @@ def test_a_point_is_its_collision_params_everywhere():
 # --- results own their tables -------------------------------------------------------------------------------------
 
 def test_the_result_builds_every_table():
-    run = _small_run(verify=False)
+    run = _small_run()
     result = mc.estimate_probabilities(run)
     tables = result.tables()
     assert set(tables) == {"probability.csv", "theta_hist.csv", "collisions_hist.csv"}  # no verification asked
     prob = tables["probability.csv"]
     assert list(prob) == ["r", "eta", "I", "trials", "collapses", "p", "p_low", "p_high", "flew_apart",
-                          "max_collisions", "precision_lost", "mean_collisions", "checked", "real", "false_alarms",
-                          "undecided", "verified_collapses", "p_verified", "p_verified_low", "p_verified_high",
-                          "complete"]
+                          "max_collisions", "precision_lost", "mean_collisions", "checked", "real", "deep_transients",
+                          "false_alarms", "undecided", "verified_collapses", "p_verified", "p_verified_low",
+                          "p_verified_high", "p_deep", "p_deep_low", "p_deep_high", "region_agreement", "complete"]
     assert prob["collapses"] == [p.collapsed for p in result.points] and prob["r"] == [0.02, 0.05]
     theta = tables["theta_hist.csv"]
     assert theta["theta_lo_deg"][:2] == [0.0, 10.0] and theta["theta_hi_deg"][mc.THETA_BINS - 1] == 120.0
@@ -497,25 +527,40 @@ def test_the_largest_collision_cap_fits_the_kernel():
 
 @pytest.mark.jit
 def test_verification_tells_false_alarms_from_real_collapses():
-    """At (r, eta) = (0.1, 0.05), seed 1, the first candidates of chunk 0 hold both kinds: float64 said 'gap below
-    1e-12', 50-digit arithmetic followed each one to 1e-30 (real) or saw it separate after coming closer than
-    1e-12 (false alarm, the paper's "almost collapse")."""
-    run = mc.ProbabilityRun(points=(PAPER,), trials=2_000, seed=1, chunk_size=50_000, verify=True, verify_max=6)
+    """At (r, eta) = (0.1, 0.05), seed 1, the candidates of the first 2,000 trials hold both kinds: float64 said
+    'gap below 1e-12'; double-double followed each one to 1e-25 and found its tail on the linear theory's
+    collapsing mode (real) or saw it separate after coming closer than 1e-12 (false alarm, the paper's "almost
+    collapse"). Every candidate is verified (no --verify-max)."""
+    run = mc.ProbabilityRun(points=(PAPER,), trials=2_000, seed=1, chunk_size=50_000)
     point = mc.estimate_probabilities(run).points[0]
-    assert point.checked == min(point.collapsed, 6) >= 4
+    assert point.checked == point.collapsed >= 4
     verdicts = {v.verdict for v in point.verifications}
     assert {"real", "false_alarm"} <= verdicts
     for v in point.verifications:
+        assert v.rungs == "dd"
         if v.verdict == "real":
-            assert v.status == "collapsed" and v.min_gap < run.verify_gap
+            assert v.status == "collapsed" and v.min_gap < run.verify_gap and v.theory == "collapse_possible"
+            assert v.residual <= mc.verify.SETTLE_RTOL
         elif v.verdict == "false_alarm":
             assert v.status == "flew_apart" and v.min_gap < run.recipe.gap
-    assert point.real + point.false_alarms + point.undecided == point.checked
-    # the verdicts do not depend on the digits: 80 digits and a 1e-60 threshold agree
-    for v in point.verifications[:4]:
-        spec = mc.VerifySpec(params=PAPER, nu=run.recipe.nu, seed=1, chunk_size=50_000, trial=v.trial, digits=80,
-                             gap_threshold=1e-60, max_collisions=20_000)
-        assert mc.verify_candidate(spec).verdict == v.verdict
+    assert point.real + point.deep_transients + point.false_alarms + point.undecided == point.checked
+    assert point.p_verified == point.real / point.trials
+
+
+@pytest.mark.jit
+def test_mpmath_is_the_oracle_of_the_double_double_verdicts():
+    """The same candidates on an mpmath-only ladder (first rung at 1e-30, beyond double-double, 40 digits) get the
+    same verdicts and, where both measured it, the same frozen angle to 1e-9 degrees."""
+    run = mc.ProbabilityRun(points=(PAPER,), trials=2_000, seed=1, chunk_size=50_000)
+    point = mc.estimate_probabilities(run).points[0]
+    plan = mc.VerifyPlan(gap_threshold=1e-30)
+    assert plan.rungs()[0][0] != "dd"
+    for v in point.verifications[:5]:
+        start = mc.trial_initial_condition(1, PAPER, v.trial, chunk_size=50_000)
+        again = mc.classify_candidate(PAPER, start.x, start.v, start.w, plan, trial=v.trial)
+        assert again.verdict == v.verdict and again.rungs.split("+")[0] == str(plan.rungs()[0][0])
+        if math.isfinite(v.theta_deg):
+            assert again.theta_deg == pytest.approx(v.theta_deg, abs=1e-9)
 
 
 @pytest.mark.jit
@@ -529,4 +574,4 @@ def test_verification_sees_the_smooth_disk_threshold():
     below, above = mc.estimate_probabilities(run).points
     assert below.real >= 1
     assert above.collapsed >= 1 and above.checked >= 1
-    assert above.false_alarms == above.checked and above.p_verified == 0.0
+    assert above.real == 0 and above.p_verified == 0.0 and above.false_alarms + above.deep_transients >= 1

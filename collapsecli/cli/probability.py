@@ -32,13 +32,22 @@ three-body engine runs until the disks fly apart, collapse (gap of the next coll
 after a collision), lose precision or reach --max-collisions. p = collapses / trials with a Wilson 95%
 interval (for no collapse: its upper bound).
 
+Every candidate collapse is then verified (--no-verify: criterion only): re-run from its exact initial
+condition in compiled double-double down to --verify-gap (climbing to mpmath at 1e-60 only when its tail has not
+settled), and classified by the attractor it falls into: real (the tail follows the linear theory at its frozen
+angle, which says collapse, and keeps approaching), deep transient (past --verify-gap, but the theory there
+forbids collapse, e.g. a near-tie of eigenvalue moduli, or the mode mix will separate), false alarm (the disks
+fly apart) or undecided (a cap, or no settled tail; never counted). p_verified counts the real collapses,
+p_deep the deep transients, each with its Wilson interval.
+
 --r and --eta take a value, a list 0.1,0.2 or an inclusive range START:STOP:STEP; every (r, eta) pair is run.
 Trials run in chunks of --chunk-size with independent seeded streams, so the counts depend only on (--seed,
 --trials, --chunk-size): identical on 1 process, N processes or a dask cluster (--scheduler tcp://HOST:PORT).
 With --out DIR every finished chunk is appended to DIR/{mc.CHECKPOINT_NAME}; after an interruption (Ctrl-C,
 SIGTERM, a kill) --resume continues to the same counts (a torn last line is re-run; any other line that is not a
 consistent chunk record of this run is refused, naming the line). Files: probability.csv, theta_hist.csv,
-collisions_hist.csv, fig4_probability.png, fig5_theta.png, metadata.json (verification.csv with --verify).
+collisions_hist.csv, verification.csv (one row per candidate, with the command that replays it),
+fig4_probability.png (with its verified twin fig4_probability_verified.png), fig5_theta.png, metadata.json.
 """
 
 RValues = Annotated[str, typer.Option("--r", help="Normal restitution(s) r in [0, 1]: 0.1, 0.1,0.2 or 0.05:0.3:0.05.")]
@@ -69,16 +78,17 @@ ConnectTimeoutOption = Annotated[float, typer.Option("--connect-timeout", help="
                                                      f"<= {MAX_CONNECT_TIMEOUT:g}.")]
 ResumeOption = Annotated[bool, typer.Option("--resume", help="Continue from the checkpoint in --out, reusing every "
                                             "finished chunk.")]
-VerifyOption = Annotated[bool, typer.Option("--verify", help="Re-run candidate collapses in extended precision "
-                                            "(mpmath) with a deeper threshold; report real and false collapses.")]
-VerifyMaxOption = Annotated[str, typer.Option("--verify-max", help="Candidate collapses per point kept and, with "
-                                              "--verify, re-run (the first by trial number), "
-                                              "0 <= verify-max <= 1e6.")]
-VerifyDigitsOption = Annotated[int, typer.Option("--verify-digits", help="Decimal digits of the extended-precision "
-                                                 f"runs, {mc.VERIFY_DIGITS_RANGE[0]} <= verify-digits <= "
-                                                 f"{mc.VERIFY_DIGITS_RANGE[1]}.")]
-VerifyGapOption = Annotated[float, typer.Option("--verify-gap", help="Collapse threshold of the extended-precision "
-                                                "runs (below --gap).")]
+VerifyOption = Annotated[bool, typer.Option("--verify/--no-verify", help="Verify every candidate collapse on the "
+                                            "precision ladder (default), or report the criterion only.")]
+VerifyMaxOption = Annotated[str, typer.Option("--verify-max", help="Candidates verified per chunk (the first by "
+                                              "trial number; p_verified then scales by the real share): 'all' "
+                                              f"or 0 <= verify-max <= 1e9.")]
+VerifyDigitsOption = Annotated[str, typer.Option("--verify-digits", help="Decimal digits of the mpmath climb: "
+                                                 f"'auto' (enough for its depth) or {mc.VERIFY_DIGITS_RANGE[0]} <= "
+                                                 f"verify-digits <= {mc.VERIFY_DIGITS_RANGE[1]}.")]
+VerifyGapOption = Annotated[float, typer.Option("--verify-gap", help="Threshold of the first verification rung "
+                                                f"(double-double down to 1e-28, mpmath below), {mc.MIN_VERIFY_GAP:g} "
+                                                "<= verify-gap < --gap.")]
 
 
 def probability_command(
@@ -87,9 +97,8 @@ def probability_command(
     max_collisions: MaxCollisionsOption = str(mc.DEFAULT_MAX_COLLISIONS), seed: SeedOption = 0,
     chunk_size: ChunkSizeOption = str(mc.DEFAULT_CHUNK_SIZE), workers: WorkersOption = None,
     scheduler: SchedulerOption = None, connect_timeout: ConnectTimeoutOption = DEFAULT_CONNECT_TIMEOUT,
-    resume: ResumeOption = False, verify: VerifyOption = False,
-    verify_max: VerifyMaxOption = str(mc.DEFAULT_VERIFY_MAX),
-    verify_digits: VerifyDigitsOption = mc.DEFAULT_VERIFY_DIGITS, verify_gap: VerifyGapOption = mc.DEFAULT_VERIFY_GAP,
+    resume: ResumeOption = False, verify: VerifyOption = True, verify_max: VerifyMaxOption = "all",
+    verify_digits: VerifyDigitsOption = "auto", verify_gap: VerifyGapOption = mc.DEFAULT_VERIFY_GAP,
     out: OutOption = None, fmt: FormatOption = OutputFormat.table, quiet: QuietOption = False,
     verbose: VerboseOption = False,
 ):
@@ -125,8 +134,7 @@ def _progress_bars(session: Session):
         def observe(progress: mc.Progress) -> None:
             resumed = progress.resumed if progress.phase == "trials" else 0
             if progress.phase not in bars:
-                label = "verifying" if progress.phase == "verify" else (
-                    "trials" + (f" ({resumed:,} resumed)" if resumed else ""))
+                label = "trials" + (f" ({resumed:,} resumed)" if resumed else "")
                 bars[progress.phase] = stack.enter_context(session.observer(label, progress.total - resumed,
                                                                             progress.unit))
             bars[progress.phase](dataclasses.replace(progress, done=progress.done - resumed,
@@ -142,23 +150,26 @@ def _sci(x: float) -> str:
 def _report(session: Session, result: mc.ProbabilityResult) -> None:
     """The summary table and the speed on stderr."""
     points, run, verified = result.points, result.run, result.verified
-    header = ("r", "eta", "collapses", "p", "95% CI") + (("real", "p real") if verified else ())
+    header = ("r", "eta", "collapses", "p", "95% CI") + (
+        ("real", "deep", "false", "undec", "p verified", "p deep") if verified else ())
     rows = []
     for p in points:
         interval = f"{_sci(p.p_low)}..{_sci(p.p_high)}" if p.collapsed else f"< {_sci(p.p_high)}"
+        checked = f"/{p.checked:,}" if p.checked < p.collapsed else ""
         rows.append((f"{p.r:g}", f"{p.eta:g}", f"{p.collapsed:,}", _sci(p.p), interval)
-                    + ((f"{p.real}/{p.checked}", _sci(p.p_verified)) if verified else ()))
+                    + ((f"{p.real:,}{checked}", f"{p.deep_transients:,}", f"{p.false_alarms:,}", f"{p.undecided:,}",
+                        _sci(p.p_verified), _sci(p.p_deep)) if verified else ()))
     trials = sorted({p.trials for p in points})
     per_point = f"{trials[0]:,}" if len(trials) == 1 else f"{trials[0]:,}..{trials[-1]:,}"
     session.table(f"Collapse probability, {per_point} trials per point (I = {run.I:g}, nu = {run.recipe.nu:g}, "
                   f"gap < {run.recipe.gap_threshold:g}, seed {run.seed})"
-                  + ("; real = verified/checked candidates" if verified else ""), rows, header)
+                  + ("; every candidate verified on the precision ladder" if verified else ""), rows, header)
     rate = result.trials_per_second
     session.info(f"{result.trials_computed:,} trials in {result.seconds:.2f} s"
                  + (f" ({rate:,.0f} trials/s" if math.isfinite(rate) else " (")
                  + f", {result.backend.get('workers')} worker(s), {result.backend.get('backend')})"
                  + (f"; {result.trials_resumed:,} trials from the checkpoint" if result.trials_resumed else "")
-                 + (f"; verification {result.verify_seconds:.1f} s" if verified else ""))
+                 + (f"; verification {result.verify_seconds:.1f} s of worker time" if verified else ""))
     if result.status is Status.INTERRUPTED:
         session.info(f"[yellow]{result.message}[/yellow]")
 
@@ -170,7 +181,7 @@ def _figures(result: mc.ProbabilityResult):
     yield "fig4_probability.png", figure4(result.points)
     if result.verified:
         yield "fig4_probability_verified.png", figure4(result.points, verified=True)
-    yield "fig5_theta.png", figure5(result.points)
+    yield "fig5_theta.png", figure5(result.points, verified=result.verified)
 
 
 def _metadata(session: Session, result: mc.ProbabilityResult) -> dict:

@@ -37,12 +37,17 @@ THETA_BIN_DEG = 10.0
 THETA_MAX_DEG = 120.0
 THETA_BINS = 12
 
-#: Columns of the ``candidates`` array: the trial's index in the chunk and the collapse's theta (degrees) and
-#: collision count. The initial condition is not stored: :func:`skip_trials` reproduces it from the chunk's seed.
+#: Columns of the ``candidates`` array: the trial's index in the chunk, the collapse's theta (degrees) and
+#: collision count, then the trial's exact float64 initial condition as the engine received it (x row by row in
+#: columns CAND_X .. CAND_X + 5, v likewise from CAND_V, the three spins from CAND_W), so that a candidate is
+#: re-run in extended precision without replaying its chunk (:func:`skip_trials` reproduces it too, slowly).
 CAND_TRIAL = 0
 CAND_THETA = 1
 CAND_COLLISIONS = 2
-CAND_COLUMNS = 3
+CAND_X = 3
+CAND_V = 9
+CAND_W = 15
+CAND_COLUMNS = 18
 
 #: Size of the ``counts`` array: one slot per kernel status code (codes 0..7 of kernels/status.py).
 N_STATUS = 8
@@ -142,7 +147,8 @@ def run_trials(rng, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_thr
     counts : int64 (N_STATUS,)                       trials per outcome, indexed by status code
     collision_hist : int64 (N_STATUS, COLLISION_BINS) collisions per trial, one histogram per outcome
     theta_hist : int64 (THETA_BINS,)                 collapses per 10-degree bin of theta at the central disk
-    candidates : float64 (K, CAND_COLUMNS)           the first K collapses: trial index in the chunk, theta, collisions
+    candidates : float64 (K, CAND_COLUMNS)           the first K collapses: trial index in the chunk, theta,
+                                                     collisions, initial x, v, w (columns CAND_*)
 
     Returns ``(collapses, total_collisions, position_draws)``.
     """
@@ -150,12 +156,19 @@ def run_trials(rng, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_thr
     v = np.empty((3, 2))
     w = np.empty(3)
     record = np.empty((0, NCOL))
+    start = np.zeros(CAND_COLUMNS)
     capacity = candidates.shape[0]
     collapses = 0
     total_collisions = 0
     draws = 0
     for trial in range(n_trials):
         draws += sample_initial_condition(rng, side, spin_scale, rotating, x, v, w)
+        for k in range(3):  # the initial condition, kept until we know whether this trial is a candidate
+            start[CAND_X + 2 * k] = x[k, 0]
+            start[CAND_X + 2 * k + 1] = x[k, 1]
+            start[CAND_V + 2 * k] = v[k, 0]
+            start[CAND_V + 2 * k + 1] = v[k, 1]
+            start[CAND_W + k] = w[k]
         status, n, _, last_pair, next_pair = advance(x, v, w, 0.0, -1, a_n, a_t, b_w, rotating, gap_threshold,
                                                      max_collisions, record)
         if status == st.RUNNING:
@@ -170,6 +183,7 @@ def run_trials(rng, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_thr
                 candidates[collapses, CAND_TRIAL] = trial
                 candidates[collapses, CAND_THETA] = theta
                 candidates[collapses, CAND_COLLISIONS] = n
+                candidates[collapses, CAND_X:] = start[CAND_X:]
             collapses += 1
     return collapses, total_collisions, draws
 

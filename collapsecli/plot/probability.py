@@ -44,13 +44,22 @@ def _cells(points, verified: bool):
     return rs, etas, grid, upper, trials
 
 
-def _decades(fig, ax, grid, r_edges, eta_edges):
-    """Grey cells, one level per decade of p, and their colour bar; returns the decade range (lo, hi) or None."""
-    positive = grid[np.isfinite(grid) & (grid > 0)]
+def _decade_range(*grids):
+    """(lo, hi): the decades spanned by the positive values of the grids, or None."""
+    positive = np.concatenate([g[np.isfinite(g) & (g > 0)] for g in grids])
     if not positive.size:
         return None
     lo = math.floor(math.log10(positive.min()))
-    hi = max(math.ceil(math.log10(positive.max())), lo + 1)
+    return lo, max(math.ceil(math.log10(positive.max())), lo + 1)
+
+
+def _decades(fig, ax, grid, r_edges, eta_edges, span=None, bar: bool = True):
+    """Grey cells, one level per decade of p (over ``span``, default the grid's own), and their colour bar;
+    returns the decade range (lo, hi) or None."""
+    span = span or _decade_range(grid)
+    if span is None:
+        return None
+    lo, hi = span
     levels = np.arange(lo, hi + 1)
     n = levels.size - 1
     # Darker = more probable; the lightest decade is still visibly grey so that "zero" (white) stands out.
@@ -61,9 +70,10 @@ def _decades(fig, ax, grid, r_edges, eta_edges):
         logp = np.where(grid > 0, np.log10(grid), np.nan)
     mesh = ax.pcolormesh(r_edges, eta_edges, np.ma.masked_invalid(logp), cmap=cmap, norm=norm,
                          edgecolors="0.6", linewidth=0.4)
-    bar = fig.colorbar(mesh, ax=ax, ticks=levels)
-    bar.ax.set_yticklabels([f"$10^{{{int(k)}}}$" for k in levels])
-    bar.set_label("collapse probability p (one grey level per decade)")
+    if bar:
+        colour_bar = fig.colorbar(mesh, ax=ax, ticks=levels)
+        colour_bar.ax.set_yticklabels([f"$10^{{{int(k)}}}$" for k in levels])
+        colour_bar.set_label("collapse probability p (one grey level per decade)")
     return lo, hi
 
 
@@ -94,17 +104,13 @@ def _annotate(ax, rs, etas, grid, upper, decades) -> None:
                     color="white" if dark else "black")
 
 
-def figure4(points, *, title: str | None = None, verified: bool = False):
-    """Fig. 4: collapse probability over (r, eta), one grey level per decade of p; zero counts hatched.
-
-    ``verified``: draw ``p_verified`` instead of the separation criterion's ``p``.
-    """
+def _panel(fig, ax, points, verified: bool, span, bar: bool):
+    """One Fig. 4 panel on ``ax``; returns the trials per cell."""
     rs, etas, grid, upper, trials = _cells(points, verified)
-    fig, ax = new_figure(7.2, 5.4)
     r_edges, eta_edges = _edges(rs), _edges(etas)
-    decades = _decades(fig, ax, grid, r_edges, eta_edges)
+    decades = _decades(fig, ax, grid, r_edges, eta_edges, span=span, bar=bar)
     _mark_empty_cells(ax, grid, r_edges, eta_edges)
-    if grid.size <= MAX_ANNOTATED_CELLS:
+    if grid.size <= MAX_ANNOTATED_CELLS // (2 if span else 1):
         _annotate(ax, rs, etas, grid, upper, decades)
     ax.set_xlim(r_edges[0], r_edges[-1])
     ax.set_ylim(eta_edges[0], eta_edges[-1])
@@ -112,17 +118,40 @@ def figure4(points, *, title: str | None = None, verified: bool = False):
     ax.set_yticks(etas)
     ax.set_xlabel("normal restitution r")
     ax.set_ylabel("tangential restitution η")
-    n_trials = int(trials.max()) if trials.size else 0
-    label = "verified" if verified else "separation criterion"
-    ax.set_title(title or f"Collapse probability ({label}), {n_trials:.3g} trials per cell\n"
-                 "one grey level per decade; hatched: no collapse (95 % upper bound in brackets)", fontsize=10)
+    return int(trials.max()) if trials.size else 0
+
+
+def figure4(points, *, title: str | None = None, verified: bool = False):
+    """Fig. 4: collapse probability over (r, eta), one grey level per decade of p; zero counts hatched.
+
+    ``verified``: the verified twin: the separation criterion's ``p`` (left) and ``p_verified`` (right, real
+    collapses only) side by side on the same grid and the same grey scale.
+    """
+    if not verified:
+        fig, ax = new_figure(7.2, 5.4)
+        n_trials = _panel(fig, ax, points, False, None, True)
+        ax.set_title(title or f"Collapse probability (separation criterion), {n_trials:.3g} trials per cell\n"
+                     "one grey level per decade; hatched: no collapse (95 % upper bound in brackets)", fontsize=10)
+        return fig
+    fig, ax = new_figure(13.0, 5.4)
+    ax.remove()
+    left, right = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    span = _decade_range(_cells(points, False)[2], _cells(points, True)[2])
+    n_trials = _panel(fig, left, points, False, span, False)
+    _panel(fig, right, points, True, span, True)
+    left.set_title("separation criterion (gap 1e-12)", fontsize=10)
+    right.set_title("verified: real collapses only", fontsize=10)
+    fig.suptitle(title or f"Collapse probability, {n_trials:.3g} trials per cell: criterion and verified; one grey "
+                 "level per decade, hatched: none (95 % upper bound)", fontsize=10)
     return fig
 
 
-def figure5(points, *, eta: float | None = None, title: str | None = None):
+def figure5(points, *, eta: float | None = None, title: str | None = None, verified: bool = False):
     """Fig. 5: collapses per trial in 10-degree bins of theta, one line per r at one eta (Wilson 95 % bars).
 
-    ``eta``: the eta to draw (default: the value of the sweep nearest the paper's 0.2).
+    ``eta``: the eta to draw (default: the value of the sweep nearest the paper's 0.2). ``verified``: draw the
+    real collapses (filled markers, solid) and the false alarms (open markers, dashed) separately, from the
+    verified candidates' trigger angles.
     """
     etas = sorted({p.eta for p in points})
     if eta is None:
@@ -135,21 +164,25 @@ def figure5(points, *, eta: float | None = None, title: str | None = None):
     markers = "osD^vP*X<>h"
     drawn = 0
     for k, p in enumerate(chosen):
-        counts = np.asarray(p.theta_hist)
-        if p.trials == 0 or counts.sum() == 0:
-            continue
-        prob = counts / p.trials
-        low, high = wilson_interval(counts, p.trials)
-        shown = counts > 0
-        ax.errorbar(centres[shown], prob[shown], yerr=[prob[shown] - low[shown], high[shown] - prob[shown]],
-                    marker=markers[k % len(markers)], markersize=5, capsize=2, linewidth=1.2,
-                    label=f"r = {p.r:g} ({int(counts.sum())} collapses)")
-        drawn += 1
+        series = ([("real", p.theta_hist_real, "-", None), ("false alarms", p.theta_hist_false, "--", "none")]
+                  if verified and p.theta_hist_real is not None else [("collapses", p.theta_hist, "-", None)])
+        colour = f"C{k % 10}"
+        for name, counts, style, face in series:
+            counts = np.asarray(counts)
+            if p.trials == 0 or counts.sum() == 0:
+                continue
+            prob = counts / p.trials
+            low, high = wilson_interval(counts, p.trials)
+            shown = counts > 0
+            ax.errorbar(centres[shown], prob[shown], yerr=[prob[shown] - low[shown], high[shown] - prob[shown]],
+                        marker=markers[k % len(markers)], markersize=5, capsize=2, linewidth=1.2, linestyle=style,
+                        color=colour, markerfacecolor=face, label=f"r = {p.r:g}: {int(counts.sum())} {name}")
+            drawn += 1
     ax.set_yscale("log")
     ax.set_xlim(edges[0], edges[-1])
     ax.set_xticks(np.arange(edges[0], edges[-1] + 1, 2 * width))
     ax.set_xlabel("θ at the central disk at collapse (degrees; 10° bins)")
-    ax.set_ylabel("collapses per trial in the bin")
+    ax.set_ylabel("events per trial in the bin" if verified else "collapses per trial in the bin")
     n_trials = max((p.trials for p in chosen), default=0)
     ax.set_title(title or f"Collapse probability against θ, η = {eta:g}, I = {chosen[0].I:g} "
                  f"({n_trials:.3g} trials per r)" if chosen else "no data", fontsize=10)

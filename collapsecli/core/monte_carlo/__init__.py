@@ -11,7 +11,8 @@ The package, from the bottom up:
 
 - :mod:`collapsecli.core.trials` (below this package, shared with the three-body engine): the trial recipe
   (:class:`TrialRecipe`), the seeded chunk streams and the replay of one trial (:func:`trial_initial_condition`);
-- :mod:`.verify`: candidates and their extended-precision re-runs (:class:`VerifySpec`, :func:`verify_candidate`);
+- :mod:`.verify`: candidates and their verification on the precision ladder, classified by attractor
+  (:class:`VerifyPlan`, :func:`classify_candidate`, :class:`Verification`);
 - :mod:`.chunks`: the unit of work (:class:`ChunkSpec` -> :func:`run_chunk` -> :class:`ChunkResult`), its kernel
   and twin, and the named layout of its tallies (outcomes, collision-count bins, theta bins);
 - :mod:`.ledger`: the checkpoint (:class:`Checkpoint`, JSON lines, fsynced appends, checked on resume);
@@ -30,10 +31,11 @@ from collapsecli.core.monte_carlo.results import (PointResult, PointTally, Proba
                                                   point_result, probability_columns, theta_columns,
                                                   verification_columns)
 from collapsecli.core.monte_carlo.sweep import ProbabilityRun, estimate_probabilities
-from collapsecli.core.monte_carlo.verify import (DEFAULT_VERIFY_DIGITS, DEFAULT_VERIFY_GAP, DEFAULT_VERIFY_MAX,
-                                                 DEFAULT_VERIFY_MAX_COLLISIONS, VERIFY_DIGITS_RANGE,
-                                                 VERIFY_MAX_COLLISIONS_RANGE, VERIFY_MAX_RANGE, Candidate,
-                                                 Verification, VerifySpec, verify_candidate)
+from collapsecli.core.monte_carlo.verify import (DEFAULT_CLIMB_GAP, DEFAULT_VERIFY_DIGITS, DEFAULT_VERIFY_GAP,
+                                                 DEFAULT_VERIFY_MAX, DEFAULT_VERIFY_MAX_COLLISIONS, MIN_VERIFY_GAP,
+                                                 VERDICTS, VERIFY_DIGITS_RANGE, VERIFY_MAX_COLLISIONS_RANGE,
+                                                 VERIFY_MAX_RANGE, Candidate, Verification, VerifyPlan,
+                                                 classify_candidate, predicted_separation, tail_state)
 from collapsecli.core.run import Observer, Progress, Status
 from collapsecli.core.stats import Z95, wilson_interval
 from collapsecli.core.trials import (CHUNK_SIZE_RANGE, DEFAULT_CHUNK_SIZE, DEFAULT_GAP, DEFAULT_MAX_COLLISIONS,
@@ -52,8 +54,9 @@ __all__ = [
     "MAX_COLLISIONS_RANGE", "MAX_MAX_COLLISIONS", "MIN_GAP", "NU_MAX", "OUTCOMES", "SEED_RANGE", "THETA_BINS",
     "THETA_EDGES_DEG", "TRIALS_RANGE", "VERIFY_DIGITS_RANGE", "VERIFY_MAX_COLLISIONS_RANGE", "VERIFY_MAX_RANGE",
     "Z95", "Candidate", "Checkpoint", "ChunkResult", "ChunkSpec", "InitialCondition", "Observer", "PointResult",
-    "PointTally", "ProbabilityResult", "ProbabilityRun", "Progress", "TrialRecipe", "Verification", "VerifySpec",
+    "PointTally", "ProbabilityResult", "ProbabilityRun", "Progress", "TrialRecipe", "Verification", "VerifyPlan",
+    "DEFAULT_CLIMB_GAP", "MIN_VERIFY_GAP", "VERDICTS", "classify_candidate", "predicted_separation", "tail_state",
     "chunk_generator", "collision_columns", "estimate_probabilities", "parse_count", "point_result",
     "probability_columns", "run_chunk", "run_trials_twin", "sample_initial_condition_twin", "theta_columns",
-    "trial_initial_condition", "verification_columns", "verify_candidate", "wilson_interval",
+    "trial_initial_condition", "verification_columns", "wilson_interval",
 ]

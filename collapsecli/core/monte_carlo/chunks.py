@@ -10,6 +10,11 @@ the trials) and are named here, so that nothing above ``core`` reads a kernel in
 - ``collision_hist``: per outcome, trials per bin of the collision count; bin ``b`` holds counts
   ``COLLISION_LOW[b] <= n <= COLLISION_HIGH[b]`` (one bin per count below 64, then one per power of two);
 - ``theta_hist``: collapses per bin of theta at the central disk, edges :data:`THETA_EDGES_DEG` (10 degrees).
+
+With a :class:`~collapsecli.core.monte_carlo.verify.VerifyPlan`, every candidate of the chunk (or the first
+``capacity`` by trial number) is verified on the precision ladder right after the trials, in the same worker, from
+the initial condition the kernel kept: the verdicts travel with the chunk into the tallies and the checkpoint, so
+a resumed run never verifies a candidate twice.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from collapsecli.core.params import CollisionParams
 from collapsecli.core.run import Status
 from collapsecli.core.trials import (TrialRecipe, chunk_generator, sample_initial_condition_twin,
                                      spin_scale)
-from collapsecli.core.monte_carlo.verify import Candidate
+from collapsecli.core.monte_carlo.verify import Candidate, Verification, VerifyPlan, classify_candidate
 from collapsecli.kernels import monte_carlo as mk
 from collapsecli.kernels import status as codes
 
@@ -42,6 +47,10 @@ COLLISION_HIGH = np.append(COLLISION_LOW[1:] - 1, np.iinfo(np.int64).max - 1)
 #: Bins of the theta histogram and their edges in degrees (THETA_BINS + 1 values, 0 .. 120).
 THETA_BINS = mk.THETA_BINS
 THETA_EDGES_DEG = np.arange(THETA_BINS + 1) * mk.THETA_BIN_DEG
+#: Trials per kernel call inside a chunk: the kernel keeps every candidate of a call with its initial condition
+#: (CAND_COLUMNS float64 each), so a call's candidate array is bounded (1.2 MB) whatever the chunk size. The
+#: calls draw from the chunk's one stream in order, so the tallies do not depend on this number.
+TRIALS_PER_CALL = 8192
 
 
 @dataclass(frozen=True)
@@ -50,7 +59,9 @@ class ChunkSpec:
 
     params:     the frozen parameter point, which is also the chunk's identity in the sweep and checkpoint.
     recipe:     initial condition and stop rules; seed, chunk: the random stream.
-    capacity:   candidate collapses to note (trial number, theta, collisions), the first ones by trial number.
+    capacity:   candidate collapses to note (trial number, theta, collisions) and, with ``verify``, to verify:
+                the first ones by trial number; None = every one.
+    verify:     the ladder of the verification runs, or None (criterion only).
     """
 
     params: CollisionParams
@@ -59,7 +70,8 @@ class ChunkSpec:
     chunk: int
     chunk_size: int
     n_trials: int
-    capacity: int
+    capacity: int | None
+    verify: VerifyPlan | None = None
 
     @property
     def first_trial(self) -> int:
@@ -79,25 +91,61 @@ class ChunkResult:
     position_draws: int  # placements drawn (>= n_trials: overlapping ones are redrawn)
     candidates: tuple  # Candidate, the first `capacity` collapses by trial number
     seconds: float = 0.0
+    verifications: tuple = ()  # Verification of each candidate, in the same order (with a VerifyPlan)
+    verify_seconds: float = 0.0  # of ``seconds``, the time spent verifying
+
+
+def _verify_rows(spec: ChunkSpec, rows: np.ndarray, first: int, buffer: np.ndarray) -> list:
+    """Verifications of the kernel's candidate rows (trial index counted from global trial ``first``)."""
+    out = []
+    for row in rows:
+        x = row[mk.CAND_X:mk.CAND_X + 6].reshape(3, 2)
+        v = row[mk.CAND_V:mk.CAND_V + 6].reshape(3, 2)
+        w = row[mk.CAND_W:mk.CAND_W + 3]
+        out.append(classify_candidate(spec.params, x, v, w, spec.verify, trial=first + int(row[mk.CAND_TRIAL]),
+                                      trigger_theta=float(row[mk.CAND_THETA]), buffer=buffer))
+    return out
 
 
 def run_chunk(spec: ChunkSpec) -> ChunkResult:
-    """Run one chunk of trials (the function the back-end calls on the workers)."""
+    """Run one chunk of trials, then verify its candidates if the spec says so (the function the back-end calls on
+    the workers). The trials go in calls of TRIALS_PER_CALL from the chunk's one stream."""
     started = time.perf_counter()
     params, recipe = spec.params, spec.recipe
     a_n, a_t, b_w = params.coefficients()
     counts = np.zeros(N_STATUS, dtype=np.int64)
     collision_hist = np.zeros((N_STATUS, COLLISION_BINS), dtype=np.int64)
     theta_hist = np.zeros(THETA_BINS, dtype=np.int64)
-    found = np.zeros((spec.capacity, mk.CAND_COLUMNS))
-    collapses, total_collisions, draws = mk.run_trials(
-        chunk_generator(spec.seed, spec.chunk), spec.n_trials, recipe.side, spin_scale(params), a_n, a_t, b_w,
-        params.rotating, recipe.gap_threshold, recipe.max_collisions, counts, collision_hist, theta_hist, found)
+    rng = chunk_generator(spec.seed, spec.chunk)
+    room = spec.n_trials if spec.capacity is None else spec.capacity  # candidates still to keep
+    found = np.zeros((min(TRIALS_PER_CALL, spec.n_trials, room), mk.CAND_COLUMNS))
+    kept, total_collisions, draws, done = [], 0, 0, 0
+    while done < spec.n_trials:
+        n = min(TRIALS_PER_CALL, spec.n_trials - done)
+        rows = found[:min(n, room)]
+        collapses, collisions, new_draws = mk.run_trials(
+            rng, n, recipe.side, spin_scale(params), a_n, a_t, b_w, params.rotating, recipe.gap_threshold,
+            recipe.max_collisions, counts, collision_hist, theta_hist, rows)
+        taken = rows[:min(int(collapses), rows.shape[0])].copy()
+        taken[:, mk.CAND_TRIAL] += done
+        kept.append(taken)
+        room -= taken.shape[0]
+        total_collisions += int(collisions)
+        draws += int(new_draws)
+        done += n
+    rows = np.concatenate(kept) if kept else np.zeros((0, mk.CAND_COLUMNS))
     candidates = tuple(Candidate(spec.first_trial + int(row[mk.CAND_TRIAL]), float(row[mk.CAND_THETA]),
-                                 int(row[mk.CAND_COLLISIONS])) for row in found[: min(collapses, spec.capacity)])
+                                 int(row[mk.CAND_COLLISIONS])) for row in rows)
+    verified_at = time.perf_counter()
+    verifications = ()
+    if spec.verify is not None and rows.shape[0]:
+        buffer = np.empty((spec.verify.max_collisions, tb.NCOL))
+        verifications = tuple(_verify_rows(spec, rows, spec.first_trial, buffer))
+    finished = time.perf_counter()
     return ChunkResult(n_trials=spec.n_trials, counts=counts, collision_hist=collision_hist, theta_hist=theta_hist,
-                       total_collisions=int(total_collisions), position_draws=int(draws), candidates=candidates,
-                       seconds=time.perf_counter() - started)
+                       total_collisions=total_collisions, position_draws=draws, candidates=candidates,
+                       seconds=finished - started, verifications=verifications,
+                       verify_seconds=finished - verified_at if spec.verify is not None else 0.0)
 
 
 def _collapse_theta_twin(x, last_pair: int, next_pair: int) -> float:

@@ -1,10 +1,13 @@
 """The checkpoint of a Monte Carlo sweep: an append-only ledger of finished chunks (JSON lines).
 
-File format (version 1): a header line ``{"kind": "collapse-probability-checkpoint", "version": 1, "signature":
+File format (version 2): a header line ``{"kind": "collapse-probability-checkpoint", "version": 2, "signature":
 {...}}`` (the run settings that change a chunk's tallies, :meth:`ProbabilityRun.signature`), then one line per
 finished chunk: ``r``, ``eta`` (the point, as numbers), ``chunk``, ``n_trials``, ``counts`` (per kernel status
 code), ``collision_hist`` (``{code: {bin: count}}``, non-empty entries only), ``theta_hist``,
-``total_collisions``, ``position_draws``, ``candidates`` (``[trial, theta_deg, collisions]``) and ``seconds``.
+``total_collisions``, ``position_draws``, ``candidates`` (``[trial, theta_deg, collisions]``), ``verifications``
+(one list per verified candidate, the fields :data:`VERIFICATION_KEYS` of its
+:class:`~collapsecli.core.monte_carlo.verify.Verification`, in the order of the candidates), ``seconds`` and
+``verify_seconds``. Version 1 (no verifications) is refused with its version named.
 
 Each line is appended, flushed and fsynced as its chunk finishes (:class:`collapsecli._files.AppendLog`), so a
 killed run loses at most the chunks that were running. On resume a torn (unterminated, unparsable) last line is
@@ -26,17 +29,22 @@ from collapsecli._files import AppendLog, atomic_write_lines
 from collapsecli.core.errors import InputFileError, ParameterError
 from collapsecli.core.monte_carlo.chunks import (COLLISION_BINS, COLLISION_HIGH, COLLISION_LOW, N_STATUS,
                                                  OUTCOMES, THETA_BINS, ChunkResult, ChunkSpec)
-from collapsecli.core.monte_carlo.verify import Candidate
+from collapsecli.core.monte_carlo.verify import VERDICTS, Candidate, Verification
 from collapsecli.core.params import CollisionParams
 
 CHECKPOINT_NAME = "checkpoint.jsonl"
 CHECKPOINT_KIND = "collapse-probability-checkpoint"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
 
-#: Keys of a chunk record: all required except ``seconds`` (timing only, not a tally).
+#: Keys of a chunk record: all required except the timings.
 _RECORD_KEYS = frozenset({"r", "eta", "chunk", "n_trials", "counts", "collision_hist", "theta_hist",
-                          "total_collisions", "position_draws", "candidates"})
-_OPTIONAL_RECORD_KEYS = frozenset({"seconds"})
+                          "total_collisions", "position_draws", "candidates", "verifications"})
+_OPTIONAL_RECORD_KEYS = frozenset({"seconds", "verify_seconds"})
+#: Fields of a verification entry, in order, with their JSON kind ('int', 'real' (finite or null = NaN), 'str').
+VERIFICATION_KEYS = (("trial", "int"), ("verdict", "str"), ("status", "str"), ("rungs", "str"),
+                     ("collisions", "int"), ("min_gap", "real"), ("theta_deg", "real"), ("lam", "real"),
+                     ("theory", "str"), ("modulus_ratio", "real"), ("residual", "real"), ("tie_collisions", "int"),
+                     ("trigger_theory", "str"))
 #: Slots of the counts array a trial can end in.
 _TRIAL_OUTCOMES = frozenset(code for _, code in OUTCOMES)
 #: Fields of a candidate entry: trial number, theta (deg), collisions.
@@ -52,8 +60,29 @@ def chunk_to_json(spec: ChunkSpec, result: ChunkResult) -> str:
               "theta_hist": [int(c) for c in result.theta_hist], "total_collisions": result.total_collisions,
               "position_draws": result.position_draws,
               "candidates": [[c.trial, c.theta_deg, c.collisions] for c in result.candidates],
-              "seconds": result.seconds}
-    return json.dumps(record, separators=(",", ":"))
+              "verifications": [_verification_to_json(v) for v in result.verifications],
+              "seconds": result.seconds, "verify_seconds": result.verify_seconds}
+    return json.dumps(record, separators=(",", ":"), allow_nan=False)
+
+
+def _verification_to_json(v: Verification) -> list:
+    out = []
+    for name, kind in VERIFICATION_KEYS:
+        value = getattr(v, name)
+        if kind == "real":
+            value = float(value)
+            value = value if math.isfinite(value) else (None if math.isnan(value) else ("inf" if value > 0 else "-inf"))
+        out.append(value)
+    return out
+
+
+def _verification_from_json(item: list) -> Verification:
+    fields = {}
+    for (name, kind), value in zip(VERIFICATION_KEYS, item):
+        if kind == "real":
+            value = math.nan if value is None else float(value)
+        fields[name] = int(value) if kind == "int" else value
+    return Verification(**fields)
 
 
 def chunk_from_json(record: dict) -> ChunkResult:
@@ -67,7 +96,9 @@ def chunk_from_json(record: dict) -> ChunkResult:
                        total_collisions=int(record["total_collisions"]),
                        position_draws=int(record["position_draws"]),
                        candidates=tuple(Candidate(int(t), float(th), int(n)) for t, th, n in record["candidates"]),
-                       seconds=float(record.get("seconds", 0.0)))
+                       verifications=tuple(_verification_from_json(item) for item in record["verifications"]),
+                       seconds=float(record.get("seconds", 0.0)),
+                       verify_seconds=float(record.get("verify_seconds", 0.0)))
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -83,7 +114,7 @@ def _is_real(x) -> bool:
 
 
 def _without_timing(record: dict) -> dict:
-    return {k: v for k, v in record.items() if k != "seconds"}
+    return {k: v for k, v in record.items() if k not in _OPTIONAL_RECORD_KEYS}
 
 
 def _keys_problem(record) -> str:
@@ -171,7 +202,7 @@ def _theta_and_draws_problem(record: dict, collapses: int) -> str:
 def _candidates_problem(record: dict, run, collapses: int) -> str:
     """Exactly ``min(collapses, verify_max)`` candidates inside the chunk, with plausible theta and collisions."""
     candidates, chunk, n = record["candidates"], record["chunk"], record["n_trials"]
-    expected = min(collapses, run.verify_max)
+    expected = collapses if run.verify_max is None else min(collapses, run.verify_max)
     if not isinstance(candidates, list):
         return "candidates must be a list"
     if len(candidates) != expected:
@@ -187,6 +218,37 @@ def _candidates_problem(record: dict, run, collapses: int) -> str:
     return ""
 
 
+def _verification_problem(item, trial_numbers) -> str:
+    if not (isinstance(item, list) and len(item) == len(VERIFICATION_KEYS)):
+        return f"bad verification {item!r}"
+    for (name, kind), value in zip(VERIFICATION_KEYS, item):
+        good = {"int": _is_int(value), "str": isinstance(value, str),
+                "real": value is None or value in ("inf", "-inf") or _is_real(value)}[kind]
+        if not good:
+            return f"verification field {name} {value!r} is not a {kind}"
+    if item[1] not in VERDICTS:
+        return f"unknown verdict {item[1]!r}"
+    if item[0] not in trial_numbers:
+        return f"verification of trial {item[0]} which is not a candidate of the chunk"
+    return ""
+
+
+def _verifications_problem(record: dict, run) -> str:
+    """One verification per candidate, in order, when the run verifies; none otherwise."""
+    items = record["verifications"]
+    if not isinstance(items, list):
+        return "verifications must be a list"
+    expected = len(record["candidates"]) if run.verify else 0
+    if len(items) != expected:
+        return f"expected {expected} verification(s), found {len(items)}"
+    trials = [c[0] for c in record["candidates"]]
+    for item, trial in zip(items, trials):
+        problem = _verification_problem(item, {trial})
+        if problem:
+            return problem
+    return ""
+
+
 def record_problem(record, run) -> str:
     """What is wrong with one checkpoint chunk record of ``run`` ('' if nothing).
 
@@ -199,12 +261,13 @@ def record_problem(record, run) -> str:
         return problem
     collapses = record["counts"][dict(OUTCOMES)["collapsed"]]
     problem = (_collision_hist_problem(record, run) or _theta_and_draws_problem(record, collapses)
-               or _candidates_problem(record, run, collapses))
+               or _candidates_problem(record, run, collapses) or _verifications_problem(record, run))
     if problem:
         return problem
-    seconds = record.get("seconds", 0.0)
-    if not _is_real(seconds) or seconds < 0:
-        return f"seconds {seconds!r} is not a finite duration >= 0"
+    for key in _OPTIONAL_RECORD_KEYS:
+        seconds = record.get(key, 0.0)
+        if not _is_real(seconds) or seconds < 0:
+            return f"{key} {seconds!r} is not a finite duration >= 0"
     return ""
 
 
@@ -261,7 +324,9 @@ class Checkpoint:
             diff = ", ".join(f"{k}: checkpoint {theirs.get(k)!r} vs now {v!r}" for k, v in self.signature.items()
                              if theirs.get(k) != v)
             raise InputFileError(self.path, f"was written with different settings ({diff}); resume with the "
-                                 "same --seed, --chunk-size, --I, --nu, --gap, --max-collisions and --verify-max")
+                                 "same --seed, --chunk-size, --I, --nu, --gap, --max-collisions and the same verification "
+                                 "options (--verify/--no-verify, --verify-max, --verify-gap, --verify-digits, "
+                                 "--verify-max-collisions)")
 
     def _load(self) -> list[str]:
         raw = self._read_lines()

@@ -2,7 +2,10 @@
 
 Statistics: ``p = collapses / trials`` with the Wilson score interval (:func:`collapsecli.core.stats.
 wilson_interval`, 95 %); for zero collapses the interval is ``[0, z^2 / (n + z^2)]``, the upper bound.
-With verification, ``p_verified`` counts the candidates found real (see :class:`PointResult`).
+With verification (the default), every candidate is re-run on the precision ladder and classified
+(:mod:`collapsecli.core.monte_carlo.verify`): ``p_verified`` counts the real collapses, ``p_deep`` the deep
+transients (past the verification threshold, but not on a collapsing attractor), each with its Wilson interval;
+false alarms and undecided candidates are counted and count in neither (see :class:`PointResult`).
 
 :class:`ProbabilityResult` owns its output: :meth:`~ProbabilityResult.tables` gives ``probability.csv``,
 ``theta_hist.csv``, ``collisions_hist.csv`` (and ``verification.csv``) as named columns, and
@@ -39,11 +42,14 @@ class PointTally:
     total_collisions: int = 0
     position_draws: int = 0
     candidates: list = field(default_factory=list)  # the first `capacity` candidates by trial number
+    verifications: list = field(default_factory=list)  # the candidates' verdicts (with verification)
     chunks_done: int = 0
     seconds: float = 0.0
+    verify_seconds: float = 0.0
 
-    def add(self, chunk: ChunkResult, capacity: int) -> None:
-        """Add one finished chunk; keep the first ``capacity`` candidates by trial number."""
+    def add(self, chunk: ChunkResult, capacity: int | None = None) -> None:
+        """Add one finished chunk; keep the first ``capacity`` candidates by trial number (None: all); every
+        verification the chunk carries is kept."""
         self.trials += chunk.n_trials
         self.counts += chunk.counts
         self.collision_hist += chunk.collision_hist
@@ -52,9 +58,12 @@ class PointTally:
         self.position_draws += chunk.position_draws
         self.chunks_done += 1
         self.seconds += chunk.seconds
+        self.verify_seconds += chunk.verify_seconds
         self.candidates.extend(chunk.candidates)
         self.candidates.sort(key=lambda c: c.trial)
-        del self.candidates[capacity:]
+        if capacity is not None:
+            del self.candidates[capacity:]
+        self.verifications.extend(chunk.verifications)
 
     def outcome(self, name: str) -> int:
         """Trials that ended with outcome ``name`` (one of :data:`~collapsecli.core.monte_carlo.chunks.OUTCOMES`)."""
@@ -66,9 +75,13 @@ class PointResult:
     """Collapse probability at one parameter point ``params`` (``r``, ``eta``, ``I`` read through).
 
     ``p`` = collapses / trials by the separation criterion, ``p_low``/``p_high`` its Wilson 95 % interval.
-    With verification: ``checked`` candidates were re-run in extended precision, ``real`` / ``false_alarms`` /
-    ``undecided`` of them; ``verified_collapses`` = real count (exact when every candidate was checked, else the
-    collapses scaled by real/checked) and ``p_verified`` with its interval (scaled likewise when sampled).
+    With verification: ``checked`` candidates were re-run on the precision ladder, ``real`` / ``deep_transients`` /
+    ``false_alarms`` / ``undecided`` of them; ``verified_collapses`` = real count (exact when every candidate was
+    checked, else the collapses scaled by real/checked) and ``p_verified`` with its interval (scaled likewise when
+    sampled); ``p_deep`` likewise for the deep transients. ``theta_hist_real`` / ``theta_hist_false``: real
+    collapses and false alarms per theta bin (of the checked candidates, at the float64 trigger angle).
+    ``region_agreement``: of the decided candidates (real, deep or false), the share whose region test at the
+    trigger angle (linear theory: collapse possible or not) agrees with the verdict (real or not).
     ``theta_hist``: collapses per theta bin (edges :attr:`theta_edges_deg`); ``collision_hist``: see
     :meth:`collisions_by_outcome`.
     """
@@ -89,12 +102,19 @@ class PointResult:
     verifications: tuple = ()
     checked: int = 0
     real: int = 0
+    deep_transients: int = 0
     false_alarms: int = 0
     undecided: int = 0
     verified_collapses: float = math.nan
     p_verified: float = math.nan
     p_verified_low: float = math.nan
     p_verified_high: float = math.nan
+    p_deep: float = math.nan
+    p_deep_low: float = math.nan
+    p_deep_high: float = math.nan
+    region_agreement: float = math.nan
+    theta_hist_real: np.ndarray | None = None
+    theta_hist_false: np.ndarray | None = None
     complete: bool = True  # every chunk of this point finished
 
     @property
@@ -119,20 +139,42 @@ class PointResult:
         return {name: self.collision_hist[code] for name, code in OUTCOMES}
 
 
-def _verified_fields(k: int, n: int, low: float, high: float, verifications: Sequence[Verification]) -> dict:
+def _scaled(count: int, checked: int, k: int, n: int, low: float, high: float) -> tuple:
+    """``(events, p, p_low, p_high)`` of ``count`` verdicts among ``checked`` of the ``k`` collapses in ``n`` trials:
+    exact (Wilson) when every candidate was checked, else scaled by count/checked (both intervals combined)."""
+    if checked == k:
+        v_low, v_high = wilson_interval(count, n)
+        return float(count), count / n, v_low, v_high
+    f_low, f_high = wilson_interval(count, checked)
+    return k * count / checked, (k / n) * count / checked, low * f_low, high * f_high
+
+
+def _theta_by_verdict(candidates, verifications, verdict: str) -> np.ndarray:
+    """Candidates with ``verdict`` per theta bin (their float64 trigger angle)."""
+    theta = {c.trial: c.theta_deg for c in candidates}
+    angles = [theta[v.trial] for v in verifications if v.verdict == verdict and v.trial in theta]
+    counts, _ = np.histogram(np.minimum(angles, THETA_EDGES_DEG[-1] - 1e-9), bins=THETA_EDGES_DEG)
+    return counts.astype(np.int64)
+
+
+def _verified_fields(k: int, n: int, low: float, high: float, candidates, verifications: Sequence[Verification]) -> dict:
     """The verification fields of a point with ``k`` of ``n`` trials collapsed (interval ``low..high``)."""
     checked = len(verifications)
-    real = sum(v.verdict == "real" for v in verifications)
-    false = sum(v.verdict == "false_alarm" for v in verifications)
-    out = dict(verifications=tuple(verifications), checked=checked, real=real, false_alarms=false,
-               undecided=checked - real - false)
-    if checked == k:  # every candidate checked: an exact count
-        v_low, v_high = wilson_interval(real, n)
-        out.update(verified_collapses=float(real), p_verified=real / n, p_verified_low=v_low, p_verified_high=v_high)
-    else:  # a sample of the candidates: scale by the real fraction (both intervals combined, conservative)
-        f_low, f_high = wilson_interval(real, checked)
-        out.update(verified_collapses=k * real / checked, p_verified=(k / n) * real / checked,
-                   p_verified_low=low * f_low, p_verified_high=high * f_high)
+    tally = {name: sum(v.verdict == name for v in verifications)
+             for name in ("real", "deep_transient", "false_alarm", "undecided")}
+    out = dict(verifications=tuple(verifications), checked=checked, real=tally["real"],
+               deep_transients=tally["deep_transient"], false_alarms=tally["false_alarm"],
+               undecided=tally["undecided"], theta_hist_real=_theta_by_verdict(candidates, verifications, "real"),
+               theta_hist_false=_theta_by_verdict(candidates, verifications, "false_alarm"))
+    decided = [v for v in verifications if v.verdict != "undecided" and v.trigger_theory]
+    if decided:
+        agree = sum((v.trigger_theory == "collapse_possible") == (v.verdict == "real") for v in decided)
+        out["region_agreement"] = agree / len(decided)
+    if checked:
+        (out["verified_collapses"], out["p_verified"], out["p_verified_low"],
+         out["p_verified_high"]) = _scaled(tally["real"], checked, k, n, low, high)
+        _, out["p_deep"], out["p_deep_low"], out["p_deep_high"] = _scaled(tally["deep_transient"], checked, k, n,
+                                                                          low, high)
     return out
 
 
@@ -149,9 +191,11 @@ def point_result(tally: PointTally, run, verifications: Sequence[Verification] =
         candidates=tuple(tally.candidates), complete=tally.chunks_done == run.n_chunks,
     )
     if verifications:
-        fields.update(_verified_fields(k, n, low, high, verifications))
-    elif run.verify and k == 0:
-        fields.update(verified_collapses=0.0, p_verified=0.0, p_verified_low=0.0, p_verified_high=high)
+        fields.update(_verified_fields(k, n, low, high, tally.candidates, verifications))
+    elif run.verify and k == 0 and n:
+        zeros = np.zeros(THETA_BINS, dtype=np.int64)
+        fields.update(verified_collapses=0.0, p_verified=0.0, p_verified_low=0.0, p_verified_high=high, p_deep=0.0,
+                      p_deep_low=0.0, p_deep_high=high, theta_hist_real=zeros, theta_hist_false=zeros)
     return PointResult(**fields)
 
 
@@ -164,9 +208,11 @@ PROBABILITY_COLUMNS = (
     ("r", "r"), ("eta", "eta"), ("I", "I"), ("trials", "trials"), ("collapses", "collapsed"), ("p", "p"),
     ("p_low", "p_low"), ("p_high", "p_high"), ("flew_apart", "flew_apart"), ("max_collisions", "max_collisions"),
     ("precision_lost", "precision_lost"), ("mean_collisions", "mean_collisions"), ("checked", "checked"),
-    ("real", "real"), ("false_alarms", "false_alarms"), ("undecided", "undecided"),
-    ("verified_collapses", "verified_collapses"), ("p_verified", "p_verified"), ("p_verified_low", "p_verified_low"),
-    ("p_verified_high", "p_verified_high"), ("complete", "complete"))
+    ("real", "real"), ("deep_transients", "deep_transients"), ("false_alarms", "false_alarms"),
+    ("undecided", "undecided"), ("verified_collapses", "verified_collapses"), ("p_verified", "p_verified"),
+    ("p_verified_low", "p_verified_low"), ("p_verified_high", "p_verified_high"), ("p_deep", "p_deep"),
+    ("p_deep_low", "p_deep_low"), ("p_deep_high", "p_deep_high"), ("region_agreement", "region_agreement"),
+    ("complete", "complete"))
 
 
 def _columns(names: Sequence[str], rows) -> dict:
@@ -208,11 +254,27 @@ def collision_columns(points: Sequence[PointResult]) -> dict:
     return _columns(names, (row for p in points for row in rows(p)))
 
 
-def verification_columns(points: Sequence[PointResult]) -> dict:
-    """Columns of verification.csv: one row per verified candidate."""
-    names = ("r", "eta", "trial", "verdict", "status", "collisions", "min_gap")
-    return _columns(names, ((p.r, p.eta, v.trial, v.verdict, v.status, v.collisions, v.min_gap)
-                            for p in points for v in p.verifications))
+#: Columns of verification.csv after (r, eta): the Verification field each one shows.
+VERIFICATION_FIELDS = ("trial", "verdict", "status", "rungs", "collisions", "min_gap", "theta_deg", "lam", "theory",
+                       "modulus_ratio", "residual", "tie_collisions", "trigger_theory")
+
+
+def verification_columns(points: Sequence[PointResult], replay=None) -> dict:
+    """Columns of verification.csv: one row per verified candidate: its trigger (``trigger_theta_deg``,
+    ``trigger_collisions`` of the float64 run), the Verification fields and, if ``replay(point, trial)`` is given,
+    the command that replays the trial (``replay`` column)."""
+    names = ("r", "eta", "trigger_theta_deg", "trigger_collisions", *VERIFICATION_FIELDS) + (
+        ("replay",) if replay is not None else ())
+
+    def rows(p: PointResult):
+        trigger = {c.trial: c for c in p.candidates}
+        for v in p.verifications:
+            c = trigger.get(v.trial)
+            yield (p.r, p.eta, c.theta_deg if c else math.nan, c.collisions if c else -1,
+                   *(getattr(v, name) for name in VERIFICATION_FIELDS)) + (
+                ((replay(p, v.trial),) if replay is not None else ()))
+
+    return _columns(names, (row for p in points for row in rows(p)))
 
 
 @dataclass(frozen=True)
@@ -221,7 +283,8 @@ class ProbabilityResult:
 
     backend:         description of the back-end that ran the chunks.
     trials_computed: trials run by this call (not loaded from a checkpoint); ``trials_resumed``: loaded.
-    seconds:         wall time of the trial phase; ``verify_seconds``: of the verification phase.
+    seconds:         wall time of the run; ``verify_seconds``: worker time spent verifying, summed over the
+                     chunks this call computed (it overlaps ``seconds`` on parallel workers).
     """
 
     points: tuple
@@ -243,8 +306,8 @@ class ProbabilityResult:
 
     @property
     def verified(self) -> bool:
-        """True if the candidates were verified (asked for, and the run was not interrupted)."""
-        return bool(self.run.verify) and self.status is Status.COMPLETED
+        """True if the candidates were verified (each finished chunk verified its own)."""
+        return bool(self.run.verify)
 
     def point(self, params: CollisionParams) -> PointResult:
         """The result at the point ``params``."""
@@ -255,7 +318,7 @@ class ProbabilityResult:
         out = {"probability.csv": probability_columns(self.points), "theta_hist.csv": theta_columns(self.points),
                "collisions_hist.csv": collision_columns(self.points)}
         if self.verified:
-            out["verification.csv"] = verification_columns(self.points)
+            out["verification.csv"] = verification_columns(self.points, self.run.replay_command)
         return out
 
     def summary(self) -> dict:
@@ -264,4 +327,9 @@ class ProbabilityResult:
                 "trials_per_point": self.run.trials, "collapses": sum(p.collapsed for p in self.points),
                 "trials_computed": self.trials_computed, "trials_resumed": self.trials_resumed,
                 "trials_per_second": self.trials_per_second, "seconds": self.seconds,
-                "verify_seconds": self.verify_seconds, "verified": self.verified, "backend": self.backend}
+                "verify_seconds": self.verify_seconds, "verified": self.verified,
+                "verdicts": ({name: sum(getattr(p, attr) for p in self.points) for name, attr in
+                              (("real", "real"), ("deep_transient", "deep_transients"),
+                               ("false_alarm", "false_alarms"), ("undecided", "undecided"))}
+                             if self.verified else None),
+                "backend": self.backend}

@@ -21,10 +21,10 @@ from collapsecli.core.monte_carlo.chunks import ChunkResult, ChunkSpec, run_chun
 from collapsecli.core.monte_carlo.ledger import Checkpoint
 from collapsecli.core.monte_carlo.results import PointTally, ProbabilityResult, point_result
 from collapsecli.core.monte_carlo.verify import (DEFAULT_VERIFY_DIGITS, DEFAULT_VERIFY_GAP, DEFAULT_VERIFY_MAX,
-                                                 DEFAULT_VERIFY_MAX_COLLISIONS, VERIFY_DIGITS_RANGE,
-                                                 VERIFY_MAX_COLLISIONS_RANGE, VERIFY_MAX_RANGE, Verification,
-                                                 VerifySpec, verify_candidate)
+                                                 DEFAULT_VERIFY_MAX_COLLISIONS, MIN_VERIFY_GAP, VERIFY_DIGITS_RANGE,
+                                                 VERIFY_MAX_COLLISIONS_RANGE, VERIFY_MAX_RANGE, VerifyPlan)
 from collapsecli.core.params import CollisionParams, check_range
+from collapsecli.core.precision import digits_for_threshold
 from collapsecli.core.run import Observer, Progress, Status
 from collapsecli.core.trials import (CHUNK_SIZE_RANGE, DEFAULT_CHUNK_SIZE, SEED_RANGE, TRIALS_RANGE, TrialRecipe,
                                      parse_count)
@@ -59,10 +59,11 @@ class ProbabilityRun:
     seed:        root seed of the chunk streams (>= 0).
     chunk_size:  trials per chunk (>= 1); tallies depend on (seed, trials, chunk_size).
     recipe:      the random initial condition and stop rules.
-    verify:      re-run candidate collapses in extended precision.
-    verify_max:  candidates per point kept (and, with ``verify``, checked) - the first ones by trial number.
-    verify_digits, verify_gap, verify_max_collisions: the extended-precision runs (``verify_gap`` is their
-                 gap threshold, below ``recipe.gap_threshold``).
+    verify:      verify every candidate collapse on the precision ladder (the default; False: criterion only).
+    verify_max:  candidates per chunk kept (and, with ``verify``, verified), the first ones by trial number;
+                 None (the default) = every one.
+    verify_gap:  threshold of the first rung (double-double for >= 1e-28), below ``recipe.gap_threshold``;
+    verify_digits: mpmath digits of the climb (None: from its depth); verify_max_collisions: cap of each run.
     """
 
     points: tuple
@@ -70,9 +71,9 @@ class ProbabilityRun:
     seed: int = 0
     chunk_size: int = DEFAULT_CHUNK_SIZE
     recipe: TrialRecipe = TrialRecipe()
-    verify: bool = False
-    verify_max: int = DEFAULT_VERIFY_MAX
-    verify_digits: int = DEFAULT_VERIFY_DIGITS
+    verify: bool = True
+    verify_max: int | None = DEFAULT_VERIFY_MAX
+    verify_digits: int | None = DEFAULT_VERIFY_DIGITS
     verify_gap: float = DEFAULT_VERIFY_GAP
     verify_max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS
 
@@ -82,15 +83,24 @@ class ProbabilityRun:
         fix("trials", parse_count("trials", self.trials, *TRIALS_RANGE))
         fix("seed", parse_count("seed", self.seed, *SEED_RANGE))
         fix("chunk_size", parse_count("chunk-size", self.chunk_size, *CHUNK_SIZE_RANGE))
-        fix("verify_max", parse_count("verify-max", self.verify_max, *VERIFY_MAX_RANGE))
-        fix("verify_digits", parse_count("verify-digits", self.verify_digits, *VERIFY_DIGITS_RANGE))
-        gap = check_range("verify-gap", self.verify_gap, 0.0, self.recipe.gap_threshold, lo_open=True, hi_open=True)
+        if self.verify_max is not None and not (isinstance(self.verify_max, str) and self.verify_max.strip() == "all"):
+            fix("verify_max", parse_count("verify-max", self.verify_max, *VERIFY_MAX_RANGE))
+        else:
+            fix("verify_max", None)
+        if self.verify_digits is not None and not (isinstance(self.verify_digits, str)
+                                                   and self.verify_digits.strip() == "auto"):
+            fix("verify_digits", parse_count("verify-digits", self.verify_digits, *VERIFY_DIGITS_RANGE))
+        else:
+            fix("verify_digits", None)
+        gap = check_range("verify-gap", self.verify_gap, MIN_VERIFY_GAP, self.recipe.gap_threshold, hi_open=True)
         fix("verify_gap", gap)
         fix("verify_max_collisions", parse_count("verify-max-collisions", self.verify_max_collisions,
                                                  *VERIFY_MAX_COLLISIONS_RANGE))
-        if self.verify and 10.0 ** (GAP_DIGITS_MARGIN - self.verify_digits) > gap:
-            raise ParameterError("verify-gap", gap, f"verify-gap >= 1e{GAP_DIGITS_MARGIN - self.verify_digits} at "
-                                 f"{self.verify_digits} digits (the arithmetic must resolve the gap)")
+        deep = self.plan().deep_gap
+        if self.verify and self.verify_digits is not None and 10.0 ** (GAP_DIGITS_MARGIN - self.verify_digits) > deep:
+            raise ParameterError("verify-digits", self.verify_digits, f"verify-digits >= "
+                                 f"{digits_for_threshold(deep)} (the climb goes to gap {deep:g}; the arithmetic must "
+                                 "resolve it)")
 
     @classmethod
     def grid(cls, r_values: Iterable[float], eta_values: Iterable[float], I=1.5,  # noqa: E741
@@ -117,19 +127,29 @@ class ProbabilityRun:
             for c in range(self.n_chunks):
                 n_trials = min(self.chunk_size, self.trials - c * self.chunk_size)
                 yield ChunkSpec(params=params, recipe=self.recipe, seed=self.seed, chunk=c,
-                                chunk_size=self.chunk_size, n_trials=n_trials, capacity=self.verify_max)
+                                chunk_size=self.chunk_size, n_trials=n_trials, capacity=self.verify_max,
+                                verify=self.plan() if self.verify else None)
 
-    def verify_spec(self, params: CollisionParams, trial: int) -> VerifySpec:
-        """The extended-precision re-run of candidate ``trial`` at the point ``params``."""
-        return VerifySpec(params=params, nu=self.recipe.nu, seed=self.seed, chunk_size=self.chunk_size, trial=trial,
-                          digits=self.verify_digits, gap_threshold=self.verify_gap,
+    def plan(self) -> VerifyPlan:
+        """The ladder of the verification runs."""
+        return VerifyPlan(gap_threshold=self.verify_gap, digits=self.verify_digits,
                           max_collisions=self.verify_max_collisions)
 
+    def replay_command(self, point, trial: int) -> str:
+        """The ``collapse three-body`` command that replays trial ``trial`` of ``point`` (a PointResult or
+        CollisionParams) with the float64 engine, as this run drew it."""
+        params = getattr(point, "params", point)
+        return (f"collapse three-body --r {params.r:g} --eta {params.eta:g} --I {params.I:g} --seed {self.seed} "
+                f"--trial {trial} --nu {self.recipe.nu:g} --chunk-size {self.chunk_size}")
+
     def signature(self) -> dict:
-        """What a checkpoint must agree on to be reused: everything that changes a chunk's tallies."""
+        """What a checkpoint must agree on to be reused: everything that changes a chunk's record."""
+        plan = self.plan()
         return {"seed": self.seed, "chunk_size": self.chunk_size, "I": self.I, "nu": self.recipe.nu,
                 "gap": self.recipe.gap_threshold, "max_collisions": self.recipe.max_collisions,
-                "candidates_per_chunk": self.verify_max}
+                "candidates_per_chunk": "all" if self.verify_max is None else self.verify_max,
+                "verify": ({"gap": plan.gap_threshold, "rungs": [[str(a), g] for a, g in plan.rungs()],
+                            "max_collisions": plan.max_collisions} if self.verify else None)}
 
     def parameters(self) -> dict:
         """The run's parameters as recorded in metadata.json."""
@@ -137,7 +157,9 @@ class ProbabilityRun:
             "r": sorted({p.r for p in self.points}), "eta": sorted({p.eta for p in self.points}), "I": self.I,
             "trials": self.trials, "nu": self.recipe.nu, "side_L": self.recipe.side, "gap": self.recipe.gap_threshold,
             "max_collisions": self.recipe.max_collisions, "chunk_size": self.chunk_size, "verify": self.verify,
-            "verify_max": self.verify_max, "verify_digits": self.verify_digits, "verify_gap": self.verify_gap,
+            "verify_max": "all" if self.verify_max is None else self.verify_max, "verify_gap": self.verify_gap,
+            "verify_rungs": [str(a) for a, _ in self.plan().rungs()] if self.verify else [],
+            "verify_climb_gap": self.plan().deep_gap, "verify_max_collisions": self.verify_max_collisions,
             "recipe": RECIPE_TEXT,
         }
 
@@ -150,7 +172,8 @@ class _Sweep:
         self.tallies = {params: PointTally(params=params) for params in run.points}
         self.total = run.trials * len(run.points)
         self.n_chunks = run.n_chunks * len(run.points)
-        self.done = self.chunks = self.resumed = 0
+        self.done = self.chunks = self.resumed = self.verified = 0
+        self.verify_seconds = 0.0
         self.started = time.perf_counter()
 
     def report(self) -> None:
@@ -158,13 +181,15 @@ class _Sweep:
             self.observer(Progress(phase="trials", done=self.done, total=self.total, unit="trials",
                                    elapsed=time.perf_counter() - self.started,
                                    fields={"chunks_done": self.chunks, "chunks_total": self.n_chunks,
-                                           "resumed": self.resumed}))
+                                           "resumed": self.resumed, "verified": self.verified}))
 
     def add(self, spec: ChunkSpec, result: ChunkResult, resumed: bool = False) -> None:
-        self.tallies[spec.params].add(result, self.run.verify_max)
+        self.tallies[spec.params].add(result)
         self.done += spec.n_trials
         self.chunks += 1
         self.resumed += spec.n_trials if resumed else 0
+        self.verified += len(result.verifications)
+        self.verify_seconds += 0.0 if resumed else result.verify_seconds
 
     def load_checkpoint(self) -> None:
         """Add the chunks the checkpoint holds, so that progress starts at what is already done."""
@@ -201,28 +226,6 @@ def _run_trials(sweep: _Sweep, backend) -> tuple[Status, str]:
     return Status.COMPLETED, "every trial finished"
 
 
-def _verify(run: ProbabilityRun, tallies: dict, backend, observer: Optional[Observer]):
-    """Verify every kept candidate; returns ``({params: [Verification sorted by trial]}, interrupted)``."""
-    started = time.perf_counter()
-    specs = [run.verify_spec(params, c.trial) for params, tally in tallies.items() for c in tally.candidates]
-    verdicts: dict[CollisionParams, list[Verification]] = {params: [] for params in tallies}
-    checked = [0]
-
-    def on_verified(_index, spec: VerifySpec, verdict: Verification):
-        verdicts[spec.params].append(verdict)
-        checked[0] += 1
-        if observer is not None:
-            observer(Progress(phase="verify", done=checked[0], total=len(specs), unit="runs",
-                              elapsed=time.perf_counter() - started,
-                              fields={"chunks_done": checked[0], "chunks_total": len(specs), "resumed": 0}))
-
-    try:
-        backend.map(verify_candidate, specs, on_verified)
-    except KeyboardInterrupt:
-        return {params: [] for params in tallies}, True
-    return {params: sorted(v, key=lambda item: item.trial) for params, v in verdicts.items()}, False
-
-
 def estimate_probabilities(run: ProbabilityRun, backend=None, *, checkpoint: Path | None = None,
                            resume: bool = False, observer: Observer | None = None) -> ProbabilityResult:
     """Collapse probability at every point of ``run`` (the one core call of ``collapse probability``).
@@ -231,7 +234,8 @@ def estimate_probabilities(run: ProbabilityRun, backend=None, *, checkpoint: Pat
     checkpoint: path of the checkpoint file (JSON lines); every finished chunk is appended to it.
     resume:     reuse the finished chunks of an existing checkpoint (else an existing one is an error).
     observer:   called with a :class:`collapsecli.core.run.Progress` after every chunk (phase 'trials', unit
-                trials, ``fields``: chunks_done, chunks_total, resumed) and every verified candidate ('verify').
+                trials, ``fields``: chunks_done, chunks_total, resumed, verified). Each chunk verifies its own
+                candidates (``run.verify``), so verification is checkpointed with the chunk.
 
     SIGINT (KeyboardInterrupt) stops the run: the result then has status 'interrupted' and holds the finished
     chunks, which are also in the checkpoint; resuming gives the same tallies as an uninterrupted run.
@@ -241,15 +245,8 @@ def estimate_probabilities(run: ProbabilityRun, backend=None, *, checkpoint: Pat
     sweep = _Sweep(run, store, observer)
     status, message = _run_trials(sweep, backend)
     seconds = time.perf_counter() - sweep.started
-    verdicts, verify_seconds = {params: [] for params in run.points}, 0.0
-    if run.verify and status is Status.COMPLETED:
-        verify_started = time.perf_counter()
-        verdicts, interrupted = _verify(run, sweep.tallies, backend, observer)
-        if interrupted:
-            status = Status.INTERRUPTED
-            message = "interrupted during verification; the trial tallies are complete (in the checkpoint)"
-        verify_seconds = time.perf_counter() - verify_started
-    points = tuple(point_result(sweep.tallies[params], run, verdicts[params]) for params in run.points)
+    points = tuple(point_result(sweep.tallies[params], run, sweep.tallies[params].verifications)
+                   for params in run.points)
     return ProbabilityResult(points=points, status=status, message=message, run=run, backend=backend.describe(),
                              trials_computed=sweep.done - sweep.resumed, trials_resumed=sweep.resumed,
-                             seconds=seconds, verify_seconds=verify_seconds)
+                             seconds=seconds, verify_seconds=sweep.verify_seconds)
