@@ -30,7 +30,7 @@ from collapsecli.core.params import CollisionParams
 from collapsecli.core.run import Status
 from collapsecli.core.trials import (TrialRecipe, chunk_generator, sample_initial_condition_twin,
                                      spin_scale)
-from collapsecli.core.monte_carlo.verify import Candidate, Verification, VerifyPlan, classify_candidate
+from collapsecli.core.monte_carlo.verify import Candidate, VerifyPlan, classify_rows
 from collapsecli.kernels import monte_carlo as mk
 from collapsecli.kernels import status as codes
 
@@ -95,18 +95,6 @@ class ChunkResult:
     verify_seconds: float = 0.0  # of ``seconds``, the time spent verifying
 
 
-def _verify_rows(spec: ChunkSpec, rows: np.ndarray, first: int, buffer: np.ndarray) -> list:
-    """Verifications of the kernel's candidate rows (trial index counted from global trial ``first``)."""
-    out = []
-    for row in rows:
-        x = row[mk.CAND_X:mk.CAND_X + 6].reshape(3, 2)
-        v = row[mk.CAND_V:mk.CAND_V + 6].reshape(3, 2)
-        w = row[mk.CAND_W:mk.CAND_W + 3]
-        out.append(classify_candidate(spec.params, x, v, w, spec.verify, trial=first + int(row[mk.CAND_TRIAL]),
-                                      trigger_theta=float(row[mk.CAND_THETA]), buffer=buffer))
-    return out
-
-
 def run_chunk(spec: ChunkSpec) -> ChunkResult:
     """Run one chunk of trials, then verify its candidates if the spec says so (the function the back-end calls on
     the workers). The trials go in calls of TRIALS_PER_CALL from the chunk's one stream."""
@@ -139,8 +127,7 @@ def run_chunk(spec: ChunkSpec) -> ChunkResult:
     verified_at = time.perf_counter()
     verifications = ()
     if spec.verify is not None and rows.shape[0]:
-        buffer = np.empty((spec.verify.max_collisions, tb.NCOL))
-        verifications = tuple(_verify_rows(spec, rows, spec.first_trial, buffer))
+        verifications = tuple(classify_rows(params, rows, spec.verify, first_trial=spec.first_trial))
     finished = time.perf_counter()
     return ChunkResult(n_trials=spec.n_trials, counts=counts, collision_hist=collision_hist, theta_hist=theta_hist,
                        total_collisions=total_collisions, position_draws=draws, candidates=candidates,

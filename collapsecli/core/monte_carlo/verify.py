@@ -9,7 +9,7 @@ compiled double-double down to ``gap_threshold`` (default 1e-25), and classified
   (the linear map at that angle carries the state over the last SETTLE_DECADES decades of gap within
   SETTLE_RTOL), the theory there says collapse (dominant eigenvalue real, unique in modulus, in (0, 1),
   lambda^3 > r: the paper's criterion where the normals have stopped turning), and the state's own mix of modes,
-  continued by that map, keeps the colliding pair approaching for ever (:func:`predicted_separation`).
+  continued by that map, keeps the colliding pair approaching for ever (:func:`predict_approach`).
 - ``deep_transient``: the run goes past the threshold, but the attractor test says no: the theory at the frozen
   angle forbids collapse (e.g. a negative dominant eigenvalue in a near-tie of moduli, where the positive mode's
   head start lasts many collisions), or the settled state's mix of modes is predicted to separate after
@@ -30,6 +30,7 @@ the central disk projected on their own and on the other normal. The colliding p
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -37,14 +38,18 @@ import numpy as np
 
 from collapsecli.core import double_double as cdd
 from collapsecli.core import three_body as tb
-from collapsecli.core.linear_recursion import analyse, recursion_matrix
+from collapsecli.core.linear_recursion import (POSSIBLE, TIE, TIE_RTOL, climbed_verdict, counted_verdict,
+                                               recursion_matrix, sort_by_modulus)
+from collapsecli.core.linear_recursion import VERDICTS as LINEAR_VERDICTS
 from collapsecli.core.params import CollisionParams
 from collapsecli.core.precision import DD, DD_GAP_LIMIT, MAX_DIGITS, digits_for_threshold
 from collapsecli.core.run import Status
 from collapsecli.core.trials import MAX_MAX_COLLISIONS
+from collapsecli.kernels import monte_carlo as mk
 from collapsecli.kernels import status as codes
-from collapsecli.kernels import three_body_dd as kdd3
+from collapsecli.kernels import verify as kv
 from collapsecli.kernels.three_body import COL_CENTRAL, COL_NEXT_GAP, COL_PAIR, NCOL
+from collapsecli.kernels.verify import DIRECTION_TOL, HORIZON_REACHED
 
 #: ``--verify-max``: candidates verified per chunk (the first by trial number); None = every one (the default).
 VERIFY_MAX_RANGE = (0, 10**9)
@@ -66,7 +71,7 @@ DEFAULT_VERIFY_MAX_COLLISIONS = 20_000
 #: The settling test spans the last SETTLE_DECADES decades of gap before a rung's threshold: the run stops
 #: there once (state A), goes on to the threshold (state B, k collisions later), and the linear map at the
 #: frozen angle must carry A onto B: residual |B - M^k A| / |B| <= SETTLE_RTOL. The map's own prediction from B
-#: then decides, and a 'real' verdict also needs its approach margin (see :func:`predicted_separation`) above the
+#: then decides, and a 'real' verdict also needs its approach margin (see :func:`predict_approach`) above the
 #: residual, so the tolerance only has to make the linearisation meaningful: 10% (second-order terms ~1%). The
 #: nonlinear correction of a real collapse decays like (r / lambda^3)^i: measured 5e-7 .. 3e-2 at 1e-25 on the
 #: candidates of (r, eta) = (0.1, 0.05), the largest next to the lambda^3 = r border.
@@ -74,8 +79,10 @@ SETTLE_DECADES = 4
 SETTLE_RTOL = 0.1
 #: Fewest collisions between A and B for the test to mean anything (two: one period of the alternation).
 MIN_SETTLE_COLLISIONS = 2
-#: Collisions the linear prediction follows at most (a near-tie of moduli can need thousands).
+#: Collisions the linear prediction follows at most (a near-tie of moduli can need thousands): by iteration
+#: (compiled) up to ITERATED_COLLISIONS, beyond that by the modes' decomposition (:func:`predict_by_modes`).
 MAX_PREDICTED_COLLISIONS = 10**6
+ITERATED_COLLISIONS = 10_000
 #: Verdict names (also the checkpoint's verdict codes, by index) and the statuses counted as a cap.
 VERDICTS = ("real", "deep_transient", "false_alarm", "undecided")
 CAP_STATUSES = (codes.RUNNING, codes.MAX_COLLISIONS)
@@ -178,104 +185,97 @@ def tail_state(dx, dv, w, last_pair: int, next_pair: int) -> tuple[np.ndarray, f
     return state, math.degrees(math.acos(cos_theta))
 
 
-def _v_block(params: CollisionParams, matrix: np.ndarray) -> tuple[np.ndarray, tuple]:
-    """The part of the map that drives V^c: the whole 4x4 map, or at eta = 1 the (V^c, V^s) block (the tangential
-    modes +-1 decouple and never reach V^c; DESIGN.md section 2)."""
+def recursion_block(params: CollisionParams, theta_deg: float) -> tuple[np.ndarray, tuple]:
+    """``(block, rows)``: the part of the linear map at ``theta_deg`` that drives V^c and the state components it
+    acts on: the whole 4x4 map, or at eta = 1 the (V^c, V^s) block (the tangential modes +-1 decouple and never
+    reach V^c; DESIGN.md section 2). Twin of :func:`collapsecli.kernels.verify.v_block`."""
+    matrix = recursion_matrix(params, theta_deg)
     if params.eta == 1.0:
         return matrix[np.ix_((0, 2), (0, 2))], (0, 2)
     return matrix, (0, 1, 2, 3)
 
 
-def predicted_separation(params: CollisionParams, theta_deg: float, state: np.ndarray,
-                         limit: int = MAX_PREDICTED_COLLISIONS) -> tuple[int, float]:
-    """``(k, margin)``: the collision k >= 1 after ``state`` at which the linear map at ``theta_deg`` first has the
-    colliding pair not approaching (V^c_k >= 0), or -1 if it approaches through the point where the dominant mode
-    outweighs all the others (after which its sign is fixed), or through ``limit`` collisions; ``margin`` =
-    min_k (-V^c_k) / max_k |V^c_k| over the collisions followed (how far the prediction is from a sign change,
-    relative: a model error below it cannot change the verdict; 0 when a separation is predicted).
+def settling_residual(block: np.ndarray, k: int, s_a: np.ndarray, s_b: np.ndarray) -> float:
+    """|s_b - block^k s_a| / |s_b| (twin of :func:`collapsecli.kernels.verify.settling_residual`)."""
+    p = np.asarray(s_a, dtype=float).copy()
+    for _ in range(k):
+        p = block @ p
+    norm = float(np.linalg.norm(s_b))
+    return float(np.linalg.norm(np.asarray(s_b) - p)) / norm if norm > 0 else math.nan
 
-    V^c_k = sum_m a_m lambda_m^k with a_m the modes' shares of V^c in ``state``; computed as V^c_k / |lambda_1|^k.
-    """
-    block, rows = _v_block(params, recursion_matrix(params, theta_deg))
-    s = np.asarray(state, dtype=float)[list(rows)]
+
+def predict_approach(block: np.ndarray, s0: np.ndarray, rho: float, limit: int = MAX_PREDICTED_COLLISIONS):
+    """``(k, margin)``: the linear map ``block`` followed from the state ``s0`` (twin of :func:`collapsecli.kernels.
+    verify.predict_approach`: k >= 1 the first collision with V^c_k >= 0, -1 the direction settled while
+    approaching, -2 neither within ``limit``; margin = min_k -V^c_k / |s_k|)."""
+    s = np.asarray(s0, dtype=float)
+    norm = float(np.linalg.norm(s))
+    if norm == 0.0:
+        return HORIZON_REACHED, 0.0
+    s = s / norm
+    if s[0] >= 0.0:
+        return 0, 0.0
+    margin = -s[0]
+    tail = rho / (1.0 - rho) if rho < 1.0 else math.inf
+    for k in range(1, limit + 1):
+        t = block @ s
+        norm = float(np.linalg.norm(t))
+        if norm == 0.0:
+            return HORIZON_REACHED, 0.0
+        t = t / norm
+        change = float(np.linalg.norm(t - s))
+        s = t
+        if s[0] >= 0.0:
+            return k, 0.0
+        margin = min(margin, -s[0])
+        if change < DIRECTION_TOL and DIRECTION_TOL * tail < 0.5 * margin:
+            return -1, margin
+    return HORIZON_REACHED, margin
+
+
+def predict_by_modes(block: np.ndarray, s0: np.ndarray, limit: int = MAX_PREDICTED_COLLISIONS) -> tuple[int, float]:
+    """``(k, margin)`` as :func:`predict_approach`, from the eigen-decomposition of ``block`` instead of iteration:
+    V^c_k = sum_m a_m lambda_m^k, evaluated (as V^c_k / |lambda_1|^k) up to the collision k* after which the
+    dominant term outweighs the sum of all others, so that its sign is final. For near-ties of the moduli, where
+    the iterated direction settles too slowly (k* ~ ln(share ratio) / ln(1/rho) can still be small). -2 if the map
+    is defective, the dominant is not unique in modulus, or k* > ``limit``."""
     values, vectors = np.linalg.eig(block)
     try:
-        shares = np.linalg.solve(vectors, s.astype(complex)) * vectors[0, :]
-    except np.linalg.LinAlgError:  # a defective map (a double eigenvalue): no decomposition, no prediction
-        return -1, 0.0
+        shares = np.linalg.solve(vectors, np.asarray(s0, dtype=complex)) * vectors[0, :]
+    except np.linalg.LinAlgError:
+        return HORIZON_REACHED, 0.0
     order = np.argsort(-np.abs(values))
     values, shares = values[order], shares[order]
     scale = abs(values[0])
-    if scale == 0.0:
-        return -1, 0.0
-    rho = values / scale  # |rho_0| = 1
-    lead = abs(shares[0])
-    rest = np.abs(shares[1:])
-    moduli = np.abs(rho[1:])
-    if lead > 0 and np.all(moduli < 1.0):
-        # each other term below lead/len(rest) from k* on: k* = max ln(len * |a_m| / |a_1|) / ln(1 / |rho_m|)
-        with np.errstate(divide="ignore"):
-            need = np.log(np.maximum(rest * len(rest) / lead, 1.0)) / -np.log(np.maximum(moduli, 1e-300))
-        horizon = min(limit, int(math.ceil(float(need.max()))) + 2 if need.size else 2)
-    else:
-        horizon = limit
-    block_size = 4096
-    least, most = math.inf, float(abs(shares.sum().real))
-    for first in range(1, horizon + 1, block_size):
-        k = np.arange(first, min(first + block_size, horizon + 1), dtype=float)
-        v_k = (shares[None, :] * rho[None, :] ** k[:, None]).sum(axis=1).real
-        bad = np.flatnonzero(v_k >= 0.0)
-        if bad.size:
-            return int(k[bad[0]]), 0.0
-        least, most = min(least, float((-v_k).min())), max(most, float(np.abs(v_k).max()))
-    return -1, (least / most if most > 0 and math.isfinite(least) else 0.0)
+    rho = values / scale if scale > 0 else values
+    moduli, rest, lead = np.abs(rho[1:]), np.abs(shares[1:]), abs(shares[0])
+    if scale == 0.0 or lead == 0.0 or not np.all(moduli < 1.0):
+        return HORIZON_REACHED, 0.0
+    with np.errstate(divide="ignore"):
+        need = np.log(np.maximum(rest * rest.size / lead, 1.0)) / -np.log(np.maximum(moduli, 1e-300))
+    horizon = int(math.ceil(float(need.max()))) + 2
+    if horizon > limit:
+        return HORIZON_REACHED, 0.0
+    k = np.arange(0, horizon + 1, dtype=float)
+    v_k = np.empty(k.size)
+    for first in range(0, k.size, 4096):  # blocks keep the (k, m) power table small
+        part = k[first:first + 4096]
+        v_k[first:first + 4096] = (shares[None, :] * rho[None, :] ** part[:, None]).sum(axis=1).real
+    bad = np.flatnonzero(v_k >= 0.0)
+    if bad.size:
+        return int(k[bad[0]]), 0.0
+    return -1, float((-v_k).min() / np.abs(v_k).max())
 
 
 # ---------------------------------------------------------------------------------------------------------
-# one rung: a run to A (SETTLE_DECADES above the threshold), then on to the threshold B
+# one rung: a run to A (SETTLE_DECADES above the threshold), then on to the threshold B, measured
 # ---------------------------------------------------------------------------------------------------------
-
-@dataclass
-class _RungRun:
-    code: int
-    collisions: int
-    min_gap: float
-    a: tuple | None = None  # (state, theta) at A
-    b: tuple | None = None  # (state, theta) at B
-    k: int = 0  # collisions from A to B
-    alternating: bool = False  # every collision from A to B alternates around one central disk
-
 
 def _alternates(rows: np.ndarray) -> bool:
     if rows.shape[0] == 0:
         return False
     pairs, central = rows[:, COL_PAIR].astype(int), rows[:, COL_CENTRAL].astype(int)
     return bool(np.all(central == central[0]) and np.all(pairs[1:] != pairs[:-1]) and np.all(pairs != central[0]))
-
-
-class _DDRun:
-    """Double-double state of one candidate (low words start at 0: the float64 initial condition is exact)."""
-
-    def __init__(self, params, x, v, w, buffer):
-        self.x, self.v, self.w = np.array(x, dtype=float), np.array(v, dtype=float), np.array(w, dtype=float)
-        self.x_lo, self.v_lo, self.w_lo = np.zeros_like(self.x), np.zeros_like(self.v), np.zeros_like(self.w)
-        self.coefficients, self.rotating = cdd.coefficients_dd(params), params.rotating
-        self.clock, self.clock_lo, self.last_pair, self.next_pair = 0.0, 0.0, -1, -1
-        self.buffer = buffer
-
-    def advance(self, gap, budget):
-        rows = self.buffer[:budget]
-        code, m, self.clock, self.clock_lo, self.last_pair, self.next_pair = kdd3.advance_dd(
-            self.x, self.x_lo, self.v, self.v_lo, self.w, self.w_lo, self.clock, self.clock_lo, self.last_pair,
-            self.coefficients, self.rotating, gap, budget, rows)
-        return int(code), int(m), rows[:int(m)]
-
-    def relative(self):
-        """``(dx, dv, w)`` relative to the central disk, differences taken word by word (hi - hi) + (lo - lo)."""
-        c = 3 - self.last_pair - self.next_pair
-        dx = (self.x - self.x[c]) + (self.x_lo - self.x_lo[c])
-        dv = (self.v - self.v[c]) + (self.v_lo - self.v_lo[c])
-        return dx, dv, self.w + self.w_lo
 
 
 class _MPRun:
@@ -312,87 +312,155 @@ class _MPRun:
         return dx, dv, np.array([float(a) for a in self.w])
 
 
-def _run_rung(engine, gap: float, max_collisions: int) -> _RungRun:
-    """Run ``engine`` to the gap SETTLE_DECADES above ``gap`` (A), then on to ``gap`` (B)."""
-    gap_a = gap * 10.0 ** SETTLE_DECADES
-    code, n_a, rows_a = engine.advance(gap_a, max_collisions)
-    min_gap = float(np.nanmin(rows_a[:, COL_NEXT_GAP])) if rows_a.shape[0] else math.inf
+def _theory(params: CollisionParams, theta_deg: float) -> tuple[int, complex, float]:
+    """``(code, dominant root, second modulus / first)`` of the linear theory at ``theta_deg`` (float64 roots)."""
+    code, counted = counted_verdict(params.r, params.eta, params.I, min(theta_deg, 180.0), climb=False)
+    counted = sort_by_modulus(counted)
+    top = abs(counted[0])
+    return code, complex(counted[0]), float(abs(counted[1]) / top) if counted.size > 1 and top > 0 else math.nan
+
+
+def measure_mp(params: CollisionParams, x, v, w, digits: int, gap: float, max_collisions: int) -> np.ndarray:
+    """One rung in mpmath at ``digits``: the same measurements as the compiled rung
+    (:func:`collapsecli.kernels.verify.verify_rows`), as one row of its ``out`` columns."""
+    out = np.full(kv.OUT_COLUMNS, math.nan)
+    engine = _MPRun(params, x, v, w, digits)
+    code, n_a, rows_a = engine.advance(gap * 10.0 ** SETTLE_DECADES, max_collisions)
+    least = float(rows_a[:, COL_NEXT_GAP].min()) if rows_a.shape[0] else math.inf
+    out[[kv.OUT_STATUS, kv.OUT_COLLISIONS, kv.OUT_MIN_GAP]] = code, n_a, least
     if code != codes.COLLAPSED:
-        return _RungRun(code, n_a, min_gap)
-    a = tail_state(*engine.relative(), engine.last_pair, engine.next_pair)
+        return out
+    s_a, _ = tail_state(*engine.relative(), engine.last_pair, engine.next_pair)
     code, k, rows_b = engine.advance(gap, max_collisions - n_a)
     if rows_b.shape[0]:
-        min_gap = min(min_gap, float(np.nanmin(rows_b[:, COL_NEXT_GAP])))
-    run = _RungRun(code, n_a + k, min_gap, a=a, k=k, alternating=_alternates(rows_b))
-    if code == codes.COLLAPSED:
-        run.b = tail_state(*engine.relative(), engine.last_pair, engine.next_pair)
-    return run
+        least = min(least, float(rows_b[:, COL_NEXT_GAP].min()))
+    out[[kv.OUT_STATUS, kv.OUT_COLLISIONS, kv.OUT_MIN_GAP, kv.OUT_K]] = code, n_a + k, least, k
+    out[kv.OUT_ALTERNATING] = float(_alternates(rows_b))
+    if code != codes.COLLAPSED:
+        return out
+    s_b, theta = tail_state(*engine.relative(), engine.last_pair, engine.next_pair)
+    out[kv.OUT_STATE:kv.OUT_STATE + 4] = s_b
+    theory, lam, ratio = _theory(params, theta)
+    out[[kv.OUT_THETA, kv.OUT_CODE, kv.OUT_LAM_RE, kv.OUT_LAM_IM, kv.OUT_MODULUS_RATIO]] = (
+        theta, theory, lam.real, lam.imag, ratio)
+    block, picked = recursion_block(params, theta)
+    p_a, p_b = s_a[list(picked)], s_b[list(picked)]
+    # the linear algebra in float64 through the compiled functions (their twins above are tested against them)
+    block, p_a, p_b = np.ascontiguousarray(block), np.ascontiguousarray(p_a), np.ascontiguousarray(p_b)
+    if k >= MIN_SETTLE_COLLISIONS and out[kv.OUT_ALTERNATING] == 1.0:
+        out[kv.OUT_RESIDUAL] = kv.settling_residual(block, block.shape[0], k, p_a, p_b)
+    out[[kv.OUT_SEPARATION, kv.OUT_MARGIN]] = kv.predict_approach(block, block.shape[0], p_b, ratio,
+                                                                  ITERATED_COLLISIONS)
+    return out
 
 
-def _residual(params: CollisionParams, run: _RungRun) -> float:
-    """|B - M^k A| / |B| with M the linear map at B's frozen angle; NaN if the test cannot apply."""
-    if run.a is None or run.b is None or run.k < MIN_SETTLE_COLLISIONS or not run.alternating:
-        return math.nan
-    (s_a, _), (s_b, theta) = run.a, run.b
-    block, rows = _v_block(params, recursion_matrix(params, theta))
-    predicted = np.linalg.matrix_power(block, run.k) @ s_a[list(rows)]
-    target = s_b[list(rows)]
-    norm = float(np.linalg.norm(target))
-    return float(np.linalg.norm(target - predicted)) / norm if norm > 0 else math.nan
-
+# ---------------------------------------------------------------------------------------------------------
+# the rule
+# ---------------------------------------------------------------------------------------------------------
 
 def _status_name(code: int) -> str:
     return (Status.MAX_COLLISIONS if code in CAP_STATUSES else Status.from_code(code)).value
 
 
-def classify_candidate(params: CollisionParams, x, v, w, plan: VerifyPlan = VerifyPlan(), *, trial: int = -1,
-                       trigger_theta: float = math.nan, buffer: np.ndarray | None = None) -> Verification:
-    """The ladder's verdict on the three-disk initial condition ``(x, v, w)`` (float64 (3, 2), (3, 2), (3,), as
-    the float64 engine received it) at ``params`` (see the module docstring for the rule).
+def _verdict_name(params: CollisionParams, code: int, theta_deg: float) -> tuple[int, str]:
+    """Code and name of a linear verdict; a float64 modulus tie is decided at 50 digits (the ladder's next rung)."""
+    if code == TIE and math.isfinite(theta_deg):
+        code = climbed_verdict(params.r, params.eta, params.I, min(theta_deg, 180.0))
+    return code, LINEAR_VERDICTS.get(code, f"code_{code}")
 
-    ``trigger_theta``: theta of the float64 trigger, for the region test's verdict ``trigger_theory``;
-    ``buffer``: a reusable float64 (>= plan.max_collisions, NCOL) record array for the double-double rung.
-    """
-    trigger = analyse(params, min(trigger_theta, 180.0)).verdict if math.isfinite(trigger_theta) else ""
-    used = []
+
+def _decide(params: CollisionParams, row: np.ndarray, trial: int, rungs: str, top: bool,
+            trigger: str, state=None) -> Verification | None:
+    """The verdict of one rung's measurements ``row`` (``out`` columns), or None: climb to the next rung.
+    ``state``: ``(block, picked state at B)`` for the mode decomposition when the iteration reached its horizon."""
+    status = int(row[kv.OUT_STATUS])
+    base = dict(trial=trial, status=_status_name(status), rungs=rungs, collisions=int(row[kv.OUT_COLLISIONS]),
+                min_gap=float(row[kv.OUT_MIN_GAP]), trigger_theory=trigger)
+    if status == codes.FLEW_APART:
+        return Verification(verdict="false_alarm", **base)
+    if status in CAP_STATUSES:
+        return Verification(verdict="undecided", **base)
+    if status != codes.COLLAPSED:  # precision lost: climb
+        return None if not top else Verification(verdict="undecided", **base)
+    theta = float(row[kv.OUT_THETA])
+    code, name = _verdict_name(params, int(row[kv.OUT_CODE]), theta)
+    lam = float(row[kv.OUT_LAM_RE]) if row[kv.OUT_LAM_IM] == 0.0 else math.nan
+    residual, separation = float(row[kv.OUT_RESIDUAL]), int(row[kv.OUT_SEPARATION])
+    margin = float(row[kv.OUT_MARGIN])
+    if separation == HORIZON_REACHED and state is not None:  # a near-tie: decide from the modes
+        separation, margin = predict_by_modes(*state)
+    detail = dict(theta_deg=theta, lam=lam, theory=name, modulus_ratio=float(row[kv.OUT_MODULUS_RATIO]),
+                  residual=residual, tie_collisions=separation if separation >= 0 else -1)
+    settled = residual <= SETTLE_RTOL
+    if code != POSSIBLE:  # the theory at the frozen angle forbids collapse
+        return Verification(verdict="deep_transient", **base, **detail)
+    if settled and separation >= 0:  # the mode mix is predicted to separate
+        return Verification(verdict="deep_transient", **base, **detail)
+    if settled and separation == -1 and margin > residual:
+        return Verification(verdict="real", **base, **detail)
+    return None if not top else Verification(verdict="undecided", **base, **detail)
+
+
+def classify_rows(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = VerifyPlan(), *,
+                  first_trial: int = 0, record: np.ndarray | None = None) -> list[Verification]:
+    """Verdicts of the Monte Carlo kernel's candidate rows (K, CAND_COLUMNS) at ``params``: the compiled rung for
+    all of them in one call, the mpmath climb for those it leaves open. Trial numbers are ``first_trial`` plus
+    the rows' in-chunk index. ``record``: a reusable (>= plan.max_collisions, NCOL) work array."""
+    rows = np.ascontiguousarray(rows, dtype=float)
     rungs = plan.rungs()
-    last = None
-    for index, (arithmetic, gap) in enumerate(rungs):
-        top = index == len(rungs) - 1
-        if arithmetic == DD:
-            if buffer is None or buffer.shape[0] < plan.max_collisions:
-                buffer = np.empty((plan.max_collisions, NCOL))
-            engine = _DDRun(params, x, v, w, buffer)
-        else:
-            engine = _MPRun(params, x, v, w, int(arithmetic))
-        used.append(str(arithmetic))
-        run = _run_rung(engine, gap, plan.max_collisions)
-        base = dict(trial=trial, status=_status_name(run.code), rungs="+".join(used), collisions=run.collisions,
-                    min_gap=run.min_gap, trigger_theory=trigger)
-        if run.code == codes.FLEW_APART:
-            return Verification(verdict="false_alarm", **base)
-        if run.code in CAP_STATUSES:
-            return Verification(verdict="undecided", **base)
-        if run.code != codes.COLLAPSED:  # precision lost: the next rung, if any
-            last = Verification(verdict="undecided", **base)
-            if top:
-                return last
-            continue
-        theta = run.b[1]
-        theory = analyse(params, min(theta, 180.0))
-        moduli = np.sort(np.abs(np.asarray(theory.counted)))[::-1]
-        detail = dict(theta_deg=theta, lam=theory.lam, theory=theory.verdict,
-                      modulus_ratio=float(moduli[1] / moduli[0]) if moduli.size > 1 and moduli[0] > 0 else math.nan,
-                      residual=_residual(params, run))
-        settled = detail["residual"] <= SETTLE_RTOL
-        separation, margin = predicted_separation(params, theta, run.b[0]) if settled else (-1, 0.0)
-        if not theory.collapse_possible:
-            return Verification(verdict="deep_transient", tie_collisions=separation, **base, **detail)
-        if settled and separation >= 0:
-            return Verification(verdict="deep_transient", tie_collisions=separation, **base, **detail)
-        if settled and margin > detail["residual"]:
-            return Verification(verdict="real", **base, **detail)
-        last = Verification(verdict="undecided", **base, **detail)
-        if top:
-            return last
-    return last
+    (first, gap), (top_digits, deep) = rungs
+    if record is None or record.shape[0] < plan.max_collisions:
+        record = np.empty((plan.max_collisions, NCOL))
+    if first == DD:
+        out = np.empty((rows.shape[0], kv.OUT_COLUMNS))
+        kv.verify_rows(rows, cdd.coefficients_dd(params), params.rotating, params.r, params.eta, params.I, TIE_RTOL,
+                       gap * 10.0 ** SETTLE_DECADES, gap, plan.max_collisions, ITERATED_COLLISIONS, record, out)
+    else:
+        out = np.array([measure_mp(params, *_start(row), int(first), gap, plan.max_collisions) for row in rows])
+    verdicts = []
+    for row, measured in zip(rows, out):
+        trial = first_trial + int(row[mk.CAND_TRIAL])
+        trigger = _verdict_name(params, int(measured[kv.OUT_TRIGGER_CODE]), float(row[mk.CAND_THETA]))[1] \
+            if first == DD else _verdict_name(params, _theory(params, float(row[mk.CAND_THETA]))[0],
+                                              float(row[mk.CAND_THETA]))[1]
+        verdict = _decide(params, measured, trial, str(first), False, trigger, _modes_input(params, measured))
+        if verdict is None:
+            climbed = measure_mp(params, *_start(row), int(top_digits), deep, plan.max_collisions)
+            verdict = _decide(params, climbed, trial, f"{first}+{top_digits}", True, trigger,
+                              _modes_input(params, climbed))
+        verdicts.append(verdict)
+    return verdicts
+
+
+def _modes_input(params: CollisionParams, measured: np.ndarray):
+    """``(block, picked state at B)`` for :func:`predict_by_modes`, when the iteration reached its horizon."""
+    if int(measured[kv.OUT_SEPARATION]) != HORIZON_REACHED if np.isfinite(measured[kv.OUT_SEPARATION]) else True:
+        return None
+    block, picked = recursion_block(params, float(measured[kv.OUT_THETA]))
+    return block, measured[kv.OUT_STATE:kv.OUT_STATE + 4][list(picked)]
+
+
+def _start(row: np.ndarray) -> tuple:
+    """``(x, v, w)`` of a candidate row."""
+    return (row[mk.CAND_X:mk.CAND_X + 6].reshape(3, 2), row[mk.CAND_V:mk.CAND_V + 6].reshape(3, 2),
+            row[mk.CAND_W:mk.CAND_W + 3])
+
+
+def candidate_row(x, v, w, theta_deg: float = math.nan, trial: int = 0) -> np.ndarray:
+    """A one-candidate row in the Monte Carlo kernel's layout (for :func:`classify_rows`)."""
+    row = np.zeros(mk.CAND_COLUMNS)
+    row[mk.CAND_TRIAL], row[mk.CAND_THETA] = trial, theta_deg
+    row[mk.CAND_X:mk.CAND_X + 6] = np.asarray(x, dtype=float).ravel()
+    row[mk.CAND_V:mk.CAND_V + 6] = np.asarray(v, dtype=float).ravel()
+    row[mk.CAND_W:mk.CAND_W + 3] = np.asarray(w, dtype=float).ravel()
+    return row
+
+
+def classify_candidate(params: CollisionParams, x, v, w, plan: VerifyPlan = VerifyPlan(), *, trial: int = 0,
+                       trigger_theta: float = math.nan) -> Verification:
+    """The ladder's verdict on the three-disk initial condition ``(x, v, w)`` (float64 (3, 2), (3, 2), (3,), as
+    the float64 engine received it) at ``params`` (see the module docstring for the rule). ``trigger_theta``:
+    theta of the float64 trigger, for the region test's verdict ``trigger_theory`` (90 degrees if not given)."""
+    theta = trigger_theta if math.isfinite(trigger_theta) else 90.0
+    verdict = classify_rows(params, candidate_row(x, v, w, theta, trial), plan)[0]
+    return verdict if math.isfinite(trigger_theta) else dataclasses.replace(verdict, trigger_theory="")
