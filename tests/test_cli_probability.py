@@ -71,11 +71,12 @@ def test_bad_input_is_one_line_exit_2(args, option, capsys, tmp_path):
 def test_small_run_writes_consistent_outputs(tmp_path, capsys):
     out = tmp_path / "run"
     code, stdout, err = _cli(["--r", "0.02,0.1", "--eta", "0.3,1", "--trials", "3000", "--chunk-size", "1000",
-                              "--nu", "0.6", "--workers", "1", "--seed", "4", "--out", str(out), "--format", "csv"],
-                             capsys)
+                              "--nu", "0.6", "--workers", "1", "--seed", "4", "--out", str(out), "--format", "csv",
+                              "--verify-max", "1"], capsys)
     assert code == 0, err
     for name in ("probability.csv", "theta_hist.csv", "collisions_hist.csv", "fig4_probability.png",
-                 "fig5_theta.png", "metadata.json", "checkpoint.jsonl"):
+                 "fig4_probability_verified.png", "fig5_theta.png", "metadata.json", "checkpoint.jsonl",
+                 "verification.csv"):
         assert (out / name).exists(), name
     table = io.read_csv(out / "probability.csv")
     assert stdout == (out / "probability.csv").read_text()  # --format csv: the same table on stdout
@@ -94,10 +95,17 @@ def test_small_run_writes_consistent_outputs(tmp_path, capsys):
         assert theta["collapses"][here].sum() == collapses and here.sum() == 12
         here = (hist["r"] == r) & (hist["eta"] == eta)
         assert hist["all"][here].sum() == trials and hist["collapsed"][here].sum() == collapses
+    # one candidate verified per chunk (--verify-max 1): rows of verification.csv = checked, verdicts add up
+    verdicts = io.read_csv(out / "verification.csv")
+    assert len(verdicts["trial"]) == table["checked"].sum() <= 3 * 4
+    np.testing.assert_array_equal(table["real"] + table["deep_transients"] + table["false_alarms"]
+                                  + table["undecided"], table["checked"])
+    assert all(str(cmd).startswith("collapse three-body ") and f"--trial {int(t)} " in str(cmd)
+               for cmd, t in zip(verdicts["replay"], verdicts["trial"]))
 
 
 def test_json_output_and_existing_checkpoint(tmp_path, capsys):
-    args = ["--trials", "500", "--chunk-size", "250", "--workers", "1", "--out", str(tmp_path)]
+    args = ["--trials", "500", "--chunk-size", "250", "--workers", "1", "--out", str(tmp_path), "--verify-max", "1"]
     code, stdout, err = _cli([*args, "--format", "json"], capsys)
     assert code == 0, err
     records = json.loads(stdout)

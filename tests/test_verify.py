@@ -1,0 +1,163 @@
+"""Verification of candidate collapses on the precision ladder (issue 13, item 4).
+
+References: the compiled functions against their plain twins (same operations, float64); the double-double rung
+against an mpmath rung of the same rule (mpmath is the oracle of every dd verdict); the linear map's prediction
+against states built from its own eigenvectors (closed form); and the facts the issue measured at
+(r, eta) = (0.05, 0.5), seed 21: deep transients at angles where the dominant eigenvalue is negative and nearly ties
+the positive one in modulus.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from collapsecli.core import monte_carlo as mc
+from collapsecli.core.linear_recursion import analyse, recursion_matrix, recursion_matrix_generic
+from collapsecli.core.monte_carlo import verify as cv
+from collapsecli.core.params import CollisionParams
+from collapsecli.core.trials import TrialRecipe
+from collapsecli.kernels import verify as kv
+
+PAPER = CollisionParams(0.1, 0.05, 1.5)
+
+
+def _chunk(params, seed, n_trials, verify=cv.VerifyPlan(), capacity=None):
+    spec = mc.ChunkSpec(params=params, recipe=TrialRecipe(), seed=seed, chunk=0, chunk_size=n_trials,
+                        n_trials=n_trials, capacity=capacity, verify=verify)
+    return mc.run_chunk(spec)
+
+
+# --- the compiled pieces against their twins ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("params, theta", [(PAPER, 84.8), (CollisionParams(0.05, 1.0), 30.0),
+                                           (CollisionParams(0.7, -0.5, 0.4), 5.0)])
+def test_the_compiled_recursion_matrix_is_the_papers(params, theta):
+    m = np.empty((4, 4))
+    kv.recursion_matrix(params.r, params.eta, params.I, math.cos(math.radians(theta)), m)
+    assert np.array_equal(m, recursion_matrix(params, theta))
+    c = math.cos(math.radians(theta))
+    assert np.array_equal(m, np.array(recursion_matrix_generic(params.r, params.eta, params.I, c), dtype=float))
+
+
+def test_tail_state_reads_the_relative_contact_velocities():
+    """A built state: central disk 2 at the origin, collider 0 along +x, spectator 1 at 60 degrees; the velocities
+    give (V^c, U^c, V^s, U^s) by hand: u = v_k - v_c - (w_c + w_k) t_k projected on the normals."""
+    dx = np.array([[2.0, 0.0], [2.0 * math.cos(math.radians(60)), 2.0 * math.sin(math.radians(60))], [0.0, 0.0]])
+    dv = np.array([[-1.0, 0.5], [0.25, -0.75], [0.0, 0.0]])
+    w = np.array([0.1, 0.2, 0.3])
+    s, theta = cv.tail_state(dx, dv, w, last_pair=0, next_pair=1)
+    nc, ns = np.array([1.0, 0.0]), dx[1] / 2.0
+    uc = dv[0] - (0.3 + 0.1) * np.array([-nc[1], nc[0]])
+    us = dv[1] - (0.3 + 0.2) * np.array([-ns[1], ns[0]])
+    assert s == pytest.approx([uc @ nc, uc @ ns, us @ ns, us @ nc], abs=1e-15)
+    assert theta == pytest.approx(120.0, abs=1e-12)  # -nc . ns = -cos 60: theta between -n^c and n^s
+    # the compiled version with zero low words, absolute positions shifted by the central disk's
+    x = dx + np.array([0.3, -0.2])
+    v = dv + np.array([0.05, 0.01])
+    out = np.empty(4)
+    got = kv.tail_state_dd(x, np.zeros((3, 2)), v, np.zeros((3, 2)), w, np.zeros(3), 0, 1, out)
+    assert out == pytest.approx(s, abs=1e-15) and got == pytest.approx(theta, abs=1e-12)
+
+
+def test_residual_and_prediction_match_their_twins():
+    rng = np.random.default_rng(3)
+    for params, theta in [(PAPER, 84.8), (CollisionParams(0.05, 0.5), 32.5), (CollisionParams(0.05, 1.0), 40.0)]:
+        block, picked = cv.recursion_block(params, theta)
+        size = block.shape[0]
+        s_a = rng.normal(size=size)
+        s_a[0] = -abs(s_a[0])
+        s_b = np.linalg.matrix_power(block, 5) @ s_a * (1 + 1e-3 * rng.normal(size=size))
+        assert kv.settling_residual(block, size, 5, s_a, s_b) == pytest.approx(cv.settling_residual(block, 5, s_a,
+                                                                                                    s_b), rel=1e-12)
+        rho = float(sorted(np.abs(np.linalg.eigvals(block)))[-2] / max(np.abs(np.linalg.eigvals(block))))
+        assert kv.predict_approach(block, size, s_b, rho, 5000) == pytest.approx(
+            cv.predict_approach(block, s_b, rho, 5000), rel=1e-9)
+
+
+# --- the linear prediction on built states --------------------------------------------------------------------------
+
+def test_the_collapsing_eigenmode_approaches_for_ever_and_a_mix_dominated_by_a_negative_mode_separates():
+    params, theta = PAPER, 84.8
+    theory = analyse(params, theta)
+    assert theory.collapse_possible
+    block, _ = cv.recursion_block(params, theta)
+    mode = theory.eigenvector * (-1 if theory.eigenvector[0] > 0 else 1)  # V^c < 0: approaching
+    k, margin = cv.predict_approach(block, mode, 0.5)
+    assert k == -1 and margin == pytest.approx(abs(mode[0]) / np.linalg.norm(mode), rel=1e-9)
+    assert cv.predict_by_modes(block, mode)[0] == -1
+    # add the negative eigenvalue's mode (lambda = -0.2) with ten times the weight: V^c changes sign at once
+    values, vectors = np.linalg.eig(block)
+    negative = vectors[:, np.argmin(np.where(np.isreal(values), values.real, np.inf))].real
+    mixed = mode + 10 * negative * np.sign(negative[0])
+    assert cv.predict_approach(block, mixed, 0.5)[0] >= 0 and cv.predict_by_modes(block, mixed)[0] >= 0
+
+
+# --- the rule on real candidates ----------------------------------------------------------------------------------
+
+@pytest.mark.jit
+def test_mpmath_rung_gives_the_double_double_verdicts():
+    """The oracle: the same candidates measured in mpmath at 40 digits to the same depth give the same verdict, the
+    same frozen angle (1e-9 degrees: the float64 initial condition is the same, the arithmetic differs below 1e-30)
+    and the same linear verdict there."""
+    result = _chunk(PAPER, 1, 3_000)
+    rows = np.array([[v.trial, c.theta_deg] for c, v in zip(result.candidates, result.verifications)])
+    assert len(rows) >= 4
+    for candidate, verdict in list(zip(result.candidates, result.verifications))[:6]:
+        start = mc.trial_initial_condition(1, PAPER, candidate.trial, chunk_size=3_000)
+        measured = cv.measure_mp(PAPER, start.x, start.v, start.w, 40, cv.DEFAULT_VERIFY_GAP, 20_000)
+        again = cv._decide(PAPER, measured, verdict.trial, "40", True, verdict.trigger_theory)
+        assert again.verdict == verdict.verdict and again.theory == verdict.theory
+        if math.isfinite(verdict.theta_deg):
+            assert again.theta_deg == pytest.approx(verdict.theta_deg, abs=1e-9)
+            # the settling residual is a difference of states: the two arithmetics' round-off (1e-32, 1e-40) grows by
+            # the collapse's sensitivity (~x5 per collision over ~35) to ~1e-7 of the state, so 1e-5 absolute
+            assert again.residual == pytest.approx(verdict.residual, abs=1e-5)
+
+
+@pytest.mark.jit
+def test_near_ties_at_small_r_are_deep_transients_not_collapses():
+    """(r, eta) = (0.05, 0.5), seed 21 (the issue's measurement): candidates past 1e-25 at angles where the dominant
+    eigenvalue is negative (lambda ~ -0.730) are deep transients, with the modulus ratio near 1 and a predicted
+    separation; none of them counts as real."""
+    params = CollisionParams(0.05, 0.5)
+    result = _chunk(params, 21, 20_000)
+    deep = [v for v in result.verifications if v.verdict == "deep_transient"]
+    assert deep, "the issue's near-tie transients"
+    for v in deep:
+        assert v.min_gap < cv.DEFAULT_VERIFY_GAP and v.theory == "dominant_negative"
+    tie = [v for v in deep if 20.9 <= v.theta_deg <= 34.2]
+    assert tie and all(v.lam == pytest.approx(-0.730, abs=0.004) and v.modulus_ratio > 0.95 for v in tie)
+    assert any(v.tie_collisions > 100 for v in tie)  # the positive mode's head start lasts hundreds of collisions
+    real = [v for v in result.verifications if v.verdict == "real"]
+    assert real and all(v.theory == "collapse_possible" and v.residual <= cv.SETTLE_RTOL for v in real)
+
+
+@pytest.mark.jit
+def test_a_cap_hit_first_is_undecided_never_real_or_false():
+    result = _chunk(PAPER, 1, 3_000, verify=cv.VerifyPlan(max_collisions=5))
+    assert result.verifications
+    assert {v.verdict for v in result.verifications} == {"undecided"}
+    assert {v.status for v in result.verifications} == {"max_collisions"}
+
+
+@pytest.mark.jit
+def test_a_capped_verification_scales_by_the_real_share():
+    """--verify-max 2 per chunk: p_verified = p * real / checked, its interval the product of both intervals."""
+    run = mc.ProbabilityRun(points=(PAPER,), trials=6_000, seed=1, chunk_size=2_000, verify_max=2)
+    point = mc.estimate_probabilities(run).points[0]
+    assert point.checked == 6 < point.collapsed
+    assert point.p_verified == pytest.approx(point.p * point.real / point.checked)
+
+
+def test_verify_gap_and_digits_are_checked_before_anything_runs():
+    from collapsecli.core.errors import ParameterError
+
+    with pytest.raises(ParameterError) as info:
+        mc.ProbabilityRun(points=(PAPER,), trials=10, verify_gap=1e-12)
+    assert "verify-gap" in str(info.value)
+    plan = mc.ProbabilityRun(points=(PAPER,), trials=10, verify_gap=1e-30).plan()
+    assert plan.rungs()[0][0] != "dd" and plan.deep_gap == pytest.approx(1e-65)
+    assert mc.ProbabilityRun(points=(PAPER,), trials=10).plan().rungs()[0] == ("dd", 1e-25)
