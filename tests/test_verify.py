@@ -161,3 +161,33 @@ def test_verify_gap_and_digits_are_checked_before_anything_runs():
     plan = mc.ProbabilityRun(points=(PAPER,), trials=10, verify_gap=1e-30).plan()
     assert plan.rungs()[0][0] != "dd" and plan.deep_gap == pytest.approx(1e-65)
     assert mc.ProbabilityRun(points=(PAPER,), trials=10).plan().rungs()[0] == ("dd", 1e-25)
+
+
+@pytest.mark.jit
+def test_the_double_double_tail_state_is_exact_to_double_double_at_depth():
+    """At gap 1e-25 the contact velocity is ~1e-11 while the disks roll at ~0.1: float64 would keep ~6 digits of
+    it. The compiled state (all in double-double) equals the state formed in 60-digit mpmath from the same
+    double-double positions, velocities and spins to 1e-20 of its size (double-double round-off, ~1e-32 of the
+    rolling speed, over the 1e-11 signal)."""
+    import mpmath
+
+    from collapsecli.core import double_double as cdd
+    from collapsecli.kernels import three_body_dd as kdd3
+    from collapsecli.kernels.three_body import NCOL
+
+    start = mc.trial_initial_condition(0, PAPER, 72, chunk_size=100_000)
+    x, v, w = start.x.copy(), start.v.copy(), start.w.copy()
+    lo = [np.zeros_like(x), np.zeros_like(v), np.zeros_like(w)]
+    code, _, _, _, last, nxt = kdd3.advance_dd(x, lo[0], v, lo[1], w, lo[2], 0.0, 0.0, -1, cdd.coefficients_dd(PAPER),
+                                               True, 1e-25, 20_000, np.zeros((0, NCOL)))
+    assert code == 2
+    state = np.empty(4)
+    theta = kv.tail_state_dd(x, lo[0], v, lo[1], w, lo[2], last, nxt, state)
+    with mpmath.workdps(60):
+        exact = lambda hi, low: [[mpmath.mpf(a) + mpmath.mpf(b) for a, b in zip(r, s)] for r, s in zip(hi, low)]  # noqa: E731
+        spins = [mpmath.mpf(a) + mpmath.mpf(b) for a, b in zip(w, lo[2])]
+        reference, cos_theta = cv.tail_state_generic(exact(x, lo[0]), exact(v, lo[1]), spins, last, nxt, mpmath.sqrt)
+        reference = np.array([float(q) for q in reference])
+    assert np.max(np.abs(state - reference)) <= 1e-20 * np.max(np.abs(reference))
+    assert theta == pytest.approx(math.degrees(math.acos(float(cos_theta))), abs=1e-12)
+    assert np.max(np.abs(reference)) < 1e-8  # the signal is small: the test is at depth

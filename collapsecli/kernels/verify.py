@@ -22,6 +22,7 @@ from collapsecli.kernels.jit import kernel
 from collapsecli.kernels.linear import point_code
 from collapsecli.kernels.monte_carlo import CAND_THETA, CAND_V, CAND_W, CAND_X
 from collapsecli.kernels.three_body import COL_CENTRAL, COL_NEXT_GAP, COL_PAIR
+from collapsecli.kernels.double_double import dd_add, dd_div, dd_mul, dd_sqrt, dd_sub
 from collapsecli.kernels.three_body_dd import advance_dd
 
 #: Columns of ``out``: kernel status of the last stage, collisions, smallest next-collision gap, collisions from A
@@ -99,28 +100,41 @@ def _pick(s, smooth, out):
 @kernel
 def tail_state_dd(x, x_lo, v, v_lo, w, w_lo, last_pair, next_pair, s):
     """Fill ``s`` (4,) with (V^c, U^c, V^s, U^s) right after a collision and return theta (degrees); collider disk
-    ``last_pair``, spectator ``next_pair``. Differences are taken word by word, (hi - hi) + (lo - lo), so that
-    velocities equal to many digits keep their difference (twin: ``core.monte_carlo.verify.tail_state``)."""
+    ``last_pair``, spectator ``next_pair``. Everything in double-double, rounded to float64 at the end: near a
+    collapse the contact velocity u = (v_k - v_c) - (w_c + w_k) t is the small difference of two terms of
+    order the disks' rolling speed, which float64 would resolve only to ~1e-17 (twin: the generic
+    ``core.monte_carlo.verify.tail_state_generic`` in mpmath)."""
     c = 3 - last_pair - next_pair
-    n = np.empty((2, 2))
-    u = np.empty((2, 2))
+    n = np.empty((2, 2, 2))  # side, component, (hi, lo)
+    u = np.empty((2, 2, 2))
     for side in range(2):
         disk = last_pair if side == 0 else next_pair
-        dx = (x[disk, 0] - x[c, 0]) + (x_lo[disk, 0] - x_lo[c, 0])
-        dy = (x[disk, 1] - x[c, 1]) + (x_lo[disk, 1] - x_lo[c, 1])
-        norm = math.hypot(dx, dy)
-        nx = dx / norm
-        ny = dy / norm
-        spin = (w[c] + w_lo[c]) + (w[disk] + w_lo[disk])
-        n[side, 0] = nx
-        n[side, 1] = ny
-        u[side, 0] = (v[disk, 0] - v[c, 0]) + (v_lo[disk, 0] - v_lo[c, 0]) - spin * -ny
-        u[side, 1] = (v[disk, 1] - v[c, 1]) + (v_lo[disk, 1] - v_lo[c, 1]) - spin * nx
-    s[0] = u[0, 0] * n[0, 0] + u[0, 1] * n[0, 1]
-    s[1] = u[0, 0] * n[1, 0] + u[0, 1] * n[1, 1]
-    s[2] = u[1, 0] * n[1, 0] + u[1, 1] * n[1, 1]
-    s[3] = u[1, 0] * n[0, 0] + u[1, 1] * n[0, 1]
-    cos_theta = -(n[0, 0] * n[1, 0] + n[0, 1] * n[1, 1])
+        dxh, dxl = dd_sub(x[disk, 0], x_lo[disk, 0], x[c, 0], x_lo[c, 0])
+        dyh, dyl = dd_sub(x[disk, 1], x_lo[disk, 1], x[c, 1], x_lo[c, 1])
+        xxh, xxl = dd_mul(dxh, dxl, dxh, dxl)
+        yyh, yyl = dd_mul(dyh, dyl, dyh, dyl)
+        sqh, sql = dd_add(xxh, xxl, yyh, yyl)
+        normh, norml = dd_sqrt(sqh, sql)
+        nxh, nxl = dd_div(dxh, dxl, normh, norml)
+        nyh, nyl = dd_div(dyh, dyl, normh, norml)
+        spinh, spinl = dd_add(w[c], w_lo[c], w[disk], w_lo[disk])
+        dvxh, dvxl = dd_sub(v[disk, 0], v_lo[disk, 0], v[c, 0], v_lo[c, 0])
+        dvyh, dvyl = dd_sub(v[disk, 1], v_lo[disk, 1], v[c, 1], v_lo[c, 1])
+        # t = (-n_y, n_x): u_x = dv_x + spin n_y, u_y = dv_y - spin n_x
+        rxh, rxl = dd_mul(spinh, spinl, nyh, nyl)
+        ryh, ryl = dd_mul(spinh, spinl, nxh, nxl)
+        uxh, uxl = dd_add(dvxh, dvxl, rxh, rxl)
+        uyh, uyl = dd_sub(dvyh, dvyl, ryh, ryl)
+        n[side, 0, 0], n[side, 0, 1], n[side, 1, 0], n[side, 1, 1] = nxh, nxl, nyh, nyl
+        u[side, 0, 0], u[side, 0, 1], u[side, 1, 0], u[side, 1, 1] = uxh, uxl, uyh, uyl
+    for index in range(4):  # (u side, n side): V^c = u^c.n^c, U^c = u^c.n^s, V^s = u^s.n^s, U^s = u^s.n^c
+        a = 0 if index < 2 else 1
+        b = 0 if index == 0 or index == 3 else 1
+        qxh, qxl = dd_mul(u[a, 0, 0], u[a, 0, 1], n[b, 0, 0], n[b, 0, 1])
+        qyh, qyl = dd_mul(u[a, 1, 0], u[a, 1, 1], n[b, 1, 0], n[b, 1, 1])
+        ph, pl = dd_add(qxh, qxl, qyh, qyl)
+        s[index] = ph + pl
+    cos_theta = -((n[0, 0, 0] * n[1, 0, 0]) + (n[0, 1, 0] * n[1, 1, 0]))
     return math.degrees(math.acos(min(1.0, max(-1.0, cos_theta))))
 
 

@@ -35,7 +35,8 @@ from collapsecli.core.monte_carlo.verify import (DEFAULT_CLIMB_GAP, DEFAULT_VERI
                                                  DEFAULT_VERIFY_MAX, DEFAULT_VERIFY_MAX_COLLISIONS, MIN_VERIFY_GAP,
                                                  VERDICTS, VERIFY_DIGITS_RANGE, VERIFY_MAX_COLLISIONS_RANGE,
                                                  VERIFY_MAX_RANGE, Candidate, Verification, VerifyPlan,
-                                                 classify_candidate, classify_rows, predict_approach, tail_state)
+                                                 classify_candidate, classify_rows, predict_approach, tail_state,
+                                                 tail_state_generic)
 from collapsecli.core.run import Observer, Progress, Status
 from collapsecli.core.stats import Z95, wilson_interval
 from collapsecli.core.trials import (CHUNK_SIZE_RANGE, DEFAULT_CHUNK_SIZE, DEFAULT_GAP, DEFAULT_MAX_COLLISIONS,
@@ -55,7 +56,7 @@ __all__ = [
     "THETA_EDGES_DEG", "TRIALS_RANGE", "VERIFY_DIGITS_RANGE", "VERIFY_MAX_COLLISIONS_RANGE", "VERIFY_MAX_RANGE",
     "Z95", "Candidate", "Checkpoint", "ChunkResult", "ChunkSpec", "InitialCondition", "Observer", "PointResult",
     "PointTally", "ProbabilityResult", "ProbabilityRun", "Progress", "TrialRecipe", "Verification", "VerifyPlan",
-    "DEFAULT_CLIMB_GAP", "MIN_VERIFY_GAP", "VERDICTS", "classify_candidate", "classify_rows", "predict_approach", "tail_state",
+    "DEFAULT_CLIMB_GAP", "MIN_VERIFY_GAP", "VERDICTS", "classify_candidate", "classify_rows", "predict_approach", "tail_state", "tail_state_generic",
     "chunk_generator", "collision_columns", "estimate_probabilities", "parse_count", "point_result",
     "probability_columns", "run_chunk", "run_trials_twin", "sample_initial_condition_twin", "theta_columns",
     "trial_initial_condition", "verification_columns", "wilson_interval",

@@ -163,26 +163,34 @@ class Verification:
 # the linear theory's state of a run, and its future
 # ---------------------------------------------------------------------------------------------------------
 
-def tail_state(dx, dv, w, last_pair: int, next_pair: int) -> tuple[np.ndarray, float]:
-    """``((V^c, U^c, V^s, U^s), theta_deg)`` of a three-disk state right after a collision; collider disk
-    ``last_pair``, spectator ``next_pair``, central disk ``3 - last_pair - next_pair`` (module docstring).
+def tail_state_generic(x, v, w, last_pair: int, next_pair: int, sqrt=math.sqrt) -> tuple[list, object]:
+    """``([V^c, U^c, V^s, U^s], cos_theta)`` of a three-disk state right after a collision, in the arithmetic of
+    the inputs (lists of three [x, y] / three spins: float or mpmath numbers; call mpmath inside ``workdps``);
+    collider disk ``last_pair``, spectator ``next_pair``, central disk ``3 - last_pair - next_pair``.
 
-    ``dx``, ``dv``: float64 (3, 2) positions and velocities relative to the central disk (its own row zero),
-    computed by the caller in its arithmetic (near collapse the velocities differ in their last float64 digits);
-    ``w``: float64 (3,) spins.
+    u = (v_k - v_c) - (w_c + w_k) t with t = (-n_y, n_x): near a collapse a small difference of terms of order the
+    rolling speed, so it is formed in the run's own arithmetic and only the result is rounded.
     """
-    dx, dv, w = np.asarray(dx, dtype=float), np.asarray(dv, dtype=float), np.asarray(w, dtype=float)
     central = 3 - last_pair - next_pair
     normals, relative = [], []
     for disk in (last_pair, next_pair):
-        n = dx[disk] / math.hypot(dx[disk, 0], dx[disk, 1])
-        t = np.array([-n[1], n[0]])
-        normals.append(n)
-        relative.append(dv[disk] - (w[central] + w[disk]) * t)
+        dx, dy = x[disk][0] - x[central][0], x[disk][1] - x[central][1]
+        norm = sqrt(dx * dx + dy * dy)
+        nx, ny = dx / norm, dy / norm
+        spin = w[central] + w[disk]
+        normals.append((nx, ny))
+        relative.append((v[disk][0] - v[central][0] + spin * ny, v[disk][1] - v[central][1] - spin * nx))
     (nc, ns), (uc, us) = normals, relative
-    state = np.array([uc @ nc, uc @ ns, us @ ns, us @ nc])
-    cos_theta = min(1.0, max(-1.0, -float(nc @ ns)))
-    return state, math.degrees(math.acos(cos_theta))
+    dot = lambda a, b: a[0] * b[0] + a[1] * b[1]  # noqa: E731
+    return [dot(uc, nc), dot(uc, ns), dot(us, ns), dot(us, nc)], -dot(nc, ns)
+
+
+def tail_state(x, v, w, last_pair: int, next_pair: int) -> tuple[np.ndarray, float]:
+    """``((V^c, U^c, V^s, U^s), theta_deg)`` as float64 from a float64 state (x (3, 2), v (3, 2), w (3,)); see
+    :func:`tail_state_generic`."""
+    state, cos_theta = tail_state_generic(np.asarray(x, dtype=float).tolist(), np.asarray(v, dtype=float).tolist(),
+                                          np.asarray(w, dtype=float).tolist(), last_pair, next_pair)
+    return np.array(state, dtype=float), math.degrees(math.acos(min(1.0, max(-1.0, cos_theta))))
 
 
 def recursion_block(params: CollisionParams, theta_deg: float) -> tuple[np.ndarray, tuple]:
@@ -303,13 +311,13 @@ class _MPRun:
         table = np.array([[float(c) for c in row] for row in rows]) if rows else np.zeros((0, NCOL))
         return int(code), int(m), table
 
-    def relative(self):
-        """``(dx, dv, w)`` relative to the central disk, differences taken at the run's digits."""
-        c = 3 - self.last_pair - self.next_pair
+    def tail(self) -> tuple[np.ndarray, float]:
+        """``((V^c, U^c, V^s, U^s), theta_deg)`` formed at the run's digits, rounded to float64."""
         with self.mp.workdps(self.digits):
-            dx = np.array([[float(self.x[k][d] - self.x[c][d]) for d in range(2)] for k in range(3)])
-            dv = np.array([[float(self.v[k][d] - self.v[c][d]) for d in range(2)] for k in range(3)])
-        return dx, dv, np.array([float(a) for a in self.w])
+            state, cos_theta = tail_state_generic(self.x, self.v, self.w, self.last_pair, self.next_pair,
+                                                  self.mp.sqrt)
+            return (np.array([float(q) for q in state]),
+                    math.degrees(math.acos(min(1.0, max(-1.0, float(cos_theta))))))
 
 
 def _theory(params: CollisionParams, theta_deg: float) -> tuple[int, complex, float]:
@@ -330,7 +338,7 @@ def measure_mp(params: CollisionParams, x, v, w, digits: int, gap: float, max_co
     out[[kv.OUT_STATUS, kv.OUT_COLLISIONS, kv.OUT_MIN_GAP]] = code, n_a, least
     if code != codes.COLLAPSED:
         return out
-    s_a, _ = tail_state(*engine.relative(), engine.last_pair, engine.next_pair)
+    s_a, _ = engine.tail()
     code, k, rows_b = engine.advance(gap, max_collisions - n_a)
     if rows_b.shape[0]:
         least = min(least, float(rows_b[:, COL_NEXT_GAP].min()))
@@ -338,7 +346,7 @@ def measure_mp(params: CollisionParams, x, v, w, digits: int, gap: float, max_co
     out[kv.OUT_ALTERNATING] = float(_alternates(rows_b))
     if code != codes.COLLAPSED:
         return out
-    s_b, theta = tail_state(*engine.relative(), engine.last_pair, engine.next_pair)
+    s_b, theta = engine.tail()
     out[kv.OUT_STATE:kv.OUT_STATE + 4] = s_b
     theory, lam, ratio = _theory(params, theta)
     out[[kv.OUT_THETA, kv.OUT_CODE, kv.OUT_LAM_RE, kv.OUT_LAM_IM, kv.OUT_MODULUS_RATIO]] = (
@@ -406,7 +414,7 @@ def classify_rows(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = 
     """Verdicts of the Monte Carlo kernel's candidate rows (K, CAND_COLUMNS) at ``params``: the compiled rung for
     all of them in one call, the mpmath climb for those it leaves open. Trial numbers are ``first_trial`` plus
     the rows' in-chunk index. ``record``: a reusable (>= plan.max_collisions, NCOL) work array."""
-    rows = np.ascontiguousarray(rows, dtype=float)
+    rows = np.ascontiguousarray(np.atleast_2d(rows), dtype=float)
     rungs = plan.rungs()
     (first, gap), (top_digits, deep) = rungs
     if record is None or record.shape[0] < plan.max_collisions:
