@@ -160,7 +160,9 @@ def test_verify_gap_and_digits_are_checked_before_anything_runs():
     assert "verify-gap" in str(info.value)
     plan = mc.ProbabilityRun(points=(PAPER,), trials=10, verify_gap=1e-30).plan()
     assert plan.rungs()[0][0] != "dd" and plan.deep_gap == pytest.approx(1e-65)
-    assert mc.ProbabilityRun(points=(PAPER,), trials=10).plan().rungs()[0] == ("dd", 1e-25)
+    rungs = mc.ProbabilityRun(points=(PAPER,), trials=10).plan().rungs()
+    assert [g for _, g in rungs] == [1e-25, pytest.approx(1e-40), 1e-60] and rungs[0][0] == "dd"
+    assert rungs[1][0] < rungs[2][0]  # more digits for the deeper step
 
 
 @pytest.mark.jit

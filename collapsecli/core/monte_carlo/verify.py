@@ -18,9 +18,10 @@ compiled double-double down to ``gap_threshold`` (default 1e-25), and classified
   runs out. Never counted as real or false.
 
 The ladder: the first rung resolves ``gap_threshold`` (double-double down to DD_GAP_LIMIT = 1e-28, else mpmath);
-a run that reaches it with an unsettled tail, or that loses precision, climbs once, to mpmath at ``climb_gap``
-(default 1e-60, ``digits`` from :func:`collapsecli.core.precision.digits_for_threshold`), from the same initial
-condition. Only as far as the tail needs: most candidates are decided on the compiled rung.
+a run that reaches it with an unsettled tail, or that loses precision, climbs to mpmath from the same initial
+condition, first to 1e-40, then, if still open, to ``climb_gap`` (default 1e-60; ``digits`` from
+:func:`collapsecli.core.precision.digits_for_threshold`). Only as far as the tail needs: most candidates are decided
+on the compiled rung (at (0.1, 0.05), 1e7 trials: 17,046 of 17,163).
 
 State of the tail (the linear theory's variables, :mod:`collapsecli.core.linear_recursion`): right after a
 collision, the next collider is the disk numbered ``last_pair``, the spectator ``next_pair``, the central disk
@@ -65,6 +66,8 @@ MIN_VERIFY_GAP = 1e-250
 #: 1e-60: for a collapse whose gaps shrink by r/lambda ~ 0.2 per collision, ~50 more collisions to settle).
 DEFAULT_CLIMB_GAP = 1e-60
 CLIMB_DECADES = 35
+#: The climb's first step: this many decades below the first rung's threshold (1e-25 -> 1e-40).
+CLIMB_STEP_DECADES = 15
 #: Collision cap of one verification run (a real collapse reaches 1e-60 within a few hundred).
 VERIFY_MAX_COLLISIONS_RANGE = (1, MAX_MAX_COLLISIONS)
 DEFAULT_VERIFY_MAX_COLLISIONS = 20_000
@@ -120,10 +123,16 @@ class VerifyPlan:
         return min(DEFAULT_CLIMB_GAP, self.gap_threshold * 10.0 ** -CLIMB_DECADES)
 
     def rungs(self) -> tuple:
-        """``((arithmetic, threshold), ...)``: 'dd' or mpmath digits, first rung then the climb."""
+        """``((arithmetic, threshold), ...)``: 'dd' or mpmath digits; the first rung, then the climb in two
+        steps, halfway (CLIMB_STEP_DECADES below the first threshold, 1e-40 by default) and to ``deep_gap``, each
+        taken only by the candidates the previous one left open (mpmath cost grows with depth: 0.13 s to 1e-40
+        at 45 digits against 0.43 s to 1e-60 at 64, measured at (0.1, 0.05))."""
         first = DD if self.gap_threshold >= DD_GAP_LIMIT else digits_for_threshold(self.gap_threshold)
-        top = self.digits if self.digits is not None else digits_for_threshold(self.deep_gap)
-        return ((first, self.gap_threshold), (top, self.deep_gap))
+        middle = self.gap_threshold * 10.0 ** -CLIMB_STEP_DECADES
+        climbs = [g for g in (middle, self.deep_gap) if g < self.gap_threshold and g >= self.deep_gap]
+        climbs = sorted(set(climbs), reverse=True)
+        digits = lambda g: self.digits if self.digits is not None else digits_for_threshold(g)  # noqa: E731
+        return ((first, self.gap_threshold), *((digits(g), g) for g in climbs))
 
 
 @dataclass(frozen=True)
@@ -416,7 +425,7 @@ def classify_rows(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = 
     the rows' in-chunk index. ``record``: a reusable (>= plan.max_collisions, NCOL) work array."""
     rows = np.ascontiguousarray(np.atleast_2d(rows), dtype=float)
     rungs = plan.rungs()
-    (first, gap), (top_digits, deep) = rungs
+    (first, gap), climbs = rungs[0], rungs[1:]
     if record is None or record.shape[0] < plan.max_collisions:
         record = np.empty((plan.max_collisions, NCOL))
     if first == DD:
@@ -431,10 +440,14 @@ def classify_rows(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = 
         trigger = _verdict_name(params, int(measured[kv.OUT_TRIGGER_CODE]), float(row[mk.CAND_THETA]))[1] \
             if first == DD else _verdict_name(params, _theory(params, float(row[mk.CAND_THETA]))[0],
                                               float(row[mk.CAND_THETA]))[1]
-        verdict = _decide(params, measured, trial, str(first), False, trigger, _modes_input(params, measured))
-        if verdict is None:
-            climbed = measure_mp(params, *_start(row), int(top_digits), deep, plan.max_collisions)
-            verdict = _decide(params, climbed, trial, f"{first}+{top_digits}", True, trigger,
+        used = [str(first)]
+        verdict = _decide(params, measured, trial, used[0], not climbs, trigger, _modes_input(params, measured))
+        for step, (digits, deeper) in enumerate(climbs):
+            if verdict is not None:
+                break
+            used.append(str(digits))
+            climbed = measure_mp(params, *_start(row), int(digits), deeper, plan.max_collisions)
+            verdict = _decide(params, climbed, trial, "+".join(used), step == len(climbs) - 1, trigger,
                               _modes_input(params, climbed))
         verdicts.append(verdict)
     return verdicts
