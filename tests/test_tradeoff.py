@@ -61,7 +61,9 @@ def test_faithful_depth_needs_the_same_pairs_and_nans():
 @pytest.fixture(scope="module")
 def precision():
     arith = tuple(a for a in to.ARITHMETICS if a.digits in (None, 20))
-    return to.measure_precision((to.PRECISION_CASES["fig2"],), arith, budget_s=3.0)
+    # the budget is only a safety stop (test_precision_budget_stops_between_points tests the stop itself): 3 s
+    # was overrun on a loaded 2-core machine (status wall_time), so the outcome depended on the machine's load
+    return to.measure_precision((to.PRECISION_CASES["fig2"],), arith, budget_s=120.0)
 
 
 #: A float64 gap carries an absolute error of ~1.5 eps S (S = 2 + |coordinate| ~ 3, kernels.three_body); a
