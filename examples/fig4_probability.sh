@@ -7,7 +7,8 @@
 # env:   COLLAPSE        the command (default: collapse)
 #        TRIALS          trials per (r, eta) point (default 1e7, as in the paper)
 #        COLLAPSE_SMOKE  1: 2 x 3 points with 2000 trials each (same pipeline)
-# files: OUT/fig4_probability.png, probability.csv, theta_hist.csv, collisions_hist.csv, fig5_theta.png,
+# files: OUT/fig4_probability.png, fig4_probability_verified.png (criterion and verified side by side),
+#        probability.csv, verification.csv (every candidate verified), theta_hist.csv, collisions_hist.csv, fig5_theta.png,
 #        checkpoint.jsonl, metadata.json. Re-running continues an interrupted run (same counts).
 set -eu
 COLLAPSE=${COLLAPSE:-collapse}

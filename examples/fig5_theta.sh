@@ -7,7 +7,8 @@
 # env:   COLLAPSE        the command (default: collapse)
 #        TRIALS          trials per r (default 1e7, as in the paper)
 #        COLLAPSE_SMOKE  1: two r values with 5000 trials each (same pipeline)
-# files: OUT/fig5_theta.png, theta_hist.csv, probability.csv, metadata.json, ...;
+# files: OUT/fig5_theta.png (real collapses and false alarms apart), theta_hist.csv, probability.csv,
+#        verification.csv, metadata.json, ...;
 #        stdout: the most populated theta bin per r
 set -eu
 COLLAPSE=${COLLAPSE:-collapse}
