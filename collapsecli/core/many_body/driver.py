@@ -23,9 +23,13 @@ from collapsecli.core.many_body.analysis import (LAST_COLLISIONS, CollapseLine, 
                                                  confirm_trigger)
 from collapsecli.core.many_body.engine import (CHECKPOINT_INTERVAL, SERIES, Checkpoint, Engine, load_checkpoint,
                                                save_checkpoint)
-from collapsecli.core.many_body.kinetic import (RUNAWAY_FACTOR, cooling_reference, expected_crossings_per_collision,
+from collapsecli.core.many_body.kinetic import (RUNAWAY_FACTOR, asymptotic_ratio, cooling_per_collision_series,
+                                                cooling_reference, expected_crossings_per_collision, haff_law,
                                                 runaway_event_cap)
 from collapsecli.core.many_body.scene import ManyBodyState
+from collapsecli.core.many_body.structure import CLUSTER_GAP, measure, snapshot_tables, snapshots_from_tables
+from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TCModel
+from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams, check_range
 from collapsecli.core.precision import FLOAT64_THRESHOLD
 from collapsecli.core.run import Progress, Status, run_chunked
@@ -35,7 +39,7 @@ DEFAULT_THRESHOLD = FLOAT64_THRESHOLD
 #: Smallest threshold offered: float64 follows a collapse down to gaps of about 1e-14 (DESIGN.md section 4);
 #: the cell-local positions of this engine resolve ~4e-16, so below 1e-14 the criterion would test round-off.
 MIN_THRESHOLD = 1e-14
-#: Largest ``--events`` (ring buffer of recorded collisions, 7 x 8 bytes each): 10^7 is 560 MB.
+#: Largest ``--events`` (ring buffer of recorded collisions, 7 x 8 + 1 bytes each): 10^7 is 570 MB.
 MAX_KEEP_EVENTS = 10 ** 7
 #: Largest ``--max-collisions``: far beyond any run that ends in a lifetime (10^15 collisions at 10^6 / s are
 #: 30 years) and well inside int64.
@@ -50,6 +54,10 @@ MIN_FIRST_CHUNK = 256
 #: Energy samples: every SAMPLE_STEP collisions per disk early on, then SAMPLE_GROWTH apart (about 1%).
 SAMPLE_STEP = 0.5
 SAMPLE_GROWTH = 1.01
+#: Would-be collapses of a run with the TC model (confirmed triggers, passed over) kept in full (trigger and
+#: confirmation) in the result and the checkpoint; later ones are only counted (a run through clusters can have
+#: very many).
+WOULD_BE_KEEP = 100
 
 
 @dataclass(frozen=True)
@@ -69,7 +77,17 @@ class RunSettings:
                         crossings (a cluster drifting as a block);
     keep_events:        collisions kept in the ring buffer (events.csv), 200 <= keep_events <= 10^7;
     rescale:            rescale velocities of a cooling system by powers of two (exact; recorded);
-    stop_on_false_alarm: stop at an unconfirmed trigger too (default: record it and go on).
+    stop_on_false_alarm: stop at an unconfirmed trigger too (default: record it and go on);
+    tc:                 the TC model's contact duration t_c >= 0 (physical time in run units; 0: the plain model,
+                        bit for bit), :mod:`collapsecli.core.many_body.tc`. With it no trigger stops the run: a
+                        confirmed one is a would-be collapse, recorded, and the run goes on to its caps (the TC
+                        model cuts the cascade off once its collisions come within t_c); not together with
+                        stop_on_false_alarm;
+    tc_tangential:      'smooth' (default; eta = +1) or 'rough' (eta = -1) for a TC-elastic collision;
+    snapshots:          collisions per disk at which the structure is measured (clusters, S(k), vorticity:
+                        :mod:`collapsecli.core.many_body.structure`), each > 0 and within the run's cap
+                        (:func:`check_snapshots`); chunks end there, so they sit at exact collision counts;
+    cluster_gap:        surface gap below which two disks belong to one cluster (units of R), > 0.
 
     Error messages name the CLI options: threshold, max_collisions, max_cpp, max_wall, events.
     """
@@ -83,6 +101,10 @@ class RunSettings:
     keep_events: int = 1000
     rescale: bool = True
     stop_on_false_alarm: bool = False
+    tc: float = 0.0
+    tc_tangential: str = DEFAULT_TC_TANGENTIAL
+    snapshots: tuple = ()
+    cluster_gap: float = CLUSTER_GAP
     threshold: InitVar[Optional[float]] = None
 
     def __post_init__(self, threshold):
@@ -102,6 +124,22 @@ class RunSettings:
             check_range("max_events_per_chunk", self.max_events_per_chunk, 1)
         object.__setattr__(self, "keep_events", int(check_range("events", self.keep_events, LAST_COLLISIONS,
                                                                 MAX_KEEP_EVENTS)))
+        object.__setattr__(self, "tc", self.tc_model.contact_time)
+        values = sorted({check_range("snapshots", v, 0.0, lo_open=True) for v in self.snapshots})
+        object.__setattr__(self, "snapshots", tuple(values))
+        check_range("cluster_gap", self.cluster_gap, 0.0, lo_open=True)
+        if self.tc_model.active and self.stop_on_false_alarm:
+            raise ParameterError("stop_on_false_alarm", True, "not together with --tc (with the TC model no "
+                                 "trigger stops the run)")
+
+    @property
+    def tc_model(self) -> TCModel:
+        """The TC model of these settings (validated)."""
+        return TCModel(self.tc, self.tc_tangential)
+
+    def snapshot_collisions(self, n: int) -> list:
+        """The collision counts of the snapshots for ``n`` disks: ``ceil(cpp N / 2)``."""
+        return [int(math.ceil(v * n / 2.0)) for v in self.snapshots]
 
     def collision_cap(self, n: int) -> Optional[int]:
         """The run's collision cap for ``n`` disks: the smaller of ``max_collisions`` and ``max_cpp N / 2``."""
@@ -110,6 +148,17 @@ class RunSettings:
             by_cpp = int(math.ceil(self.max_collisions_per_particle * n / 2.0))
             cap = by_cpp if cap is None else min(cap, by_cpp)
         return cap
+
+
+def check_snapshots(settings: RunSettings, n: int) -> None:
+    """:class:`ParameterError` (``snapshots``) if a snapshot lies beyond the run's collision cap for ``n`` disks."""
+    cap = settings.collision_cap(n)
+    if cap is None:
+        return
+    for value, due in zip(settings.snapshots, settings.snapshot_collisions(n)):
+        if due > cap:
+            raise ParameterError("snapshots", value, f"0 < snapshots <= {2.0 * cap / n:g} (the run's cap in "
+                                                     f"collisions per disk)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,6 +173,8 @@ class ManyBodyResult:
     false_alarms: unconfirmed raw triggers passed over (list of dicts).
     state:     final state; events: recorded collisions (columns); energy: time series columns;
     line:      the last 200 collisions' disks and line measures; counts: engine counters; timings in s.
+    tc:        the TC model; tc_elastic: collisions it made elastic; would_be: the would-be collapses passed
+               over (confirmed triggers, the first WOULD_BE_KEEP in full), would_be_count: how many in all.
     """
 
     status: Status
@@ -148,17 +199,54 @@ class ManyBodyResult:
     worst_contact_gap: float
     wall_time: float
     collisions_per_second: float
+    tc: TCModel = TCModel()
+    tc_elastic: int = 0
+    would_be: tuple = ()
+    would_be_count: int = 0
+    snapshots: tuple = ()
+
+    @property
+    def tc_share(self) -> float:
+        """Share of all collisions that the TC model made elastic (nan before the first collision)."""
+        return self.tc_elastic / self.collisions if self.collisions else math.nan
 
     @cached_property
     def cooling_reference(self) -> dict:
         """The homogeneous cooling law from the first energy sample: ``{time, t_tr, t_rot}`` (kinetic theory)."""
         return cooling_reference(self.params, self.nu, self.energy)
 
+    @cached_property
+    def cooling_curves(self) -> dict:
+        """Everything the cooling figures draw (plot/cooling.py computes nothing): the series ``time, cpp, t_tr,
+        t_rot, ratio`` (R = T_rot / T_tr), the kinetic theory from the first sample in time (``theory_t_tr,
+        theory_t_rot``) and in collisions per disk (``theory_cpp_t_tr, theory_cpp_t_rot, theory_ratio``), Haff's
+        law of the homogeneous cooling state (``haff_t_tr``), the asymptotic ratio ``r_star`` (nan for smooth
+        disks) and the TC share per sample (``tc_share``, or None without TC)."""
+        e = self.energy
+        cpp = np.asarray(e["collisions_per_particle"], dtype=float)
+        t_tr, t_rot = np.asarray(e["t_tr"], dtype=float), np.asarray(e["t_rot"], dtype=float)
+        ref = self.cooling_reference
+        start = (float(t_tr[0]), float(t_rot[0])) if t_tr.size else (1.0, 0.0)
+        th_tr, th_rot = cooling_per_collision_series(self.params, *start, cpp - (cpp[0] if cpp.size else 0.0))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = np.where(t_tr > 0, t_rot / np.where(t_tr > 0, t_tr, 1.0), np.nan)
+            theory_ratio = np.where(th_tr > 0, th_rot / np.where(th_tr > 0, th_tr, 1.0), np.nan)
+        time = np.asarray(e["time"], dtype=float)
+        return {"time": time, "cpp": cpp, "t_tr": t_tr, "t_rot": t_rot, "ratio": ratio,
+                "theory_t_tr": ref["t_tr"], "theory_t_rot": ref["t_rot"], "theory_cpp_t_tr": th_tr,
+                "theory_cpp_t_rot": th_rot, "theory_ratio": theory_ratio,
+                "haff_t_tr": haff_law(self.params, self.nu, start[0], time - (time[0] if time.size else 0.0)),
+                "r_star": asymptotic_ratio(self.params), "rotating": self.params.rotating,
+                "tc_share": tc_share_series(e["collisions"], e["tc_elastic"]) if self.tc.active else None}
+
     def tables(self) -> dict:
         """The run's CSV files: ``state.csv``, ``events.csv`` and ``energy.csv`` (with the homogeneous law)."""
         ref = self.cooling_reference
-        return {"state.csv": self.state.columns(), "events.csv": self.events,
-                "energy.csv": {**self.energy, "t_tr_homogeneous": ref["t_tr"], "t_rot_homogeneous": ref["t_rot"]}}
+        energy = {**self.energy, "t_tr_homogeneous": ref["t_tr"], "t_rot_homogeneous": ref["t_rot"]}
+        if self.tc.active:
+            energy["tc_share"] = tc_share_series(self.energy["collisions"], self.energy["tc_elastic"])
+        return {"state.csv": self.state.columns(), "events.csv": self.events, "energy.csv": energy,
+                **snapshot_tables(self.snapshots)}
 
     def summary(self) -> dict:
         """Flat summary (for the table, JSON and metadata)."""
@@ -178,7 +266,26 @@ class ManyBodyResult:
             out.update({f"trigger_{k}": v for k, v in self.trigger.items()})
         if self.confirmation is not None:
             out["confirmation"] = self.confirmation.reason
+        if self.tc.active:
+            out.update({"tc": self.tc.contact_time, "tc_tangential": self.tc.tangential,
+                        "tc_elastic_collisions": self.tc_elastic, "tc_elastic_share": self.tc_share,
+                        "tc_would_be_collapses": self.would_be_count,
+                        "tc_first_would_be_collision": self.would_be[0]["collision"] if self.would_be else None})
+        if self.snapshots:
+            last = self.snapshots[-1].scalars()
+            out.update({"snapshots": len(self.snapshots), "last_snapshot_cpp": last["collisions_per_particle"],
+                        "last_snapshot_largest_cluster_share": last["largest_cluster_share"],
+                        "last_snapshot_ratio": last["ratio"]})
         return out
+
+
+def tc_share_series(collisions, tc_elastic) -> np.ndarray:
+    """Share of the collisions since the previous energy sample that the TC model made elastic (the first
+    sample: of all collisions before it; nan where no collision happened in between)."""
+    c = np.diff(np.asarray(collisions, dtype=float), prepend=0.0)
+    k = np.diff(np.asarray(tc_elastic, dtype=float), prepend=0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(c > 0, k / np.where(c > 0, c, 1.0), math.nan)
 
 
 def _next_sample(cpp: float) -> float:
@@ -202,6 +309,13 @@ class _Run:
                                                                           restored.series.items()}
         self.next_sample = 0.0 if restored is None else restored.next_sample
         self.false_alarms = [] if restored is None else list(restored.false_alarms)
+        saved = {} if restored is None or restored.extra is None else restored.extra.get("meta", {})
+        self.would_be = list(saved.get("would_be", []))
+        self.would_be_count = int(saved.get("would_be_count", 0))
+        self.snapshots = [] if restored is None else _restored_snapshots(restored)
+        taken = {s.collisions for s in self.snapshots}
+        self.snapshot_plan = [due for due in settings.snapshot_collisions(self.n)
+                              if due > engine.collisions or (due == engine.collisions and due not in taken)]
         self.wall_before = 0.0 if restored is None else restored.wall_time
         self.started = self.last_saved = _time.perf_counter()
         self.trigger, self.confirmation = None, None
@@ -228,19 +342,40 @@ class _Run:
         if not (due or force) or (self.series["collisions"] and self.series["collisions"][-1] == c):
             return
         t_tr, t_rot = self.engine.temperatures()
-        for k, v in zip(SERIES, (self.engine.time, c, 2.0 * c / self.n, t_tr, t_rot)):
+        for k, v in zip(SERIES, (self.engine.time, c, 2.0 * c / self.n, t_tr, t_rot, self.engine.tc_elastic)):
             self.series[k].append(v)
 
     def save(self) -> None:
         if self.checkpoint is not None:
             save_checkpoint(self.checkpoint, self.engine, self.series, self.next_sample, self.false_alarms,
-                            self.wall_before + _time.perf_counter() - self.started)
+                            self.wall_before + _time.perf_counter() - self.started, self.extra_state())
             self.last_saved = _time.perf_counter()
 
+    def extra_state(self) -> dict:
+        """The driver's state beyond the engine and the energy series, for the checkpoint."""
+        arrays = {f"{name[:-len('.csv')]}__{col}": np.asarray(v) for name, table in
+                  snapshot_tables(self.snapshots).items() for col, v in table.items()}
+        return {"meta": {"would_be": self.would_be, "would_be_count": self.would_be_count}, "arrays": arrays}
+
+    def take_snapshot(self) -> None:
+        """Measure the structure if the next planned snapshot is due (exactly at its collision count)."""
+        e = self.engine
+        if not self.snapshot_plan or e.collisions < self.snapshot_plan[0]:
+            return
+        self.snapshot_plan.pop(0)
+        self.snapshots.append(measure(len(self.snapshots), e.collisions, self.n, e.time, e.temperatures(),
+                                      e.tc_elastic, e.state(), self.settings.cluster_gap))
+
     def _judge_trigger(self) -> Status:
-        """A raw trigger: confirmed (or ``stop_on_false_alarm``) stops the run, else it is recorded and passed."""
+        """A raw trigger: confirmed (or ``stop_on_false_alarm``) stops the run, else it is recorded and passed.
+        With the TC model a confirmed trigger is a would-be collapse: recorded, and the run goes on."""
         trigger = self.engine.trigger()
         confirmation = confirm_trigger(self.engine.events(), trigger["i"], trigger["j"])
+        if confirmation.confirmed and self.engine.tc.active:
+            self.would_be_count += 1
+            if len(self.would_be) < WOULD_BE_KEEP:
+                self.would_be.append({**trigger, "reason": confirmation.reason})
+            return Status.RUNNING
         if confirmation.confirmed or self.settings.stop_on_false_alarm:
             self.trigger, self.confirmation = trigger, confirmation
             return Status.COLLAPSED
@@ -250,10 +385,14 @@ class _Run:
     def step(self, budget: int) -> tuple[Status, int]:
         """One kernel call of at most ``budget`` collisions, ending at the next planned sample."""
         before = self.engine.collisions
-        todo = max(1, min(int(budget), self._sample_due() - before))
+        todo = min(int(budget), self._sample_due() - before)
+        if self.snapshot_plan:
+            todo = min(todo, self.snapshot_plan[0] - before)
+        todo = max(1, todo)
         code = self.engine.run_chunk(todo, self.max_events, self.settings.gap_threshold, self.window)
         status = Status.from_code(code)
         self.sample()
+        self.take_snapshot()
         if status is Status.COLLAPSED:
             status = self._judge_trigger()
         if status is Status.RUNNING and self.should_stop is not None and self.should_stop():
@@ -296,13 +435,31 @@ class _Run:
             message += f"; {self.confirmation.reason}"
         if self.false_alarms:
             message += f"; {len(self.false_alarms)} unconfirmed trigger(s) passed over"
+        if e.tc.active:
+            share = e.tc_elastic / e.collisions if e.collisions else 0.0
+            message += (f"; the TC model (t_c = {e.tc.contact_time:g}, {e.tc.tangential}) made {e.tc_elastic} "
+                        f"collisions elastic ({100.0 * share:.3g}% of all) and passed "
+                        f"{self.would_be_count} would-be collapse(s) (confirmed triggers)")
         return ManyBodyResult(
             status=status, message=message, verdict=verdict, params=e.params, settings=self.settings, n=self.n,
             nu=final.nu, box=e.box, collisions=e.collisions, collisions_per_particle=2.0 * e.collisions / self.n,
             time=e.time, trigger=self.trigger, confirmation=self.confirmation, false_alarms=self.false_alarms,
-            state=final, events=events, energy={k: np.asarray(v) for k, v in self.series.items()}, line=line,
+            state=final, events=events, energy={k: np.asarray(v) for k, v in self.series.items()
+                                                if e.tc.active or k != "tc_elastic"}, line=line,
             counts=e.counts(), worst_contact_gap=e.worst_contact_gap, wall_time=wall,
-            collisions_per_second=e.collisions / max(wall, 1e-9))
+            collisions_per_second=e.collisions / max(wall, 1e-9), tc=e.tc, tc_elastic=e.tc_elastic,
+            would_be=tuple(self.would_be), would_be_count=self.would_be_count, snapshots=tuple(self.snapshots))
+
+
+def _restored_snapshots(restored: Checkpoint) -> list:
+    """The snapshots a checkpoint carries (its ``extra`` arrays ``<table>__<column>``)."""
+    arrays = {} if restored.extra is None else restored.extra.get("arrays", {})
+    tables: dict = {}
+    for key, value in arrays.items():
+        table, _, column = key.partition("__")
+        if column:
+            tables.setdefault(f"{table}.csv", {})[column] = value
+    return snapshots_from_tables(tables, restored.box) if "snapshots.csv" in tables else []
 
 
 def simulate(params: CollisionParams, state: Optional[ManyBodyState], settings: RunSettings = RunSettings(), *,
@@ -326,7 +483,8 @@ def simulate(params: CollisionParams, state: Optional[ManyBodyState], settings: 
     if restored is not None:
         engine = Engine.restore(restored)
     else:
-        engine = Engine(state, params, ring=settings.keep_events, rescale=settings.rescale)
+        engine = Engine(state, params, ring=settings.keep_events, rescale=settings.rescale, tc=settings.tc_model)
+    check_snapshots(settings, engine.n)
     run = _Run(engine, settings, should_stop=should_stop, checkpoint=checkpoint, restored=restored)
     cap = settings.collision_cap(engine.n)
     remaining = MAX_COLLISIONS_CAP if cap is None else cap - engine.collisions
@@ -346,8 +504,9 @@ def resume(path, settings: RunSettings = RunSettings(), *, observer: Optional[Ca
            should_stop: Optional[Callable[[], bool]] = None) -> ManyBodyResult:
     """Continue the run saved in the checkpoint file ``path`` bit for bit, saving new checkpoints to it.
 
-    The physics (r, eta, I, all engine arrays, clock, velocity scale, time origin, counters, event queue) comes
-    from the checkpoint; the stop conditions from ``settings`` (caps count from the start of the original run, so
+    The physics (r, eta, I, the TC model, all engine arrays - the last-collision times of the TC model among
+    them -, clock, velocity scale, time origin, counters, event queue) comes from the checkpoint; the stop
+    conditions and the snapshot plan from ``settings`` (caps count from the start of the original run, so
     a run cut at N collisions and resumed with ``max_collisions = 2N`` ends exactly as one run of 2N collisions).
     The ring buffer keeps its saved length (``settings.keep_events`` is not applied).
     Unlike :func:`~collapsecli.io.scenes.read_state` + :func:`simulate` (a *new* run from a configuration: fresh
