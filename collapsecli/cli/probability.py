@@ -114,9 +114,9 @@ def probability_command(
                                  verify_digits=verify_digits, verify_gap=verify_gap)
     if resume and out is None:
         raise OptionConflict("--resume", "needs --out DIR (the checkpoint lives there)")
-    if not verify:  # options of the verification only: typed without --verify they would be ignored
+    if not verify:  # options of the verification only: typed with --no-verify they would be ignored
         refuse_typed({"verify_digits": ("verify_digits", verify_digits), "verify_gap": ("verify_gap", verify_gap)},
-                     "only with --verify")
+                     "not with --no-verify (they set the verification, which --no-verify turns off)")
     workers = count_value(workers, "workers", 1, MAX_WORKERS)  # the shared count parser (1e0 notation too)
     check_backend_options(workers, scheduler, connect_timeout)
     session = Session("probability", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)

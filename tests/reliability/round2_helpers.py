@@ -184,7 +184,4 @@ def representatives(values, keep):
 
 #: Round-2 tests that still fail (issue 16), marked xfail(strict=True) by conftest.py so that the gap stays
 #: visible and the suite green: "file::test[id]" -> "issue 16 class N: what is missing".
-KNOWN_GAPS = {
-    'test_rel_round2_outcomes.py::test_verification_csv_carries_the_replay_command':
-        "issue 16 class 5: verification.csv has no replay command column",
-}
+KNOWN_GAPS: dict[str, str] = {}

@@ -27,7 +27,7 @@ from collapsecli.core.params import CollisionParams, check_range
 from collapsecli.core.precision import digits_for_threshold
 from collapsecli.core.run import Observer, Progress, Status
 from collapsecli.core.trials import (CHUNK_SIZE_RANGE, DEFAULT_CHUNK_SIZE, SEED_RANGE, TRIALS_RANGE, TrialRecipe,
-                                     parse_count)
+                                     parse_count, replay_command)
 
 #: How the initial condition is drawn, in words (recorded in metadata.json).
 RECIPE_TEXT = ("centres uniform in a square of side sqrt(3 pi/nu), redrawn on overlap; v ~ N(0,1) per component; "
@@ -137,10 +137,11 @@ class ProbabilityRun:
 
     def replay_command(self, point, trial: int) -> str:
         """The ``collapse three-body`` command that replays trial ``trial`` of ``point`` (a PointResult or
-        CollisionParams) with the float64 engine, as this run drew it."""
-        params = getattr(point, "params", point)
-        return (f"collapse three-body --r {params.r:g} --eta {params.eta:g} --I {params.I:g} --seed {self.seed} "
-                f"--trial {trial} --nu {self.recipe.nu:g} --chunk-size {self.chunk_size}")
+        CollisionParams) with the float64 engine, as this run drew it (:func:`collapsecli.core.trials.
+        replay_command`)."""
+        return replay_command(self.seed, trial, getattr(point, "params", point), nu=self.recipe.nu,
+                              chunk_size=self.chunk_size, gap_threshold=self.recipe.gap_threshold,
+                              max_collisions=self.recipe.max_collisions)
 
     def signature(self) -> dict:
         """What a checkpoint must agree on to be reused: everything that changes a chunk's record."""
