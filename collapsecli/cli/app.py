@@ -4,11 +4,16 @@ into a one-line message and an exit code (2: bad input, 1: a run that failed, 13
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
+from collections.abc import MutableMapping
 from typing import Annotated, Optional
 
 import typer
+import typer.main
+import typer.models
+from typer.core import TyperGroup
 
 # typer >= 0.2x vendors its own click (typer._click) and parses with it; older typer uses the click package. Catch
 # the exceptions of whichever is present; the click package itself is not a dependency (a plain install has none).
@@ -42,8 +47,71 @@ from collapsecli._files import FileWriteError
 from collapsecli.cli import signals
 from collapsecli.core.errors import CollapseError, InputFileError, ParameterError
 
+#: The subcommands, in the order ``collapse --help`` lists them: name -> (module, function). A command's module is
+#: imported only when that command runs (or when the root --help lists them all): importing every module at start-up
+#: cost ~0.7 s per process (each pulls in numba and its kernels' modules), paid by every command.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "probability": ("collapsecli.cli.probability", "probability_command"),
+    "eigen": ("collapsecli.cli.eigen", "eigen_command"),
+    "region": ("collapsecli.cli.region", "region_command"),
+    "three-body": ("collapsecli.cli.three_body", "three_body_command"),
+    "many-body": ("collapsecli.cli.many_body", "many_body_command"),
+    "tradeoff": ("collapsecli.cli.tradeoff", "tradeoff_command"),
+    "warmup": ("collapsecli.cli.warmup", "warmup_command"),
+}
+
+
+class _LazyCommands(MutableMapping):
+    """The group's name -> click command table, building a command (and importing its module) on first lookup.
+    Iterating, ``in`` and ``len`` only see the names, so parsing ``collapse region ...`` imports one module."""
+
+    def __init__(self, build):
+        self._build = build
+        self._built: dict = {}
+
+    def __getitem__(self, name):
+        if name not in self._built:
+            if name not in COMMANDS:
+                raise KeyError(name)
+            self._built[name] = self._build(name)
+        return self._built[name]
+
+    def __setitem__(self, name, command):
+        self._built[name] = command
+
+    def __delitem__(self, name):
+        raise TypeError("the collapse commands are fixed")
+
+    def __iter__(self):
+        return iter(COMMANDS)
+
+    def __len__(self):
+        return len(COMMANDS)
+
+    def __contains__(self, name):
+        return name in COMMANDS
+
+
+class _LazyGroup(TyperGroup):
+    """typer's group with :data:`COMMANDS` loaded on demand (see :class:`_LazyCommands`)."""
+
+    def __init__(self, **attrs):
+        super().__init__(**attrs)
+        self.commands = _LazyCommands(self._build)
+
+    def _build(self, name: str):
+        module, function = COMMANDS[name]
+        callback = getattr(importlib.import_module(module), function)
+        return typer.main.get_command_from_info(typer.models.CommandInfo(name=name, callback=callback),
+                                                pretty_exceptions_short=False, rich_markup_mode=self.rich_markup_mode)
+
+    def list_commands(self, ctx) -> list[str]:
+        return list(COMMANDS)
+
+
 app = typer.Typer(
     name="collapse",
+    cls=_LazyGroup,
     help="Inelastic collapse of rough inelastic disks (Schorghofer & Zhou, Phys. Rev. E 1996): linear theory, "
     "event-driven three-body and many-body simulations, Monte Carlo collapse probabilities.",
     add_completion=False,
@@ -66,23 +134,6 @@ def root(
                                                     help="Print the version and exit.")] = None,
 ):
     """Inelastic collapse of rough inelastic disks."""
-
-
-# Subcommands: each module defines one command function; registered here so that `--help` lists only what works.
-# (registrations are added below by the modules' owners, one line each)
-from collapsecli.cli.probability import probability_command  # noqa: E402
-app.command("probability")(probability_command)
-from collapsecli.cli.eigen import eigen_command  # noqa: E402
-app.command("eigen")(eigen_command)
-from collapsecli.cli.region import region_command  # noqa: E402
-app.command("region")(region_command)
-from collapsecli.cli.three_body import three_body_command  # noqa: E402
-app.command("three-body")(three_body_command)
-from collapsecli.cli.many_body import many_body_command  # noqa: E402
-app.command("many-body")(many_body_command)
-from collapsecli.cli.tradeoff import tradeoff_command  # noqa: E402
-app.command("tradeoff")(tradeoff_command)
-from collapsecli.cli.warmup import warmup_command; app.command("warmup")(warmup_command)  # noqa: E402, E702
 
 
 def _fail(message: str, code: int) -> None:
