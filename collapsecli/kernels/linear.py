@@ -35,6 +35,9 @@ DOUBLE_ROOT = 9  # the dominant real root merges with the next real root into a 
 NO_CONVERGENCE = 10  # the QR iteration did not converge (never seen; reported, not hidden)
 
 MAX_QR_ITERATIONS = 60
+# Root counts, offsets and flags are passed between kernels as np.int64(k) / np.bool_(b), not bare literals: numba
+# compiles a callee once per literal value it is called with (measured: four functions of the region scan compiled
+# twice, for 2 and 4 roots, offsets 0 and 2, and have_f False and bool), which lengthens the first run's compile.
 #: Below this 1 - eta the float64 roots near +-1 cannot carry the pair's offsets (their round-off, ~1e-16, exceeds
 #: eps * offset), so they need not lie within eps of +-1: Newton on the offsets then starts from their eps -> 0 limit
 #: ``x0 = q(+-1) / (2 k(+-1))`` (eq. 9 divided by eps at lambda = +-1), within O(eps) relative of the root. Without
@@ -355,7 +358,7 @@ def point_code(r, eta, cos_theta, inertia, tie_rtol, h, wr, wi):
     """Verdict code at one point; fills ``wr``, ``wi`` with the counted roots and returns ``(code, n_roots, k)``."""
     if eta == 1.0:
         quadratic_roots(0.5 * (1.0 + r) * cos_theta, r, wr, wi)
-        code, k = classify_roots(wr, wi, 2, r, tie_rtol)
+        code, k = classify_roots(wr, wi, np.int64(2), r, tie_rtol)
         return code, 2, k
     kk = 2.0 * (inertia + 1.0)
     a3 = -((1.0 + r) / 2.0 * cos_theta + (1.0 - eta) * (1.0 - inertia * cos_theta) / kk)
@@ -366,9 +369,9 @@ def point_code(r, eta, cos_theta, inertia, tie_rtol, h, wr, wi):
         return NO_CONVERGENCE, 4, 0
     ip, im, mu, nu, ok = tangential_pair(eta, cos_theta, inertia, r, wr, wi, NEAR_ONE)
     if ok:
-        code, k = classify_with_pair(wr, wi, 4, r, tie_rtol, ip, im, mu, nu, 1.0 - eta)
+        code, k = classify_with_pair(wr, wi, np.int64(4), r, tie_rtol, ip, im, mu, nu, 1.0 - eta)
     else:
-        code, k = classify_roots(wr, wi, 4, r, tie_rtol)
+        code, k = classify_roots(wr, wi, np.int64(4), r, tie_rtol)
     return code, 4, k
 
 
@@ -568,8 +571,8 @@ def quartic_roots_warm(a3, a2, a1, a0, f, have_f, h, jac, rhs, wr, wi):
     """
     if have_f:
         if factor_newton(a3, a2, a1, a0, f, jac, rhs):
-            _roots_of_factor(f[0], f[1], wr, wi, 0)
-            _roots_of_factor(f[2], f[3], wr, wi, 2)
+            _roots_of_factor(f[0], f[1], wr, wi, np.int64(0))
+            _roots_of_factor(f[2], f[3], wr, wi, np.int64(2))
             if _min_cross_distance(wr, wi) >= FACTOR_MIN_CROSS:
                 return 0, True
     if companion_eigenvalues(a3, a2, a1, a0, h, wr, wi) != 0:
@@ -583,7 +586,7 @@ def point_code_warm(r, eta, cos_theta, inertia, tie_rtol, h, wr, wi, f, have_f, 
     """:func:`point_code` with the quartic solved by :func:`quartic_roots_warm`; returns ``(code, have_f)``."""
     if eta == 1.0:
         quadratic_roots(0.5 * (1.0 + r) * cos_theta, r, wr, wi)
-        code, k = classify_roots(wr, wi, 2, r, tie_rtol)
+        code, k = classify_roots(wr, wi, np.int64(2), r, tie_rtol)
         return code, have_f
     kk = 2.0 * (inertia + 1.0)
     a3 = -((1.0 + r) / 2.0 * cos_theta + (1.0 - eta) * (1.0 - inertia * cos_theta) / kk)
@@ -595,9 +598,9 @@ def point_code_warm(r, eta, cos_theta, inertia, tie_rtol, h, wr, wi, f, have_f, 
         return NO_CONVERGENCE, False
     ip, im, mu, nu, ok = tangential_pair(eta, cos_theta, inertia, r, wr, wi, NEAR_ONE)
     if ok:
-        code, k = classify_with_pair(wr, wi, 4, r, tie_rtol, ip, im, mu, nu, 1.0 - eta)
+        code, k = classify_with_pair(wr, wi, np.int64(4), r, tie_rtol, ip, im, mu, nu, 1.0 - eta)
     else:
-        code, k = classify_roots(wr, wi, 4, r, tie_rtol)
+        code, k = classify_roots(wr, wi, np.int64(4), r, tie_rtol)
     return code, have_f
 
 
@@ -641,7 +644,7 @@ def region_intervals(eta, cos_theta, inertia, r_scan, tol, tie_rtol, lo, hi, lo_
         f = np.empty(4)
         jac = np.empty((4, 4))
         rhs = np.empty(4)
-        have_f = False
+        have_f = np.bool_(False)
         e = eta[p]
         c = cos_theta[p]
         n_found = 0
