@@ -14,6 +14,13 @@ medians of the repeats, compile excluded (one untimed warm-up of each first):
 2. probability at the paper's point (r = 0.1, eta = 0.05): trials/s of the trial kernel on one core
    (``bench_probability.py``'s one-core measure) against ``collapse probability ... --workers 1``.
 3. region --I 1.5: the core call ``collapse_region`` on the default grid against the whole process.
+4. Start-up: ``collapse region --I 1.5`` cold (an empty numba cache, ``NUMBA_CACHE_DIR`` pointed at a fresh folder:
+   every kernel it needs compiles) and warm (the same cache again), and ``collapse --help``.
+   Targets (issue 15): cold < 8 s, warm < 3 s on a quiet machine.
+5. ``--large-n N`` (heavy; not in the default run): the phases of a single ``collapse many-body --n N --r 1
+   --eta 1 --max-collisions M --out DIR`` timed one by one in this process with the functions the command calls
+   (placement, engine build, run, checkpoint, each table file, each figure), then the whole process itself with
+   its peak memory. Target: the whole process within 1.5x the run phase at N = 1e6.
 
 The machine may be shared: absolute figures are noisy, the ratios (measured side by side) less so.
 """
@@ -70,7 +77,7 @@ def many_body(n: int, collisions: int, repeats: int) -> dict:
         if record and record.get("collisions_per_second"):
             run_phase.append(float(record["collisions_per_second"]))
     return {"engine": statistics.median(engine), "run": statistics.median(run_phase) if run_phase else float("nan"),
-            "whole": statistics.median(whole)}
+            "whole": statistics.median(whole), "engine_all": engine, "whole_all": whole}
 
 
 def probability(trials: int, repeats: int) -> dict:
@@ -86,7 +93,8 @@ def probability(trials: int, repeats: int) -> dict:
         kernel.append(trials / (time.perf_counter() - t0))
         wall, _ = cli(*argv)
         whole.append(trials / wall)
-    return {"engine": statistics.median(kernel), "whole": statistics.median(whole)}
+    return {"engine": statistics.median(kernel), "whole": statistics.median(whole), "engine_all": kernel,
+            "whole_all": whole}
 
 
 def region(eta: str, theta: str, repeats: int) -> dict:
@@ -107,35 +115,164 @@ def region(eta: str, theta: str, repeats: int) -> dict:
             "core_s": statistics.median(core), "whole_s": statistics.median(whole), "points": grid.size}
 
 
+def start_up(repeats: int) -> dict:
+    """Cold and warm wall seconds of ``collapse region --I 1.5`` (default grid) and of ``collapse --help``."""
+    import shutil
+    import tempfile
+
+    argv = [sys.executable, "-m", "collapsecli", "region", "--I", "1.5", "-q", "--format", "json"]
+    cold, warm, helps = [], [], []
+    for _ in range(repeats):
+        cache = tempfile.mkdtemp(prefix="collapse-bench-cache-")
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "COLLAPSE_COMPILE_NOTICE": "0"}
+        try:
+            for into in (cold, warm):
+                t0 = time.perf_counter()
+                subprocess.run(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+                into.append(time.perf_counter() - t0)
+        finally:
+            shutil.rmtree(cache, ignore_errors=True)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "collapsecli", "--help"], stdout=subprocess.DEVNULL, check=True)
+        helps.append(time.perf_counter() - t0)
+    return {"cold": statistics.median(cold), "warm": statistics.median(warm), "help": statistics.median(helps),
+            "cold_all": cold, "warm_all": warm}
+
+
+def large_n_phases(n: int, collisions: int, folder: Path) -> dict:
+    """Seconds of each phase of one elastic ``many-body --n N --out DIR`` run, timed apart in this process with the
+    functions the command calls, in the command's order; the files go to ``folder``."""
+    from collapsecli import io
+    from collapsecli import plot
+    from collapsecli.core import many_body as mb
+    from collapsecli.plot import many_body as plot_mb
+
+    folder.mkdir(parents=True, exist_ok=True)
+    params = CollisionParams(1.0, 1.0, 1.5)
+    settings = mb.RunSettings(max_collisions=collisions)
+    t: dict = {}
+    t0 = time.perf_counter()
+    scene = mb.initial_state(n, mb.DEFAULT_NU, seed=0, inertia=1.5, rotating=params.rotating)
+    t["placement"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    engine = mb.Engine(scene, params, ring=settings.keep_events, rescale=settings.rescale)
+    t["engine build"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    mb.save_checkpoint(folder / mb.CHECKPOINT_NAME, engine, {k: [] for k in mb.engine.SERIES}, 0.0, [], 0.0)
+    t["checkpoint (one save)"] = time.perf_counter() - t0
+    del engine
+    t0 = time.perf_counter()
+    result = mb.simulate(params, scene, settings)  # builds its own engine (timed above): run = the rest
+    t["run"] = time.perf_counter() - t0 - t["engine build"]
+    for name, columns in result.tables().items():
+        t0 = time.perf_counter()
+        if name.endswith(".npz"):
+            io.write_table(folder / name, columns)
+        else:
+            io.write_csv(folder / name, columns)
+        t[name] = time.perf_counter() - t0
+    title = f"N = {n}"
+    for name, make in (("fig6.png", lambda: plot_mb.configuration_figure(result.state, result.line, result.events,
+                                                                         title=title)),
+                       ("cooling.png", lambda: plot_mb.energy_figure(result.energy, result.cooling_reference,
+                                                                     title=title))):
+        t0 = time.perf_counter()
+        plot.save_figure(make(), folder / name)
+        t[name] = time.perf_counter() - t0
+    t["collisions/s (run)"] = result.collisions / t["run"]
+    return t
+
+
+def large_n_process(n: int, collisions: int, folder: Path) -> dict:
+    """Wall seconds, peak memory (MiB, of the child) and the metadata timings of the whole command."""
+    import resource
+
+    argv = [sys.executable, "-m", "collapsecli", "many-body", "--n", str(n), "--r", "1", "--eta", "1",
+            "--max-collisions", str(collisions), "-q", "--out", str(folder)]
+    t0 = time.perf_counter()
+    subprocess.run(argv, stdout=subprocess.DEVNULL, check=True, env={**os.environ, "COLLAPSE_COMPILE_NOTICE": "0"})
+    wall = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    meta = json.loads((folder / "metadata.json").read_text())
+    sizes = {p.name: p.stat().st_size / 2 ** 20 for p in sorted(folder.iterdir()) if p.is_file()}
+    return {"wall": wall, "peak_mib": peak, "timings": meta.get("timings_s", {}), "sizes_mib": sizes}
+
+
+def large_n(n: int, collisions: int) -> None:
+    import shutil
+    import tempfile
+
+    root = Path(tempfile.mkdtemp(prefix="collapse-bench-large-"))
+    try:
+        cli("many-body", "--n", "1024", "--r", "1", "--eta", "1", "--max-collisions", "2000")  # warm-up
+        phases = large_n_phases(n, collisions, root / "phases")
+        whole = large_n_process(n, collisions, root / "process")
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    print(f"\nlarge N: many-body --n {n} --r 1 --eta 1 --max-collisions {collisions}, phases in this process (s):")
+    for name, value in phases.items():
+        print(f"  {name:<28} {value:>10.4g}")
+    tm = whole["timings"]
+    print(f"whole process: {whole['wall']:.2f} s wall, peak RSS {whole['peak_mib']:.0f} MiB; its metadata: run "
+          f"{tm.get('run', float('nan')):.2f} s, total {tm.get('total', float('nan')):.2f} s; whole / run = "
+          f"{whole['wall'] / tm.get('run', float('nan')):.2f} (target <= 1.5)")
+    print("  files (MiB): " + ", ".join(f"{k} {v:.1f}" for k, v in whole["sizes_mib"].items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run; ratios less meaningful)")
     ap.add_argument("--repeats", type=int, default=None)
+    ap.add_argument("--large-n", type=int, default=None, metavar="N",
+                    help="only the large-N phase table at N disks (heavy: 1000000 needs ~1 GB and minutes)")
+    ap.add_argument("--large-collisions", type=int, default=2_000_000)
+    ap.add_argument("--only", choices=("many-body", "probability", "region", "start-up"), action="append",
+                    help="run only these parts (repeatable)")
     args = ap.parse_args()
+    if args.large_n:
+        large_n(args.large_n, args.large_collisions)
+        return
+    parts = set(args.only or ("many-body", "probability", "region", "start-up"))
     repeats = args.repeats or (2 if args.quick else 5)
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} (shared: read the ratios); "
           f"{repeats} repeats, medians")
     rows = []
-    sizes = ((1024, 200_000), (16384, 200_000)) if args.quick else ((1024, 10_000_000), (16384, 10_000_000))
-    for n, collisions in sizes:
-        m = many_body(n, collisions, repeats)
-        rows.append((f"many-body N={n}, {collisions:.0e} collisions", "collisions/s", m))
-    trials = 50_000 if args.quick else 2_000_000
-    rows.append((f"probability {trials:.0e} trials, 1 worker", "trials/s", probability(trials, repeats)))
-    eta, theta = ("-1:1:0.05", "0:180:5") if args.quick else ("-1:1:0.01", "0:180:1")
-    rg_row = region(eta, theta, repeats)
-    rows.append((f"region --I 1.5, {rg_row['points']} points", "points/s", rg_row))
-    print(f"\n{'case':<40} {'unit':<13} {'engine':>10} {'CLI run':>10} {'CLI whole':>10} {'whole/engine':>12}")
-    for case, unit, m in rows:
-        run = m.get("run", float("nan"))
-        print(f"{case:<40} {unit:<13} {m['engine']:>10.4g} {run:>10.4g} {m['whole']:>10.4g} "
-              f"{m['whole'] / m['engine']:>12.3f}")
-    print(f"\nregion: core call {rg_row['core_s']:.2f} s, whole process {rg_row['whole_s']:.2f} s")
-    print("CLI run = the rate the command reports for its run phase; CLI whole = work / wall time of the whole "
-          "process (start-up, placement, outputs included). Target: many-body whole/engine >= 0.95.")
-    if np.isnan(rows[0][2]["run"]):
-        print("(the many-body JSON record has no collisions_per_second: CLI run column empty)")
+    if "many-body" in parts:
+        sizes = ((1024, 200_000), (16384, 200_000)) if args.quick else ((1024, 10_000_000), (16384, 10_000_000))
+        for n, collisions in sizes:
+            m = many_body(n, collisions, repeats)
+            rows.append((f"many-body N={n}, {collisions:.0e} collisions", "collisions/s", m))
+    if "probability" in parts:
+        trials = 50_000 if args.quick else 2_000_000
+        rows.append((f"probability {trials:.0e} trials, 1 worker", "trials/s", probability(trials, repeats)))
+    rg_row = None
+    if "region" in parts:
+        eta, theta = ("-1:1:0.05", "0:180:5") if args.quick else ("-1:1:0.01", "0:180:1")
+        rg_row = region(eta, theta, repeats)
+        rows.append((f"region --I 1.5, {rg_row['points']} points", "points/s", rg_row))
+    if rows:
+        print(f"\n{'case':<40} {'unit':<13} {'engine':>10} {'CLI run':>10} {'CLI whole':>10} {'whole/engine':>12}")
+        for case, unit, m in rows:
+            run = m.get("run", float("nan"))
+            print(f"{case:<40} {unit:<13} {m['engine']:>10.4g} {run:>10.4g} {m['whole']:>10.4g} "
+                  f"{m['whole'] / m['engine']:>12.3f}")
+        for case, _unit, m in rows:
+            if "engine_all" in m:
+                print(f"  {case}: engine {_rates(m['engine_all'])}; whole {_rates(m['whole_all'])}")
+    if rg_row is not None:
+        print(f"\nregion: core call {rg_row['core_s']:.2f} s, whole process {rg_row['whole_s']:.2f} s")
+    if "many-body" in parts:
+        print("CLI run = the rate the command reports for its run phase; CLI whole = work / wall time of the whole "
+              "process (start-up, placement, outputs included). Target: many-body whole/engine >= 0.95.")
+    if "start-up" in parts:
+        st = start_up(max(1, min(repeats, 3)))
+        print(f"\nstart-up: collapse region --I 1.5 cold (empty numba cache) {st['cold']:.2f} s, warm "
+              f"{st['warm']:.2f} s (targets 8 s / 3 s on a quiet machine); collapse --help {st['help']:.2f} s")
+        print(f"  cold {_rates(st['cold_all'])} s; warm {_rates(st['warm_all'])} s")
 
+
+def _rates(values) -> str:
+    return ", ".join(f"{v:.4g}" for v in values)
 
 if __name__ == "__main__":
     main()

@@ -282,8 +282,9 @@ class Session:
         return None if self.out is None else self.folder() / name
 
     def write_csv(self, name: str, columns: dict) -> None:
+        """Write a table into --out: CSV, or binary ``.npz`` when the name says so (a large many-body state)."""
         if self.out is not None:
-            self.files.append(io.write_csv(self.folder() / name, columns).name)
+            self.files.append(io.write_table(self.folder() / name, columns).name)
 
     def save_figure(self, name: str, fig) -> None:
         from collapsecli import plot

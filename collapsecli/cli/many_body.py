@@ -47,7 +47,8 @@ MaxWallOption = Annotated[Optional[float], typer.Option("--max-wall", help="Cap 
 EventsOption = Annotated[int, typer.Option("--events", help="Last collisions kept in events.csv, "
                                            "200 <= events <= 1e7.")]
 StateOption = Annotated[Optional[Path], typer.Option(
-    "--state", help="Start a NEW run from a configuration state.csv (x, y, vx, vy, omega): fresh predictions, "
+    "--state", help="Start a NEW run from a configuration state.csv (x, y, vx, vy, omega) or state.npz (the same "
+    "arrays; what a run of more than 100,000 disks writes): fresh predictions, "
     "clock and counters, so it does not repeat the run that wrote it; the box side comes from metadata.json "
     "beside it (its n must match), else from --nu. To continue a run, use --resume.")]
 ResumeOption = Annotated[bool, typer.Option(
@@ -150,7 +151,9 @@ def many_body_command(n: NOption = 1024, r: ROption = "0.7", eta: EtaOption = 0.
 
     Units: disk radius R = 1, mass 1, initial temperature <v_x^2> = 1. Writes (with --out) fig6.png, state.csv,
     events.csv, energy.csv, cooling.png, summary.json, checkpoint.npz and metadata.json; an ensemble writes
-    ensemble.csv, ensemble_runs.csv and ensemble.png.
+    ensemble.csv, ensemble_runs.csv and ensemble.png. Above 100,000 disks the final state is state.npz (binary
+    float64 arrays x, y, vx, vy, omega; numpy.load or --state read it) instead of state.csv; above 20,000 disks
+    Fig. 6 shows the box as a density map beside the zoom.
 
     --state FILE starts a new run from a configuration; --resume continues the run saved in --out bit for bit.
     """

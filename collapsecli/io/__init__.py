@@ -12,8 +12,8 @@ from collapsecli._files import FileWriteError, atomic_write_text
 from collapsecli.io.folders import (OutputFolderError, check_output_dir, metadata, prepare_output_dir,
                                     write_metadata)
 from collapsecli.io.tables import (csv_text, format_number, read_csv, read_json, rows_to_columns, to_json,
-                                   write_csv, write_json, _jsonable)
+                                   write_csv, write_json, write_npz, write_table, _jsonable)
 
 __all__ = ["FileWriteError", "OutputFolderError", "atomic_write_text", "check_output_dir", "csv_text",
            "format_number", "metadata", "prepare_output_dir", "read_csv", "read_json", "rows_to_columns",
-           "to_json", "write_csv", "write_json", "write_metadata"]
+           "to_json", "write_csv", "write_json", "write_metadata", "write_npz", "write_table"]

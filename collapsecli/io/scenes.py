@@ -1,8 +1,9 @@
 """User scene and state files: what a run starts from, read from and written to disk.
 
 - three-body scene files (:func:`load_scene`): JSON or CSV with x, y, vx, vy (and w) for three disks;
-- many-body state files: ``state.csv`` with the columns ``x, y, vx, vy, omega`` (:func:`read_state`,
-  :func:`write_state`), the box side from the ``metadata.json`` beside the file.
+- many-body state files: ``state.csv`` with the columns ``x, y, vx, vy, omega``, or ``state.npz`` with the same
+  arrays (what a run above ``STATE_CSV_MAX_N`` disks writes) (:func:`read_state`, :func:`write_state`), the box
+  side from the ``metadata.json`` beside the file.
 
 The parsers live here; the core keeps the objects and their validation (:func:`collapsecli.core.three_body.
 scene_problem`, :func:`collapsecli.core.many_body.check_state`), so a scene read from a file is checked exactly like
@@ -14,6 +15,7 @@ is accepted; duplicated columns, ragged rows and JSON nested absurdly deep are r
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import Optional
 
@@ -23,7 +25,7 @@ from collapsecli.core.errors import InputFileError
 from collapsecli.core.many_body import DEFAULT_NU, ManyBodyState, box_side, check_state
 from collapsecli.core.params import check_range
 from collapsecli.core.three_body import Scene, scene_problem
-from collapsecli.io.tables import read_user_csv, read_user_json, write_csv
+from collapsecli.io.tables import read_user_csv, read_user_json, write_table
 
 # ---------------------------------------------------------------------------------------------------------------
 # three-body scene files
@@ -162,8 +164,31 @@ def _box_from_metadata(path: Path, n: int) -> Optional[float]:
     return box
 
 
+def _read_npz_columns(path: Path) -> dict:
+    """The arrays of a state ``.npz`` (no pickled objects): 1-D numeric ones as float64, others as lists (refused
+    by the column check, like text columns of a CSV)."""
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise InputFileError(path, f"not a readable .npz state file ({type(exc).__name__})") from None
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise InputFileError(path, "holds one array, not the named arrays x, y, vx, vy, omega")
+    try:
+        cols = {}
+        for name in data.files:
+            values = data[name]
+            numeric = np.issubdtype(values.dtype, np.floating) or np.issubdtype(values.dtype, np.integer)
+            cols[name] = values.astype(np.float64) if values.ndim == 1 and numeric else [None]
+        return cols
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:  # a truncated or corrupt member
+        raise InputFileError(path, f"not a readable .npz state file ({type(exc).__name__})") from None
+    finally:
+        data.close()
+
+
 def read_state(path, nu: Optional[float] = None, box: Optional[float] = None) -> ManyBodyState:
-    """Read ``state.csv`` (columns x, y, vx, vy, omega) written by a previous run.
+    """Read a state file written by a previous run: ``state.csv`` (columns x, y, vx, vy, omega) or ``state.npz``
+    (arrays of those names; a file ending in ``.npz``).
 
     The box side comes from ``box``, else from ``metadata.json`` next to the file (key ``box_side``; its disk count
     must match the file's rows), else from ``nu`` (``sqrt(N pi / nu)``). The state is checked (finite, inside the
@@ -175,11 +200,13 @@ def read_state(path, nu: Optional[float] = None, box: Optional[float] = None) ->
         raise InputFileError(path, "is a folder, not a state file")
     if not path.exists():
         raise InputFileError(path, "no such file")
-    cols = _read_columns(path)
+    cols = _read_npz_columns(path) if path.suffix.lower() == ".npz" else _read_columns(path)
     missing = [c for c in STATE_COLUMNS if c not in cols or isinstance(cols[c], list)]
     if missing:
         raise InputFileError(path, f"missing or non-numeric columns: {', '.join(missing)}")
     n = cols["x"].shape[0]
+    if any(cols[c].shape[0] != n for c in STATE_COLUMNS):
+        raise InputFileError(path, "the arrays x, y, vx, vy, omega differ in length")
     if n < 2:
         raise InputFileError(path, "needs at least 2 disks")
     if box is None:
@@ -192,5 +219,6 @@ def read_state(path, nu: Optional[float] = None, box: Optional[float] = None) ->
 
 
 def write_state(path, state: ManyBodyState) -> Path:
-    """Write ``state`` as ``state.csv`` (columns x, y, vx, vy, omega; round-trip number text), atomically."""
-    return write_csv(path, state.columns())
+    """Write ``state`` atomically: ``.npz`` (binary arrays x, y, vx, vy, omega) if ``path`` ends so, else CSV
+    (those columns, round-trip number text). Either reads back bit for bit with :func:`read_state`."""
+    return write_table(path, state.columns())

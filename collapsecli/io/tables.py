@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from collapsecli._files import atomic_write_text
+from collapsecli._files import atomic_write, atomic_write_text
 from collapsecli.core.errors import InputFileError
 
 def format_number(x) -> str:
@@ -90,6 +90,18 @@ def rows_to_columns(rows: list[dict]) -> dict:
 def write_csv(path, columns: dict) -> Path:
     """Write equal-length columns ``{name: sequence}`` as CSV, atomically."""
     return atomic_write_text(path, csv_text(columns))
+
+
+def write_npz(path, columns: dict) -> Path:
+    """Write equal-length numeric columns ``{name: array}`` as one uncompressed ``.npz`` (``numpy.load`` reads it,
+    float64 bit for bit), atomically: the binary twin of :func:`write_csv` for tables too large for text."""
+    arrays = {name: np.ascontiguousarray(values) for name, values in columns.items()}
+    return atomic_write(Path(path), lambda handle: np.savez(handle, **arrays), binary=True)
+
+
+def write_table(path, columns: dict) -> Path:
+    """:func:`write_npz` for a ``.npz`` path, else :func:`write_csv`."""
+    return (write_npz if Path(path).suffix == ".npz" else write_csv)(path, columns)
 
 
 def read_csv(path) -> dict[str, np.ndarray]:

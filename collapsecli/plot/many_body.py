@@ -5,6 +5,8 @@ against Haff's law, and the ensemble's collapse fraction against r. Drawing only
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from matplotlib.collections import EllipseCollection, LineCollection
 
@@ -12,6 +14,16 @@ from collapsecli.plot import new_figure
 
 _EDGE = "0.35"
 _FILL = "tab:red"
+#: Above this many disks the overview panel of Fig. 6 is a density map (area fraction per bin) instead of every
+#: disk outlined: 10^6 outlines take tens of seconds to draw and render as a uniform grey at any resolution. The
+#: zoom panel still draws every disk near the collapse, to scale.
+OVERVIEW_DISKS_MAX = 20_000
+#: The zoom window is capped to hold about this many disks at the mean density (a half side of
+#: sqrt(ZOOM_DISKS_MAX pi / nu) / 2): in a gas that has not collapsed the last collisions are spread over the whole
+#: box, and a window around all of them would draw every disk. A capped window is centred on the last collision.
+ZOOM_DISKS_MAX = 5_000
+#: Bins per side of the density map (a bin then holds ~N / 40000 disks: 25 at N = 10^6).
+DENSITY_BINS = 200
 
 
 def _disks(ax, x, y, box, *, facecolors="none", edgecolors=_EDGE, linewidth=0.4, zorder=1, periodic=True):
@@ -52,21 +64,33 @@ def configuration_figure(state, line, events, *, title: str = "", zoom_margin: f
     fig, (ax, az) = new_figure(12.0, 6.8, ncols=2, gridspec_kw={"width_ratios": [1, 1]})
     box = state.box
     n = state.n
-    lw = 0.5 if n <= 4096 else 0.15
-    _disks(ax, state.x, state.y, box, linewidth=lw)
-    _disks(ax, np.mod(line.x, box), np.mod(line.y, box), box, facecolors=_FILL, edgecolors=_FILL, linewidth=lw,
-           zorder=2)
+    if n <= OVERVIEW_DISKS_MAX:
+        lw = 0.5 if n <= 4096 else 0.15
+        _disks(ax, state.x, state.y, box, linewidth=lw)
+        _disks(ax, np.mod(line.x, box), np.mod(line.y, box), box, facecolors=_FILL, edgecolors=_FILL,
+               linewidth=lw, zorder=2)
+        note = ""
+    else:
+        _density_map(fig, ax, state)
+        ax.plot(np.mod(line.x, box), np.mod(line.y, box), "o", ms=3, color=_FILL, zorder=2)
+        note = f"\ndensity map (N > {OVERVIEW_DISKS_MAX:,}); red: disks of the last collisions"
     ax.set_xlim(0, box)
     ax.set_ylim(0, box)
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
-    ax.set_title(title or f"{n} disks, box side {box:.4g} R", fontsize=10)
+    ax.set_title((title or f"{n} disks, box side {box:.4g} R") + note, fontsize=10 if not note else 9)
     if line.disks.size == 0:
         az.set_axis_off()
         return fig
     cx, cy = float(np.mean(line.x)), float(np.mean(line.y))
     half = max(np.ptp(line.x), np.ptp(line.y)) / 2 + zoom_margin
+    half_max = math.sqrt(ZOOM_DISKS_MAX * math.pi / state.nu) / 2
+    capped = half > half_max
+    if capped:  # spread-out last collisions (no collapse): a window of ~ZOOM_DISKS_MAX disks at the last one
+        last = np.flatnonzero(line.disks == int(np.asarray(events["j"])[-1])) if len(events["j"]) else []
+        k = int(last[0]) if len(last) else 0
+        cx, cy, half = float(line.x[k]), float(line.y[k]), half_max
     # zoom frame on the overview (wrapped into the box)
     fx, fy = (cx - half) % box, (cy - half) % box
     for ox in (0.0, -box):
@@ -98,10 +122,23 @@ def configuration_figure(state, line, events, *, title: str = "", zoom_margin: f
     az.set_aspect("equal")
     az.set_xlabel("x / R")
     az.set_ylabel("y / R")
-    az.set_title(f"zoom: the {line.disks.size} disks of the last {line.collisions} collisions "
-                 f"(darker: more of them)\nblack: colliding pairs; line straightness {line.straightness:.2f}, "
-                 f"mean bend {line.mean_bend_deg:.0f} deg", fontsize=8.5)
+    where = (f"the {line.disks.size} disks of the last {line.collisions} collisions" if not capped else
+             f"{2 * half:.0f} R around the last collision (the last {line.collisions} are spread wider)")
+    az.set_title(f"zoom: {where} (darker: more of them)\nblack: colliding pairs; line straightness "
+                 f"{line.straightness:.2f}, mean bend {line.mean_bend_deg:.0f} deg", fontsize=8.5)
     return fig
+
+
+def _density_map(fig, ax, state) -> None:
+    """The overview as the local area fraction: disk centres counted in DENSITY_BINS^2 square bins of the box,
+    times pi R^2 / bin area (so a uniform gas shows nu everywhere; clusters stand out)."""
+    box = state.box
+    counts, _, _ = np.histogram2d(np.mod(state.x, box), np.mod(state.y, box), bins=DENSITY_BINS,
+                                  range=[[0.0, box], [0.0, box]])
+    fraction = counts.T * np.pi / (box / DENSITY_BINS) ** 2
+    image = ax.imshow(fraction, origin="lower", extent=(0.0, box, 0.0, box), cmap="Greys", interpolation="nearest",
+                      vmin=0.0, zorder=0)
+    fig.colorbar(image, ax=ax, fraction=0.046, pad=0.02, label="area fraction (disk centres per bin x pi R^2)")
 
 
 def _rectangle(x, y, side):

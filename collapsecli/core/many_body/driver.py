@@ -52,6 +52,12 @@ SAMPLE_STEP = 0.5
 SAMPLE_GROWTH = 1.01
 
 
+#: Above this many disks the final state is written as ``state.npz`` (float64 arrays x, y, vx, vy, omega, read by
+#: ``numpy.load`` and by ``--state``) instead of ``state.csv``: 10^6 disks make ~90 MB of CSV text, seconds to
+#: format and write, against ~40 MB and a fraction of a second in binary.
+STATE_CSV_MAX_N = 100_000
+
+
 @dataclass(frozen=True)
 class RunSettings:
     """How a many-body run is carried out and when it stops.
@@ -155,9 +161,11 @@ class ManyBodyResult:
         return cooling_reference(self.params, self.nu, self.energy)
 
     def tables(self) -> dict:
-        """The run's CSV files: ``state.csv``, ``events.csv`` and ``energy.csv`` (with the homogeneous law)."""
+        """The run's tables: ``state.csv`` (``state.npz`` above :data:`STATE_CSV_MAX_N` disks), ``events.csv`` and
+        ``energy.csv`` (with the homogeneous law)."""
         ref = self.cooling_reference
-        return {"state.csv": self.state.columns(), "events.csv": self.events,
+        state_file = "state.csv" if self.n <= STATE_CSV_MAX_N else "state.npz"
+        return {state_file: self.state.columns(), "events.csv": self.events,
                 "energy.csv": {**self.energy, "t_tr_homogeneous": ref["t_tr"], "t_rot_homogeneous": ref["t_rot"]}}
 
     def summary(self) -> dict:
