@@ -7,7 +7,7 @@ DEMO   := demo-out
 
 WHEEL_VENV := dist/venv
 
-.PHONY: demo test test-fast test-nojit test-slow test-wheel bench install clean
+.PHONY: demo test test-nojit test-slow test-wheel bench install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,10 +24,18 @@ demo: $(STAMP)
 	$(BIN)/collapse three-body --r 0.1 --eta 0.05 --theta 84.8 --I 1.5 --out $(DEMO)/three-body
 	@echo "wrote $(DEMO)/region and $(DEMO)/three-body (CSV, PNG, metadata.json)"
 
-## test: the default suite (compiled kernels), then the fast subset with numba's JIT disabled
+## test: compile every kernel once (`collapse warmup`: one process, no two test processes compiling the same kernel
+## at once), the default suite with compiled kernels, then the kernels as plain Python (test-nojit)
 test: $(STAMP)
+	$(BIN)/collapse warmup -q
 	$(BIN)/python -m pytest -q
-	NUMBA_DISABLE_JIT=1 $(BIN)/python -m pytest -q -m "not slow and not jit"
+	$(MAKE) --no-print-directory test-nojit
+
+## test-nojit: NUMBA_DISABLE_JIT=1 on the tests that run kernels in the test process (marker `kernels`, from
+## tests/conftest.py KERNEL_MODULES), leaving out those whose cost is an mpmath reference (the same either way)
+NOJIT_MARKERS := kernels and not slow and not jit and not mpmath_reference
+test-nojit: $(STAMP)
+	NUMBA_DISABLE_JIT=1 $(BIN)/python -m pytest -q -m "$(NOJIT_MARKERS)"
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow

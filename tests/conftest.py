@@ -1,4 +1,7 @@
-"""Shared test settings: hypothesis without deadlines (the first call of a kernel includes numba's compile)."""
+"""Shared test settings: hypothesis without deadlines (the first call of a kernel includes numba's compile), and the
+``kernels`` marker that picks the tests of the NUMBA_DISABLE_JIT=1 pass."""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,6 +12,26 @@ settings.load_profile("collapse")
 
 #: Machine epsilon of float64 (2^-52).
 EPS = float(np.finfo(float).eps)
+
+#: Test modules that run the numba kernels in the test process (each kernel against its twin, the engines, the
+#: collision rules). Their tests get the ``kernels`` marker; the NUMBA_DISABLE_JIT=1 pass (``make test-nojit``) runs
+#: only those, so that it executes the kernels' source as plain Python (what numba accepts and Python does not,
+#: or the reverse, and coverage inside the kernels). Every other module runs no kernel of its own in the test
+#: process (CLI subprocesses, option parsing, files, layering, docs) or only core code that is the same with and
+#: without the JIT (test_stability_linear: numpy twin against mpmath): the compiled pass already runs them, and
+#: running them again as Python repeats the same work at ~10-100x the cost.
+KERNEL_MODULES = frozenset({
+    "test_collision", "test_collision_time", "test_double_double", "test_jit_cache", "test_ladder",
+    "test_linear_recursion", "test_many_body", "test_many_body_physics", "test_monte_carlo", "test_region",
+    "test_stability_engines", "test_three_body", "test_three_body_dd", "test_three_body_precision", "test_tradeoff",
+})
+TESTS = Path(__file__).resolve().parent
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if Path(str(item.fspath)).resolve().parent == TESTS and Path(str(item.fspath)).stem in KERNEL_MODULES:
+            item.add_marker(pytest.mark.kernels)
 
 
 @pytest.fixture

@@ -155,11 +155,13 @@ def _check_against_mpmath(eta, theta, inertia=1.5):
     return checked
 
 
+@pytest.mark.mpmath_reference  # the kernel side is test_kernel_matches_twin's (same points) in the no-JIT pass
 @pytest.mark.parametrize("eta,theta", [p for p in SPECIAL_POINTS if p[1] < 180])
 def test_boundaries_match_mpmath_bisection(eta, theta):
     _check_against_mpmath(eta, theta)
 
 
+@pytest.mark.mpmath_reference
 def test_boundaries_match_mpmath_on_fig3_sample(rng):
     checked = 0
     for _ in range(8):

@@ -43,13 +43,47 @@ def reference(r, eta, inertia, theta):
     return rg.verdict_reference(r, eta, inertia, theta, dps=DPS)
 
 
-def _bisect(point, a, b, tol=1e-16):
+#: Width to which the 50-digit boundary is bisected: a hundredth of BAND, so s* +- BAND lie on the two sides and the
+#: exact checks at offsets >= 1e-10 sit at least 1e-10 - 1e-13 from the true boundary. (Was 1e-16: 10 more mpmath
+#: steps per boundary that no check needs; the tests that compare the boundary itself to a closed form ask for
+#: their own tolerance.)
+BISECT_TOL = 1e-13
+#: Half-width of the bracket around the float64 boundary handed to the 50-digit bisection (its ends are checked in
+#: 50 digits first; a float64 boundary farther off than this falls back to the whole bracket). Starting there
+#: instead of from the 1e-4 brackets below halves the mpmath evaluations.
+SEED_HALF_WIDTH = 1e-8
+
+
+def _float64_boundary(point, a, b, width=SEED_HALF_WIDTH / 4):
+    """Where the float64 verdict 'collapse possible' changes between a and b (bisection to ``width``), or None."""
+    def inside(s):
+        return verdict(*point(s)) == lr.POSSIBLE
+
+    ia = inside(a)
+    if ia == inside(b):
+        return None
+    while b - a > width:
+        m = 0.5 * (a + b)
+        if inside(m) == ia:
+            a = m
+        else:
+            b = m
+    return 0.5 * (a + b)
+
+
+def _bisect(point, a, b, tol=BISECT_TOL):
     """Boundary of the 50-digit 'collapse possible' verdict in the parameter s of ``point(s) -> (r, eta, I, theta)``
-    between a and b (verdicts must differ at the ends)."""
+    between a and b (verdicts must differ at the ends), to ``tol``. The bisection starts from a bracket of
+    +-SEED_HALF_WIDTH around the float64 boundary when both its ends check out in 50 digits."""
     def inside(s):
         return reference(*point(s)) == lr.POSSIBLE
 
     with mpmath.workdps(DPS):
+        seed = _float64_boundary(point, float(a), float(b))
+        if seed is not None and b - a > 4 * SEED_HALF_WIDTH:
+            lo, hi = mpmath.mpf(seed) - SEED_HALF_WIDTH, mpmath.mpf(seed) + SEED_HALF_WIDTH
+            if a < lo and hi < b and inside(lo) != inside(hi):
+                a, b = lo, hi
         a, b = mpmath.mpf(a), mpmath.mpf(b)
         ia, ib = inside(a), inside(b)
         assert ia != ib, f"no change of the reference verdict between {a} and {b}"
@@ -109,7 +143,7 @@ def test_classification_near_r_boundaries(eta, theta, inertia, bracket, what):
 
 def test_nonrotating_collinear_boundary_is_9_minus_4_sqrt5():
     """The reference itself: the nonrotating collinear threshold is 9 - 4 sqrt(5) (DESIGN.md erratum 5)."""
-    r_star = _bisect(lambda r: (r, 1.0, 1.5, 0.0), 0.0557, 0.0558)
+    r_star = _bisect(lambda r: (r, 1.0, 1.5, 0.0), 0.0557, 0.0558, tol=1e-16)
     assert r_star == pytest.approx(9 - 4 * math.sqrt(5), abs=1e-15)
 
 
@@ -123,7 +157,7 @@ def test_classification_near_the_critical_angle_as_eta_goes_to_one(eta):
     def point(theta):
         return (0.5, eta, 1.5, theta)
 
-    theta_star = _bisect(point, 39.0, 42.0, tol=1e-14)
+    theta_star = _bisect(point, 39.0, 42.0)
     assert theta_star == pytest.approx(lr.critical_angle(1.5), abs=2.0)
     check_around(point, theta_star)
 
