@@ -43,13 +43,24 @@ test-slow: $(STAMP)
 ## test-wheel: what a user gets from a plain install. Build the sdist and the wheel (the wheel from the sdist),
 ## check their contents, install the wheel into a fresh venv with the runtime dependencies only (no extras), then
 ## run `collapse warmup`, every command's --help and a small real run of each from outside the source tree.
-test-wheel: $(STAMP)
+## The build and the venv are reused while no tracked source file changed (dist/.built, dist/venv/.installed), so a
+## second `make test-wheel` only re-runs the checks.
+SOURCES := $(shell git ls-files collapsecli pyproject.toml MANIFEST.in README.md 2>/dev/null)
+
+dist/.built: $(SOURCES) | $(STAMP)
 	rm -rf dist
 	$(BIN)/python -m build --quiet --outdir dist .
-	COLLAPSE_WHEEL="$$(ls dist/*.whl)" COLLAPSE_SDIST="$$(ls dist/*.tar.gz)" \
-	    $(BIN)/python -m pytest -q -m slow -p no:cacheprovider tests/test_install.py -k built
+	touch $@
+
+$(WHEEL_VENV)/.installed: dist/.built
+	rm -rf $(WHEEL_VENV)
 	$(PYTHON) -m venv $(WHEEL_VENV)
 	$(WHEEL_VENV)/bin/python -m pip install --quiet --no-compile dist/*.whl
+	touch $@
+
+test-wheel: dist/.built $(WHEEL_VENV)/.installed
+	COLLAPSE_WHEEL="$$(ls dist/*.whl)" COLLAPSE_SDIST="$$(ls dist/*.tar.gz)" \
+	    $(BIN)/python -m pytest -q -m slow -p no:cacheprovider tests/test_install.py -k built
 	sh .ci/smoke-wheel $(WHEEL_VENV) dist/smoke
 
 ## bench: speed figures (run on demand, not in CI)
