@@ -163,7 +163,9 @@ def large_n_phases(n: int, collisions: int, folder: Path) -> dict:
     del engine
     t0 = time.perf_counter()
     result = mb.simulate(params, scene, settings)  # builds its own engine (timed above): run = the rest
-    t["run"] = time.perf_counter() - t0 - t["engine build"]
+    rest = time.perf_counter() - t0 - t["engine build"]
+    t["run"] = result.wall_time  # the driver's own measure: the chunks
+    t["result (state, events, line)"] = rest - result.wall_time
     for name, columns in result.tables().items():
         t0 = time.perf_counter()
         if name.endswith(".npz"):
