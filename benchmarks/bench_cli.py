@@ -162,10 +162,10 @@ def large_n_phases(n: int, collisions: int, folder: Path) -> dict:
     t["checkpoint (one save)"] = time.perf_counter() - t0
     del engine
     t0 = time.perf_counter()
-    result = mb.simulate(params, scene, settings)  # builds its own engine (timed above): run = the rest
-    rest = time.perf_counter() - t0 - t["engine build"]
+    result = mb.simulate(params, scene, settings)  # builds its own engine again (~ the build timed above)
+    total = time.perf_counter() - t0
     t["run"] = result.wall_time  # the driver's own measure: the chunks
-    t["result (state, events, line)"] = rest - result.wall_time
+    t["simulate: engine + result"] = total - result.wall_time  # its own engine build, the final state and line
     for name, columns in result.tables().items():
         t0 = time.perf_counter()
         if name.endswith(".npz"):
