@@ -197,10 +197,13 @@ class Engine:
 
     def temperatures(self) -> tuple[float, float]:
         """``(T_tr, T_rot)`` in physical units."""
+        # Sums of squares by numpy, not np.dot: BLAS ddot took ~20 ms per call at N = 16384 on a busy machine
+        # (threads; 500x numpy's sum), which made a CLI run, two calls per chunk, 2.5x slower than its engine.
         sc2 = self.scale ** 2
-        t_tr = float(np.dot(self.vx, self.vx) + np.dot(self.vy, self.vy)) / (2.0 * self.n) / sc2
+        vx, vy = self.vx, self.vy
+        t_tr = float(np.sum(vx * vx) + np.sum(vy * vy)) / (2.0 * self.n) / sc2
         w = self.w if self.rotating else self.omega_const * self.scale
-        t_rot = self.params.I * float(np.dot(w, w)) / self.n / sc2
+        t_rot = self.params.I * float(np.sum(w * w)) / self.n / sc2
         return t_tr, t_rot
 
     def energy(self) -> float:
