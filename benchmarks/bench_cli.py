@@ -81,8 +81,8 @@ def many_body(n: int, collisions: int, repeats: int) -> dict:
 
 
 def probability(trials: int, repeats: int) -> dict:
-    spec = mc.ChunkSpec(point=0, r=PAPER.r, eta=PAPER.eta, I=PAPER.I, recipe=mc.TrialRecipe(), seed=0, chunk=0,
-                        chunk_size=trials, n_trials=trials, capacity=mc.DEFAULT_VERIFY_MAX)
+    spec = mc.ChunkSpec(params=PAPER, recipe=mc.TrialRecipe(), seed=0, chunk=0, chunk_size=trials,
+                        n_trials=trials, capacity=mc.DEFAULT_VERIFY_MAX)
     mc.run_chunk(mc.ChunkSpec(**{**spec.__dict__, "n_trials": 10}))  # warm-up
     argv = ("probability", "--r", str(PAPER.r), "--eta", str(PAPER.eta), "--trials", str(trials), "--workers", "1")
     cli(*argv[:5], "--trials", "1000", "--workers", "1")  # warm-up
