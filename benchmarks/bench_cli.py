@@ -109,8 +109,13 @@ def region(eta: str, theta: str, repeats: int) -> dict:
         t0 = time.perf_counter()
         rg.collapse_region(grid)
         core.append(time.perf_counter() - t0)
-        wall, _ = cli(*argv)
-        whole.append(wall)
+        # the plain command (its summary table on stderr), as a user runs it: --format json would add the
+        # formatting of ~7 MB of records to stdout, which is not the command's own cost
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "collapsecli", *argv], stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, check=True,
+                       env={**os.environ, "COLLAPSE_COMPILE_NOTICE": "0"})
+        whole.append(time.perf_counter() - t0)
     return {"engine": grid.size / statistics.median(core), "whole": grid.size / statistics.median(whole),
             "core_s": statistics.median(core), "whole_s": statistics.median(whole), "points": grid.size}
 
