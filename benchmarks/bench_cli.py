@@ -41,6 +41,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_many_body  # noqa: E402  (the engine measure, shared rather than copied)
 
+from collapsecli.core import many_body as mb_core  # noqa: E402
 from collapsecli.core import monte_carlo as mc  # noqa: E402
 from collapsecli.core import region as rg  # noqa: E402
 from collapsecli.core.params import CollisionParams  # noqa: E402
@@ -78,6 +79,23 @@ def many_body(n: int, collisions: int, repeats: int) -> dict:
             run_phase.append(float(record["collisions_per_second"]))
     return {"engine": statistics.median(engine), "run": statistics.median(run_phase) if run_phase else float("nan"),
             "whole": statistics.median(whole), "engine_all": engine, "whole_all": whole}
+
+
+def driver_against_engine(n: int, collisions: int, repeats: int) -> dict:
+    """collisions/s of the run driver (``mb.simulate``: chunks sized by wall time, energy samples, progress
+    reports) against bare ``Engine.run_chunk`` calls, alternating in this process from fresh scenes: the CLI's run
+    phase without the process start-up."""
+    params = CollisionParams(1.0, 1.0, 1.5)
+    engine, driver = [], []
+    for k in range(repeats):
+        eng = mb_core.Engine(mb_core.initial_state(n, bench_many_body.NU, seed=k, rotating=False), params)
+        t0 = time.perf_counter()
+        eng.run_chunk(collisions, 10 ** 12, 1e-300)
+        engine.append(collisions / (time.perf_counter() - t0))
+        result = mb_core.simulate(params, mb_core.initial_state(n, bench_many_body.NU, seed=k, rotating=False),
+                                  mb_core.RunSettings(max_collisions=collisions))
+        driver.append(result.collisions / result.wall_time)
+    return {"engine": statistics.median(engine), "driver": statistics.median(driver)}
 
 
 def probability(trials: int, repeats: int) -> dict:
@@ -249,6 +267,9 @@ def main() -> None:
         for n, collisions in sizes:
             m = many_body(n, collisions, repeats)
             rows.append((f"many-body N={n}, {collisions:.0e} collisions", "collisions/s", m))
+            d = driver_against_engine(n, min(collisions, 1_000_000), max(repeats, 2))
+            print(f"in one process, N={n}: driver (simulate) {d['driver']:.4g} collisions/s, engine "
+                  f"{d['engine']:.4g}: driver/engine {d['driver'] / d['engine']:.3f}")
     if "probability" in parts:
         trials = 50_000 if args.quick else 2_000_000
         rows.append((f"probability {trials:.0e} trials, 1 worker", "trials/s", probability(trials, repeats)))
