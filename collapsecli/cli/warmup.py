@@ -24,8 +24,11 @@ from collapsecli.core.errors import RunError
 STEPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("region (linear theory)", ("region", "--eta", "0:1:0.5", "--theta", "0:120:60", "--scan", "20")),
     ("three-body", ("three-body", "--r", "0.1", "--eta", "0.05", "--theta", "84.8")),
-    ("probability (Monte Carlo)", ("probability", "--r", "0.1", "--eta", "0.05", "--trials", "200",
-                                   "--workers", "1")),
+    ("three-body, double-double", ("three-body", "--r", "0.1", "--eta", "0.05", "--theta", "84.8", "--digits", "dd",
+                                   "--gap", "1e-25")),
+    # r = 0.02, eta = 0 collapses in ~2% of trials: candidates, so the verification kernel compiles too
+    ("probability (Monte Carlo, verification)", ("probability", "--r", "0.02", "--eta", "0", "--trials", "1000",
+                                                 "--workers", "1")),
     ("many-body, rotating", ("many-body", "--n", "64", "--r", "0.7", "--eta", "0.3", "--max-collisions", "500")),
     ("many-body, smooth", ("many-body", "--n", "64", "--r", "0.7", "--eta", "1", "--max-collisions", "500")),
 )
