@@ -23,7 +23,8 @@ EPS = float(np.finfo(float).eps)
 KERNEL_MODULES = frozenset({
     "test_collision", "test_collision_time", "test_double_double", "test_jit_cache", "test_ladder",
     "test_linear_recursion", "test_many_body", "test_many_body_physics", "test_monte_carlo", "test_region",
-    "test_stability_engines", "test_three_body", "test_three_body_dd", "test_three_body_precision", "test_tradeoff",
+    "test_stability_engines", "test_tc", "test_tc_structure", "test_three_body", "test_three_body_dd",
+    "test_three_body_precision", "test_tradeoff", "test_verify",
 })
 TESTS = Path(__file__).resolve().parent
 

@@ -11,6 +11,7 @@ the state can be checked after every collision; the float64 twin must reproduce 
 from __future__ import annotations
 
 import math
+import os
 
 import mpmath
 import numpy as np
@@ -366,7 +367,12 @@ def test_many_body_simultaneous_collisions(scene):
     check_many_body(ROUGH, x, v)
 
 
-@settings(max_examples=20)
+#: Without numba (the NUMBA_DISABLE_JIT pass) each example runs the many-body engine as plain Python, ~100x slower:
+#: a few examples keep the twin's path covered there; the compiled pass draws the full set.
+NEAR_DEGENERATE_EXAMPLES = 20 if os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0") else 4
+
+
+@settings(max_examples=NEAR_DEGENERATE_EXAMPLES)
 @given(log_gap=st.one_of(st.floats(-16.5, -8.0), st.just(-math.inf)), direction=st.floats(0.0, 360.0),
        log_speed=st.floats(-17.0, 0.0), third_angle=st.floats(0.0, 360.0),
        third_gap=st.one_of(st.floats(0.0, 1e-13), st.floats(1e-3, 3.0)), r=st.floats(1e-3, 1.0),
