@@ -21,15 +21,17 @@ from collapsecli.kernels import many_body as mbk
 from test_many_body import TWIN_COLLISIONS, TWIN_EARLY, TWIN_EARLY_RTOL, TWIN_TIME_RTOL
 
 #: sha256 (first 16 hex digits) of the CSV files of same-seed runs, recorded with the engine as it was before
-#: the TC model existed (main at ebe504b). ``--tc 0`` must reproduce them byte for byte.
+#: the TC model existed (main at ebe504b; energy.csv re-recorded on branch rel15 at f5aa5c8, still without TC,
+#: after its temperatures became plain numpy sums instead of BLAS dot products: the same samples, last bits
+#: changed). ``--tc 0`` must reproduce them byte for byte.
 #: (r, eta, I), N, seed, settings -> {file: digest}
 BEFORE_TC = [
     ((0.4, 0.3, 1.5), 64, 0, {"max_collisions": 20000},  # a confirmed collapse at collision 857
-     {"state.csv": "3371e57c043dfc22", "events.csv": "d580fe428bd4ccde", "energy.csv": "65336abb38d76438"}),
+     {"state.csv": "3371e57c043dfc22", "events.csv": "d580fe428bd4ccde", "energy.csv": "b302400d9234b3b9"}),
     ((0.3, 1.0, 1.5), 64, 5, {"max_collisions": 5000},  # smooth, several velocity rescalings
-     {"state.csv": "ec8a4145dee73eec", "events.csv": "694a70161e19bedd", "energy.csv": "ef37fe2eda0cf063"}),
+     {"state.csv": "ec8a4145dee73eec", "events.csv": "694a70161e19bedd", "energy.csv": "ba341e61a23c9d88"}),
     ((0.8, 0.3, 1.5), 128, 4, {"max_collisions": 6000},
-     {"state.csv": "dea61a0b346efda6", "events.csv": "674f8f0e313862a2", "energy.csv": "069ee1d76f40a7fa"}),
+     {"state.csv": "dea61a0b346efda6", "events.csv": "674f8f0e313862a2", "energy.csv": "fae3ff2a57a9ccb5"}),
 ]
 #: Energy of one TC-elastic collision is conserved up to round-off: the velocities and spins (|v| ~ 1) are each
 #: rounded once or twice (a few ulp), so |dE| / E stays below ~10 ulp; 1e-14 (45 ulp) is the bound.
