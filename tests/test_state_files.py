@@ -53,7 +53,8 @@ def test_large_runs_write_the_state_as_npz(tmp_path, capsys, monkeypatch):
                                   "--eta", "1", "--max-collisions", "400", "-q", "--format", "json"], capsys)
         assert code == 0, err
         record = json.loads(stdout)
-        runs.append({k: record[k] for k in ("collisions", "time", "box_side", "line_straightness")})
+        line = next(k for k in record if k.endswith("line_straightness"))  # last_collisions_ without a collapse
+        runs.append({k: record[k] for k in ("collisions", "time", "box_side", line)})
     assert runs[0] == runs[1]
 
 

@@ -159,22 +159,27 @@ def _sci(x: float) -> str:
 
 
 def _report(session: Session, result: mc.ProbabilityResult) -> None:
-    """The summary table and the speed on stderr."""
+    """The summary tables (the criterion's, then the verified one; each fits 80 columns) and the speed on stderr."""
     points, run, verified = result.points, result.run, result.verified
-    header = ("r", "eta", "collapses", "p", "95% CI") + (
-        ("real", "deep", "false", "undec", "p verified", "p deep") if verified else ())
-    rows = []
+    rows, checks = [], []
     for p in points:
         interval = f"{_sci(p.p_low)}..{_sci(p.p_high)}" if p.collapsed else f"< {_sci(p.p_high)}"
-        checked = f"/{p.checked:,}" if p.checked < p.collapsed else ""
-        rows.append((f"{p.r:g}", f"{p.eta:g}", f"{p.collapsed:,}", _sci(p.p), interval)
-                    + ((f"{p.real:,}{checked}", f"{p.deep_transients:,}", f"{p.false_alarms:,}", f"{p.undecided:,}",
-                        _sci(p.p_verified), _sci(p.p_deep)) if verified else ()))
+        rows.append((f"{p.r:g}", f"{p.eta:g}", f"{p.collapsed:,}", _sci(p.p), interval))
+        if verified:
+            sampled = f" of {p.checked:,}" if p.checked < p.collapsed else ""
+            v_interval = (f"{_sci(p.p_verified_low)}..{_sci(p.p_verified_high)}" if p.real
+                          else f"< {_sci(p.p_verified_high)}")
+            checks.append((f"{p.r:g}", f"{p.eta:g}", f"{p.real:,}{sampled}", f"{p.deep_transients:,}",
+                           f"{p.false_alarms:,}", f"{p.undecided:,}", _sci(p.p_verified), v_interval))
     trials = sorted({p.trials for p in points})
     per_point = f"{trials[0]:,}" if len(trials) == 1 else f"{trials[0]:,}..{trials[-1]:,}"
     session.table(f"Collapse probability, {per_point} trials per point (I = {run.I:g}, nu = {run.recipe.nu:g}, "
-                  f"gap < {run.recipe.gap_threshold:g}, seed {run.seed})"
-                  + ("; every candidate verified on the precision ladder" if verified else ""), rows, header)
+                  f"gap < {run.recipe.gap_threshold:g}, seed {run.seed})", rows,
+                  ("r", "eta", "collapses", "p", "95% CI"))
+    if verified:
+        session.table("Every candidate verified on the precision ladder: real, deep transient, false alarm, "
+                      "undecided (p_deep in probability.csv)", checks,
+                      ("r", "eta", "real", "deep", "false", "undec", "p verified", "95% CI"))
     rate = result.trials_per_second
     session.info(f"{result.trials_computed:,} trials in {result.seconds:.2f} s"
                  + (f" ({rate:,.0f} trials/s" if math.isfinite(rate) else " (")

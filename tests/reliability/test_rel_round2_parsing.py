@@ -321,8 +321,9 @@ def test_many_body_run_options_under_resume(option, value, key, cli, tmp_path):
     (["three-body", "--scene", "SCENE", "--spectator-gap", "0.5"], "--spectator-gap"),
     (["three-body", "--seed", "1", "--off-mode", "0.5"], "--off-mode"),
     (["three-body", "--seed", "1", "--spectator-gap", "0.5"], "--spectator-gap"),
-    (["probability", "--trials", "10", "--workers", "1", "--verify-digits", "40"], "--verify-digits"),
-    (["probability", "--trials", "10", "--workers", "1", "--verify-gap", "1e-20"], "--verify-gap"),
+    # verification is the default: its options have no effect with --no-verify
+    (["probability", "--trials", "10", "--workers", "1", "--no-verify", "--verify-digits", "70"], "--verify-digits"),
+    (["probability", "--trials", "10", "--workers", "1", "--no-verify", "--verify-gap", "1e-20"], "--verify-gap"),
 ], ids=lambda a: " ".join(a) if isinstance(a, list) else a)
 def test_option_without_effect_is_refused_or_warned(argv, option, cli, tmp_path):
     scene = tmp_path / "s.csv"
