@@ -343,14 +343,14 @@ def measure_mp(params: CollisionParams, x, v, w, digits: int, gap: float, max_co
     out = np.full(kv.OUT_COLUMNS, math.nan)
     engine = _MPRun(params, x, v, w, digits)
     code, n_a, rows_a = engine.advance(gap * 10.0 ** SETTLE_DECADES, max_collisions)
-    least = float(rows_a[:, COL_NEXT_GAP].min()) if rows_a.shape[0] else math.inf
+    least = float(np.nanmin(rows_a[:, COL_NEXT_GAP])) if np.isfinite(rows_a[:, COL_NEXT_GAP]).any() else math.inf
     out[[kv.OUT_STATUS, kv.OUT_COLLISIONS, kv.OUT_MIN_GAP]] = code, n_a, least
     if code != codes.COLLAPSED:
         return out
     s_a, _ = engine.tail()
     code, k, rows_b = engine.advance(gap, max_collisions - n_a)
-    if rows_b.shape[0]:
-        least = min(least, float(rows_b[:, COL_NEXT_GAP].min()))
+    if np.isfinite(rows_b[:, COL_NEXT_GAP]).any():
+        least = min(least, float(np.nanmin(rows_b[:, COL_NEXT_GAP])))
     out[[kv.OUT_STATUS, kv.OUT_COLLISIONS, kv.OUT_MIN_GAP, kv.OUT_K]] = code, n_a + k, least, k
     out[kv.OUT_ALTERNATING] = float(_alternates(rows_b))
     if code != codes.COLLAPSED:
