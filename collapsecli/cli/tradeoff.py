@@ -24,8 +24,8 @@ HELP = f"""Speed against accuracy: measure each method on this machine and chart
 Charts (--charts, comma-separated; default all):
 
 precision: three-body collapse from the eigenmode (Fig. 2 case r=0.1, eta=0.05, theta=84.8, I=1.5, and a
-nonrotating case) in each arithmetic (numba float64 kernel, float64 twin, mpmath 20/30/50/100 digits),
-criterion off so each run goes until its arithmetic gives out: time per collision against the smallest gap
+nonrotating case) in each arithmetic (numba float64 kernel, float64 twin, compiled double-double, mpmath
+20/30/50/100 digits), criterion off so each run goes until its arithmetic gives out: time per collision against the smallest gap
 followed within {to.FAITHFUL_RTOL:g} relative of a {to.REFERENCE_DIGITS}-digit reference, and against the error of
 the fitted lambda.
 
