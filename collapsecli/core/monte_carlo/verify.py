@@ -337,10 +337,14 @@ def _theory(params: CollisionParams, theta_deg: float) -> tuple[int, complex, fl
     return code, complex(counted[0]), float(abs(counted[1]) / top) if counted.size > 1 and top > 0 else math.nan
 
 
-def measure_mp(params: CollisionParams, x, v, w, digits: int, gap: float, max_collisions: int) -> np.ndarray:
+def measure_mp(params: CollisionParams, x, v, w, digits: int, gap: float, max_collisions: int,
+               trigger_theta: float = math.nan) -> np.ndarray:
     """One rung in mpmath at ``digits``: the same measurements as the compiled rung
-    (:func:`collapsecli.kernels.verify.verify_rows`), as one row of its ``out`` columns."""
+    (:func:`collapsecli.kernels.verify.verify_rows`), as one row of its ``out`` columns (the trigger's linear
+    verdict only if ``trigger_theta`` is given)."""
     out = np.full(kv.OUT_COLUMNS, math.nan)
+    if math.isfinite(trigger_theta):
+        out[kv.OUT_TRIGGER_CODE] = _theory(params, trigger_theta)[0]
     engine = _MPRun(params, x, v, w, digits)
     code, n_a, rows_a = engine.advance(gap * 10.0 ** SETTLE_DECADES, max_collisions)
     least = float(np.nanmin(rows_a[:, COL_NEXT_GAP])) if np.isfinite(rows_a[:, COL_NEXT_GAP]).any() else math.inf
@@ -433,13 +437,12 @@ def classify_rows(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = 
         kv.verify_rows(rows, cdd.coefficients_dd(params), params.rotating, params.r, params.eta, params.I, TIE_RTOL,
                        gap * 10.0 ** SETTLE_DECADES, gap, plan.max_collisions, ITERATED_COLLISIONS, record, out)
     else:
-        out = np.array([measure_mp(params, *_start(row), int(first), gap, plan.max_collisions) for row in rows])
+        out = np.array([measure_mp(params, *_start(row), int(first), gap, plan.max_collisions,
+                                   float(row[mk.CAND_THETA])) for row in rows])
     verdicts = []
     for row, measured in zip(rows, out):
         trial = first_trial + int(row[mk.CAND_TRIAL])
-        trigger = _verdict_name(params, int(measured[kv.OUT_TRIGGER_CODE]), float(row[mk.CAND_THETA]))[1] \
-            if first == DD else _verdict_name(params, _theory(params, float(row[mk.CAND_THETA]))[0],
-                                              float(row[mk.CAND_THETA]))[1]
+        trigger = _verdict_name(params, int(measured[kv.OUT_TRIGGER_CODE]), float(row[mk.CAND_THETA]))[1]
         used = [str(first)]
         verdict = _decide(params, measured, trial, used[0], not climbs, trigger, _modes_input(params, measured))
         for step, (digits, deeper) in enumerate(climbs):
@@ -455,7 +458,7 @@ def classify_rows(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = 
 
 def _modes_input(params: CollisionParams, measured: np.ndarray):
     """``(block, picked state at B)`` for :func:`predict_by_modes`, when the iteration reached its horizon."""
-    if int(measured[kv.OUT_SEPARATION]) != HORIZON_REACHED if np.isfinite(measured[kv.OUT_SEPARATION]) else True:
+    if measured[kv.OUT_SEPARATION] != HORIZON_REACHED:  # NaN (not measured) is not the horizon either
         return None
     block, picked = recursion_block(params, float(measured[kv.OUT_THETA]))
     return block, measured[kv.OUT_STATE:kv.OUT_STATE + 4][list(picked)]
