@@ -51,3 +51,41 @@ def test_help_lists_every_command():
     assert out.returncode == 0
     listed = [line.split()[1] for line in out.stdout.splitlines() if line.startswith("│ ") and len(line.split()) > 2]
     assert [name for name in listed if name in COMMANDS] == list(COMMANDS)
+
+
+def test_exit_is_bounded_when_a_thread_would_keep_the_process_alive():
+    """As the console script, a command that has ended exits within EXIT_GRACE_S with its own code, even if
+    something (here a thread that never ends; in the field a worker pool's clean-up) would hold the interpreter's
+    exit. Without the guard this process would never end."""
+    script = ("import sys, threading\nfrom collapsecli.cli import app\napp.EXIT_GRACE_S = 0.5\n"
+              "threading.Thread(target=threading.Event().wait).start()\n"
+              "sys.argv = ['collapse', 'eigen', '--r', '0.1', '--eta', '0.05', '--theta', '84.8', '-q', '--format', 'csv']\napp.main()")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip(), out.stderr
+    failed = subprocess.run([sys.executable, "-c", script.replace("'--r', '0.1'", "'--r', '-1'")],
+                            capture_output=True, text=True, timeout=120)
+    assert failed.returncode == 2 and failed.stderr.startswith("collapse: error:"), failed.stderr
+
+
+def test_an_interrupt_inside_a_deferred_step_is_raised_when_the_step_ends():
+    """The CLI's handler defers the first signal inside core.interrupts.deferred (starting a worker process): the
+    step finishes, then KeyboardInterrupt; outside a step the signal raises at once."""
+    import signal
+
+    from collapsecli.cli import signals
+    from collapsecli.core import interrupts
+
+    finished = []
+    with signals.installed():
+        with pytest.raises(KeyboardInterrupt):
+            with interrupts.deferred():
+                signal.raise_signal(signal.SIGINT)
+                finished.append("step")
+            finished.append("after")  # not reached: the deferred interrupt is raised at the step's end
+        assert finished == ["step"] and signals.received == [signal.SIGINT]
+    with signals.installed():  # a new command: nothing pending from the last one
+        with interrupts.deferred():
+            finished.append("clean")
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGTERM)
+    assert finished == ["step", "clean"]

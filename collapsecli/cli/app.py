@@ -4,9 +4,12 @@ into a one-line message and an exit code (2: bad input, 1: a run that failed, 13
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import sys
+import threading
+import time
 from collections.abc import MutableMapping
 from typing import Annotated, Optional
 
@@ -161,10 +164,36 @@ def _interrupted() -> None:
     _fail("interrupted" + (f" ({signals.describe()})" if signals.received else ""), 130)
 
 
+#: Seconds the interpreter's own exit may take once a command has ended (it joins the bookkeeping threads and the
+#: processes of a worker pool; normally well under a second). Past it the process ends with the command's code.
+EXIT_GRACE_S = 10.0
+
+
+def _exit_guard(code: int) -> None:
+    def stop():
+        time.sleep(EXIT_GRACE_S)
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
+
+    threading.Thread(target=stop, daemon=True, name="exit-guard").start()
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Entry point of the console script: run the app and map every failure to one line and an exit code."""
-    with signals.installed():
-        _main(argv)
+    """Entry point of the console script: run the app and map every failure to one line and an exit code.
+
+    As the console script (``argv`` None) the exit is bounded: every output is written before the exit starts, and
+    a worker pool's clean-up that hangs (a CPython pool thread waiting on a worker killed mid-message) cannot keep
+    the process alive past :data:`EXIT_GRACE_S`. Called with ``argv`` (embedded, tests) nothing is armed."""
+    try:
+        with signals.installed():
+            _main(argv)
+    except SystemExit as exc:
+        if argv is None:
+            code = exc.code
+            _exit_guard(code if isinstance(code, int) else (0 if code is None else 1))
+        raise
 
 
 def _main(argv):

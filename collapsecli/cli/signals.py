@@ -7,6 +7,8 @@
   The command then finishes writing, records status ``interrupted`` and exits 130.
 - Either way the run ends with the same one line, ``collapse: error: interrupted (SIGINT)`` (or SIGTERM), printed
   by :mod:`collapsecli.cli.app` even with ``--quiet``.
+- Inside a step of the core that must not be cut in two (starting a worker process,
+  :func:`collapsecli.core.interrupts.deferred`) the first signal is raised when the step ends.
 - A third signal aborts at once (exit 130; atomic writes still leave no torn file, at most a hidden temporary one).
 
 Signals are counted so that a failure they cause (local workers killed by the terminal's Ctrl-C) is reported as the
@@ -18,6 +20,8 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+
+from collapsecli.core import interrupts
 
 NAMES = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}
 
@@ -32,7 +36,7 @@ def on_signal(signum, frame):
         with contextlib.suppress(OSError):
             os.write(2, b"collapse: error: interrupted three times: aborted\n")
         os._exit(130)
-    if len(received) == 1 and not _hold[0]:
+    if len(received) == 1 and not _hold[0] and not interrupts.defer_interrupt():
         raise KeyboardInterrupt
 
 
@@ -41,6 +45,7 @@ def installed():
     """Install :func:`on_signal` for SIGINT and SIGTERM for the duration of a command (main thread only)."""
     received.clear()
     _hold[0] = 0
+    interrupts.reset()
     previous = {}
     for signum in NAMES:
         with contextlib.suppress(ValueError):  # not the main thread (embedded use): leave signals alone

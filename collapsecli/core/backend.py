@@ -53,6 +53,7 @@ import time
 import uuid
 from typing import Callable, Iterable, Sequence
 
+from collapsecli.core import interrupts
 from collapsecli.core.errors import ParameterError, RunError
 
 #: Default seconds to wait for a dask scheduler before giving up (connection attempts are retried until then).
@@ -82,6 +83,9 @@ def _run_chunk_safely(function, spec):
     except Exception as exc:  # reported to the caller as RunError with the chunk named
         return False, f"{type(exc).__name__}: {exc}"
 
+
+#: Seconds to wait for a stopped worker to end, after SIGTERM and again after SIGKILL.
+ABORT_JOIN_S = 5.0
 
 #: Seconds between a local worker's checks that the process that started it is still alive.
 PARENT_POLL_S = 0.5
@@ -181,7 +185,10 @@ class LocalBackend(Backend):
                     if item is None:
                         exhausted = True
                         break
-                    future = self._executor.submit(_run_chunk_safely, function, item[1])
+                    # A submit may start a worker (the first ones: seconds, with the forkserver's preload): an
+                    # interrupt then waits for the worker to be registered, so _abort can stop it.
+                    with interrupts.deferred():
+                        future = self._executor.submit(_run_chunk_safely, function, item[1])
                     pending[future] = item
                 if not pending:
                     break
@@ -211,7 +218,10 @@ class LocalBackend(Backend):
                 process.terminate()
         for process in processes:
             with contextlib.suppress(Exception):
-                process.join(timeout=5)
+                process.join(timeout=ABORT_JOIN_S)
+                if process.is_alive():  # SIGTERM not acted on in time: the interpreter's exit would wait for it
+                    process.kill()
+                    process.join(timeout=ABORT_JOIN_S)
         self._executor = None
 
     def close(self):

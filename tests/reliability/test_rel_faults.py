@@ -167,6 +167,44 @@ def test_probability_sigterm_twice_and_two_resumes(reference, tmp_path):
     _assert_complete_files(tmp_path)
 
 
+def _children(pid) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _is_forkserver(pid) -> bool:
+    try:
+        return b"forkserver" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+
+
+#: Seconds after the forkserver appears: inside its preload (1-3 s), while the caller waits for the first worker.
+IN_START_UP = 0.3
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads the process tree from /proc")
+def test_probability_sigterm_while_the_workers_start(tmp_path):
+    """SIGTERM while the pool starts its first worker (the forkserver exists and has no child yet): one line, exit
+    130. Before the start was made uninterruptible (core.interrupts.deferred), the worker being started was left
+    unregistered and printed a multiprocessing traceback (FileNotFoundError) when it died; seen 3 of 3 tries."""
+    def starting(process):
+        servers = [c for c in _children(process.pid) if _is_forkserver(c)]
+        return bool(servers) and not _children(servers[0])
+
+    with _started([*LONG, "--workers", "2", "--out", str(tmp_path)]) as process:
+        _wait_for(lambda: starting(process), process, poll=0.002)
+        assert process.poll() is None, "the run ended before its pool started"
+        time.sleep(IN_START_UP)
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=SIGNAL_TIMEOUT)
+    assert_one_line_error(process.returncode, err, 130, "interrupted (SIGTERM)")
+    assert io.read_json(tmp_path / "metadata.json")["status"] == "interrupted"
+    _assert_complete_files(tmp_path)
+
+
 def test_region_interrupt_keeps_the_computed_points(cli, tmp_path, monkeypatch):
     """A real SIGINT in a `region` sweep once 3 chunks are done (raised from the progress observer, so the
     moment does not depend on the machine's load): exit 130, region.csv holds exactly the points computed, as
