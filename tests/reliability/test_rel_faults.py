@@ -364,14 +364,26 @@ def test_many_body_ensemble_interrupt_then_rerun_gives_the_same_counts(tmp_path)
     assert a["collapsed"].tolist() == b["collapsed"].tolist() and a["runs"].tolist() == b["runs"].tolist()
 
 
+#: Wall-time cap (s) of each member of the interrupted ensemble.
+MEMBER_WALL = 3.0
+
+
 def test_many_body_serial_ensemble_stops_on_ctrl_c(tmp_path):
     """An ensemble on one worker (in this process), Ctrl-C while the second member runs: the ensemble stops
     (it does not go on with the next member), exit 130, metadata 'interrupted', the finished first member kept
     in ensemble_runs.csv and not counted with the interrupted one."""
     out = tmp_path / "out"
-    with _started(["many-body", "--n", "1024", "--r", "0.95", "--seeds", "3", "--workers", "1", "--max-wall", "3",
-                   "-q", "--out", str(out)]) as process:
-        time.sleep(8.0)  # start-up ~2 s, member 0 capped at 3 s wall time, then inside member 1
+    # The signal must land inside member 1, i.e. between start-up + 1 and start-up + 2 member wall caps. Start-up
+    # (interpreter, kernels from the cache, the first engine) is measured here, under the same load, on a run of
+    # one collision: a fixed sleep failed whenever the machine was slow enough to still be in member 0.
+    started = time.monotonic()
+    probe = run_sub(["many-body", "--n", "1024", "--r", "0.95", "--max-collisions", "1", "-q"], timeout=RUN_TIMEOUT,
+                    env=_env())
+    start_up = time.monotonic() - started
+    assert probe.returncode == 0, probe.stderr
+    with _started(["many-body", "--n", "1024", "--r", "0.95", "--seeds", "3", "--workers", "1", "--max-wall",
+                   str(MEMBER_WALL), "-q", "--out", str(out)]) as process:
+        time.sleep(start_up + 1.5 * MEMBER_WALL)  # the middle of member 1
         assert process.poll() is None, "the ensemble ended before the signal"
         os.killpg(process.pid, signal.SIGINT)
         _, err = process.communicate(timeout=SIGNAL_TIMEOUT)
