@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from collapsecli.kernels import calendar_queue as cq
 from collapsecli.kernels.jit import kernel
 
 # ------------------------------------------------------------------------------------------------ binary heap --
@@ -27,15 +28,20 @@ HEAP_ARITY = 4
 
 @kernel(inline="always")
 def heap_sift_up(heap, hkey, hpos, p):
-    """Move the entry at slot ``p`` up until its parent's key is not larger (hole-based, no swaps)."""
+    """Move the entry at slot ``p`` up while it comes before its parent (hole-based, no swaps).
+
+    The order is the queue's strict total order (:func:`~collapsecli.kernels.calendar_queue.entry_before`: nan
+    first, then key, then group index), written out so that the parent's group is read only on a tie or a nan.
+    """
     item = heap[p]
     k = hkey[p]
     while p > 0:
         parent = (p - 1) >> 2
-        if hkey[parent] <= k:
-            break
+        kp = hkey[parent]
+        if kp < k or (kp == k and heap[parent] < item) or (kp != kp and (k == k or heap[parent] < item)):
+            break  # the parent comes first
         heap[p] = heap[parent]
-        hkey[p] = hkey[parent]
+        hkey[p] = kp
         hpos[heap[p]] = p
         p = parent
     heap[p] = item
@@ -46,7 +52,8 @@ def heap_sift_up(heap, hkey, hpos, p):
 
 @kernel(inline="always")
 def heap_sift_down(heap, hkey, hpos, p):
-    """Move the entry at slot ``p`` down until no child has a smaller key."""
+    """Move the entry at slot ``p`` down until it comes before all its children (the order of
+    :func:`heap_sift_up`)."""
     n = heap.shape[0]
     item = heap[p]
     k = hkey[p]
@@ -58,11 +65,12 @@ def heap_sift_down(heap, hkey, hpos, p):
         ck = hkey[first]
         last = min(first + 4, n)
         for c in range(first + 1, last):
-            if hkey[c] < ck:
-                ck = hkey[c]
+            kc = hkey[c]
+            if kc < ck or (kc == ck and heap[c] < heap[child]) or (kc != kc and (ck == ck or heap[c] < heap[child])):
+                ck = kc
                 child = c
-        if k <= ck:
-            break
+        if k < ck or (k == ck and item < heap[child]) or (k != k and (ck == ck or item < heap[child])):
+            break  # the entry comes before its first child
         heap[p] = heap[child]
         hkey[p] = ck
         hpos[heap[p]] = p
@@ -75,7 +83,7 @@ def heap_sift_down(heap, hkey, hpos, p):
 
 @kernel(inline="always")
 def heap_update(heap, hkey, hpos, i, k):
-    """Give disk ``i`` the new key ``k`` and restore the heap (either direction)."""
+    """Give entry ``i`` the new key ``k`` and restore the heap (either direction)."""
     p = hpos[i]
     hkey[p] = k
     q = heap_sift_up(heap, hkey, hpos, p)
@@ -108,44 +116,178 @@ def queue_groups(n):
 
 @kernel(inline="always")
 def group_argmin(dkey, g):
-    """The disk of group ``g`` with the smallest key (the lowest index on a tie)."""
+    """The first disk of group ``g`` in the queue's order: a nan key if there is one, else the smallest key (the
+    lowest index on a tie, and among nans)."""
     base = g << QUEUE_SHIFT
     m = dkey[base]
     arg = base
     for c in range(base + 1, base + QUEUE_GROUP):
-        if dkey[c] < m:
-            m = dkey[c]
+        kc = dkey[c]
+        if kc < m or (kc != kc and m == m):
+            m = kc
             arg = c
     return arg
 
 
 @kernel(inline="always")
 def queue_set(heap, hkey, hpos, dkey, gdisk, i, k):
-    """Give disk ``i`` the event time ``k``; re-key its group in the heap if the group's minimum changed.
+    """(Heap) Give disk ``i`` the event time ``k``; re-key its group in the heap if the group's key changed.
 
-    ``gdisk[g]`` is the disk holding group g's minimum (the lowest index on a tie), so a pop needs no scan.
-    A nan key becomes its group's key (the heap floats it to the root, where the main loop stops on it).
+    ``gdisk[g]`` is the disk holding group g's key (:func:`group_argmin`), so a pop needs no scan. A nan key
+    becomes its group's key and comes out first (the engine's main loop stops on it).
     """
     dkey[i] = k
     g = i >> QUEUE_SHIFT
     arg = group_argmin(dkey, g)
     m = dkey[arg]
-    if k != k:
-        m = k
-        arg = i
     gdisk[g] = arg
-    if m != hkey[hpos[g]]:
+    if m != hkey[hpos[g]]:  # (always true for a nan)
         heap_update(heap, hkey, hpos, g, m)
 
 
 @kernel
-def queue_build(heap, hkey, hpos, dkey, gdisk, key):
-    """Fill the queue from the per-disk keys ``key`` (length N; ``dkey`` is padded with ``inf``)."""
-    n = key.shape[0]
-    for c in range(dkey.shape[0]):
-        dkey[c] = key[c] if c < n else math.inf
-    gkey = np.empty(heap.shape[0])
-    for g in range(heap.shape[0]):
+def queue_rebuild(heap, hkey, hpos, dkey, gdisk):
+    """(Heap) Recompute every group's key from ``dkey`` and heapify (O(N))."""
+    groups = heap.shape[0]
+    gkey = np.empty(groups)
+    for g in range(groups):
         gdisk[g] = group_argmin(dkey, g)
         gkey[g] = dkey[gdisk[g]]
     heap_build(heap, hkey, hpos, gkey)
+
+
+@kernel
+def queue_build(heap, hkey, hpos, dkey, gdisk, key):
+    """(Heap) Fill the queue from the per-disk keys ``key`` (length N; ``dkey`` is padded with ``inf``)."""
+    n = key.shape[0]
+    for c in range(dkey.shape[0]):
+        dkey[c] = key[c] if c < n else math.inf
+    queue_rebuild(heap, hkey, hpos, dkey, gdisk)
+
+
+# ----------------------------------------------------------------------------------- one interface, two queues --
+#: ``queue[0]``: which queue holds the groups.
+QUEUE_HEAP = 0
+QUEUE_CALENDAR = 1
+#: Names of the queues (``Engine(queue=...)``).
+QUEUE_KINDS = {"heap": QUEUE_HEAP, "calendar": QUEUE_CALENDAR}
+
+
+def queue_arrays(kind, n):
+    """A fresh queue tuple for ``n`` disks (all keys inf until :func:`queue_load`)::
+
+        queue = (kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci)
+
+    ``dkey`` float64 (8 G,) per-disk keys (padded with inf), ``gdisk`` int64 (G,) the disk holding each group's key;
+    the heap's ``heap, hkey, hpos`` (G,) and the calendar's ``crec`` (G, 4), ``chead`` (nb + 3,), ``cf``, ``ci``
+    (:mod:`collapsecli.kernels.calendar_queue`); the arrays of the other queue are empty. The Engine allocates
+    ``dkey`` 64-byte aligned (one group, one cache line) and passes its own; this helper is for tests.
+    """
+    groups = queue_groups(n)
+    dkey = np.full(groups * QUEUE_GROUP, math.inf)
+    return queue_with(kind, dkey, groups)
+
+
+def queue_with(kind, dkey, groups):
+    """The queue tuple of :func:`queue_arrays` around a given ``dkey`` (8 G,)."""
+    gdisk = np.zeros(groups, dtype=np.int64)
+    heap_n = groups if kind == QUEUE_HEAP else 0
+    cal_n = groups if kind == QUEUE_CALENDAR else 0
+    nb = cq.calendar_buckets(cal_n) if kind == QUEUE_CALENDAR else 0
+    ci = np.zeros(cq.CAL_NI, dtype=np.int64)
+    ci[cq.CI_NB] = nb
+    return (int(kind), dkey, gdisk, np.zeros(heap_n, dtype=np.int64), np.zeros(heap_n),
+            np.zeros(heap_n, dtype=np.int64), np.zeros((cal_n, 4)), -np.ones(nb + 3 if cal_n else 0, dtype=np.int64),
+            np.zeros(cq.CAL_NF), ci)
+
+
+@kernel
+def _calendar_rebuild(dkey, gdisk, crec, chead, cf, ci):
+    groups = gdisk.shape[0]
+    gkey = np.empty(groups)
+    for g in range(groups):
+        gdisk[g] = group_argmin(dkey, g)
+        gkey[g] = dkey[gdisk[g]]
+    cq.calendar_build(crec, chead, cf, ci, gkey)
+
+
+@kernel
+def queue_load(queue, key):
+    """Fill the queue from the per-disk keys ``key`` (length N <= 8 G; the rest of ``dkey`` is set to inf)."""
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    n = key.shape[0]
+    for c in range(dkey.shape[0]):
+        dkey[c] = key[c] if c < n else math.inf
+    queue_refresh(queue)
+
+
+@kernel
+def queue_refresh(queue):
+    """Rebuild the queue from its own ``dkey`` (after the keys were shifted or scaled all together)."""
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    if kind == QUEUE_HEAP:
+        queue_rebuild(heap, hkey, hpos, dkey, gdisk)
+    else:
+        _calendar_rebuild(dkey, gdisk, crec, chead, cf, ci)
+
+
+@kernel(inline="always")
+def queue_top(queue):
+    """The next event: ``(time, disk)`` of the front entry in the queue's order (nan first; ``(inf, any)`` when no
+    disk has an event)."""
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    if kind == QUEUE_HEAP:
+        return hkey[0], gdisk[heap[0]]
+    g = cq.calendar_top(crec, chead, cf, ci)
+    return crec[g, cq.R_KEY], gdisk[g]
+
+
+@kernel(inline="always")
+def queue_after_top(queue, c):
+    """A disk likely to have one of the next events after the front one (``c = 0 .. HEAP_ARITY - 1``; -1: none),
+    for prefetching: the heap's root children, or the calendar front's successor in its bucket."""
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    if kind == QUEUE_HEAP:
+        if c + 1 < heap.shape[0]:
+            return gdisk[heap[c + 1]]
+        return -1
+    if c > 0:
+        return -1
+    g = chead[ci[cq.CI_CUR]] if ci[cq.CI_CUR] < ci[cq.CI_NB] else -1
+    if g < 0:
+        return -1
+    nxt = int(crec[g, cq.R_NEXT])
+    return gdisk[nxt] if nxt >= 0 else -1
+
+
+@kernel(inline="always")
+def queue_update(queue, i, k):
+    """Give disk ``i`` the event time ``k`` (re-keying its group when the group's key changes)."""
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    if kind == QUEUE_HEAP:
+        queue_set(heap, hkey, hpos, dkey, gdisk, i, k)
+        return
+    dkey[i] = k
+    g = i >> QUEUE_SHIFT
+    arg = group_argmin(dkey, g)
+    m = dkey[arg]
+    gdisk[g] = arg
+    if m != crec[g, cq.R_KEY]:  # (always true for a nan)
+        cq.calendar_update(crec, chead, cf, ci, g, m)
+
+
+@kernel
+def queue_shift(queue, now, f):
+    """Move the time origin to ``now`` and divide every time by ``f`` (a power of two; 1: no rescaling):
+    ``key <- (key - now) / f`` for every disk (the same two roundings as the engine's ``P_KEY``), then rebuild.
+
+    Both steps are monotone, but two keys may become equal; the rebuild puts them in the order of the new keys
+    (equal keys: lower group first), as a fresh queue of the shifted keys would.
+    """
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    for c in range(dkey.shape[0]):
+        dkey[c] -= now
+    if f != 1.0:
+        for c in range(dkey.shape[0]):
+            dkey[c] /= f
+    queue_refresh(queue)

@@ -82,9 +82,11 @@ import numpy as np
 from collapsecli.kernels import status as st
 from collapsecli.kernels.collision import (collide, collide_smooth, collision_time, contact_excess,
                                           gap_from_excess)
-from collapsecli.kernels.event_queue import (HEAP_ARITY, QUEUE_GROUP, QUEUE_SHIFT, group_argmin,  # noqa: F401
-                                            heap_build, heap_sift_down, heap_sift_up, heap_update, queue_build,
-                                            queue_groups, queue_set)
+from collapsecli.kernels.event_queue import (HEAP_ARITY, QUEUE_CALENDAR, QUEUE_GROUP, QUEUE_HEAP,  # noqa: F401
+                                            QUEUE_KINDS, QUEUE_SHIFT, group_argmin, heap_build, heap_sift_down,
+                                            heap_sift_up, heap_update, queue_after_top, queue_arrays, queue_build,
+                                            queue_groups, queue_load, queue_refresh, queue_set, queue_shift,
+                                            queue_top, queue_update, queue_with)
 from collapsecli.kernels.jit import jit_disabled, kernel
 from collapsecli.kernels.placement import PLACEMENT_CELL_CAPACITY, place_random  # noqa: F401
 
@@ -342,12 +344,12 @@ def predict_after_crossing(i, direction, now, m, s, P, Q, head):
 
 # ------------------------------------------------------------------------------------------------- set-up ------
 @kernel
-def build(x, y, m, s, P, Q, head, heap, hkey, hpos, dkey, gdisk):
-    """Put disks at global positions ``x, y`` (in ``[0, L)``) into cells, predict every event, build the heap."""
+def build(x, y, m, s, P, Q, head, queue):
+    """Put disks at global positions ``x, y`` (in ``[0, L)``) into cells, predict every event, fill the queue."""
     place_in_cells(x, y, m, s, P, Q, head)
     for i in range(x.shape[0]):
         predict_full(i, 0.0, m, s, P, Q, head)
-    queue_build(heap, hkey, hpos, dkey, gdisk, P[:, P_KEY])
+    queue_load(queue, P[:, P_KEY])
 
 
 @kernel
@@ -391,11 +393,12 @@ def global_positions(now, s, P, Q, x, y):
 
 
 @kernel
-def reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey):
+def reorigin(clock, counters, rotating, P, w, tlast, queue):
     """Move the time origin to now (advance every disk, shift every pending time) and maybe rescale speeds.
 
-    Order-preserving: subtracting one number from all keys is monotone in IEEE arithmetic, so the heap stays
-    valid; so is the division by a power of two.
+    Subtracting one number from all keys is monotone in IEEE arithmetic, and so is the division by a power of
+    two; the queue is rebuilt from the shifted keys (:func:`~collapsecli.kernels.event_queue.queue_shift`: keys
+    that became equal are then in the queue's tie order, and the calendar re-tunes its bucket width).
     """
     now = clock[F_NOW]
     n = P.shape[0]
@@ -410,16 +413,13 @@ def reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey):
         P[i, P_KEY] -= now
         tlast[i] -= now
         v2 += P[i, P_VX] * P[i, P_VX] + P[i, P_VY] * P[i, P_VY]
-    for c in range(dkey.shape[0]):
-        dkey[c] -= now
-    for g in range(hkey.shape[0]):
-        hkey[g] -= now
     clock[F_PREV] -= now
     clock[F_ORIGIN] += now * clock[F_SCALE]
     clock[F_NOW] = 0.0
     counters[C_REORIGINS] += 1
     v_rms = math.sqrt(v2 / max(n, 1))
     vref = clock[F_VREF]
+    f = 1.0
     if vref > 0.0 and v_rms > 0.0 and v_rms * RESCALE_BELOW < vref:
         k = int(math.floor(math.log2(vref / v_rms)))
         f = 2.0 ** k  # exact
@@ -430,10 +430,6 @@ def reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey):
             P[i, P_XT] /= f
             P[i, P_KEY] /= f
             tlast[i] /= f
-        for c in range(dkey.shape[0]):
-            dkey[c] /= f
-        for g in range(hkey.shape[0]):
-            hkey[g] /= f
         if rotating:
             for i in range(n):
                 w[i] *= f
@@ -441,6 +437,7 @@ def reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey):
         clock[F_SCALE] *= f
         counters[C_RESCALES] += 1
         v_rms *= f
+    queue_shift(queue, now, f)
     if v_rms > 0.0:
         clock[F_REORIGIN_AT] = REORIGIN_DISTANCE / v_rms
     else:
@@ -543,7 +540,7 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
     threshold, max_collisions, max_events, window = limits
     m, s, head = grid
     P, Q, w, tlast, lastp = disks
-    heap, hkey, hpos, dkey, gdisk = queue
+    dkey = queue[1]
     ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un, ev_tc = ring
     n_ring = ev_coll.shape[0]
     done = 0
@@ -552,24 +549,26 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
     while done < max_collisions:
         if counters[C_EVENTS] - counters[C_WINDOW_START] >= max_events:
             return st.MAX_EVENTS
-        t = hkey[0]
+        t, i = queue_top(queue)
         if t == math.inf:
             return st.FLEW_APART
         if not (t >= clock[F_NOW]):  # nan, or a time in the past: the predictions are corrupt
             counters[C_PRECISION_WHY] = WHY_NONFINITE
             return st.PRECISION_LOST
         if t > clock[F_REORIGIN_AT]:
-            reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey)
+            reorigin(clock, counters, rotating, P, w, tlast, queue)
             if not (partner_overlap(0.0, m, s, P, Q, lastp) >= -CONTACT_TOLERANCE):
                 counters[C_PRECISION_WHY] = WHY_OVERLAP
                 return st.PRECISION_LOST
             continue
-        i = gdisk[heap[0]]
-        # The next event is the new minimum of this group or the minimum of one of the root's children: fetch
-        # the children's disks meanwhile (and i's queue keys, re-scanned once i has its next event).
+        # The next event is the new minimum of this group or one of the next entries of the queue (the heap root's
+        # children, the calendar front's successor): fetch their disks meanwhile (and i's queue keys, re-scanned
+        # once i has its next event).
         prefetch(dkey, i)
-        for c in range(1, min(HEAP_ARITY + 1, heap.shape[0])):
-            d = gdisk[heap[c]]
+        for c in range(HEAP_ARITY):
+            d = queue_after_top(queue, c)
+            if d < 0:
+                break
             prefetch(P, 8 * d)
             prefetch(Q, 8 * d)
         counters[C_EVENTS] += 1
@@ -590,7 +589,7 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                 P[i, P_YL] += P[i, P_VY] * dt
                 P[i, P_TP] = now
                 predict_full(i, now, m, s, P, Q, head)
-                queue_set(heap, hkey, hpos, dkey, gdisk, i, P[i, P_KEY])
+                queue_update(queue, i, P[i, P_KEY])
                 continue
             # ---- a collision of i and j at time now
             prefetch_cells(head, m, Q[j, Q_CX], Q[j, Q_CY])
@@ -681,16 +680,16 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
             clock[F_PREV] = now
             done += 1
             predict_full(i, now, m, s, P, Q, head)
-            queue_set(heap, hkey, hpos, dkey, gdisk, i, P[i, P_KEY])
+            queue_update(queue, i, P[i, P_KEY])
             predict_full(j, now, m, s, P, Q, head)
-            queue_set(heap, hkey, hpos, dkey, gdisk, j, P[j, P_KEY])
+            queue_update(queue, j, P[j, P_KEY])
             if has_prev and raw_gap < threshold:
                 counters[C_TRIGGER_I] = min(i, j)
                 counters[C_TRIGGER_J] = max(i, j)
                 clock[F_TRIGGER_GAP] = raw_gap
                 return st.COLLAPSED
             if now > 0.0 and step < RESOLUTION_GUARD * now:
-                reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey)
+                reorigin(clock, counters, rotating, P, w, tlast, queue)
                 if not (partner_overlap(0.0, m, s, P, Q, lastp) >= -CONTACT_TOLERANCE):
                     counters[C_PRECISION_WHY] = WHY_OVERLAP
                     return st.PRECISION_LOST
@@ -727,7 +726,7 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
             _unlink(head, Q, c_old, i)
             _link(head, Q, Q[i, Q_CX] + m * Q[i, Q_CY], i)
             predict_after_crossing(i, direction, now, m, s, P, Q, head)
-            queue_set(heap, hkey, hpos, dkey, gdisk, i, P[i, P_KEY])
+            queue_update(queue, i, P[i, P_KEY])
     return st.RUNNING
 
 

@@ -37,6 +37,12 @@ ENGINE_ARRAYS = ("P", "Q", "w", "tlast", "lastp", "head", "heap", "hkey", "hpos"
                  "ev_time", "ev_i", "ev_j", "ev_gap", "ev_own", "ev_un", "ev_tc", "counters", "clock", "omega_const")
 #: Arrays that get fresh 64-byte aligned storage (one disk's row, one queue group = one cache line).
 _ALIGNED = ("P", "Q", "dkey")
+#: Arrays of the event queue that a restore rebuilds from ``dkey`` instead of copying (the queue's order is a
+#: strict total order of the keys, so a rebuilt queue yields the same events; a checkpoint of either queue then
+#: restores into either). The heap's arrays are still saved (empty for a calendar run) for older readers.
+_QUEUE_REBUILT = ("heap", "hkey", "hpos", "gdisk")
+#: The event queue of a new Engine (``"heap"`` or ``"calendar"``, :mod:`collapsecli.kernels.event_queue`).
+DEFAULT_QUEUE = "heap"
 #: Columns of the energy series a checkpoint carries (``tc_elastic``: TC-elastic collisions so far).
 SERIES = ("time", "collisions", "collisions_per_particle", "t_tr", "t_rot", "tc_elastic")
 
@@ -60,24 +66,22 @@ class Engine:
     Mutable by design (it is the running simulation); :func:`~collapsecli.core.many_body.simulate` is the
     functional interface. ``ring`` is the number of recorded collisions kept (events.csv); ``rescale`` lets a
     cooling system's velocities be rescaled by exact powers of two; ``tc`` is the TC model
-    (:mod:`collapsecli.core.many_body.tc`; the default is off).
+    (:mod:`collapsecli.core.many_body.tc`; the default is off); ``queue`` the event queue (``"heap"`` or
+    ``"calendar"``; both give the same events bit for bit, they differ in speed only; default
+    :data:`DEFAULT_QUEUE`).
     """
 
     def __init__(self, state: ManyBodyState, params: CollisionParams, *, ring: int = 1000, rescale: bool = True,
-                 tc: TCModel = TCModel()):
+                 tc: TCModel = TCModel(), queue: str | None = None):
         n = state.n
-        self._setup(n, params, state.box, tc)
+        self._setup(n, params, state.box, tc, queue)
         self.P = _cache_aligned((n, 8))
         self.Q = _cache_aligned((n, 8), np.int64)
         self.tlast = np.full(n, -np.inf)
         self.lastp = -np.ones(n, dtype=np.int64)
-        groups = mbk.queue_groups(n)
-        self.heap = np.zeros(groups, dtype=np.int64)
-        self.hpos = np.zeros(groups, dtype=np.int64)
-        self.hkey = np.zeros(groups)
-        self.dkey = _cache_aligned(groups * mbk.QUEUE_GROUP)
+        self.dkey = _cache_aligned(mbk.queue_groups(n) * mbk.QUEUE_GROUP)
         self.dkey[:] = np.inf
-        self.gdisk = np.zeros(groups, dtype=np.int64)
+        self._queue_arrays()
         self.head = -np.ones(self.m * self.m, dtype=np.int64)
         self.P[:, mbk.P_VX] = state.vx
         self.P[:, mbk.P_VY] = state.vy
@@ -96,11 +100,15 @@ class Engine:
         v_rms = math.sqrt(float(np.mean(self.vx ** 2 + self.vy ** 2))) if n else 0.0
         self.clock[mbk.F_VREF] = v_rms if rescale else 0.0
         self.clock[mbk.F_REORIGIN_AT] = mbk.REORIGIN_DISTANCE / v_rms if v_rms > 0 else math.inf
-        mbk.build(np.asarray(state.x, dtype=float), np.asarray(state.y, dtype=float), self.m, self.s, self.P,
-                  self.Q, self.head, self.heap, self.hkey, self.hpos, self.dkey, self.gdisk)
         self._group()
+        mbk.build(np.asarray(state.x, dtype=float), np.asarray(state.y, dtype=float), self.m, self.s, self.P,
+                  self.Q, self.head, self._queue)
 
-    def _setup(self, n: int, params: CollisionParams, box: float, tc: TCModel) -> None:
+    def _setup(self, n: int, params: CollisionParams, box: float, tc: TCModel, queue: str | None) -> None:
+        queue = DEFAULT_QUEUE if queue is None else queue
+        if queue not in mbk.QUEUE_KINDS:
+            raise ValueError(f"queue must be one of {', '.join(mbk.QUEUE_KINDS)}, got {queue!r}")
+        self.queue = queue
         self.n = int(n)
         self.params = params
         self.tc = tc
@@ -115,17 +123,26 @@ class Engine:
                       *self.tc.kernel_rule(self.params))
         self._grid = (int(self.m), float(self.s), self.head)
         self._disks = (self.P, self.Q, self.w, self.tlast, self.lastp)
-        self._queue = (self.heap, self.hkey, self.hpos, self.dkey, self.gdisk)
+        self._queue = (mbk.QUEUE_KINDS[self.queue], self.dkey, self.gdisk, self.heap, self.hkey, self.hpos,
+                       self.crec, self.chead, self.cf, self.ci)
         self._ring = (self.ev_coll, self.ev_time, self.ev_i, self.ev_j, self.ev_gap, self.ev_own, self.ev_un,
                       self.ev_tc)
 
+    def _queue_arrays(self) -> None:
+        """Fresh queue arrays of the chosen kind around ``self.dkey`` (filled by ``mbk.build`` or a refresh)."""
+        (_, _, self.gdisk, self.heap, self.hkey, self.hpos, self.crec, self.chead, self.cf,
+         self.ci) = mbk.queue_with(mbk.QUEUE_KINDS[self.queue], self.dkey, mbk.queue_groups(self.n))
+
     @classmethod
-    def restore(cls, checkpoint: "Checkpoint") -> "Engine":
-        """The engine exactly as saved in ``checkpoint`` (arrays copied into fresh, cache-aligned storage)."""
+    def restore(cls, checkpoint: "Checkpoint", queue: str | None = None) -> "Engine":
+        """The engine exactly as saved in ``checkpoint`` (arrays copied into fresh, cache-aligned storage; the event
+        queue, of kind ``queue``, rebuilt from the saved keys: the same events follow bit for bit)."""
         self = cls.__new__(cls)
         a = checkpoint.arrays
-        self._setup(a["P"].shape[0], checkpoint.params, checkpoint.box, checkpoint.tc)
+        self._setup(a["P"].shape[0], checkpoint.params, checkpoint.box, checkpoint.tc, queue)
         for name in ENGINE_ARRAYS:
+            if name in _QUEUE_REBUILT:
+                continue
             src = a[name]
             if name in _ALIGNED:
                 dst = _cache_aligned(src.shape, src.dtype)
@@ -133,7 +150,9 @@ class Engine:
             else:
                 dst = np.array(src, copy=True)
             setattr(self, name, dst)
+        self._queue_arrays()
         self._group()
+        mbk.queue_refresh(self._queue)
         return self
 
     @property
