@@ -91,6 +91,52 @@ def test_calendar_changes_windows_between_rebuilds():
     assert ci[cq.CI_YEARS] > 2 * ci[cq.CI_BUILDS]
 
 
+U = 2.0 ** -51  # the spacing of floats in [2, 4)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("now, f, keys", [
+    # fl(k - now) ties for both keys (2 + 1.5U and 2 + 2.5U round to the even 2 + 2U): they become equal, so the
+    # lower disk must now come first
+    (U / 2, 1.0, {8: 2 + 2 * U, 0: 2 + 3 * U}),
+    (U / 2, 16.0, {8: 2 + 2 * U, 0: 2 + 3 * U}),
+    (3.0, 1.0, {8: 1.0, 0: 1.0 + 2 ** -40}),  # keys below the new origin (corrupt; they must still come first)
+    (1.0, 2.0 ** 1023, {8: 1.0 + 3 * 2 ** -52, 0: 1.0 + 4 * 2 ** -52}),  # merged below the normal range
+])
+def test_shift_that_merges_keys_rebuilds_into_the_tie_order(kind, now, f, keys):
+    n = 30
+    base = list(np.linspace(10.0, 20.0, n))
+    for i, k in keys.items():
+        base[i] = k
+    queue = eq.queue_arrays(KINDS[kind], n)
+    eq.queue_load(queue, np.array(base))
+    assert_front(queue, base)
+    eq.queue_shift(queue, now, f)
+    shifted = [(k - now) / f for k in base]
+    assert_front(queue, shifted)
+    for i in range(n):  # and in order after it: pop each front by moving it far out
+        t, d = eq.queue_top(queue)
+        assert (t, int(d)) == twin_front(shifted)
+        shifted[int(d)] = 1e9 + i
+        eq.queue_update(queue, int(d), shifted[int(d)])
+
+
+def test_calendar_shift_in_place_moves_few_entries():
+    """A plain re-origin shifts the calendar in place (no rebuild); the order is checked by the event loop test."""
+    n = 5000
+    rng = np.random.default_rng(3)
+    keys = rng.exponential(1.0, n) + 0.3
+    queue = eq.queue_arrays(eq.QUEUE_CALENDAR, n)
+    eq.queue_load(queue, keys)
+    ci = queue[9]
+    builds = ci[cq.CI_BUILDS]
+    eq.queue_shift(queue, 0.1 + 1e-9, 1.0)
+    eq.queue_shift(queue, 0.1, 16.0)
+    assert ci[cq.CI_BUILDS] == builds and ci[cq.CI_SHIFTS] == 2
+    assert ci[cq.CI_MOVED] < n // 100
+    assert_front(queue, list(((keys - (0.1 + 1e-9)) - 0.1) / 16.0))
+
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_a_nan_key_comes_out_first(kind):
     """A nan surfaces at the next pop (the engine then stops with PRECISION_LOST), even when other keys of its

@@ -23,20 +23,21 @@ subtraction and the product by a positive number are monotone, so ``x(a) < x(b)`
 a lower bucket comes before every entry of a higher one (and before far, never), and within a bucket the list is
 sorted. Equal keys always share a bucket. The width only decides speed, never order.
 
-Resize rule: at every (re)build the width is set from the entries the window will hold, ``w =``
+Resize rule: at every build and window start the width is set from the entries the window will hold, ``w =``
 :data:`POPS_PER_BUCKET` ``x (mean lead time) / (entries)`` - by Little's law (mean lead) / (entries) is the mean
 time between pops, so about ``POPS_PER_BUCKET`` entries come out of each bucket, and the window of ``nb >=``
 :data:`BUCKETS_PER_GROUP` ``x G`` buckets spans about ``POPS_PER_BUCKET x BUCKETS_PER_GROUP`` mean lead times (a
-few per cent of the entries go far). The engine rebuilds at every re-origin (all keys shift, every ~few collisions
-per disk), so the width follows a cooling gas; a year change re-tunes it too.
+few per cent of the entries go far). Windows start every ~``nb x POPS_PER_BUCKET`` pops, so the width follows a
+cooling gas. A re-origin of the engine shifts every key; :func:`calendar_shifted` moves the window with them
+(O(G), no sorting) and the few entries that rounding put into another bucket.
 
 Arrays (owned by the Engine; ``G`` groups):
 
 - ``crec`` float64 (G, 4): per group its key, the next and previous group in its list (-1: none) and its slot,
   the three integers stored exactly as floats so that an entry is one 32-byte record (half a cache line);
 - ``chead`` int64 (nb + 3,): first group of each bucket, of far, never and nans (-1: empty);
-- ``cf`` float64 (CAL_NF,): ``t0``, ``1 / w``, ``w``; ``ci`` int64 (CAL_NI,): ``cur``, ``nb``, rebuilds, year
-  changes (counters for the benchmark).
+- ``cf`` float64 (CAL_NF,): ``t0``, ``1 / w``, ``w``; ``ci`` int64 (CAL_NI,): ``cur``, ``nb``, and counters of
+  rebuilds, window starts, in-place shifts and entries those moved (for tests and the benchmark).
 
 Times are engine times (those of ``dkey``).
 """
@@ -50,8 +51,8 @@ R_KEY, R_NEXT, R_PREV, R_SLOT = 0, 1, 2, 3
 # -- cf (float64) and ci (int64) -----------------------------------------------------------------------------------
 CF_T0, CF_INV_W, CF_W = 0, 1, 2
 CAL_NF = 3
-CI_CUR, CI_NB, CI_BUILDS, CI_YEARS = 0, 1, 2, 3
-CAL_NI = 4
+CI_CUR, CI_NB, CI_BUILDS, CI_YEARS, CI_SHIFTS, CI_MOVED = 0, 1, 2, 3, 4, 5
+CAL_NI = 6
 
 #: Buckets per group (the window has the next power of two >= this many times G buckets): with the width below
 #: the window spans ~ POPS_PER_BUCKET x BUCKETS_PER_GROUP = 4 mean lead times, so only ~ e^-4 of the entries of a
@@ -177,6 +178,25 @@ def calendar_update(crec, chead, cf, ci, g, k):
     _place(crec, chead, cf, ci, g, k)
 
 
+@kernel(inline="always")
+def _start_window(cf, ci, t_min, lead, count):
+    """Open a window at ``t_min`` for ``count`` entries above -inf with summed lead ``lead`` (resize rule)."""
+    width = POPS_PER_BUCKET * (lead / count) / count if count > 0 else 1.0
+    if not (width > 0.0 and width < math.inf):  # all keys equal, or a spread beyond the float range
+        width = 1.0
+    inv = 1.0 / width
+    if not (inv < math.inf):  # a subnormal width: any finite width keeps the order
+        width = 1.0
+        inv = 1.0
+    # The smallest key lands in bucket 0 ((t_min - t_min) * inv = 0, -inf in the current bucket), so a year
+    # change always moves an entry into the window.
+    cf[CF_T0] = t_min
+    cf[CF_W] = width
+    cf[CF_INV_W] = inv
+    ci[CI_CUR] = 0
+    ci[CI_YEARS] += 1
+
+
 @kernel
 def _new_window(crec, chead, cf, ci):
     """Spread the far entries over a new window starting at their smallest key, its width by the resize rule."""
@@ -206,20 +226,7 @@ def _new_window(crec, chead, cf, ci):
         if k > -math.inf:
             lead += k - t_min
         e = int(crec[e, R_NEXT])
-    width = POPS_PER_BUCKET * (lead / count) / count if count > 0 else 1.0
-    if not (width > 0.0 and width < math.inf):  # all keys equal, or a spread beyond the float range
-        width = 1.0
-    inv = 1.0 / width
-    if not (inv < math.inf):  # a subnormal width: any finite width keeps the order
-        width = 1.0
-        inv = 1.0
-    # The smallest key lands in bucket 0 ((t_min - t_min) * inv = 0, -inf in the current bucket), so a year
-    # change always moves an entry into the window.
-    cf[CF_T0] = t_min
-    cf[CF_W] = width
-    cf[CF_INV_W] = inv
-    ci[CI_CUR] = 0
-    ci[CI_YEARS] += 1
+    _start_window(cf, ci, t_min, lead, count)
     e = chead[far]
     while e >= 0:
         nxt = int(crec[e, R_NEXT])
@@ -260,19 +267,55 @@ def calendar_top(crec, chead, cf, ci):
 
 @kernel
 def calendar_build(crec, chead, cf, ci, gkey):
-    """(Re)build the calendar from the group keys ``gkey`` (G,): every entry far, never or nan, then a new window."""
+    """(Re)build the calendar from the group keys ``gkey`` (G,): a window over all entries above -inf, then every
+    entry into its slot (two passes over the groups in order, one placement each)."""
     nb = ci[CI_NB]
     for c in range(chead.shape[0]):
         chead[c] = -1
-    ci[CI_CUR] = nb
     ci[CI_BUILDS] += 1
-    for g in range(gkey.shape[0] - 1, -1, -1):  # pushing to the front in descending order: lists ascend by group
+    count = 0
+    minus_inf = False
+    t_min = math.inf
+    ref = math.nan  # the first finite key: lead sums relative to it lose no digits to a large time origin
+    shifted = 0.0
+    for g in range(gkey.shape[0]):
+        k = gkey[g]
+        if -math.inf < k < math.inf:
+            if count == 0:
+                ref = k
+            count += 1
+            shifted += k - ref
+            if k < t_min:
+                t_min = k
+        elif k == -math.inf:
+            minus_inf = True
+    if count > 0 or minus_inf:
+        if count == 0:
+            t_min = 0.0
+        _start_window(cf, ci, t_min, shifted - count * (t_min - ref) if count > 0 else 0.0, count)
+    else:
+        ci[CI_CUR] = nb  # no finite key: the window stays empty
+    for g in range(gkey.shape[0] - 1, -1, -1):  # descending: equal keys and the unsorted lists end up ascending
         k = gkey[g]
         crec[g, R_KEY] = k
-        if k != k:
-            _push_front(crec, chead, g, nb + 2)
-        elif k == math.inf:
-            _push_front(crec, chead, g, nb + 1)
-        else:
-            _push_front(crec, chead, g, nb)
-    _new_window(crec, chead, cf, ci)
+        _place(crec, chead, cf, ci, g, k)
+
+
+@kernel
+def calendar_shifted(crec, chead, cf, ci, now, f):
+    """After every key was shifted to ``(key - now) / f`` in place (a monotone map): move the window the same way
+    and put the few entries whose bucket changed by rounding where the new window says.
+
+    The lists stay sorted except where two keys became equal (the caller checks those), so only the bucket formula
+    has to hold again for every entry; that is what makes the queue exact (module docstring).
+    """
+    cf[CF_T0] = (cf[CF_T0] - now) / f
+    cf[CF_INV_W] *= f
+    cf[CF_W] /= f
+    ci[CI_SHIFTS] += 1
+    for g in range(crec.shape[0]):
+        k = crec[g, R_KEY]
+        if _slot(cf, ci, k) != int(crec[g, R_SLOT]):
+            ci[CI_MOVED] += 1
+            _unlink(crec, chead, g)
+            _place(crec, chead, cf, ci, g, k)

@@ -276,18 +276,93 @@ def queue_update(queue, i, k):
         cq.calendar_update(crec, chead, cf, ci, g, m)
 
 
+#: The smallest normal float64: a key divided by the rescaling factor below it may have been rounded.
+_TINY = 2.2250738585072014e-308
+
+
+@kernel(inline="always")
+def shift_keeps_order(k, now, r):
+    """Whether ``r = fl(k - now)`` keeps ``k`` strictly apart from every other key >= ``now`` (``now >= 0``).
+
+    For keys ``a < b`` with ``b > a >= now >= 0``, ``fl(a - now) == fl(b - now)`` needs both roundings to be exact
+    ties (the exact difference half-way between two floats), and ``b`` the float right after ``a``. So a key whose
+    rounding was no tie (checked with the exact error of the subtraction, two-sum: a tie's error is half the spacing
+    of the floats at ``r``) cannot have merged with another. False for a finite key below ``now`` (the argument does
+    not cover it). Keys inf, -inf and nan keep their places.
+    """
+    if not (-math.inf < k < math.inf):
+        return True
+    if not (k >= now):
+        return False
+    back = r - k
+    err = (k - (r - back)) + (-now - back)
+    if err == 0.0:
+        return True
+    mant, _ = math.frexp(err)
+    if mant != 0.5 and mant != -0.5:
+        return True
+    toward = np.nextafter(r, math.inf) if err > 0.0 else np.nextafter(r, -math.inf)
+    return abs(toward - r) != 2.0 * abs(err)
+
+
+@kernel(inline="always")
+def _shifted(k, now, f):
+    """``((k - now) / f, tie, tiny)``: the shifted key, whether its rounding may have merged it with another key
+    (:func:`shift_keeps_order`), whether the division by ``f`` went below the normal range (may have rounded)."""
+    r = k - now
+    tie = not shift_keeps_order(k, now, r)
+    tiny = False
+    if f != 1.0:
+        r /= f
+        tiny = r != 0.0 and abs(r) < _TINY
+    return r, tie, tiny
+
+
 @kernel
 def queue_shift(queue, now, f):
-    """Move the time origin to ``now`` and divide every time by ``f`` (a power of two; 1: no rescaling):
-    ``key <- (key - now) / f`` for every disk (the same two roundings as the engine's ``P_KEY``), then rebuild.
+    """Move the time origin to ``now`` and divide every time by ``f`` (a power of two >= 1; 1: no rescaling):
+    ``key <- (key - now) / f`` for every disk (the same two roundings as the engine's ``P_KEY``).
 
-    Both steps are monotone, but two keys may become equal; the rebuild puts them in the order of the new keys
-    (equal keys: lower group first), as a fresh queue of the shifted keys would.
+    Both steps are monotone, so the queue is shifted in place (the heap's keys; the calendar's keys and window,
+    moving the few entries whose bucket changed by rounding), O(G) without sorting. Two keys can become equal only
+    by rounding ties (:func:`shift_keeps_order`); for each key whose rounding was a tie the queue checks its
+    neighbours in the queue's order (heap parent, next in its bucket; the group's other disks) and, if equal keys
+    are now out of the tie order, rebuilds (:func:`queue_refresh`), as for ``now < 0`` or a result below the
+    normal range. Either way the queue is then exactly a queue of the shifted keys.
     """
     kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    ok = now >= 0.0
     for c in range(dkey.shape[0]):
-        dkey[c] -= now
-    if f != 1.0:
-        for c in range(dkey.shape[0]):
-            dkey[c] /= f
-    queue_refresh(queue)
+        r, tie, tiny = _shifted(dkey[c], now, f)
+        dkey[c] = r
+        if tiny:
+            ok = False
+    if kind == QUEUE_CALENDAR and not (cf[cq.CF_INV_W] * f < math.inf):
+        ok = False
+    if ok and kind == QUEUE_HEAP:
+        for p in range(hkey.shape[0]):  # parents before children: a parent's key is already shifted
+            r, tie, tiny = _shifted(hkey[p], now, f)
+            hkey[p] = r
+            if tie:
+                g = heap[p]
+                gdisk[g] = group_argmin(dkey, g)
+                if p > 0:
+                    parent = (p - 1) >> 2
+                    if hkey[parent] == r and heap[parent] > g:
+                        ok = False
+    elif ok:
+        tied = np.zeros(crec.shape[0], dtype=np.bool_)
+        for g in range(crec.shape[0]):
+            r, tie, tiny = _shifted(crec[g, cq.R_KEY], now, f)
+            crec[g, cq.R_KEY] = r
+            if tie:
+                tied[g] = True
+                gdisk[g] = group_argmin(dkey, g)
+        cq.calendar_shifted(crec, chead, cf, ci, now, f)
+        for g in range(crec.shape[0]):
+            if tied[g]:
+                q = int(crec[g, cq.R_NEXT])
+                if q >= 0 and q < g and crec[q, cq.R_KEY] == crec[g, cq.R_KEY]:
+                    ok = False
+    if not ok:
+        queue_refresh(queue)
