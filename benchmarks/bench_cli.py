@@ -138,6 +138,98 @@ def region(eta: str, theta: str, repeats: int) -> dict:
             "core_s": statistics.median(core), "whole_s": statistics.median(whole), "points": grid.size}
 
 
+#: Child process of the phase table: the command module's imports, then the first (small) core call, which loads
+#: the command's kernels from the numba cache; prints both durations as JSON.
+_PHASE_CHILD = """
+import json, sys, time
+t0 = time.perf_counter()
+import collapsecli.cli.app
+import collapsecli.cli.{module}
+from collapsecli.core import monte_carlo as mc, region as rg
+from collapsecli.core.params import CollisionParams
+t1 = time.perf_counter()
+{load}
+t2 = time.perf_counter()
+print(json.dumps({{"imports": t1 - t0, "kernel load": t2 - t1}}))
+"""
+_LOAD = {
+    "probability": "mc.estimate_probabilities(mc.ProbabilityRun((CollisionParams(0.1, 0.05, 1.5),), trials=3000, "
+                   "verify={verify}))",
+    "region": "rg.collapse_region(rg.RegionGrid([0.5], [10.0], 1.5))",
+}
+
+
+def _wall(argv, env=None) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, check=True,
+                   env={**os.environ, "COLLAPSE_COMPILE_NOTICE": "0", **(env or {})})
+    return time.perf_counter() - t0
+
+
+def phases(command: str, argv: tuple, core, repeats: int, load_args: dict | None = None) -> dict:
+    """Where the wall time of one whole ``collapse`` process goes, medians of ``repeats`` interleaved rounds:
+    interpreter start (``python -c pass``), imports of the app and the command's module, kernel load from the
+    numba cache (the first small core call in a fresh process, its own compute negligible), compute (the same core
+    call as the command's, in this warm process: ``core()``), and the rest (option parsing, the report, files,
+    figures: whole - the others). Also returns ``core/whole``, the command's ratio against its core."""
+    child = _PHASE_CHILD.format(module=command.replace("-", "_"),
+                                load=_LOAD[command].format(**(load_args or {})))
+    core()  # warm
+    _wall([sys.executable, "-m", "collapsecli", *argv])
+    rows: dict = {k: [] for k in ("interpreter", "imports", "kernel load", "compute", "whole")}
+    for _ in range(repeats):
+        rows["interpreter"].append(_wall([sys.executable, "-c", "pass"]))
+        out = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, check=True,
+                             env={**os.environ, "COLLAPSE_COMPILE_NOTICE": "0"})
+        child_t = json.loads(out.stdout.strip().splitlines()[-1])
+        rows["imports"].append(child_t["imports"])
+        rows["kernel load"].append(child_t["kernel load"])
+        t0 = time.perf_counter()
+        core()
+        rows["compute"].append(time.perf_counter() - t0)
+        rows["whole"].append(_wall([sys.executable, "-m", "collapsecli", *argv]))
+    med = {k: statistics.median(v) for k, v in rows.items()}
+    med["rest (parse, report, files)"] = med["whole"] - med["interpreter"] - med["imports"] - med["kernel load"] \
+        - med["compute"]
+    med["compute / whole"] = statistics.median(np.array(rows["compute"]) / np.array(rows["whole"]))
+    return med
+
+
+def print_phases(title: str, med: dict) -> None:
+    print(f"\n{title}")
+    for name in ("interpreter", "imports", "kernel load", "compute", "rest (parse, report, files)", "whole"):
+        print(f"  {name:<30} {med[name]:>8.2f} s  {100 * med[name] / med['whole']:>5.1f}%")
+    print(f"  {'compute / whole':<30} {med['compute / whole']:>8.3f}   (median of the per-round ratios)")
+
+
+def phase_tables(repeats: int, quick: bool) -> None:
+    """The user's view of ``probability`` and ``region``: phase tables of whole processes at useful sizes."""
+    from collapsecli.core.backend import SerialBackend
+
+    trials = 200_000 if quick else 2_000_000
+    for verify in (True, False):
+        run = mc.ProbabilityRun((PAPER,), trials=trials, verify=verify)
+        argv = ("probability", "--r", str(PAPER.r), "--eta", str(PAPER.eta), "--trials", str(trials), "--workers",
+                "1", "-q") + (() if verify else ("--no-verify",))
+        med = phases("probability", argv, lambda: mc.estimate_probabilities(run, SerialBackend()), repeats,
+                     {"verify": verify})
+        print_phases(f"collapse {' '.join(argv)}  ({trials / med['whole']:.4g} trials/s whole process)", med)
+    from collapsecli.cli.eigen import grid_values
+
+    grids = [("-1:1:0.01", "0:180:1", "default grid")] + ([] if quick else [("-1:1:0.0025", "0:180:0.25", "fine grid")])
+    for eta, theta, label in grids:
+        grid = rg.RegionGrid(grid_values(eta, "eta"), grid_values(theta, "theta"), 1.5)
+        argv = ("region", "--I", "1.5", "--eta", eta, "--theta", theta, "-q")
+        med = phases("region", argv, lambda: rg.collapse_region(grid), repeats)
+        print_phases(f"collapse {' '.join(argv)}  ({label}, {grid.size} points)", med)
+        with_out = []
+        import tempfile
+        for _ in range(max(1, repeats // 2)):
+            with tempfile.TemporaryDirectory() as folder:
+                with_out.append(_wall([sys.executable, "-m", "collapsecli", *argv, "--out", folder]))
+        print(f"  with --out DIR (region.csv, fig3_region.png, metadata.json): {statistics.median(with_out):.2f} s")
+
+
 def start_up(repeats: int) -> dict:
     """Cold and warm wall seconds of ``collapse region --I 1.5`` (default grid) and of ``collapse --help``."""
     import shutil
@@ -251,13 +343,13 @@ def main() -> None:
     ap.add_argument("--large-n", type=int, default=None, metavar="N",
                     help="only the large-N phase table at N disks (heavy: 1000000 needs ~1 GB and minutes)")
     ap.add_argument("--large-collisions", type=int, default=2_000_000)
-    ap.add_argument("--only", choices=("many-body", "probability", "region", "start-up"), action="append",
-                    help="run only these parts (repeatable)")
+    ap.add_argument("--only", choices=("many-body", "probability", "region", "start-up", "phases"), action="append",
+                    help="run only these parts (repeatable; 'phases' is the phase table of probability and region)")
     args = ap.parse_args()
     if args.large_n:
         large_n(args.large_n, args.large_collisions)
         return
-    parts = set(args.only or ("many-body", "probability", "region", "start-up"))
+    parts = set(args.only or ("many-body", "probability", "region", "phases", "start-up"))
     repeats = args.repeats or (2 if args.quick else 5)
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} (shared: read the ratios); "
           f"{repeats} repeats, medians")
@@ -292,6 +384,8 @@ def main() -> None:
     if "many-body" in parts:
         print("CLI run = the rate the command reports for its run phase; CLI whole = work / wall time of the whole "
               "process (start-up, placement, outputs included). Target: many-body whole/engine >= 0.95.")
+    if "phases" in parts:
+        phase_tables(repeats, args.quick)
     if "start-up" in parts:
         st = start_up(max(1, min(repeats, 3)))
         print(f"\nstart-up: collapse region --I 1.5 cold (empty numba cache) {st['cold']:.2f} s, warm "

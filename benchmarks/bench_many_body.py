@@ -122,7 +122,12 @@ def queues_side_by_side(sizes, collisions: dict, repeats: dict, queues=("heap", 
             assert np.array_equal(engines[n, q][0].counters, first.counters), (n, q)
         eng, c0 = engines[n, queues[0]]
         d = eng.counters - c0
+        k = min(len(rates[n, queues[0]]), len(rates[sizes[0], queues[0]]))
         out[n] = {"rate": {q: float(np.median(rates[n, q])) for q in queues},
+                  # cost per collision against the smallest size, per round (the sizes of one round share its
+                  # load), then the median over the rounds
+                  "cost": {q: float(np.median(np.array(rates[sizes[0], q][:k]) / np.array(rates[n, q][:k])))
+                           for q in queues},
                   "ratio": {q: float(np.median(np.array(rates[n, q]) / np.array(rates[n, queues[0]]))) for q in queues},
                   "mib": {q: queue_mib(engines[n, q][0]) for q in queues},
                   "events_per_collision": d[1] / d[0], "reorigins_per_1e6": 1e6 * d[4] / d[0]}
@@ -133,7 +138,7 @@ def print_queues(sizes, collisions, repeats, queues=("heap", "calendar")) -> dic
     print(f"\n4. event queues side by side (elastic smooth gas, nu = {NU}): {', '.join(queues)}; medians of "
           "interleaved chunks,")
     print("   the same event sequence in every queue (checked); ratio = median of the per-chunk rate ratios; cost "
-          "ratio = cost per collision against N = 1024")
+          "ratio = cost per collision against N = 1024, median over the rounds")
     head = f"{'N':>8} {'chunk':>8} {'reps':>4}"
     for q in queues:
         head += f" {q + '/s':>12}"
@@ -150,12 +155,12 @@ def print_queues(sizes, collisions, repeats, queues=("heap", "calendar")) -> dic
         line = f"{n:>8} {collisions[n]:>8} {repeats[n]:>4}"
         line += "".join(f" {r['rate'][q]:>12.3g}" for q in queues)
         line += "".join(f" {r['ratio'][q]:>15.3f}" for q in queues[1:])
-        line += "".join(f" {res[base]['rate'][q] / r['rate'][q]:>14.2f}" for q in queues)
+        line += "".join(f" {r['cost'][q]:>14.2f}" for q in queues)
         line += f" {math.log(n) / math.log(base):>11.2f}" + "".join(f" {r['mib'][q]:>12.1f}" for q in queues)
         line += f" {r['reorigins_per_1e6']:>10.1f}"
         print(line)
     for q in queues:
-        over = [n for n in sizes if res[base]["rate"][q] / res[n]["rate"][q] > math.log(n) / math.log(base)]
+        over = [n for n in sizes if res[n]["cost"][q] > math.log(n) / math.log(base)]
         print(f"   {q}: cost ratio " + ("above the log N ratio at N = " + ", ".join(map(str, over)) if over else
                                         "within the log N ratio at every N"))
     return res

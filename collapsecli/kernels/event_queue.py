@@ -1,14 +1,22 @@
-"""The event queue of the many-body engine (numba): an indexed 4-ary min-heap and the grouped queue built on it.
+"""The event queue of the many-body engine (numba): per-disk keys in groups, and one queue over the groups - an
+indexed 4-ary min-heap or a calendar queue (:mod:`collapsecli.kernels.calendar_queue`) - behind one interface.
 
 Each disk has one next-event time ``dkey[i]``; disks ``g G ... g G + G - 1`` (:data:`QUEUE_GROUP` ``G = 8``, one
-64-byte cache line of ``dkey``) form group g, and the heap holds one entry per group keyed by the group's smallest
-key (``gdisk[g]`` is the disk holding it). Events come out in time order (the order among exactly equal times is
-the lowest disk index within a group). Arrays (owned by :class:`collapsecli.core.many_body.Engine`):
+64-byte cache line of ``dkey``) form group g, and the queue holds one entry per group keyed by the group's first
+key (``gdisk[g]`` is the disk holding it). A key change costs one scan of 8 contiguous keys, and no queue work at
+all when the group's key is unchanged.
 
-- ``heap`` int64 (G,): group of each heap slot; ``hkey`` float64 (G,): the keys in heap order; ``hpos`` int64 (G,):
-  each group's slot; ``dkey`` float64 (8 G,): per-disk keys, padded with ``inf``; ``gdisk`` int64 (G,).
+Order: both queues yield the entries in one strict total order - a nan key first, then by time, then by group
+index (:func:`~collapsecli.kernels.calendar_queue.entry_before`); within a group the lowest disk index holding the
+group's key. Globally: events come out in time order, exactly equal times by the lower disk index, a nan before
+everything (the engine's main loop stops on it with PRECISION_LOST). The order is a function of the keys alone, so
+the two queues, and a queue rebuilt from the keys (at a restore), give the same event sequence bit for bit.
 
-A nan key floats to the root, where the engine's main loop stops with PRECISION_LOST. Times in engine units.
+Interface (the queue tuple of :func:`queue_arrays`, ``kind`` first): :func:`queue_top` (time and disk of the next
+event), :func:`queue_update` (a disk's new key), :func:`queue_load` (all keys), :func:`queue_shift` (the engine's
+re-origin and rescaling of every time), :func:`queue_after_top` (disks to prefetch). The heap's own functions
+(:func:`heap_build`, :func:`heap_update`, :func:`queue_build`, :func:`queue_set` on ``heap, hkey, hpos, dkey,
+gdisk``) keep their signatures. Times in engine units.
 """
 
 import math

@@ -17,9 +17,9 @@ touches together live in one row, so a disk costs two cache lines instead of a d
 - ``w`` (spins, empty for smooth disks), ``tlast`` (engine time of each disk's last collision, stamped for both
   disks at every collision, elastic or not: the TC model's clock), ``lastp`` (its last
   collision partner, for the contact-overlap check at re-origin), ``head`` (first disk of
-  each cell, ``cx + M cy``), the event queue ``dkey`` (per-disk keys, padded with ``inf`` to a multiple of
-  :data:`QUEUE_GROUP`), the group heap ``heap``/``hkey``/``hpos`` with ``gdisk`` (the disk holding each group's
-  minimum), and the collision ring buffers.
+  each cell, ``cx + M cy``), the event queue (the tuple of :func:`~collapsecli.kernels.event_queue.queue_arrays`:
+  per-disk keys ``dkey`` padded with ``inf`` to a multiple of :data:`QUEUE_GROUP`, ``gdisk`` the disk holding each
+  group's key, and the heap's or the calendar's arrays), and the collision ring buffers.
 
 Numerics and algorithm:
 
@@ -40,12 +40,13 @@ Numerics and algorithm:
   (time ``ct``, partner ``cp``, the partner's collision counter ``cc`` at prediction time) and its next cell
   crossing (time ``xt``, direction ``xd``: 0 +x, 1 -x, 2 +y, 3 -y). A collision prediction is invalid (lazily,
   when popped) if the partner has collided since: ``ncoll[cp] != cc``. The keys are grouped: disks
-  ``g G ... g G + G - 1`` (:data:`QUEUE_GROUP` ``G = 8``, one 64-byte cache line of ``dkey``) form group g, and an
-  indexed 4-ary min-heap holds one entry per group keyed by the group's smallest key. The heap has N / 8 entries,
-  so it is 1.5 levels shallower and stays in the core's L2 cache (2 MiB) up to N ~ 10^5, where a heap of N
-  entries walks a dependent chain of cache misses at every sift. A key change costs one scan of 8 contiguous keys
-  and no heap work at all when the group's minimum is unchanged. Events come out in the same order as from a
-  heap of disks (time order), except the order among exactly equal times.
+  ``g G ... g G + G - 1`` (:data:`QUEUE_GROUP` ``G = 8``, one 64-byte cache line of ``dkey``) form group g, and one
+  queue holds an entry per group keyed by the group's smallest key: a calendar queue (buckets of equal time width
+  tuned to the time between pops, :mod:`collapsecli.kernels.calendar_queue`; O(1) per change, the default) or an
+  indexed 4-ary heap (N / 8 entries, 1.5 levels shallower than a heap of disks). A key change costs one scan of 8
+  contiguous keys and no queue work at all when the group's minimum is unchanged. Both queues yield events in one
+  strict total order (time, then the lower disk index, a nan first), so a run is the same bit for bit with either;
+  see :mod:`collapsecli.kernels.event_queue`.
 - Cell lists: doubly linked lists ``head[cell]`` and the links in ``Q`` (cell index ``cx + M cy``).
 - Memory: once N outgrows the core's L2 cache (N ~ 10^4) an event is a chain of dependent cache misses. Their
   addresses are asked for (:func:`prefetch`, a hint that changes no value) as soon as they are known, so that
@@ -208,7 +209,7 @@ def prefetch_cells(head, m, cx, cy):
         prefetch(head, right + m * gy)
 
 
-# The event queue (heap of disk groups) lives in collapsecli.kernels.event_queue; re-exported here.
+# The event queue (heap or calendar of disk groups) lives in collapsecli.kernels.event_queue; re-exported here.
 
 
 # ------------------------------------------------------------------------------------------------- cell lists --
@@ -506,10 +507,12 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                        ``P_*``, ``Q_*`` of the module doc), spins ``w`` float64 (N,) (or (0,) for smooth disks),
                        engine time of each disk's last collision ``tlast`` float64 (N,) (-inf: none), last
                        collision partner ``lastp`` int64 (N,) (-1: none).
-        queue = (heap, hkey, hpos, dkey, gdisk)   the grouped event queue: 4-ary heap of groups ``heap`` int64
-                       (G,), its keys in heap order ``hkey`` float64 (G,), each group's slot ``hpos`` int64 (G,),
-                       per-disk next event times ``dkey`` float64 (8 G,) (padded with inf), the disk holding each
-                       group's minimum ``gdisk`` int64 (G,); ``G = queue_groups(N)``.
+        queue = (kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci)   the grouped event queue
+                       (:func:`~collapsecli.kernels.event_queue.queue_arrays`): ``kind`` QUEUE_HEAP or
+                       QUEUE_CALENDAR, per-disk next event times ``dkey`` float64 (8 G,) (padded with inf), the disk
+                       holding each group's key ``gdisk`` int64 (G,), the 4-ary heap of groups (``heap``, its keys
+                       in heap order ``hkey``, each group's slot ``hpos``; empty for the calendar) and the calendar
+                       (:mod:`collapsecli.kernels.calendar_queue`; empty for the heap); ``G = queue_groups(N)``.
         ring = (ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un, ev_tc)   ring buffers of length K: collision ``c``
                        goes to slot ``c % K``: its number (int64; -1 marks an empty slot), physical time, disks
                        i < j (int64), the pair's gap right after the previous collision of the whole system

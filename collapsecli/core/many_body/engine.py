@@ -41,8 +41,10 @@ _ALIGNED = ("P", "Q", "dkey")
 #: strict total order of the keys, so a rebuilt queue yields the same events; a checkpoint of either queue then
 #: restores into either). The heap's arrays are still saved (empty for a calendar run) for older readers.
 _QUEUE_REBUILT = ("heap", "hkey", "hpos", "gdisk")
-#: The event queue of a new Engine (``"heap"`` or ``"calendar"``, :mod:`collapsecli.kernels.event_queue`).
-DEFAULT_QUEUE = "heap"
+#: The event queue of a new Engine (``"heap"`` or ``"calendar"``, :mod:`collapsecli.kernels.event_queue`): the
+#: calendar queue, 2-14% faster than the grouped heap from N = 1024 to 10^6 (benchmarks/bench_many_body.py
+#: --queues, paired chunks of the same event sequence); both give the same events bit for bit.
+DEFAULT_QUEUE = "calendar"
 #: Columns of the energy series a checkpoint carries (``tc_elastic``: TC-elastic collisions so far).
 SERIES = ("time", "collisions", "collisions_per_particle", "t_tr", "t_rot", "tc_elastic")
 
