@@ -216,7 +216,7 @@ def phase_tables(repeats: int, quick: bool) -> None:
         print_phases(f"collapse {' '.join(argv)}  ({trials / med['whole']:.4g} trials/s whole process)", med)
     from collapsecli.cli.eigen import grid_values
 
-    grids = [("-1:1:0.01", "0:180:1", "default grid")] + ([] if quick else [("-1:1:0.0025", "0:180:0.25", "fine grid")])
+    grids = [("-1:1:0.01", "0:180:1", "default grid")] + ([] if quick else [("-1:1:0.005", "0:180:0.5", "fine grid")])
     for eta, theta, label in grids:
         grid = rg.RegionGrid(grid_values(eta, "eta"), grid_values(theta, "theta"), 1.5)
         argv = ("region", "--I", "1.5", "--eta", eta, "--theta", theta, "-q")

@@ -416,7 +416,10 @@ def _run_and_write(session: Session, run, *, parameters, report, figures, stdout
     result = run()
     with signals.holding():
         status = Status.parse(result.status)
-        tables = result.tables()
+        # the tables only when a file or stdout takes them (region.csv's long table, verification.csv's replay
+        # commands: 0.1-0.3 s that a plain run would spend for nothing)
+        wanted = session.out is not None or (stdout not in (None, "summary") and session.fmt is not OutputFormat.table)
+        tables = result.tables() if wanted else {}
         if session.out is not None:
             for name, columns in tables.items():
                 session.write_csv(name, columns)
@@ -427,7 +430,7 @@ def _run_and_write(session: Session, run, *, parameters, report, figures, stdout
             report(session, result)
         if stdout == "summary":
             session.emit_object({k: v for k, v in result.summary().items() if k not in timings})
-        elif stdout is not None:
+        elif stdout is not None and wanted:
             session.emit(tables[stdout])
         if signals.interrupted() and status is not Status.INTERRUPTED:
             status = Status.INTERRUPTED
