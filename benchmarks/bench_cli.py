@@ -17,7 +17,12 @@ medians of the repeats, compile excluded (one untimed warm-up of each first):
 4. Start-up: ``collapse region --I 1.5`` cold (an empty numba cache, ``NUMBA_CACHE_DIR`` pointed at a fresh folder:
    every kernel it needs compiles) and warm (the same cache again), and ``collapse --help``.
    Targets (issue 15): cold < 8 s, warm < 3 s on a quiet machine.
-5. ``--large-n N`` (heavy; not in the default run): the phases of a single ``collapse many-body --n N --r 1
+5. Phases (``--only phases``): where the wall time of a whole ``collapse probability`` (2e6 trials at the paper's
+   point, with and without verification) and ``collapse region`` (default and a 4x finer grid) process goes:
+   interpreter, imports, kernel load from the cache, compute (the same core call in a warm process), the rest
+   (parsing, report, files; and the interpreter's own teardown at exit, ~0.4-1 s with numba and scipy loaded),
+   with compute / whole as the median of per-round ratios.
+6. ``--large-n N`` (heavy; not in the default run): the phases of a single ``collapse many-body --n N --r 1
    --eta 1 --max-collisions M --out DIR`` timed one by one in this process with the functions the command calls
    (placement, engine build, run, checkpoint, each table file, each figure), then the whole process itself with
    its peak memory. Target: the whole process within 1.5x the run phase at N = 1e6.

@@ -191,18 +191,20 @@ def _same(a, b):
 
 @pytest.mark.parametrize("n, params, tc, seed", [
     (60, CollisionParams(1.0, 1.0), TCModel(), 1),  # elastic smooth
-    (300, CollisionParams(0.8, 0.3, 1.5), TCModel(), 2),  # inelastic rough, cooling: rescalings
-    (300, CollisionParams(0.6, -0.4, 0.5), TCModel(1e-3, "rough"), 3),  # with the TC model
-    (2000, CollisionParams(0.9, 1.0), TCModel(), 4),  # inelastic smooth, more groups than the cache line count
+    (120, CollisionParams(0.8, 0.3, 1.5), TCModel(), 2),  # inelastic rough, cooling: rescalings
+    pytest.param(300, CollisionParams(0.6, -0.4, 0.5), TCModel(1e-3, "rough"), 3,  # with the TC model
+                 marks=pytest.mark.jit),
+    pytest.param(2000, CollisionParams(0.9, 1.0), TCModel(), 4, marks=pytest.mark.jit),  # inelastic smooth, 250 groups
 ])
 def test_calendar_and_heap_runs_are_identical(n, params, tc, seed):
     runs = [_run(n, params, queue, 40 * n, seed, tc=tc) for queue in ("heap", "calendar")]
     assert runs[0][0] == runs[1][0]
     _same(runs[0][1], runs[1][1])
     assert runs[0][1].counters[1] > 40 * n  # the runs did happen
-    if not params.rotating and params.r == 1.0:
-        return
-    assert runs[0][1].counts()["rescalings"] > 0 or runs[0][1].counts()["reorigins"] > 0
+    # every re-origin shifted the calendar, in place or (on a rounding tie) by a rebuild, after the first build
+    calendar, reorigins = runs[1][1], runs[1][1].counts()["reorigins"]
+    assert reorigins > 10 and calendar.ci[cq.CI_SHIFTS] + calendar.ci[cq.CI_BUILDS] - 1 == reorigins
+    assert calendar.ci[cq.CI_YEARS] > calendar.ci[cq.CI_BUILDS]  # and windows changed in between
 
 
 @pytest.mark.slow
@@ -221,6 +223,7 @@ def test_calendar_and_heap_agree_through_a_collapse():
     _same(*engines)
 
 
+@pytest.mark.jit
 def test_a_checkpoint_restores_into_either_queue(tmp_path):
     """A heap run saved and restored as a calendar run (and back) goes on bit for bit."""
     params = CollisionParams(0.85, 0.2, 1.5)
