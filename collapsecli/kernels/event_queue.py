@@ -1,20 +1,29 @@
-"""The event queue of the many-body engine (numba): an indexed 4-ary min-heap and the grouped queue built on it.
+"""The event queue of the many-body engine (numba): per-disk keys in groups, and one queue over the groups - an
+indexed 4-ary min-heap or a calendar queue (:mod:`collapsecli.kernels.calendar_queue`) - behind one interface.
 
 Each disk has one next-event time ``dkey[i]``; disks ``g G ... g G + G - 1`` (:data:`QUEUE_GROUP` ``G = 8``, one
-64-byte cache line of ``dkey``) form group g, and the heap holds one entry per group keyed by the group's smallest
-key (``gdisk[g]`` is the disk holding it). Events come out in time order (the order among exactly equal times is
-the lowest disk index within a group). Arrays (owned by :class:`collapsecli.core.many_body.Engine`):
+64-byte cache line of ``dkey``) form group g, and the queue holds one entry per group keyed by the group's first
+key (``gdisk[g]`` is the disk holding it). A key change costs one scan of 8 contiguous keys, and no queue work at
+all when the group's key is unchanged.
 
-- ``heap`` int64 (G,): group of each heap slot; ``hkey`` float64 (G,): the keys in heap order; ``hpos`` int64 (G,):
-  each group's slot; ``dkey`` float64 (8 G,): per-disk keys, padded with ``inf``; ``gdisk`` int64 (G,).
+Order: both queues yield the entries in one strict total order - a nan key first, then by time, then by group
+index (:func:`~collapsecli.kernels.calendar_queue.entry_before`); within a group the lowest disk index holding the
+group's key. Globally: events come out in time order, exactly equal times by the lower disk index, a nan before
+everything (the engine's main loop stops on it with PRECISION_LOST). The order is a function of the keys alone, so
+the two queues, and a queue rebuilt from the keys (at a restore), give the same event sequence bit for bit.
 
-A nan key floats to the root, where the engine's main loop stops with PRECISION_LOST. Times in engine units.
+Interface (the queue tuple of :func:`queue_arrays`, ``kind`` first): :func:`queue_top` (time and disk of the next
+event), :func:`queue_update` (a disk's new key), :func:`queue_load` (all keys), :func:`queue_shift` (the engine's
+re-origin and rescaling of every time), :func:`queue_after_top` (disks to prefetch). The heap's own functions
+(:func:`heap_build`, :func:`heap_update`, :func:`queue_build`, :func:`queue_set` on ``heap, hkey, hpos, dkey,
+gdisk``) keep their signatures. Times in engine units.
 """
 
 import math
 
 import numpy as np
 
+from collapsecli.kernels import calendar_queue as cq
 from collapsecli.kernels.jit import kernel
 
 # ------------------------------------------------------------------------------------------------ binary heap --
@@ -27,15 +36,20 @@ HEAP_ARITY = 4
 
 @kernel(inline="always")
 def heap_sift_up(heap, hkey, hpos, p):
-    """Move the entry at slot ``p`` up until its parent's key is not larger (hole-based, no swaps)."""
+    """Move the entry at slot ``p`` up while it comes before its parent (hole-based, no swaps).
+
+    The order is the queue's strict total order (:func:`~collapsecli.kernels.calendar_queue.entry_before`: nan
+    first, then key, then group index), written out so that the parent's group is read only on a tie or a nan.
+    """
     item = heap[p]
     k = hkey[p]
     while p > 0:
         parent = (p - 1) >> 2
-        if hkey[parent] <= k:
-            break
+        kp = hkey[parent]
+        if kp < k or (kp == k and heap[parent] < item) or (kp != kp and (k == k or heap[parent] < item)):
+            break  # the parent comes first
         heap[p] = heap[parent]
-        hkey[p] = hkey[parent]
+        hkey[p] = kp
         hpos[heap[p]] = p
         p = parent
     heap[p] = item
@@ -46,7 +60,8 @@ def heap_sift_up(heap, hkey, hpos, p):
 
 @kernel(inline="always")
 def heap_sift_down(heap, hkey, hpos, p):
-    """Move the entry at slot ``p`` down until no child has a smaller key."""
+    """Move the entry at slot ``p`` down until it comes before all its children (the order of
+    :func:`heap_sift_up`)."""
     n = heap.shape[0]
     item = heap[p]
     k = hkey[p]
@@ -58,11 +73,12 @@ def heap_sift_down(heap, hkey, hpos, p):
         ck = hkey[first]
         last = min(first + 4, n)
         for c in range(first + 1, last):
-            if hkey[c] < ck:
-                ck = hkey[c]
+            kc = hkey[c]
+            if kc < ck or (kc == ck and heap[c] < heap[child]) or (kc != kc and (ck == ck or heap[c] < heap[child])):
+                ck = kc
                 child = c
-        if k <= ck:
-            break
+        if k < ck or (k == ck and item < heap[child]) or (k != k and (ck == ck or item < heap[child])):
+            break  # the entry comes before its first child
         heap[p] = heap[child]
         hkey[p] = ck
         hpos[heap[p]] = p
@@ -75,7 +91,7 @@ def heap_sift_down(heap, hkey, hpos, p):
 
 @kernel(inline="always")
 def heap_update(heap, hkey, hpos, i, k):
-    """Give disk ``i`` the new key ``k`` and restore the heap (either direction)."""
+    """Give entry ``i`` the new key ``k`` and restore the heap (either direction)."""
     p = hpos[i]
     hkey[p] = k
     q = heap_sift_up(heap, hkey, hpos, p)
@@ -108,44 +124,253 @@ def queue_groups(n):
 
 @kernel(inline="always")
 def group_argmin(dkey, g):
-    """The disk of group ``g`` with the smallest key (the lowest index on a tie)."""
+    """The first disk of group ``g`` in the queue's order: a nan key if there is one, else the smallest key (the
+    lowest index on a tie, and among nans)."""
     base = g << QUEUE_SHIFT
     m = dkey[base]
     arg = base
     for c in range(base + 1, base + QUEUE_GROUP):
-        if dkey[c] < m:
-            m = dkey[c]
+        kc = dkey[c]
+        if kc < m or (kc != kc and m == m):
+            m = kc
             arg = c
     return arg
 
 
 @kernel(inline="always")
 def queue_set(heap, hkey, hpos, dkey, gdisk, i, k):
-    """Give disk ``i`` the event time ``k``; re-key its group in the heap if the group's minimum changed.
+    """(Heap) Give disk ``i`` the event time ``k``; re-key its group in the heap if the group's key changed.
 
-    ``gdisk[g]`` is the disk holding group g's minimum (the lowest index on a tie), so a pop needs no scan.
-    A nan key becomes its group's key (the heap floats it to the root, where the main loop stops on it).
+    ``gdisk[g]`` is the disk holding group g's key (:func:`group_argmin`), so a pop needs no scan. A nan key
+    becomes its group's key and comes out first (the engine's main loop stops on it).
     """
     dkey[i] = k
     g = i >> QUEUE_SHIFT
     arg = group_argmin(dkey, g)
     m = dkey[arg]
-    if k != k:
-        m = k
-        arg = i
     gdisk[g] = arg
-    if m != hkey[hpos[g]]:
+    if m != hkey[hpos[g]]:  # (always true for a nan)
         heap_update(heap, hkey, hpos, g, m)
 
 
 @kernel
-def queue_build(heap, hkey, hpos, dkey, gdisk, key):
-    """Fill the queue from the per-disk keys ``key`` (length N; ``dkey`` is padded with ``inf``)."""
-    n = key.shape[0]
-    for c in range(dkey.shape[0]):
-        dkey[c] = key[c] if c < n else math.inf
-    gkey = np.empty(heap.shape[0])
-    for g in range(heap.shape[0]):
+def queue_rebuild(heap, hkey, hpos, dkey, gdisk):
+    """(Heap) Recompute every group's key from ``dkey`` and heapify (O(N))."""
+    groups = heap.shape[0]
+    gkey = np.empty(groups)
+    for g in range(groups):
         gdisk[g] = group_argmin(dkey, g)
         gkey[g] = dkey[gdisk[g]]
     heap_build(heap, hkey, hpos, gkey)
+
+
+@kernel
+def queue_build(heap, hkey, hpos, dkey, gdisk, key):
+    """(Heap) Fill the queue from the per-disk keys ``key`` (length N; ``dkey`` is padded with ``inf``)."""
+    n = key.shape[0]
+    for c in range(dkey.shape[0]):
+        dkey[c] = key[c] if c < n else math.inf
+    queue_rebuild(heap, hkey, hpos, dkey, gdisk)
+
+
+# ----------------------------------------------------------------------------------- one interface, two queues --
+#: ``queue[0]``: which queue holds the groups.
+QUEUE_HEAP = 0
+QUEUE_CALENDAR = 1
+#: Names of the queues (``Engine(queue=...)``).
+QUEUE_KINDS = {"heap": QUEUE_HEAP, "calendar": QUEUE_CALENDAR}
+
+
+def queue_arrays(kind, n):
+    """A fresh queue tuple for ``n`` disks (all keys inf until :func:`queue_load`)::
+
+        queue = (kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci)
+
+    ``dkey`` float64 (8 G,) per-disk keys (padded with inf), ``gdisk`` int64 (G,) the disk holding each group's key;
+    the heap's ``heap, hkey, hpos`` (G,) and the calendar's ``crec`` (G, 4), ``chead`` (nb + 3,), ``cf``, ``ci``
+    (:mod:`collapsecli.kernels.calendar_queue`); the arrays of the other queue are empty. The Engine allocates
+    ``dkey`` 64-byte aligned (one group, one cache line) and passes its own; this helper is for tests.
+    """
+    groups = queue_groups(n)
+    dkey = np.full(groups * QUEUE_GROUP, math.inf)
+    return queue_with(kind, dkey, groups)
+
+
+def queue_with(kind, dkey, groups):
+    """The queue tuple of :func:`queue_arrays` around a given ``dkey`` (8 G,)."""
+    gdisk = np.zeros(groups, dtype=np.int64)
+    heap_n = groups if kind == QUEUE_HEAP else 0
+    cal_n = groups if kind == QUEUE_CALENDAR else 0
+    nb = cq.calendar_buckets(cal_n) if kind == QUEUE_CALENDAR else 0
+    ci = np.zeros(cq.CAL_NI, dtype=np.int64)
+    ci[cq.CI_NB] = nb
+    return (int(kind), dkey, gdisk, np.zeros(heap_n, dtype=np.int64), np.zeros(heap_n),
+            np.zeros(heap_n, dtype=np.int64), np.zeros((cal_n, 4)), -np.ones(nb + 3 if cal_n else 0, dtype=np.int64),
+            np.zeros(cq.CAL_NF), ci)
+
+
+@kernel
+def _calendar_rebuild(dkey, gdisk, crec, chead, cf, ci):
+    groups = gdisk.shape[0]
+    gkey = np.empty(groups)
+    for g in range(groups):
+        gdisk[g] = group_argmin(dkey, g)
+        gkey[g] = dkey[gdisk[g]]
+    cq.calendar_build(crec, chead, cf, ci, gkey)
+
+
+@kernel
+def queue_load(queue, key):
+    """Fill the queue from the per-disk keys ``key`` (length N <= 8 G; the rest of ``dkey`` is set to inf)."""
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    n = key.shape[0]
+    for c in range(dkey.shape[0]):
+        dkey[c] = key[c] if c < n else math.inf
+    queue_refresh(queue)
+
+
+@kernel
+def queue_refresh(queue):
+    """Rebuild the queue from its own ``dkey`` (after the keys were shifted or scaled all together)."""
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    if kind == QUEUE_HEAP:
+        queue_rebuild(heap, hkey, hpos, dkey, gdisk)
+    else:
+        _calendar_rebuild(dkey, gdisk, crec, chead, cf, ci)
+
+
+@kernel(inline="always")
+def queue_top(queue):
+    """The next event: ``(time, disk)`` of the front entry in the queue's order (nan first; ``(inf, any)`` when no
+    disk has an event)."""
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    if kind == QUEUE_HEAP:
+        return hkey[0], gdisk[heap[0]]
+    g = cq.calendar_top(crec, chead, cf, ci)
+    return crec[g, cq.R_KEY], gdisk[g]
+
+
+@kernel(inline="always")
+def queue_after_top(queue, c):
+    """A disk likely to have one of the next events after the front one (``c = 0 .. HEAP_ARITY - 1``; -1: none),
+    for prefetching: the heap's root children, or the calendar front's successor in its bucket."""
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    if kind == QUEUE_HEAP:
+        if c + 1 < heap.shape[0]:
+            return gdisk[heap[c + 1]]
+        return -1
+    if c > 0:
+        return -1
+    g = chead[ci[cq.CI_CUR]] if ci[cq.CI_CUR] < ci[cq.CI_NB] else -1
+    if g < 0:
+        return -1
+    nxt = int(crec[g, cq.R_NEXT])
+    return gdisk[nxt] if nxt >= 0 else -1
+
+
+@kernel(inline="always")
+def queue_update(queue, i, k):
+    """Give disk ``i`` the event time ``k`` (re-keying its group when the group's key changes)."""
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    if kind == QUEUE_HEAP:
+        queue_set(heap, hkey, hpos, dkey, gdisk, i, k)
+        return
+    dkey[i] = k
+    g = i >> QUEUE_SHIFT
+    arg = group_argmin(dkey, g)
+    m = dkey[arg]
+    gdisk[g] = arg
+    if m != crec[g, cq.R_KEY]:  # (always true for a nan)
+        cq.calendar_update(crec, chead, cf, ci, g, m)
+
+
+#: The smallest normal float64: a key divided by the rescaling factor below it may have been rounded.
+_TINY = 2.2250738585072014e-308
+
+
+@kernel(inline="always")
+def shift_keeps_order(k, now, r):
+    """Whether ``r = fl(k - now)`` keeps ``k`` strictly apart from every other key >= ``now`` (``now >= 0``).
+
+    For keys ``a < b`` with ``b > a >= now >= 0``, ``fl(a - now) == fl(b - now)`` needs both roundings to be exact
+    ties (the exact difference half-way between two floats), and ``b`` the float right after ``a``. So a key whose
+    rounding was no tie (checked with the exact error of the subtraction, two-sum: a tie's error is half the spacing
+    of the floats at ``r``) cannot have merged with another. False for a finite key below ``now`` (the argument does
+    not cover it). Keys inf, -inf and nan keep their places.
+    """
+    if not (-math.inf < k < math.inf):
+        return True
+    if not (k >= now):
+        return False
+    back = r - k
+    err = (k - (r - back)) + (-now - back)
+    if err == 0.0:
+        return True
+    mant, _ = math.frexp(err)
+    if mant != 0.5 and mant != -0.5:
+        return True
+    toward = np.nextafter(r, math.inf) if err > 0.0 else np.nextafter(r, -math.inf)
+    return abs(toward - r) != 2.0 * abs(err)
+
+
+@kernel(inline="always")
+def _shifted(k, now, f):
+    """``((k - now) / f, tie, tiny)``: the shifted key, whether its rounding may have merged it with another key
+    (:func:`shift_keeps_order`), whether the division by ``f`` went below the normal range (may have rounded)."""
+    r = k - now
+    tie = not shift_keeps_order(k, now, r)
+    tiny = False
+    if f != 1.0:
+        r /= f
+        tiny = r != 0.0 and abs(r) < _TINY
+    return r, tie, tiny
+
+
+@kernel
+def queue_shift(queue, now, f):
+    """Move the time origin to ``now`` and divide every time by ``f`` (a power of two >= 1; 1: no rescaling):
+    ``key <- (key - now) / f`` for every disk (the same two roundings as the engine's ``P_KEY``).
+
+    Both steps are monotone, so the queue is shifted in place (the heap's keys; the calendar's keys and window,
+    moving the few entries whose bucket changed by rounding), O(G) without sorting. Two keys can become equal only
+    by rounding ties (:func:`shift_keeps_order`); for each key whose rounding was a tie the queue checks its
+    neighbours in the queue's order (heap parent, next in its bucket; the group's other disks) and, if equal keys
+    are now out of the tie order, rebuilds (:func:`queue_refresh`), as for ``now < 0`` or a result below the
+    normal range. Either way the queue is then exactly a queue of the shifted keys.
+    """
+    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+    ok = now >= 0.0
+    for c in range(dkey.shape[0]):
+        r, tie, tiny = _shifted(dkey[c], now, f)
+        dkey[c] = r
+        if tiny:
+            ok = False
+    if kind == QUEUE_CALENDAR and not (cf[cq.CF_INV_W] * f < math.inf):
+        ok = False
+    if ok and kind == QUEUE_HEAP:
+        for p in range(hkey.shape[0]):  # parents before children: a parent's key is already shifted
+            r, tie, tiny = _shifted(hkey[p], now, f)
+            hkey[p] = r
+            if tie:
+                g = heap[p]
+                gdisk[g] = group_argmin(dkey, g)
+                if p > 0:
+                    parent = (p - 1) >> 2
+                    if hkey[parent] == r and heap[parent] > g:
+                        ok = False
+    elif ok:
+        tied = np.zeros(crec.shape[0], dtype=np.bool_)
+        for g in range(crec.shape[0]):
+            r, tie, tiny = _shifted(crec[g, cq.R_KEY], now, f)
+            crec[g, cq.R_KEY] = r
+            if tie:
+                tied[g] = True
+                gdisk[g] = group_argmin(dkey, g)
+        cq.calendar_shifted(crec, chead, cf, ci, now, f)
+        for g in range(crec.shape[0]):
+            if tied[g]:
+                q = int(crec[g, cq.R_NEXT])
+                if q >= 0 and q < g and crec[q, cq.R_KEY] == crec[g, cq.R_KEY]:
+                    ok = False
+    if not ok:
+        queue_refresh(queue)

@@ -17,9 +17,9 @@ touches together live in one row, so a disk costs two cache lines instead of a d
 - ``w`` (spins, empty for smooth disks), ``tlast`` (engine time of each disk's last collision, stamped for both
   disks at every collision, elastic or not: the TC model's clock), ``lastp`` (its last
   collision partner, for the contact-overlap check at re-origin), ``head`` (first disk of
-  each cell, ``cx + M cy``), the event queue ``dkey`` (per-disk keys, padded with ``inf`` to a multiple of
-  :data:`QUEUE_GROUP`), the group heap ``heap``/``hkey``/``hpos`` with ``gdisk`` (the disk holding each group's
-  minimum), and the collision ring buffers.
+  each cell, ``cx + M cy``), the event queue (the tuple of :func:`~collapsecli.kernels.event_queue.queue_arrays`:
+  per-disk keys ``dkey`` padded with ``inf`` to a multiple of :data:`QUEUE_GROUP`, ``gdisk`` the disk holding each
+  group's key, and the heap's or the calendar's arrays), and the collision ring buffers.
 
 Numerics and algorithm:
 
@@ -40,12 +40,13 @@ Numerics and algorithm:
   (time ``ct``, partner ``cp``, the partner's collision counter ``cc`` at prediction time) and its next cell
   crossing (time ``xt``, direction ``xd``: 0 +x, 1 -x, 2 +y, 3 -y). A collision prediction is invalid (lazily,
   when popped) if the partner has collided since: ``ncoll[cp] != cc``. The keys are grouped: disks
-  ``g G ... g G + G - 1`` (:data:`QUEUE_GROUP` ``G = 8``, one 64-byte cache line of ``dkey``) form group g, and an
-  indexed 4-ary min-heap holds one entry per group keyed by the group's smallest key. The heap has N / 8 entries,
-  so it is 1.5 levels shallower and stays in the core's L2 cache (2 MiB) up to N ~ 10^5, where a heap of N
-  entries walks a dependent chain of cache misses at every sift. A key change costs one scan of 8 contiguous keys
-  and no heap work at all when the group's minimum is unchanged. Events come out in the same order as from a
-  heap of disks (time order), except the order among exactly equal times.
+  ``g G ... g G + G - 1`` (:data:`QUEUE_GROUP` ``G = 8``, one 64-byte cache line of ``dkey``) form group g, and one
+  queue holds an entry per group keyed by the group's smallest key: a calendar queue (buckets of equal time width
+  tuned to the time between pops, :mod:`collapsecli.kernels.calendar_queue`; O(1) per change, the default) or an
+  indexed 4-ary heap (N / 8 entries, 1.5 levels shallower than a heap of disks). A key change costs one scan of 8
+  contiguous keys and no queue work at all when the group's minimum is unchanged. Both queues yield events in one
+  strict total order (time, then the lower disk index, a nan first), so a run is the same bit for bit with either;
+  see :mod:`collapsecli.kernels.event_queue`.
 - Cell lists: doubly linked lists ``head[cell]`` and the links in ``Q`` (cell index ``cx + M cy``).
 - Memory: once N outgrows the core's L2 cache (N ~ 10^4) an event is a chain of dependent cache misses. Their
   addresses are asked for (:func:`prefetch`, a hint that changes no value) as soon as they are known, so that
@@ -82,9 +83,11 @@ import numpy as np
 from collapsecli.kernels import status as st
 from collapsecli.kernels.collision import (collide, collide_smooth, collision_time, contact_excess,
                                           gap_from_excess)
-from collapsecli.kernels.event_queue import (HEAP_ARITY, QUEUE_GROUP, QUEUE_SHIFT, group_argmin,  # noqa: F401
-                                            heap_build, heap_sift_down, heap_sift_up, heap_update, queue_build,
-                                            queue_groups, queue_set)
+from collapsecli.kernels.event_queue import (HEAP_ARITY, QUEUE_CALENDAR, QUEUE_GROUP, QUEUE_HEAP,  # noqa: F401
+                                            QUEUE_KINDS, QUEUE_SHIFT, group_argmin, heap_build, heap_sift_down,
+                                            heap_sift_up, heap_update, queue_after_top, queue_arrays, queue_build,
+                                            queue_groups, queue_load, queue_refresh, queue_set, queue_shift,
+                                            queue_top, queue_update, queue_with)
 from collapsecli.kernels.jit import jit_disabled, kernel
 from collapsecli.kernels.placement import PLACEMENT_CELL_CAPACITY, place_random  # noqa: F401
 
@@ -206,7 +209,7 @@ def prefetch_cells(head, m, cx, cy):
         prefetch(head, right + m * gy)
 
 
-# The event queue (heap of disk groups) lives in collapsecli.kernels.event_queue; re-exported here.
+# The event queue (heap or calendar of disk groups) lives in collapsecli.kernels.event_queue; re-exported here.
 
 
 # ------------------------------------------------------------------------------------------------- cell lists --
@@ -342,12 +345,12 @@ def predict_after_crossing(i, direction, now, m, s, P, Q, head):
 
 # ------------------------------------------------------------------------------------------------- set-up ------
 @kernel
-def build(x, y, m, s, P, Q, head, heap, hkey, hpos, dkey, gdisk):
-    """Put disks at global positions ``x, y`` (in ``[0, L)``) into cells, predict every event, build the heap."""
+def build(x, y, m, s, P, Q, head, queue):
+    """Put disks at global positions ``x, y`` (in ``[0, L)``) into cells, predict every event, fill the queue."""
     place_in_cells(x, y, m, s, P, Q, head)
     for i in range(x.shape[0]):
         predict_full(i, 0.0, m, s, P, Q, head)
-    queue_build(heap, hkey, hpos, dkey, gdisk, P[:, P_KEY])
+    queue_load(queue, P[:, P_KEY])
 
 
 @kernel
@@ -391,11 +394,12 @@ def global_positions(now, s, P, Q, x, y):
 
 
 @kernel
-def reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey):
+def reorigin(clock, counters, rotating, P, w, tlast, queue):
     """Move the time origin to now (advance every disk, shift every pending time) and maybe rescale speeds.
 
-    Order-preserving: subtracting one number from all keys is monotone in IEEE arithmetic, so the heap stays
-    valid; so is the division by a power of two.
+    Subtracting one number from all keys is monotone in IEEE arithmetic, and so is the division by a power of
+    two; the queue is rebuilt from the shifted keys (:func:`~collapsecli.kernels.event_queue.queue_shift`: keys
+    that became equal are then in the queue's tie order, and the calendar re-tunes its bucket width).
     """
     now = clock[F_NOW]
     n = P.shape[0]
@@ -410,16 +414,13 @@ def reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey):
         P[i, P_KEY] -= now
         tlast[i] -= now
         v2 += P[i, P_VX] * P[i, P_VX] + P[i, P_VY] * P[i, P_VY]
-    for c in range(dkey.shape[0]):
-        dkey[c] -= now
-    for g in range(hkey.shape[0]):
-        hkey[g] -= now
     clock[F_PREV] -= now
     clock[F_ORIGIN] += now * clock[F_SCALE]
     clock[F_NOW] = 0.0
     counters[C_REORIGINS] += 1
     v_rms = math.sqrt(v2 / max(n, 1))
     vref = clock[F_VREF]
+    f = 1.0
     if vref > 0.0 and v_rms > 0.0 and v_rms * RESCALE_BELOW < vref:
         k = int(math.floor(math.log2(vref / v_rms)))
         f = 2.0 ** k  # exact
@@ -430,10 +431,6 @@ def reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey):
             P[i, P_XT] /= f
             P[i, P_KEY] /= f
             tlast[i] /= f
-        for c in range(dkey.shape[0]):
-            dkey[c] /= f
-        for g in range(hkey.shape[0]):
-            hkey[g] /= f
         if rotating:
             for i in range(n):
                 w[i] *= f
@@ -441,6 +438,7 @@ def reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey):
         clock[F_SCALE] *= f
         counters[C_RESCALES] += 1
         v_rms *= f
+    queue_shift(queue, now, f)
     if v_rms > 0.0:
         clock[F_REORIGIN_AT] = REORIGIN_DISTANCE / v_rms
     else:
@@ -509,10 +507,12 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                        ``P_*``, ``Q_*`` of the module doc), spins ``w`` float64 (N,) (or (0,) for smooth disks),
                        engine time of each disk's last collision ``tlast`` float64 (N,) (-inf: none), last
                        collision partner ``lastp`` int64 (N,) (-1: none).
-        queue = (heap, hkey, hpos, dkey, gdisk)   the grouped event queue: 4-ary heap of groups ``heap`` int64
-                       (G,), its keys in heap order ``hkey`` float64 (G,), each group's slot ``hpos`` int64 (G,),
-                       per-disk next event times ``dkey`` float64 (8 G,) (padded with inf), the disk holding each
-                       group's minimum ``gdisk`` int64 (G,); ``G = queue_groups(N)``.
+        queue = (kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci)   the grouped event queue
+                       (:func:`~collapsecli.kernels.event_queue.queue_arrays`): ``kind`` QUEUE_HEAP or
+                       QUEUE_CALENDAR, per-disk next event times ``dkey`` float64 (8 G,) (padded with inf), the disk
+                       holding each group's key ``gdisk`` int64 (G,), the 4-ary heap of groups (``heap``, its keys
+                       in heap order ``hkey``, each group's slot ``hpos``; empty for the calendar) and the calendar
+                       (:mod:`collapsecli.kernels.calendar_queue`; empty for the heap); ``G = queue_groups(N)``.
         ring = (ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un, ev_tc)   ring buffers of length K: collision ``c``
                        goes to slot ``c % K``: its number (int64; -1 marks an empty slot), physical time, disks
                        i < j (int64), the pair's gap right after the previous collision of the whole system
@@ -543,7 +543,7 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
     threshold, max_collisions, max_events, window = limits
     m, s, head = grid
     P, Q, w, tlast, lastp = disks
-    heap, hkey, hpos, dkey, gdisk = queue
+    dkey = queue[1]
     ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un, ev_tc = ring
     n_ring = ev_coll.shape[0]
     done = 0
@@ -552,24 +552,26 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
     while done < max_collisions:
         if counters[C_EVENTS] - counters[C_WINDOW_START] >= max_events:
             return st.MAX_EVENTS
-        t = hkey[0]
+        t, i = queue_top(queue)
         if t == math.inf:
             return st.FLEW_APART
         if not (t >= clock[F_NOW]):  # nan, or a time in the past: the predictions are corrupt
             counters[C_PRECISION_WHY] = WHY_NONFINITE
             return st.PRECISION_LOST
         if t > clock[F_REORIGIN_AT]:
-            reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey)
+            reorigin(clock, counters, rotating, P, w, tlast, queue)
             if not (partner_overlap(0.0, m, s, P, Q, lastp) >= -CONTACT_TOLERANCE):
                 counters[C_PRECISION_WHY] = WHY_OVERLAP
                 return st.PRECISION_LOST
             continue
-        i = gdisk[heap[0]]
-        # The next event is the new minimum of this group or the minimum of one of the root's children: fetch
-        # the children's disks meanwhile (and i's queue keys, re-scanned once i has its next event).
+        # The next event is the new minimum of this group or one of the next entries of the queue (the heap root's
+        # children, the calendar front's successor): fetch their disks meanwhile (and i's queue keys, re-scanned
+        # once i has its next event).
         prefetch(dkey, i)
-        for c in range(1, min(HEAP_ARITY + 1, heap.shape[0])):
-            d = gdisk[heap[c]]
+        for c in range(HEAP_ARITY):
+            d = queue_after_top(queue, c)
+            if d < 0:
+                break
             prefetch(P, 8 * d)
             prefetch(Q, 8 * d)
         counters[C_EVENTS] += 1
@@ -590,7 +592,7 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                 P[i, P_YL] += P[i, P_VY] * dt
                 P[i, P_TP] = now
                 predict_full(i, now, m, s, P, Q, head)
-                queue_set(heap, hkey, hpos, dkey, gdisk, i, P[i, P_KEY])
+                queue_update(queue, i, P[i, P_KEY])
                 continue
             # ---- a collision of i and j at time now
             prefetch_cells(head, m, Q[j, Q_CX], Q[j, Q_CY])
@@ -681,16 +683,16 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
             clock[F_PREV] = now
             done += 1
             predict_full(i, now, m, s, P, Q, head)
-            queue_set(heap, hkey, hpos, dkey, gdisk, i, P[i, P_KEY])
+            queue_update(queue, i, P[i, P_KEY])
             predict_full(j, now, m, s, P, Q, head)
-            queue_set(heap, hkey, hpos, dkey, gdisk, j, P[j, P_KEY])
+            queue_update(queue, j, P[j, P_KEY])
             if has_prev and raw_gap < threshold:
                 counters[C_TRIGGER_I] = min(i, j)
                 counters[C_TRIGGER_J] = max(i, j)
                 clock[F_TRIGGER_GAP] = raw_gap
                 return st.COLLAPSED
             if now > 0.0 and step < RESOLUTION_GUARD * now:
-                reorigin(clock, counters, rotating, P, w, tlast, hkey, dkey)
+                reorigin(clock, counters, rotating, P, w, tlast, queue)
                 if not (partner_overlap(0.0, m, s, P, Q, lastp) >= -CONTACT_TOLERANCE):
                     counters[C_PRECISION_WHY] = WHY_OVERLAP
                     return st.PRECISION_LOST
@@ -727,7 +729,7 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
             _unlink(head, Q, c_old, i)
             _link(head, Q, Q[i, Q_CX] + m * Q[i, Q_CY], i)
             predict_after_crossing(i, direction, now, m, s, P, Q, head)
-            queue_set(heap, hkey, hpos, dkey, gdisk, i, P[i, P_KEY])
+            queue_update(queue, i, P[i, P_KEY])
     return st.RUNNING
 
 
