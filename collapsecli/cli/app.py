@@ -4,6 +4,7 @@ into a one-line message and an exit code (2: bad input, 1: a run that failed, 13
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import importlib
 import os
@@ -192,8 +193,27 @@ def main(argv: list[str] | None = None) -> None:
     except SystemExit as exc:
         if argv is None:
             code = exc.code
-            _exit_guard(code if isinstance(code, int) else (0 if code is None else 1))
+            code = code if isinstance(code, int) else (0 if code is None else 1)
+            _exit_guard(code)
+            _exit_now(code)
         raise
+
+
+def _exit_now(code: int) -> None:
+    """End the console script at once: flush, run the atexit handlers, skip the interpreter's teardown.
+
+    Every output is written and closed by now. The teardown that is skipped (freeing numba's, llvmlite's and
+    scipy's modules object by object) took 0.4-1.0 s of every command's wall time (benchmarks/bench_cli.py)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except BrokenPipeError:  # the reader of a pipeline has gone: what it did not take is not an error
+            with contextlib.suppress(OSError):
+                os.dup2(os.open(os.devnull, os.O_WRONLY), stream.fileno())
+        except (OSError, ValueError, AttributeError):  # closed or absent stream: nothing left to flush
+            pass
+    atexit._run_exitfuncs()  # e.g. multiprocessing's clean-up of its semaphores; bounded by the exit guard
+    os._exit(code)
 
 
 def _main(argv):
