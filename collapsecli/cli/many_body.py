@@ -106,6 +106,16 @@ SnapshotsOption = Annotated[Optional[str], typer.Option(
     "snapshot_states.csv; figures snapshots.png and structure_factor.png.")]
 ClusterGapOption = Annotated[float, typer.Option(
     "--cluster-gap", help="Two disks belong to one cluster when their surface gap is below this (units of R), > 0.")]
+VerifyOption = Annotated[bool, typer.Option(
+    "--verify/--no-verify", help="Verify the trigger that stops the run in extended precision (default on): the "
+    "cascade's disks and their neighbours within two diameters, taken from a float64 re-run where the cascade "
+    "first fell below 1e-8, are continued isolated in mpmath to --verify-gap: verified collapse (it goes on "
+    "geometrically), false alarm (the cluster separates) or undecided (a cap). Also the first 5 unconfirmed "
+    "triggers passed over and, with --tc, the first 3 would-be collapses (under the plain rule). Summary keys "
+    "verification, verified_verdict, verify_*; --no-verify: the criterion only.")]
+VerifyGapOption = Annotated[float, typer.Option(
+    "--verify-gap", help="Depth a verified collapse must reach (units of R), "
+    f"{mb.MIN_VERIFY_GAP:g} <= verify-gap < --gap.")]
 
 
 @dataclass(frozen=True)
@@ -134,7 +144,8 @@ class ManyBodyJob:
 
 
 def _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm, tc=0.0,
-              tc_tangential=mb.DEFAULT_TC_TANGENTIAL, snapshots=None, cluster_gap=mb.CLUSTER_GAP):
+              tc_tangential=mb.DEFAULT_TC_TANGENTIAL, snapshots=None, cluster_gap=mb.CLUSTER_GAP, verify=True,
+              verify_gap=mb.DEFAULT_VERIFY_GAP):
     if max_cpp is not None and max_cpp == max_cpp and max_cpp < 0:  # nan is left to RunSettings ("finite")
         raise ParameterError("max_cpp", max_cpp, "max_cpp > 0, or 0 for no cap")
     return mb.RunSettings(gap_threshold=threshold, max_collisions=max_collisions,
@@ -142,7 +153,7 @@ def _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, sto
                           max_wall_time=max_wall, keep_events=events, rescale=rescale,
                           stop_on_false_alarm=stop_on_false_alarm, tc=tc, tc_tangential=tc_tangential,
                           snapshots=() if snapshots is None else tuple(parse_values(snapshots, "snapshots")),
-                          cluster_gap=cluster_gap)
+                          cluster_gap=cluster_gap, verify=verify, verify_gap=verify_gap)
 
 
 def _check_modes(job: ManyBodyJob, out) -> None:
@@ -184,7 +195,8 @@ def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, stat
                   "max_wall": s.max_wall_time, "events": s.keep_events, "placement": placement,
                   "rescale": s.rescale, "stop_on_false_alarm": s.stop_on_false_alarm,
                   "state": None if state is None else str(state), "tc": s.tc, "tc_tangential": s.tc_tangential,
-                  "snapshots": list(s.snapshots), "cluster_gap": s.cluster_gap}
+                  "snapshots": list(s.snapshots), "cluster_gap": s.cluster_gap, "verify": s.verify,
+                  "verify_gap": s.verify_gap if s.verify else None}
     job = ManyBodyJob(r_values, eta, inertia, n, nu, seed, settings, placement, state, resume, seeds, workers,
                       scheduler, parameters)
     _check_modes(job, out)
@@ -200,6 +212,7 @@ def many_body_command(n: NOption = "1024", r: ROption = "0.7", eta: EtaOption = 
                       seeds: SeedsOption = "1", workers: WorkersOption = None, scheduler: SchedulerOption = None,
                       tc: TcOption = 0.0, tc_tangential: TcTangentialOption = mb.DEFAULT_TC_TANGENTIAL,
                       snapshots: SnapshotsOption = None, cluster_gap: ClusterGapOption = mb.CLUSTER_GAP,
+                      verify: VerifyOption = True, verify_gap: VerifyGapOption = mb.DEFAULT_VERIFY_GAP,
                       out: OutOption = None, fmt: FormatOption = OutputFormat.table, quiet: QuietOption = False,
                       verbose: VerboseOption = False):
     """Event-driven many-body simulation of rough inelastic disks in a periodic box until inelastic collapse.
@@ -217,8 +230,11 @@ def many_body_command(n: NOption = "1024", r: ROption = "0.7", eta: EtaOption = 
     n, seed, seeds = count_value(n, "n", 2), seed_value(seed), count_value(seeds, "seeds", *SEEDS_RANGE)
     max_collisions = count_value(max_collisions, "max-collisions", *MAX_COLLISIONS_RANGE)
     events, workers = count_value(events, "events", *EVENTS_RANGE), count_value(workers, "workers", *WORKERS_RANGE)
+    if not verify:  # an option of the verification only: typed with --no-verify it would be ignored
+        refuse_typed({"verify_gap": ("verify_gap", verify_gap)},
+                     "not with --no-verify (it sets the verification, which --no-verify turns off)")
     settings = _settings(threshold, max_collisions, max_cpp, max_wall, events, rescale, stop_on_false_alarm, tc,
-                         tc_tangential, snapshots, cluster_gap)
+                         tc_tangential, snapshots, cluster_gap, verify, verify_gap)
     job = _job(n, r, eta, inertia, nu, seed, settings, placement, state, resume, seeds, workers, scheduler, out)
     if resume:  # the physics and the scene come from the checkpoint: a typed value would be ignored
         refuse_typed({"n": ("n", n), "r": ("r", r), "eta": ("eta", eta), "inertia": ("I", inertia), "nu": ("nu", nu),
@@ -328,6 +344,8 @@ def _summary_rows(result) -> list:
         t = result.trigger
         rows.insert(2, ("raw trigger", f"collision {t['collision']:,}, disks {t['i']} and {t['j']}, gap {t['gap']:.3g}"))
         rows.insert(3, ("confirmation", result.confirmation.reason))
+        v = result.verification
+        rows.insert(4, ("verification", "off (--no-verify)" if v is None else f"{v.word}: {v.reason}"))
     return rows
 
 
@@ -347,6 +365,8 @@ def _single_figures(result):
 
     p = result.params
     title = f"N = {result.n}, r = {p.r:g}, eta = {p.eta:g}, I = {p.I:g}, nu = {result.nu:.3g}: {result.verdict}"
+    if result.verification is not None:
+        title += f"; verified: {result.verified_verdict}"
     yield "fig6.png", plot_mb.configuration_figure(result.state, result.line, result.events, title=title)
     yield "cooling.png", plot_mb.energy_figure(result.energy, result.cooling_reference, title=title)
     yield from _cooling_figures(result, title)
@@ -381,6 +401,7 @@ def _ensemble(session: Session, job: ManyBodyJob) -> None:
                                    Progress("runs", done, tot, "runs", time.perf_counter() - started)))
 
     def report(session, result):
+        cols = result.columns()
         rows = [(f"{r:g}", int(k), int(c), int(cap), int(u), f"{f:.3f} +- {e:.3f}", f"[{lo:.3f}, {hi:.3f}]")
                 for r, k, c, cap, u, f, e, lo, hi in zip(result.r, result.runs, result.collapsed, result.capped,
                                                          result.undecided, result.fraction, result.stderr,
@@ -388,6 +409,15 @@ def _ensemble(session: Session, job: ManyBodyJob) -> None:
         session.table(f"many-body ensemble: N={job.n}, eta={job.eta:g}, I={job.inertia:g}, nu={job.nu:g}, "
                       f"{job.seeds} runs per r (fraction collapsing within the collision cap, over decided runs)",
                       rows, header=("r", "decided", "collapsed", "capped", "undecided", "fraction", "95% interval"))
+        if job.settings.verify:
+            vrows = [(f"{r:g}", int(c), int(v), int(fa), int(u), f"{f:.3f}", f"[{lo:.3f}, {hi:.3f}]")
+                     for r, c, v, fa, u, f, lo, hi in zip(result.r, result.collapsed, cols["verified_collapsed"],
+                                                          cols["verified_false_alarms"], cols["verified_undecided"],
+                                                          cols["verified_fraction"], cols["verified_ci95_low"],
+                                                          cols["verified_ci95_high"])]
+            session.table("verified in extended precision (verified fraction = verified / (verified + capped))",
+                          vrows, header=("r", "criterion", "verified", "false alarm", "undecided",
+                                         "verified fraction", "95% interval"))
         session.info(result.message)
 
     def figures(result):

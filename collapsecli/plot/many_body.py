@@ -188,7 +188,8 @@ def energy_figure(energy: dict, reference: dict, *, title: str = ""):
 
 
 def ensemble_figure(result, *, title: str = ""):
-    """Fraction of runs ending in a confirmed collapse against r, with 95% Wilson intervals."""
+    """Fraction of runs ending in a confirmed collapse against r, with 95% Wilson intervals, and (if the runs were
+    verified) the verified fraction beside it."""
     fig, ax = new_figure(6.0, 4.2)
     # The Wilson bounds bracket the fraction; clip round-off anyway. r values without a decided run are left out.
     ok = np.isfinite(result.fraction)
@@ -197,6 +198,14 @@ def ensemble_figure(result, *, title: str = ""):
                       np.maximum(np.asarray(result.ci_high)[ok] - frac, 0.0)])
     ax.errorbar(np.asarray(result.r)[ok], frac, yerr=yerr, fmt="o-", capsize=3,
                 label="confirmed collapses within the collision cap (95% Wilson)")
+    verified = getattr(result, "verified_fraction", None)
+    if verified is not None and np.isfinite(verified).any():
+        good = np.isfinite(verified)
+        vf = np.asarray(verified)[good]
+        verr = np.vstack([np.maximum(vf - np.asarray(result.verified_ci_low)[good], 0.0),
+                          np.maximum(np.asarray(result.verified_ci_high)[good] - vf, 0.0)])
+        ax.errorbar(np.asarray(result.r)[good], vf, yerr=verr, fmt="s--", capsize=3,
+                    label="verified collapses / (verified + capped) (extended precision)")
     if not ok.any():
         ax.text(0.5, 0.5, "no decided run", transform=ax.transAxes, ha="center", va="center")
     ax.legend(fontsize=8)

@@ -21,6 +21,9 @@ Modules (every public name is re-exported here, so ``from collapsecli.core impor
 - :mod:`.tc` - :class:`TCModel`, the TC model (Luding & McNamara 1998) that lets runs go on through collapse: the
   rule and its sources;
 - :mod:`.twin` - :func:`brute_force_run`, the slow, obviously correct O(N^2) twin of the engine;
+- :mod:`.verify` - :func:`verify_trigger`, :func:`verify_cluster`, :func:`run_isolated`: a raw trigger verified
+  in extended precision (the cascade's cluster, taken from a float64 re-run and continued isolated in mpmath):
+  'real' (verified collapse), 'false_alarm' or 'undecided';
 - :mod:`.ensemble` - :func:`ensemble`, :func:`check_ensemble`: the fraction of runs that collapse against r
   (over the decided runs; runs cut short are counted apart), on the shared back-end.
 
@@ -52,10 +55,15 @@ from collapsecli.core.many_body.scene import (BYTES_PER_CELL, BYTES_PER_DISK, CE
 from collapsecli.core.many_body.structure import CLUSTER_GAP, Snapshot
 from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TC_TANGENTIAL, TCModel
 from collapsecli.core.many_body.twin import brute_force_run, engine_run
+from collapsecli.core.many_body.verify import (DEFAULT_VERIFY_GAP, MIN_VERIFY_GAP, VERDICT_WORDS, Cluster,
+                                               ClusterVerification, IsolatedRun, SnapshotKeeper, cascade_disks,
+                                               run_isolated, take_cluster, verify_cluster, verify_trigger)
 from collapsecli.core.run import Progress
 from collapsecli.core.stats import wilson_interval
 
 __all__ = [
+    "Cluster", "ClusterVerification", "DEFAULT_VERIFY_GAP", "IsolatedRun", "MIN_VERIFY_GAP", "SnapshotKeeper",
+    "VERDICT_WORDS", "cascade_disks", "run_isolated", "take_cluster", "verify_cluster", "verify_trigger",
     "BYTES_PER_CELL", "BYTES_PER_DISK", "CAPPED_STATUS", "CASCADE_GAP", "CELL_MARGIN", "CHECKPOINT_INTERVAL",
     "CHECKPOINT_NAME", "CHECKPOINT_VERSION", "CHUNK_SECONDS", "CLUSTER_GAP", "CONFIRM_WINDOW", "Checkpoint",
     "CollapseLine", "Confirmation", "DEFAULT_NU", "DEFAULT_TC_TANGENTIAL", "DEFAULT_THRESHOLD", "ENGINE_ARRAYS",

@@ -29,6 +29,9 @@ from collapsecli.core.many_body.kinetic import (RUNAWAY_FACTOR, asymptotic_ratio
 from collapsecli.core.many_body.scene import ManyBodyState
 from collapsecli.core.many_body.structure import CLUSTER_GAP, measure, snapshot_tables, snapshots_from_tables
 from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TCModel
+from collapsecli.core.many_body.verify import (DEFAULT_VERIFY_GAP, PASSED_VERIFY_MAX, TC_VERIFY_MAX,
+                                               ClusterVerification, SnapshotKeeper, check_verify_gap,
+                                               verify_trigger)
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams, check_range
 from collapsecli.core.precision import FLOAT64_THRESHOLD
@@ -100,7 +103,12 @@ class RunSettings:
     snapshots:          collisions per disk at which the structure is measured (clusters, S(k), vorticity:
                         :mod:`collapsecli.core.many_body.structure`), each > 0 and within the run's cap
                         (:func:`check_snapshots`); chunks end there, so they sit at exact collision counts;
-    cluster_gap:        surface gap below which two disks belong to one cluster (units of R), > 0.
+    cluster_gap:        surface gap below which two disks belong to one cluster (units of R), > 0;
+    verify:             verify raw triggers in extended precision (:mod:`collapsecli.core.many_body.verify`): the
+                        one that stops the run, the first PASSED_VERIFY_MAX passed over unconfirmed and, with the
+                        TC model, the first TC_VERIFY_MAX would-be collapses (under the plain rule). The engine is
+                        copied at chunk starts for it (at most 1% of the wall time);
+    verify_gap:         the depth a verified collapse must reach (units of R), MIN_VERIFY_GAP <= verify_gap < gap.
 
     Error messages name the CLI options: threshold, max_collisions, max_cpp, max_wall, events.
     """
@@ -118,6 +126,8 @@ class RunSettings:
     tc_tangential: str = DEFAULT_TC_TANGENTIAL
     snapshots: tuple = ()
     cluster_gap: float = CLUSTER_GAP
+    verify: bool = True
+    verify_gap: float = DEFAULT_VERIFY_GAP
     threshold: InitVar[Optional[float]] = None
 
     def __post_init__(self, threshold):
@@ -141,6 +151,8 @@ class RunSettings:
         values = sorted({check_range("snapshots", v, 0.0, lo_open=True) for v in self.snapshots})
         object.__setattr__(self, "snapshots", tuple(values))
         check_range("cluster_gap", self.cluster_gap, 0.0, lo_open=True)
+        object.__setattr__(self, "verify", bool(self.verify))
+        object.__setattr__(self, "verify_gap", float(check_verify_gap(self.verify_gap, self.gap_threshold)))
         if self.tc_model.active and self.stop_on_false_alarm:
             raise ParameterError("stop_on_false_alarm", True, "not together with --tc (with the TC model no "
                                  "trigger stops the run)")
@@ -182,10 +194,14 @@ class ManyBodyResult:
     collapse; an unconfirmed trigger that stopped the run (``stop_on_false_alarm``) has status ``collapsed`` too
     but ``verdict = 'false alarm'`` - read ``verdict``.
     verdict:   'confirmed collapse', 'false alarm' (raw trigger, not confirmed) or 'no collapse'.
-    trigger:   raw trigger of the final stop (dict: collision, i, j, gap, time) or None; confirmation: its verdict.
-    false_alarms: unconfirmed raw triggers passed over (list of dicts).
+    trigger:   raw trigger of the final stop (dict: collision, i, j, gap, time) or None; confirmation: its verdict;
+    verification: the extended-precision verdict on that trigger (:class:`ClusterVerification`; None without a
+               trigger or with ``verify`` off), ``verified_verdict`` its word.
+    false_alarms: unconfirmed raw triggers passed over (list of dicts; the first PASSED_VERIFY_MAX with their
+               verification's verdict ``verification`` and ``verification_reason``).
     state:     final state; events: recorded collisions (columns); energy: time series columns;
-    line:      the last 200 collisions' disks and line measures; counts: engine counters; timings in s.
+    line:      the last 200 collisions' disks and line measures; counts: engine counters; timings in s
+               (``collisions_per_second`` leaves out ``verify_seconds``, the time spent verifying triggers).
     tc:        the TC model; tc_elastic: collisions it made elastic; would_be: the would-be collapses passed
                over (confirmed triggers, the first WOULD_BE_KEEP in full), would_be_count: how many in all.
     """
@@ -217,6 +233,16 @@ class ManyBodyResult:
     would_be: tuple = ()
     would_be_count: int = 0
     snapshots: tuple = ()
+    verification: Optional[ClusterVerification] = None
+    verify_seconds: float = 0.0
+
+    @property
+    def verified_verdict(self) -> str:
+        """The verification's word for the trigger that stopped the run: 'verified collapse', 'false alarm',
+        'undecided', 'not verified' (--no-verify) or 'no trigger'."""
+        if self.verification is not None:
+            return self.verification.word
+        return "not verified" if self.trigger is not None else "no trigger"
 
     @property
     def tc_share(self) -> float:
@@ -281,11 +307,23 @@ class ManyBodyResult:
             out.update({f"trigger_{k}": v for k, v in self.trigger.items()})
         if self.confirmation is not None:
             out["confirmation"] = self.confirmation.reason
+        out["verification"] = ("off" if not self.settings.verify else "none" if self.verification is None
+                               else self.verification.verdict)
+        out["verified_verdict"] = self.verified_verdict
+        if self.verification is not None:
+            out.update({f"verify_{k}": v for k, v in self.verification.as_dict().items() if k != "verdict"})
+        if self.settings.verify:
+            out["verify_gap"] = self.settings.verify_gap
+            out["verify_seconds_total"] = self.verify_seconds
         if self.tc.active:
             out.update({"tc": self.tc.contact_time, "tc_tangential": self.tc.tangential,
                         "tc_elastic_collisions": self.tc_elastic, "tc_elastic_share": self.tc_share,
                         "tc_would_be_collapses": self.would_be_count,
                         "tc_first_would_be_collision": self.would_be[0]["collision"] if self.would_be else None})
+            if self.settings.verify:
+                verdicts = [w.get("verification") for w in self.would_be if w.get("verification")]
+                out.update({"tc_would_be_verified": len(verdicts),
+                            **{f"tc_would_be_{v}": verdicts.count(v) for v in ("real", "false_alarm", "undecided")}})
         if self.snapshots:
             last = self.snapshots[-1].scalars()
             out.update({"snapshots": len(self.snapshots), "last_snapshot_cpp": last["collisions_per_particle"],
@@ -333,7 +371,12 @@ class _Run:
                               if due > engine.collisions or (due == engine.collisions and due not in taken)]
         self.wall_before = 0.0 if restored is None else restored.wall_time
         self.started = self.last_saved = _time.perf_counter()
-        self.trigger, self.confirmation = None, None
+        self.trigger, self.confirmation, self.verification = None, None, None
+        # Verification: engine copies at chunk starts (SnapshotKeeper), and counts of the optional verifications.
+        self.keeper = SnapshotKeeper() if settings.verify else None
+        self.verify_seconds = 0.0
+        self.passed_verified = sum(1 for f in self.false_alarms if "verification" in f)
+        self.tc_verified = sum(1 for w in self.would_be if "verification" in w)
         # Runaway guard: at most max_events events per window of `window` collisions of the run, counted by the
         # kernel across calls (the windows of earlier versions' fixed chunks), so the stop does not depend on chunks.
         self.window = settings.chunk_collisions or max(MIN_FIRST_CHUNK, self.n // 4)
@@ -386,20 +429,45 @@ class _Run:
         self.snapshots.append(measure(len(self.snapshots), e.collisions, self.n, e.time, e.temperatures(),
                                       e.tc_elastic, e.state(), self.settings.cluster_gap))
 
+    def _verify(self, trigger: dict, events: dict) -> ClusterVerification:
+        """The extended-precision verdict on ``trigger`` (plain rule), from the older kept engine copy."""
+        started = _time.perf_counter()
+        try:
+            return verify_trigger(self.keeper.source(), events, trigger, self.engine.params,
+                                  verify_gap=self.settings.verify_gap)
+        finally:
+            self.verify_seconds += _time.perf_counter() - started
+
     def _judge_trigger(self) -> Status:
         """A raw trigger: confirmed (or ``stop_on_false_alarm``) stops the run, else it is recorded and passed.
-        With the TC model a confirmed trigger is a would-be collapse: recorded, and the run goes on."""
+        With the TC model a confirmed trigger is a would-be collapse: recorded, and the run goes on. With
+        ``verify`` the stopping trigger is verified, and so are the first PASSED_VERIFY_MAX passed over and the
+        first TC_VERIFY_MAX would-be collapses (their verdicts go into their records)."""
         trigger = self.engine.trigger()
-        confirmation = confirm_trigger(self.engine.events(), trigger["i"], trigger["j"])
+        events = self.engine.events()
+        confirmation = confirm_trigger(events, trigger["i"], trigger["j"])
+        verify = self.keeper is not None
         if confirmation.confirmed and self.engine.tc.active:
             self.would_be_count += 1
             if len(self.would_be) < WOULD_BE_KEEP:
-                self.would_be.append({**trigger, "reason": confirmation.reason})
+                entry = {**trigger, "reason": confirmation.reason}
+                if verify and self.tc_verified < TC_VERIFY_MAX:
+                    self.tc_verified += 1
+                    v = self._verify(trigger, events)
+                    entry.update({"verification": v.verdict, "verification_reason": v.reason})
+                self.would_be.append(entry)
             return Status.RUNNING
         if confirmation.confirmed or self.settings.stop_on_false_alarm:
             self.trigger, self.confirmation = trigger, confirmation
+            if verify:
+                self.verification = self._verify(trigger, events)
             return Status.COLLAPSED
-        self.false_alarms.append({**trigger, "reason": confirmation.reason})
+        entry = {**trigger, "reason": confirmation.reason}
+        if verify and self.passed_verified < PASSED_VERIFY_MAX:
+            self.passed_verified += 1
+            v = self._verify(trigger, events)
+            entry.update({"verification": v.verdict, "verification_reason": v.reason})
+        self.false_alarms.append(entry)
         return Status.RUNNING
 
     def step(self, budget: int) -> tuple[Status, int]:
@@ -409,6 +477,8 @@ class _Run:
         if self.snapshot_plan:
             todo = min(todo, self.snapshot_plan[0] - before)
         todo = max(1, todo)
+        if self.keeper is not None:
+            self.keeper.offer(self.engine)
         code = self.engine.run_chunk(todo, self.max_events, self.settings.gap_threshold, self.window)
         status = Status.from_code(code)
         self.sample()
@@ -453,6 +523,8 @@ class _Run:
         if status is Status.COLLAPSED:
             verdict = "confirmed collapse" if self.confirmation.confirmed else "false alarm"
             message += f"; {self.confirmation.reason}"
+            if self.verification is not None:
+                message += f"; verification: {self.verification.word} ({self.verification.reason})"
         if self.false_alarms:
             message += f"; {len(self.false_alarms)} unconfirmed trigger(s) passed over"
         if e.tc.active:
@@ -467,8 +539,10 @@ class _Run:
             state=final, events=events, energy={k: np.asarray(v) for k, v in self.series.items()
                                                 if e.tc.active or k != "tc_elastic"}, line=line,
             counts=e.counts(), worst_contact_gap=e.worst_contact_gap, wall_time=wall,
-            collisions_per_second=e.collisions / max(wall, 1e-9), tc=e.tc, tc_elastic=e.tc_elastic,
-            would_be=tuple(self.would_be), would_be_count=self.would_be_count, snapshots=tuple(self.snapshots))
+            collisions_per_second=e.collisions / max(wall - self.verify_seconds, 1e-9), tc=e.tc,
+            tc_elastic=e.tc_elastic,
+            would_be=tuple(self.would_be), would_be_count=self.would_be_count, snapshots=tuple(self.snapshots),
+            verification=self.verification, verify_seconds=self.verify_seconds)
 
 
 def _restored_snapshots(restored: Checkpoint) -> list:

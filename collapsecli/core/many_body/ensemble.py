@@ -4,10 +4,18 @@ its binomial standard error and Wilson interval, on the shared back-end (:mod:`c
 A run that reaches its collision cap without collapsing has answered "no" and is counted (``capped``); runs stopped
 for other reasons (runaway events, lost precision, interruption, wall time) decided nothing and are counted apart
 (``undecided``; DESIGN.md section 4).
+
+Verified columns (with ``settings.verify``): the trigger that stopped each collapsed run is verified in extended
+precision (:mod:`collapsecli.core.many_body.verify`). ``verified_collapsed`` counts the runs whose collapse was
+verified ('real'), ``verified_false_alarms`` and ``verified_undecided`` the others that stopped at a trigger.
+``verified_fraction = verified_collapsed / (verified_collapsed + capped)``: over the runs that the verified
+verdicts decide - a run stopped at a false alarm was cut short, so whether it would have collapsed within its
+cap is unknown, and it is left out like an undecided one (counted, never in the fraction).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -66,10 +74,17 @@ def run_member(spec: EnsembleSpec) -> dict:
     if status is Status.INTERRUPTED:
         # Ctrl-C in this process (serial back-end): stop the whole ensemble, not just this member.
         raise KeyboardInterrupt
+    v = res.verification
     return {"r": spec.r, "member": spec.member, "status": status.value, "verdict": res.verdict,
+            "verification": "off" if not spec.settings.verify else ("" if v is None else v.verdict),
             "collisions_per_particle": res.collisions_per_particle, "time": res.time,
             "distinct_disks": int(res.line.disks.size), "straightness": res.line.straightness,
-            "false_alarms": len(res.false_alarms), "wall_time": res.wall_time}
+            "false_alarms": len(res.false_alarms), "wall_time": res.wall_time,
+            "verify_min_gap": math.nan if v is None else v.min_gap,
+            "verify_disks": 0 if v is None else v.disks,
+            "verify_collisions": 0 if v is None else v.collisions,
+            "verify_isolation_margin": math.nan if v is None else v.isolation_margin,
+            "verify_seconds": 0.0 if v is None else v.seconds}
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,14 +112,28 @@ class EnsembleResult:
     members: list
     undecided: np.ndarray = None
     capped: np.ndarray = None
+    verified: np.ndarray = None
+    verified_false: np.ndarray = None
+    verified_undecided: np.ndarray = None
+    verified_fraction: np.ndarray = None
+    verified_ci_low: np.ndarray = None
+    verified_ci_high: np.ndarray = None
 
     def columns(self) -> dict:
         """The columns of ``ensemble.csv``, one row per r."""
         undecided = np.zeros_like(self.runs) if self.undecided is None else self.undecided
         capped = np.zeros_like(self.runs) if self.capped is None else self.capped
+        nan = np.full(self.runs.shape, np.nan)
+        zero = np.zeros_like(self.runs)
+        pick = lambda a, empty: empty if a is None else a  # noqa: E731
         return {"r": self.r, "runs": self.runs, "collapsed": self.collapsed, "capped": capped,
                 "undecided": undecided, "fraction": self.fraction, "stderr": self.stderr, "ci95_low": self.ci_low,
-                "ci95_high": self.ci_high}
+                "ci95_high": self.ci_high, "verified_collapsed": pick(self.verified, zero),
+                "verified_false_alarms": pick(self.verified_false, zero),
+                "verified_undecided": pick(self.verified_undecided, zero),
+                "verified_fraction": pick(self.verified_fraction, nan),
+                "verified_ci95_low": pick(self.verified_ci_low, nan),
+                "verified_ci95_high": pick(self.verified_ci_high, nan)}
 
     def tables(self) -> dict:
         """``ensemble.csv`` and, once a member has finished, ``ensemble_runs.csv`` (one row per member)."""
@@ -145,8 +174,9 @@ def check_ensemble(r_values, eta: float, inertia: float, n: int, nu: float, *, s
 
 
 def _tally(results: list, seeds: int, count: int) -> tuple:
-    """``(runs, collapsed, undecided, capped)`` per r from the members' summaries (None: not finished)."""
-    runs, coll, undecided, capped = (np.zeros(count, dtype=np.int64) for _ in range(4))
+    """``(runs, collapsed, undecided, capped, verified, verified_false, verified_undecided)`` per r from the
+    members' summaries (None: not finished)."""
+    runs, coll, undecided, capped, real, false, open_ = (np.zeros(count, dtype=np.int64) for _ in range(7))
     for idx, res in enumerate(results):
         if res is None:
             continue
@@ -157,11 +187,16 @@ def _tally(results: list, seeds: int, count: int) -> tuple:
         runs[ir] += 1
         coll[ir] += res["verdict"] == "confirmed collapse"
         capped[ir] += res["status"] == CAPPED_STATUS
-    return runs, coll, undecided, capped
+        word = res.get("verification", "")
+        real[ir] += word == "real"
+        false[ir] += word == "false_alarm"
+        open_[ir] += word == "undecided"
+    return runs, coll, undecided, capped, real, false, open_
 
 
-def _summarize(status: Status, message: str, r_values, results: list, seeds: int) -> EnsembleResult:
-    runs, coll, undecided, capped = _tally(results, seeds, len(r_values))
+def _summarize(status: Status, message: str, r_values, results: list, seeds: int,
+               verify: bool = False) -> EnsembleResult:
+    runs, coll, undecided, capped, real, false, open_ = _tally(results, seeds, len(r_values))
     frac = np.where(runs > 0, coll / np.maximum(runs, 1), np.nan)
     err = np.where(runs > 0, np.sqrt(frac * (1 - frac) / np.maximum(runs, 1)), np.nan)
     low, high = wilson_interval(coll, runs)
@@ -171,8 +206,16 @@ def _summarize(status: Status, message: str, r_values, results: list, seeds: int
     if capped.sum():
         message += (f"; {int(capped.sum())} run(s) reached the collision cap without collapsing and count as "
                     "'no collapse within the run length'")
+    verified = {}
+    if verify:
+        decided = real + capped
+        verified = {"verified": real, "verified_false": false, "verified_undecided": open_,
+                    "verified_fraction": np.where(decided > 0, real / np.maximum(decided, 1), np.nan)}
+        verified["verified_ci_low"], verified["verified_ci_high"] = wilson_interval(real, decided)
+        message += (f"; verified in extended precision: {int(real.sum())} collapse(s), {int(false.sum())} false "
+                    f"alarm(s), {int(open_.sum())} undecided (verified_fraction = verified / (verified + capped))")
     return EnsembleResult(status, message, np.asarray(r_values), runs, coll, frac, err, low, high,
-                          [m for m in results if m is not None], undecided, capped)
+                          [m for m in results if m is not None], undecided, capped, **verified)
 
 
 def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_NU, *, seeds: int = 8, seed: int = 0,
@@ -206,4 +249,4 @@ def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_N
             backend.map(run_member, specs, on_result)
     except KeyboardInterrupt:
         status, message = Status.INTERRUPTED, f"interrupted after {done[0]} of {len(specs)} runs"
-    return _summarize(status, message, r_values, results, seeds)
+    return _summarize(status, message, r_values, results, seeds, verify=settings.verify)

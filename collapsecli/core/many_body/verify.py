@@ -1,0 +1,693 @@
+"""Verification of a many-body trigger in extended precision: the cascade's cluster, continued in isolation.
+
+The separation criterion fires in float64 at a gap of 1e-12, where float64 resolves the cascade's gaps to only a
+few digits; the confirmation window (:func:`~collapsecli.core.many_body.analysis.confirm_trigger`) is a heuristic.
+The verification decides what the cascade does next (issue 13 item 5, DESIGN.md section 4):
+
+1. **Where to start.** The driver keeps copies of the engine taken at chunk starts (:class:`SnapshotKeeper`;
+   their cost is held below SNAPSHOT_OVERHEAD of the run). At a trigger the older of the two kept copies - at
+   least a whole snapshot interval before the trigger's chunk, so before the cascade's few dozen collisions from
+   1e-8 to 1e-12 - is re-run in the same float64 engine (bit for bit the same collisions) with the separation
+   criterion at EXTRACT_GAP = 1e-8, so that it stops at every collision of the cascade's disks below 1e-8, up to
+   the trigger. The state is taken at the latest of these stops at which every approaching pair of cascade disks
+   is still at least RESOLVED_GAP = 1e-9 apart (:func:`approaching_gap`; float64 positions carry an error of
+   ~ the ulp of the box side, ~1e-14, so such gaps have about five correct digits), or at the first stop if
+   there is none. A cascade that lingers near contact for many collisions is so taken as late as it can be
+   (outside disks have the least time to matter), and a single unrelated collision is taken right after itself.
+2. **What to take.** The cascade's disks (:func:`cascade_disks`: the trigger pair and the disks joined to it by
+   the recorded collisions of the last LAST_COLLISIONS with own gaps below CASCADE_GAP) and every disk whose
+   surface gap to one of them is below NEIGHBOUR_GAP (two diameters), unwrapped from the periodic box around
+   the trigger's disk, moved to the cluster's centre-of-mass frame and scaled to unit speed (the isolated
+   dynamics is invariant under a common velocity boost and a velocity scale).
+3. **How to continue.** :func:`run_isolated`: a plain-Python event-driven engine over a generic number type
+   (``float`` or ``mpmath.mpf``): no box, no other disks, the project's collision rule
+   (:func:`collapsecli.core.collision.collide_twin`) and pair collision time (:func:`collision_time_twin`),
+   every disk advanced at every event and the 2 (n - 1) pair predictions of the two colliders renewed (a heap
+   with lazy invalidation). mpmath at :func:`collapsecli.core.precision.digits_for_threshold` of the deepest gap
+   it may follow, plus COORDINATE_DIGITS for coordinates up to ~100 R. The criterion gap of each collision is
+   the kernel's: the pair's gap right after the previous collision.
+4. **The verdict.** ``real`` ("verified collapse"): the criterion gap reaches ``verify_gap`` (default 1e-25, as in
+   ``probability``) and the cascade goes on geometrically - its collisions per decade of gap, counted over the
+   last SETTLE_DECADES decades, agree between the two halves within SETTLE_RTOL (plus SETTLE_SLACK collisions
+   for the discreteness of a collision pattern); if not settled at ``verify_gap`` the run goes on, at most
+   EXTRA_DECADES deeper, and settles or ends ``undecided``. ``false_alarm``: the cluster separates - no pair
+   of it approaches any more, which for isolated ballistic disks is final (given at the depth reached,
+   ``min_gap``). ``undecided``: a cap (collisions, wall seconds, the digits' depth) is hit or precision is lost
+   first; never counted as either.
+
+Why isolation is sound. A collapsing cascade's collision times shrink geometrically, t_k ~ t_0 q^k with
+q = r / lambda^2 < 1 in the linear theory (DESIGN.md section 2), so all that is left of it after the extraction
+lasts T_cascade <= t_0 / (1 - q), with t_0 ~ d_0 / |V_0|: a gap d_0 ~ 1e-8 closed at the cascade's approach speed.
+A disk outside the cluster is at a surface gap of at least NEIGHBOUR_GAP = 4 R (two diameters) from every cascade
+disk, and at some gap g_out from the nearest cluster disk; before it can touch any cluster disk it must close
+g_out, which takes T_out >= g_out / (2 v_max) at the largest speed v_max present (translation plus rolling,
+|v| + |omega| R): an ordinary time of the gas, which does not shrink. :attr:`ClusterVerification.isolation_margin`
+is T_out / T_decided, T_decided the physical time the isolated run needed to decide (the whole run for a
+collapse; for a false alarm the time when the cascade had opened up again beyond its starting gap after its
+deepest point): > 1 means that no outside disk could touch the cluster before the verdict was clear, so the
+isolated continuation is the embedded one until then. A margin below 1 is reported, not hidden: the outside disk
+then reaches a neighbour, not the cascade itself, and must still cross the neighbour shell.
+
+Units: the many-body engine works in scaled units internally (velocities times a power-of-two scale, a moving
+time origin; :mod:`collapsecli.core.many_body.engine`); :meth:`Engine.state` returns physical ones (R = 1, time in
+R / v0), which is what is taken here. Inside the isolated run velocities are divided by the cluster's largest
+relative speed; times are converted back when reported.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time as _time
+from dataclasses import asdict, dataclass
+from typing import Optional
+
+import mpmath
+import numpy as np
+
+from collapsecli.core.collision import collide_twin, collision_time_twin, contact_excess_twin, sqrt
+from collapsecli.core.many_body.analysis import CASCADE_GAP, LAST_COLLISIONS
+from collapsecli.core.many_body.engine import ENGINE_ARRAYS, Checkpoint, Engine
+from collapsecli.core import double_double as cdd
+from collapsecli.core.params import CollisionParams, check_range
+from collapsecli.core.precision import DD, DD_GAP_LIMIT, MAX_DIGITS, digits_for_threshold
+from collapsecli.kernels import cluster_dd as kcl
+from collapsecli.kernels import status as codes
+
+#: Verdict names (the words of the probability verification) and how a many-body report says them.
+VERDICTS = ("real", "false_alarm", "undecided")
+VERDICT_WORDS = {"real": "verified collapse", "false_alarm": "false alarm", "undecided": "undecided"}
+#: ``--verify-gap``: the depth a cascade must reach (units of R); the default of ``probability``.
+DEFAULT_VERIFY_GAP = 1e-25
+#: Shallowest allowed --verify-gap is just below --gap (a verification must go deeper than the trigger); the
+#: deepest keeps the digits (of verify_gap * 10^-EXTRA_DECADES, plus COORDINATE_DIGITS) within MAX_DIGITS.
+MIN_VERIFY_GAP = 1e-250
+#: The cascade state is taken where its criterion gap first falls below this (units of R): four decades above
+#: the float64 trigger, where float64 (position error ~1e-14) still resolves the gaps to ~6 digits.
+EXTRACT_GAP = 1e-8
+#: ... at a stop whose approaching cascade pairs are all at least this far apart (units of R; module doc).
+RESOLVED_GAP = 1e-9
+#: Neighbours: every disk within this surface gap of a cascade disk (units of R): two diameters.
+NEIGHBOUR_GAP = 4.0
+#: Largest cluster: the cascade and its nearest neighbours up to this many disks (O(n) work per collision).
+MAX_CLUSTER = 64
+#: The settling test: collisions per decade of criterion gap over the last SETTLE_DECADES decades, compared between
+#: the two halves; settled if they differ by at most SETTLE_RTOL of the earlier half plus SETTLE_SLACK collisions
+#: (a 3-disk collapse at r/lambda ~ 0.2 has ~1.4 collisions per decade, so one collision more or less in a half is
+#: discreteness, not a trend). A stalling cascade (an almost-collapse slowing towards separation) needs more and
+#: more collisions per decade and fails it.
+SETTLE_DECADES = 6
+SETTLE_RTOL = 0.3
+SETTLE_SLACK = 2
+#: How far below --verify-gap an unsettled cascade is followed before it is called undecided (decades).
+EXTRA_DECADES = 10
+#: Digits beyond :func:`digits_for_threshold` (which assumes coordinates ~3 R): coordinates of a cluster reach
+#: ~100 R from its centre.
+COORDINATE_DIGITS = 2
+#: Caps of one isolated run: collisions and wall seconds (a cascade from 1e-8 to 1e-35 takes tens to a few
+#: thousand collisions at ~1-3 ms each for a cluster of ~20 disks in mpmath).
+DEFAULT_VERIFY_MAX_COLLISIONS = 20_000
+DEFAULT_VERIFY_MAX_SECONDS = 120.0
+#: Contact tolerance of the isolated run in units of the arithmetic's round-off times the cluster's extent: a
+#: predicted contact further off than this means lost precision (a gap of the input state, float64-rounded, is
+#: allowed INPUT_CONTACT_TOL at a pair's first contact).
+CONTACT_ULPS = 1e4
+INPUT_CONTACT_TOL = 1e-11
+#: Snapshots: at most this share of the run's wall time goes into copying the engine at chunk starts.
+SNAPSHOT_OVERHEAD = 0.01
+#: With the TC model, the first this many would-be collapses are verified (under the plain rule; later ones are
+#: only counted); unconfirmed triggers passed over are verified up to PASSED_VERIFY_MAX.
+TC_VERIFY_MAX = 3
+PASSED_VERIFY_MAX = 5
+#: Collisions per call of the compiled rung between its depth and wall-time checks.
+DD_CHUNK = 256
+#: Event cap of the float64 re-run (no runaway guard: it repeats collisions the run already made).
+_NO_EVENT_CAP = 2 ** 62
+
+
+def check_verify_gap(verify_gap: float, gap_threshold: float) -> float:
+    """``verify_gap`` as a float in [MIN_VERIFY_GAP, gap_threshold), else :class:`ParameterError` (``verify-gap``)."""
+    return check_range("verify-gap", verify_gap, MIN_VERIFY_GAP, gap_threshold, hi_open=True)
+
+
+def verify_digits(verify_gap: float) -> int:
+    """mpmath digits of an isolated run to ``verify_gap``: those that resolve ``verify_gap * 10^-EXTRA_DECADES``
+    (:func:`digits_for_threshold`) plus COORDINATE_DIGITS."""
+    deep = verify_gap * 10.0 ** -EXTRA_DECADES
+    digits = digits_for_threshold(max(deep, 10.0 ** -(MAX_DIGITS - 10)))
+    return min(MAX_DIGITS, max(digits or 16, 16) + COORDINATE_DIGITS)
+
+
+# ================================================================================================ snapshots ===
+def engine_copy(engine: Engine) -> Checkpoint:
+    """The engine's full state as an in-memory :class:`Checkpoint` (arrays copied): :meth:`Engine.restore` of it
+    continues the same collisions bit for bit."""
+    arrays = {name: np.array(getattr(engine, name), copy=True) for name in ENGINE_ARRAYS}
+    return Checkpoint(engine.params, arrays, engine.box, {}, 0.0, [], 0.0, engine.tc, None)
+
+
+class SnapshotKeeper:
+    """The two newest engine copies taken at chunk starts, at most SNAPSHOT_OVERHEAD of the wall time apart.
+
+    :meth:`offer` before each chunk: a copy is taken if the wall time since the last one is at least the last
+    copy's cost / SNAPSHOT_OVERHEAD (the first offer is always taken). :meth:`source` is the older copy (the
+    newer one only while there is no older): at least one whole snapshot interval before the chunk in which a
+    trigger fires, so before its cascade went below EXTRACT_GAP.
+    """
+
+    def __init__(self):
+        self.copies: list = []
+        self.cost = 0.0
+        self.taken_at = -math.inf
+
+    def offer(self, engine: Engine) -> None:
+        now = _time.perf_counter()
+        if self.copies and now - self.taken_at < self.cost / SNAPSHOT_OVERHEAD:
+            return
+        started = _time.perf_counter()
+        self.copies = (self.copies + [engine_copy(engine)])[-2:]
+        self.cost = _time.perf_counter() - started
+        self.taken_at = _time.perf_counter()
+
+    def source(self) -> Optional[Checkpoint]:
+        return self.copies[0] if self.copies else None
+
+
+# ================================================================================================== cluster ===
+def cascade_disks(events: dict, i: int, j: int, *, last: int = LAST_COLLISIONS,
+                  cascade_gap: float = CASCADE_GAP) -> list:
+    """The disks of the cascade ending in the trigger (i, j): i, j and every disk joined to them by a chain of
+    the last ``last`` recorded collisions whose own gaps were below ``cascade_gap`` (sorted)."""
+    ev_i = np.asarray(events["i"], dtype=np.int64)[-last:]
+    ev_j = np.asarray(events["j"], dtype=np.int64)[-last:]
+    own = np.asarray(events["own_gap"], dtype=float)[-last:]
+    members = {int(i), int(j)}
+    close = [(int(a), int(b)) for a, b, g in zip(ev_i, ev_j, own) if g < cascade_gap]
+    grown = True
+    while grown:
+        grown = False
+        for a, b in close:
+            if (a in members) != (b in members):
+                members |= {a, b}
+                grown = True
+    return sorted(members)
+
+
+def approaching_gap(state, disks: list) -> float:
+    """The smallest surface gap (units of R) between two of ``disks`` that approach each other (dx . dv < 0) in
+    the :class:`ManyBodyState` ``state`` (minimum image); inf if no pair approaches."""
+    k = np.asarray(disks, dtype=np.int64)
+    box = state.box
+    dx = np.subtract.outer(state.x[k], state.x[k])
+    dy = np.subtract.outer(state.y[k], state.y[k])
+    dx -= box * np.round(dx / box)
+    dy -= box * np.round(dy / box)
+    dvx = np.subtract.outer(state.vx[k], state.vx[k])
+    dvy = np.subtract.outer(state.vy[k], state.vy[k])
+    gap = np.hypot(dx, dy) - 2.0
+    closing = (dx * dvx + dy * dvy) < 0.0
+    np.fill_diagonal(closing, False)
+    return float(np.min(gap[closing])) if closing.any() else math.inf
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """Disks taken out of the box: indices ``disks`` (cascade first), their unwrapped positions, physical
+    velocities and spins (float64 arrays), ``cascade`` (how many of ``disks`` are the cascade's), the box
+    ``collision`` count and physical ``time`` of the state, the smallest surface gap ``outside_gap`` between a
+    cluster disk and any other disk and the largest speed ``v_max`` (|v| + |omega|) of all disks."""
+
+    disks: np.ndarray
+    cascade: int
+    x: np.ndarray
+    y: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    omega: np.ndarray
+    collision: int
+    time: float
+    outside_gap: float
+    v_max: float
+
+
+def take_cluster(state, cascade: list, anchor: int, collision: int, *, neighbour_gap: float = NEIGHBOUR_GAP,
+                 max_disks: int = MAX_CLUSTER) -> Cluster:
+    """The cascade's disks and their neighbours within ``neighbour_gap`` (surface gap, units of R) from a
+    :class:`ManyBodyState` (physical units), unwrapped around disk ``anchor`` (minimum image); at most
+    ``max_disks`` (the cascade first, then the nearest neighbours)."""
+    box = state.box
+    dx = np.asarray(state.x) - state.x[anchor]
+    dy = np.asarray(state.y) - state.y[anchor]
+    dx -= box * np.round(dx / box)
+    dy -= box * np.round(dy / box)
+    cascade = [int(k) for k in cascade]
+    nearest = np.full(state.n, np.inf)
+    for k in cascade:
+        nearest = np.minimum(nearest, np.hypot(dx - dx[k], dy - dy[k]) - 2.0)
+    nearest[cascade] = -np.inf
+    order = np.argsort(nearest, kind="stable")
+    chosen = [int(k) for k in order if nearest[k] < neighbour_gap][:max(max_disks, len(cascade))]
+    chosen = cascade + [k for k in chosen if k not in cascade]
+    inside = np.zeros(state.n, dtype=bool)
+    inside[chosen] = True
+    outside_gap = math.inf
+    if not inside.all():
+        for k in chosen:
+            gaps = np.hypot(dx[~inside] - dx[k], dy[~inside] - dy[k]) - 2.0
+            outside_gap = min(outside_gap, float(np.min(gaps)))
+    speed = np.hypot(state.vx, state.vy) + np.abs(state.omega)
+    pick = np.array(chosen, dtype=np.int64)
+    return Cluster(pick, len(cascade), dx[pick] + state.x[anchor], dy[pick] + state.y[anchor],
+                   np.asarray(state.vx, dtype=float)[pick], np.asarray(state.vy, dtype=float)[pick],
+                   np.asarray(state.omega, dtype=float)[pick], int(collision), float(state.time), outside_gap,
+                   float(np.max(speed)) if speed.size else 0.0)
+
+
+# =========================================================================================== isolated engine ===
+@dataclass
+class IsolatedRun:
+    """Outcome of :func:`run_isolated` (in the run's own units: unit largest relative speed).
+
+    status: 'flew_apart' (no pair approaches), 'settled' (the depth was reached with a settled tail), 'deep'
+    (the deepest gap was reached unsettled), 'max_collisions', 'wall_time' or 'precision_lost'.
+    gaps: the criterion gap of every collision (float); pairs: (k, l) cluster indices; times: the time of every
+    collision (float, from the start); time: elapsed run time (in the run's arithmetic);
+    x, y, vx, vy, w: the final state in the run's arithmetic; worst_contact: largest |gap| at a contact.
+    """
+
+    status: str
+    gaps: list
+    pairs: list
+    times: list
+    time: object
+    x: list
+    y: list
+    vx: list
+    vy: list
+    w: list
+    worst_contact: float
+    settled_at: float = math.nan
+    per_decade: float = math.nan
+
+
+def settled_rate(passages: dict, decade: int, span: int = SETTLE_DECADES) -> Optional[float]:
+    """Collisions per decade over the last ``span`` decades before ``decade`` if the two halves agree (settled),
+    else None. ``passages[m]``: the collision at which the criterion gap first fell below 10^-m."""
+    half = span // 2
+    keys = (decade - 2 * half, decade - half, decade)
+    if any(k not in passages for k in keys):
+        return None
+    older = passages[keys[1]] - passages[keys[0]]
+    newer = passages[keys[2]] - passages[keys[1]]
+    if older <= 0 or newer <= 0:
+        return None
+    if abs(newer - older) > SETTLE_RTOL * older + SETTLE_SLACK:
+        return None
+    return (older + newer) / (2.0 * half)
+
+
+class DepthWatch:
+    """The depth test of an isolated run, fed the criterion gap of every collision in order: :meth:`feed` says
+    'settled' at the first collision at or below ``verify_gap`` where :func:`settled_rate` holds (the rate is
+    then :attr:`rate`), 'deep' once ``deep_gap`` is passed unsettled, else None."""
+
+    def __init__(self, verify_gap: float, deep_gap: float):
+        self.passages: dict = {}
+        self.target = -math.log10(verify_gap)
+        self.deep = -math.log10(deep_gap)
+        self.rate = math.nan
+
+    def feed(self, gap: float, index: int) -> Optional[str]:
+        if not 0.0 < gap < 1.0:
+            return None
+        decade = math.floor(-math.log10(gap))
+        for m in range(decade + 1):
+            self.passages.setdefault(m, index)
+        if decade < self.target:
+            return None
+        rate = settled_rate(self.passages, decade)
+        if rate is not None:
+            self.rate = rate
+            return "settled"
+        return "deep" if decade >= self.deep else None
+
+
+def run_isolated(x, y, vx, vy, w, params: CollisionParams, *, verify_gap: float, deep_gap: float,
+                 max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS,
+                 max_seconds: float = DEFAULT_VERIFY_MAX_SECONDS, number=float) -> IsolatedRun:
+    """Follow isolated disks (no box) event by event in the arithmetic ``number`` (``float``, or ``mpmath.mpf``
+    inside ``mpmath.workdps``); the inputs are lists of ``number`` (changed in place, returned in the result).
+
+    Each event: the earliest valid pair prediction (a heap; an entry is stale once either disk collided again),
+    every disk moved to it, :func:`collide_twin` with the normal from k to l, the 2 (n - 1) predictions of k and
+    l renewed. The run stops when no pair approaches ('flew_apart'), when the criterion gap reached ``verify_gap``
+    with a settled tail (:func:`settled_rate`; 'settled'), or at ``deep_gap`` unsettled ('deep'), or at a cap.
+    """
+    n = len(x)
+    eps = mpmath.mpf(2) ** (1 - mpmath.mp.prec) if number is not float else 2.0 ** -52
+    extent = max(1.0, max(abs(float(v)) for v in list(x) + list(y)))
+    contact_tol = CONTACT_ULPS * float(eps) * extent
+    coeffs = params.coefficients(number)
+    rotating = params.rotating
+    zero = number(0)
+    now = zero
+    count = [0] * n
+    heap: list = []
+    touching = set()
+
+    def gap_of(k, l):
+        e = contact_excess_twin(x[l] - x[k], y[l] - y[k])
+        return e / (sqrt(e + 4) + 2)
+
+    def predict(k, l):
+        if k > l:
+            k, l = l, k
+        dt = collision_time_twin((x[l] - x[k], y[l] - y[k]), (vx[l] - vx[k], vy[l] - vy[k]))
+        if dt != math.inf:
+            heapq.heappush(heap, (now + dt, k, l, count[k], count[l]))
+
+    for k in range(n):
+        for l in range(k + 1, n):
+            if abs(float(gap_of(k, l))) <= INPUT_CONTACT_TOL:
+                touching.add((k, l))
+            predict(k, l)
+    gaps, pairs, times = [], [], []
+    watch = DepthWatch(verify_gap, deep_gap)
+    worst = 0.0
+    started = _time.perf_counter()
+    status = "max_collisions"
+    while len(gaps) < max_collisions:
+        while heap and (heap[0][3] != count[heap[0][1]] or heap[0][4] != count[heap[0][2]]):
+            heapq.heappop(heap)
+        if not heap:
+            status = "flew_apart"
+            break
+        t_next, k, l, _, _ = heapq.heappop(heap)
+        criterion_gap = gap_of(k, l)  # the pair's gap right after the previous collision (now)
+        dt = t_next - now
+        if dt < 0:
+            dt = zero
+        for m in range(n):
+            x[m] = x[m] + vx[m] * dt
+            y[m] = y[m] + vy[m] * dt
+        now = now + dt
+        contact = abs(float(gap_of(k, l)))
+        allowed = INPUT_CONTACT_TOL if (k, l) in touching else contact_tol
+        touching.discard((k, l))
+        worst = max(worst, contact)
+        if contact > allowed:
+            status = "precision_lost"
+            break
+        dx, dy = x[l] - x[k], y[l] - y[k]
+        dist = sqrt(dx * dx + dy * dy)
+        vk, vl, wk, wl = collide_twin((vx[k], vy[k]), (vx[l], vy[l]), w[k], w[l], (dx / dist, dy / dist), params,
+                                      coeffs)
+        (vx[k], vy[k]), (vx[l], vy[l]) = vk, vl
+        if rotating:
+            w[k], w[l] = wk, wl
+        count[k] += 1
+        count[l] += 1
+        g = float(criterion_gap)
+        gaps.append(g)
+        pairs.append((k, l))
+        times.append(float(now))
+        for m in range(n):
+            if m != k and m != l:
+                predict(k, m)
+                predict(l, m)
+        if len(heap) > 8 * n * n + 64:  # drop stale entries now and then
+            heap = [e for e in heap if e[3] == count[e[1]] and e[4] == count[e[2]]]
+            heapq.heapify(heap)
+        depth = watch.feed(g, len(gaps) - 1)
+        if depth == "settled":
+            return IsolatedRun("settled", gaps, pairs, times, now, x, y, vx, vy, w, worst, g, watch.rate)
+        if depth == "deep":
+            status = "deep"
+            break
+        if _time.perf_counter() - started > max_seconds:
+            status = "wall_time"
+            break
+    return IsolatedRun(status, gaps, pairs, times, now, x, y, vx, vy, w, worst)
+
+
+# ============================================================================================== the verdict ===
+@dataclass(frozen=True)
+class ClusterVerification:
+    """The verdict on one trigger (see the module doc).
+
+    verdict: 'real', 'false_alarm' or 'undecided' (:data:`VERDICT_WORDS` for the report); reason: one sentence;
+    status: how the isolated run ended; disks / cascade_disks: cluster size and the cascade's part;
+    collisions: of the isolated run; min_gap: the smallest criterion gap it reached; start_gap: the criterion gap
+    of the collision where the state was taken (units of R); start_collision: that collision's number in the
+    run; rerun_collisions: float64 collisions re-run from the snapshot; per_decade: settled collisions per decade
+    (nan unless real); digits: mpmath digits; isolation_margin: T_out / T_decided (module doc); seconds: wall
+    time of the whole verification (re-run included); to_trigger: the run's recorded collisions among cluster
+    disks from the extraction to the trigger, reproduced: how many of them, in order, the isolated run repeated
+    (the check that extraction and isolation are faithful: equal, unless an outside disk took part); rungs: the
+    arithmetic of each rung run ('dd', or 'dd+41' after a climb to 41-digit mpmath, or '41').
+    """
+
+    verdict: str
+    reason: str
+    status: str
+    disks: int
+    cascade_disks: int
+    collisions: int
+    min_gap: float
+    start_gap: float
+    start_collision: int
+    rerun_collisions: int
+    per_decade: float
+    digits: int
+    isolation_margin: float
+    seconds: float
+    to_trigger: int = 0
+    reproduced: int = 0
+    rungs: str = ""
+
+    @property
+    def word(self) -> str:
+        return VERDICT_WORDS[self.verdict]
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def cluster_start(cluster: Cluster, digits: int) -> tuple[list, float]:
+    """The isolated run's initial condition as double-double arrays ``[x, x_lo, v, v_lo, w, w_lo]`` ((n, 2),
+    (n, 2), (n,)) and the velocity ``scale``: positions from the cluster's mean, velocities from its mean and divided
+    by its largest relative speed (|v - <v>| + |omega|), formed in mpmath at ``digits`` and rounded to the nearest
+    double-double pairs, which are exact in mpmath too (both rungs start from the same numbers)."""
+    cx, cy = float(np.mean(cluster.x)), float(np.mean(cluster.y))
+    ux, uy = float(np.mean(cluster.vx)), float(np.mean(cluster.vy))
+    rel = np.hypot(cluster.vx - ux, cluster.vy - uy) + np.abs(cluster.omega)
+    scale = float(np.max(rel)) if rel.size and np.max(rel) > 0 else 1.0
+    n = len(cluster.disks)
+    x, x_lo, v, v_lo = (np.zeros((n, 2)) for _ in range(4))
+    w, w_lo = np.zeros(n), np.zeros(n)
+    with mpmath.workdps(digits):
+        f = mpmath.mpf
+        for k in range(n):
+            x[k, 0], x_lo[k, 0] = cdd.from_mpf(f(float(cluster.x[k])) - f(cx))
+            x[k, 1], x_lo[k, 1] = cdd.from_mpf(f(float(cluster.y[k])) - f(cy))
+            v[k, 0], v_lo[k, 0] = cdd.from_mpf((f(float(cluster.vx[k])) - f(ux)) / f(scale))
+            v[k, 1], v_lo[k, 1] = cdd.from_mpf((f(float(cluster.vy[k])) - f(uy)) / f(scale))
+            w[k], w_lo[k] = cdd.from_mpf(f(float(cluster.omega[k])) / f(scale))
+    return [x, x_lo, v, v_lo, w, w_lo], scale
+
+
+def _mpf_start(start: list) -> tuple:
+    """``(x, y, vx, vy, w)`` lists of mpf (call inside ``mpmath.workdps``) from double-double arrays."""
+    x, x_lo, v, v_lo, w, w_lo = start
+    f = mpmath.mpf
+    pair = lambda hi, lo: f(float(hi)) + f(float(lo))  # noqa: E731 - exact at >= 33 digits
+    return ([pair(x[k, 0], x_lo[k, 0]) for k in range(len(w))], [pair(x[k, 1], x_lo[k, 1]) for k in range(len(w))],
+            [pair(v[k, 0], v_lo[k, 0]) for k in range(len(w))], [pair(v[k, 1], v_lo[k, 1]) for k in range(len(w))],
+            [pair(w[k], w_lo[k]) for k in range(len(w))])
+
+
+def run_isolated_dd(x, x_lo, v, v_lo, w, w_lo, params: CollisionParams, *, verify_gap: float, deep_gap: float,
+                    max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS,
+                    max_seconds: float = DEFAULT_VERIFY_MAX_SECONDS) -> IsolatedRun:
+    """:func:`run_isolated` compiled, in double-double (:func:`collapsecli.kernels.cluster_dd.advance_cluster`):
+    the same events, the same depth test (:class:`DepthWatch`) on the recorded criterion gaps, checked after each
+    call of DD_CHUNK collisions (a settled tail truncates the record where it settled). Arrays (n, 2), (n, 2),
+    (n,) of high and low words, changed in place; the result's state is ``x, y = x, x_lo`` etc. as arrays."""
+    n = x.shape[0]
+    coefficients = cdd.coefficients_dd(params)
+    clock = np.zeros(2)
+    T, T_lo = np.empty((n, n)), np.empty((n, n))
+    best, best_lo, partner = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
+    kcl.predict_all(x, x_lo, v, v_lo, clock, T, T_lo, best, best_lo, partner)
+    gap = np.hypot(np.subtract.outer(x[:, 0], x[:, 0]), np.subtract.outer(x[:, 1], x[:, 1])) - 2.0
+    touching = (np.abs(gap) <= INPUT_CONTACT_TOL).astype(np.int8)
+    rec_gap, rec_time = np.empty(DD_CHUNK), np.empty(DD_CHUNK)
+    rec_i, rec_j = np.empty(DD_CHUNK, dtype=np.int64), np.empty(DD_CHUNK, dtype=np.int64)
+    watch = DepthWatch(verify_gap, deep_gap)
+    gaps, pairs, times = [], [], []
+    worst = 0.0
+    started = _time.perf_counter()
+    status = "max_collisions"
+    while len(gaps) < max_collisions:
+        budget = min(DD_CHUNK, max_collisions - len(gaps))
+        code, done, off = kcl.advance_cluster(x, x_lo, v, v_lo, w, w_lo, clock, T, T_lo, best, best_lo, partner,
+                                              touching, coefficients, bool(params.rotating),
+                                              4.0 * INPUT_CONTACT_TOL, deep_gap, budget, rec_gap, rec_i, rec_j,
+                                              rec_time)
+        worst = max(worst, off / 4.0)
+        for m in range(int(done)):
+            g = float(rec_gap[m])
+            gaps.append(g)
+            pairs.append((int(rec_i[m]), int(rec_j[m])))
+            times.append(float(rec_time[m]))
+            depth = watch.feed(g, len(gaps) - 1)
+            if depth == "settled":
+                return IsolatedRun("settled", gaps, pairs, times, clock[0] + clock[1], x, x_lo, v, v_lo, w,
+                                   worst, g, watch.rate)
+            if depth == "deep":
+                return IsolatedRun("deep", gaps, pairs, times, clock[0] + clock[1], x, x_lo, v, v_lo, w, worst)
+        if code == codes.FLEW_APART:
+            status = "flew_apart"
+            break
+        if code == codes.PRECISION_LOST:
+            status = "precision_lost"
+            break
+        if code == codes.COLLAPSED:  # past deep_gap without the test calling it (a gap on the decade's edge)
+            status = "deep"
+            break
+        if _time.perf_counter() - started > max_seconds:
+            status = "wall_time"
+            break
+    return IsolatedRun(status, gaps, pairs, times, clock[0] + clock[1], x, x_lo, v, v_lo, w, worst)
+
+
+def decided_time(run: IsolatedRun, start_gap: float) -> float:
+    """When the isolated run's verdict was clear (its own time units): for a separation the first collision after
+    the deepest one whose criterion gap is back above the starting depth (``start_gap``, or EXTRACT_GAP), else the
+    time of the last collision."""
+    if not run.times:
+        return 0.0
+    if run.status == "flew_apart":
+        positive = [(g, k) for k, g in enumerate(run.gaps) if 0.0 < g < math.inf]
+        if positive:
+            deepest = min(positive)[1]
+            depth = start_gap if start_gap == start_gap else EXTRACT_GAP
+            for k in range(deepest + 1, len(run.gaps)):
+                if run.gaps[k] > depth:
+                    return run.times[k]
+    return run.times[-1]
+
+
+def verify_cluster(cluster: Cluster, params: CollisionParams, *, verify_gap: float = DEFAULT_VERIFY_GAP,
+                   max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS,
+                   max_seconds: float = DEFAULT_VERIFY_MAX_SECONDS, digits: Optional[int] = None,
+                   start_gap: float = math.nan, rerun_collisions: int = 0,
+                   recorded: Optional[dict] = None, engine: str = "dd") -> ClusterVerification:
+    """Continue ``cluster`` isolated on the ladder and judge it: compiled double-double first
+    (:func:`run_isolated_dd`, to at most DD_GAP_LIMIT), climbing to mpmath at ``digits`` (default
+    :func:`verify_digits`; :func:`run_isolated`) from the same initial condition only if the tail has not settled
+    where double-double gives out, or precision was lost; ``engine='mpmath'`` skips the compiled rung.
+    ``recorded``: the run's recorded collisions up to the trigger (columns of :meth:`Engine.events`), to count how
+    many the isolated run reproduced."""
+    started = _time.perf_counter()
+    digits = verify_digits(verify_gap) if digits is None else int(digits)
+    deep_gap = verify_gap * 10.0 ** -EXTRA_DECADES
+    start, scale = cluster_start(cluster, digits)
+    rungs = []
+    run = None
+    if engine == "dd" and verify_gap >= DD_GAP_LIMIT:
+        arrays = [a.copy() for a in start]
+        run = run_isolated_dd(*arrays, params, verify_gap=verify_gap, deep_gap=max(deep_gap, DD_GAP_LIMIT),
+                              max_collisions=max_collisions, max_seconds=max_seconds)
+        rungs.append(DD)
+    if run is None or run.status == "precision_lost" or (run.status == "deep" and deep_gap < DD_GAP_LIMIT):
+        # the climb: mpmath from the same initial condition (the double-double pairs, exact in mpf)
+        spent = _time.perf_counter() - started
+        with mpmath.workdps(digits):
+            x, y, vx, vy, w = _mpf_start(start)
+            run = run_isolated(x, y, vx, vy, w, params, verify_gap=verify_gap, deep_gap=deep_gap,
+                               max_collisions=max_collisions, max_seconds=max(max_seconds - spent, 0.0),
+                               number=mpmath.mpf)
+        rungs.append(str(digits))
+    finite = [g for g in run.gaps if 0.0 < g < math.inf]  # a pair touching at the start has gap ~0
+    min_gap = min(finite) if finite else math.inf
+    t_out = cluster.outside_gap / (2.0 * cluster.v_max) if cluster.v_max > 0 else math.inf
+    decided = decided_time(run, start_gap) / scale
+    margin = t_out / decided if decided > 0 else math.inf
+    k = len(run.gaps)
+    if run.status == "settled":
+        verdict = "real"
+        reason = (f"the cascade reached {run.settled_at:.3g} after {k} collisions in isolation, settled at "
+                  f"{run.per_decade:.3g} collisions per decade of gap")
+    elif run.status == "flew_apart":
+        verdict = "false_alarm"
+        reason = f"the cluster separated after {k} collisions in isolation, at a deepest gap of {min_gap:.3g}"
+    else:
+        verdict = "undecided"
+        why = {"deep": f"reached {deep_gap:.0e} without a settled rate",
+               "max_collisions": f"hit the cap of {max_collisions} collisions",
+               "wall_time": f"hit the cap of {max_seconds:g} s",
+               "precision_lost": f"lost precision ({'+'.join(rungs)}; contact off by {run.worst_contact:.3g})"}
+        reason = f"the isolated cluster {why.get(run.status, run.status)}; deepest gap {min_gap:.3g}"
+    arithmetic = " then ".join("double-double" if r == DD else f"{r} digits" for r in rungs)
+    reason += f" ({len(cluster.disks)} disks, {cluster.cascade} of the cascade, {arithmetic})"
+    to_trigger, reproduced = _reproduced(cluster, run, recorded)
+    return ClusterVerification(verdict, reason, run.status, int(len(cluster.disks)), int(cluster.cascade), k,
+                               float(min_gap), float(start_gap), cluster.collision, int(rerun_collisions),
+                               float(run.per_decade), digits, float(margin), _time.perf_counter() - started,
+                               to_trigger, reproduced, "+".join(rungs))
+
+
+def _reproduced(cluster: Cluster, run: IsolatedRun, recorded: Optional[dict]) -> tuple[int, int]:
+    """``(to_trigger, reproduced)`` (:class:`ClusterVerification`): the run's recorded collisions after the
+    extraction that involve a cluster disk, and how many of them the isolated run repeated in order (a collision
+    with an outside disk ends the comparison)."""
+    if recorded is None:
+        return 0, 0
+    where = {int(d): k for k, d in enumerate(cluster.disks)}
+    after = np.asarray(recorded["collision"]) > cluster.collision
+    ev_i, ev_j = np.asarray(recorded["i"])[after], np.asarray(recorded["j"])[after]
+    mine = [(int(a), int(b)) for a, b in zip(ev_i, ev_j) if int(a) in where or int(b) in where]
+    reproduced = 0
+    for (a, b), pair in zip(mine, run.pairs):
+        if a not in where or b not in where or tuple(sorted((where[a], where[b]))) != tuple(sorted(pair)):
+            break
+        reproduced += 1
+    return len(mine), reproduced
+
+
+def verify_trigger(source: Checkpoint, events: dict, trigger: dict, params: CollisionParams, *,
+                   verify_gap: float = DEFAULT_VERIFY_GAP, max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS,
+                   max_seconds: float = DEFAULT_VERIFY_MAX_SECONDS) -> ClusterVerification:
+    """Verify the trigger ``trigger`` (``{collision, i, j, ...}``) of a run whose recorded collisions at the
+    trigger are ``events``, from the engine copy ``source`` taken before it (see the module doc).
+
+    ``params`` is the collision rule of the isolated run (the plain rule; with the TC model the run's own rule
+    applies only to the float64 re-run, which repeats the run's collisions).
+    """
+    started = _time.perf_counter()
+    cascade = cascade_disks(events, trigger["i"], trigger["j"])
+    members = set(cascade)
+    engine = Engine.restore(source)
+    first = engine.collisions
+    end = int(trigger["collision"]) + 1  # collisions done once the trigger has been carried out
+    earliest = latest = None  # (state, collision, criterion gap) of the first stop and of the latest resolved one
+    while engine.collisions < end:
+        code = engine.run_chunk(end - engine.collisions, _NO_EVENT_CAP, EXTRACT_GAP, 0)
+        if code == codes.COLLAPSED:
+            stop = engine.trigger()
+            if stop["i"] in members or stop["j"] in members:
+                state = engine.state()
+                here = (state, engine.collisions - 1, stop["gap"])
+                earliest = earliest or here
+                if approaching_gap(state, cascade) >= RESOLVED_GAP:
+                    latest = here
+        elif code != codes.RUNNING:
+            break  # the re-run ended otherwise (it repeats the run, so only at the trigger itself)
+    state, collision, start_gap = latest or earliest or (engine.state(), engine.collisions - 1, math.nan)
+    cluster = take_cluster(state, cascade, int(trigger["j"]), collision)
+    result = verify_cluster(cluster, params, verify_gap=verify_gap, max_collisions=max_collisions,
+                            max_seconds=max_seconds, start_gap=start_gap,
+                            rerun_collisions=engine.collisions - first, recorded=events)
+    return ClusterVerification(**{**result.as_dict(), "seconds": _time.perf_counter() - started})
+
