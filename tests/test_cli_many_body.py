@@ -52,8 +52,13 @@ def test_ensemble_on_the_serial_backend(tmp_path, capsys):
                               "--max-cpp", "200", "--workers", "1", "--out", str(out), "--format", "csv"], capsys)
     assert code == 0, err
     lines = stdout.strip().splitlines()
-    assert lines[0] == "r,runs,collapsed,capped,undecided,fraction,stderr,ci95_low,ci95_high"
+    assert lines[0] == ("r,runs,collapsed,capped,undecided,fraction,stderr,ci95_low,ci95_high,verified_collapsed,"
+                        "verified_false_alarms,verified_undecided,verified_fraction,verified_ci95_low,"
+                        "verified_ci95_high")
     rows = [line.split(",") for line in lines[1:]]
+    # every criterion collapse was verified: real + false alarm + undecided = collapsed
+    assert all(int(r[9]) + int(r[10]) + int(r[11]) == int(r[2]) for r in rows)
+    assert float(rows[1][12]) == 0.0  # elastic runs: no verified collapse among the capped runs
     assert [float(r[0]) for r in rows] == [0.3, 1.0] and all(int(r[1]) + int(r[4]) == 2 for r in rows)
     assert int(rows[1][2]) == 0  # elastic disks never collapse
     assert int(rows[1][3]) == 2 and float(rows[1][5]) == 0.0  # ... they reach the --max-cpp cap: "no collapse"

@@ -83,8 +83,7 @@ def run_member(spec: EnsembleSpec) -> dict:
             "verify_min_gap": math.nan if v is None else v.min_gap,
             "verify_disks": 0 if v is None else v.disks,
             "verify_collisions": 0 if v is None else v.collisions,
-            "verify_isolation_margin": math.nan if v is None else v.isolation_margin,
-            "verify_seconds": 0.0 if v is None else v.seconds}
+            "verify_isolation_margin": math.nan if v is None else v.isolation_margin}
 
 
 @dataclass(frozen=True, eq=False)

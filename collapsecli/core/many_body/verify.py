@@ -609,7 +609,9 @@ def verify_cluster(cluster: Cluster, params: CollisionParams, *, verify_gap: flo
                                max_collisions=max_collisions, max_seconds=max(max_seconds - spent, 0.0),
                                number=mpmath.mpf)
         rungs.append(str(digits))
-    finite = [g for g in run.gaps if 0.0 < g < math.inf]  # a pair touching at the start has gap ~0
+    # the deepest criterion gap from the extraction on (its own collision's included; a pair touching at the start
+    # has gap ~0 and is left out)
+    finite = [g for g in run.gaps + [start_gap] if 0.0 < g < math.inf]
     min_gap = min(finite) if finite else math.inf
     t_out = cluster.outside_gap / (2.0 * cluster.v_max) if cluster.v_max > 0 else math.inf
     decided = decided_time(run, start_gap) / scale

@@ -1,0 +1,279 @@
+"""The many-body verification (collapsecli.core.many_body.verify): the isolated-cluster engines against independent
+references, their conservation laws, and the verdicts on built scenes embedded in a gas.
+
+References: the three-body generic twin (collapsecli.core.three_body, mpmath) on the same initial condition; the
+compiled double-double cluster kernel against the mpmath twin; momentum and angular momentum (exact in the rule);
+the energy of elastic disks. Scenes: (a) a three-disk eigenmode collapse in a gas -> 'real'; (b) two unrelated
+collisions 3e-13 time units apart, which trip the raw trigger -> 'false_alarm'; (c) a triple that shrinks past the
+float64 trigger and separates two decades deeper -> 'false_alarm' at the depth the three-body twin finds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import mpmath
+import numpy as np
+import pytest
+
+from collapsecli.cli.app import main
+from collapsecli.core import many_body as mb
+from collapsecli.core import three_body as tb
+from collapsecli.core.many_body import verify as mv
+from collapsecli.core.errors import ParameterError
+from collapsecli.core.params import CollisionParams
+from collapsecli.core.precision import DD_GAP_LIMIT
+
+#: Fig. 2's case: lambda = 0.5025, gaps shrink by r / lambda ~ 0.2 per collision.
+FIG2 = CollisionParams(0.1, 0.05, 1.5)
+FIG2_THETA = 84.8
+#: At theta = 50 degrees the same disks shrink to 2e-14 (below the float64 trigger 1e-12) and then separate
+#: (measured with the 50-digit three-body twin: 20 collisions, deepest next gap 2.0e-14).
+SHALLOW_THETA = 50.0
+#: Digits of the mpmath runs compared here, and the error allowance of a gap: every run moves all disks at every
+#: event, so a position carries ~1 rounding per collision of its arithmetic's unit round-off eps times the
+#: coordinate scale S (~3); over the ~40 collisions compared, and two runs, at most GAP_ERR_ULPS = 200 of them.
+DIGITS = 41
+GAP_ERR_ULPS = 200.0
+COORDINATE_SCALE = 3.0
+
+
+def _gap_allowance(eps: float) -> float:
+    return GAP_ERR_ULPS * eps * COORDINATE_SCALE
+
+
+def _mp_lists(x, v, w):
+    f = mpmath.mpf
+    return ([f(float(a)) for a in x[:, 0]], [f(float(a)) for a in x[:, 1]], [f(float(a)) for a in v[:, 0]],
+            [f(float(a)) for a in v[:, 1]], [f(float(a)) for a in w])
+
+
+def _cluster_of(x, v, w) -> mv.Cluster:
+    n = len(w)
+    return mv.Cluster(np.arange(n), n, x[:, 0], x[:, 1], v[:, 0], v[:, 1], np.asarray(w, dtype=float), 0, 0.0,
+                      math.inf, 1.0)
+
+
+# ------------------------------------------------------------------------------------ the isolated engines --
+def test_isolated_twin_repeats_the_three_body_twin():
+    """3 disks, Fig. 2's eigenmode: the generic cluster engine in mpmath gives the three-body twin's collisions
+    (pairs, times) and, shifted by one, its next-collision gaps (ours: the pair's gap right after the previous
+    collision), within the round-off allowance, down to 1e-28."""
+    scene = tb.eigenmode_scene(FIG2, FIG2_THETA, 1e-3).centre_of_mass()
+    ref = tb.run_three_body(FIG2, scene, tb.RunSettings(gap_threshold=1e-300, digits=DIGITS, max_collisions=38))
+    with mpmath.workdps(DIGITS):
+        x, y, vx, vy, w = _mp_lists(scene.x, scene.v, scene.w)
+        run = mv.run_isolated(x, y, vx, vy, w, FIG2, verify_gap=1e-300, deep_gap=1e-300, max_collisions=38,
+                              number=mpmath.mpf)
+    seq = ref.sequence
+    assert run.status == "max_collisions" and len(run.pairs) == seq.shape[0] == 38
+    assert [tuple(p) for p in run.pairs] == [(int(a), int(b)) for a, b in seq[:, 3:5]]
+    ours, theirs = np.array(run.gaps[1:]), seq[:-1, tb.SEQUENCE_COLUMNS.index("next_gap")]
+    assert theirs.min() < DD_GAP_LIMIT
+    assert np.all(np.abs(ours - theirs) <= _gap_allowance(10.0 ** -DIGITS))
+    times = seq[:, tb.SEQUENCE_COLUMNS.index("time")]
+    assert np.allclose(run.times, times, rtol=1e-12, atol=0.0)
+
+
+def _random_cluster(rng, n: int, spread: float = 2.5):
+    """``n`` disks without overlaps, in a square of side ``spread`` * sqrt(n), random velocities and spins."""
+    x = []
+    while len(x) < n:
+        p = rng.uniform(0.0, spread * math.sqrt(n), 2)
+        if all(np.hypot(*(p - q)) > 2.2 for q in x):
+            x.append(p)
+    x = np.array(x)
+    x -= x.mean(axis=0)
+    v = rng.normal(0.0, 1.0, (n, 2))
+    v -= v.mean(axis=0)
+    v /= np.max(np.hypot(v[:, 0], v[:, 1]))
+    # converging: every disk also moves towards the centre, so that the cluster collides before it disperses
+    v -= x / np.max(np.abs(x))
+    return x, v, rng.normal(0.0, 0.3, n)
+
+
+@pytest.mark.parametrize("params", [CollisionParams(0.6, 0.3, 1.5), CollisionParams(0.5, 1.0, 1.5)],
+                         ids=["rotating", "smooth"])
+def test_dd_kernel_matches_the_mpmath_twin(rng, params):
+    """A random 16-disk cluster: the compiled double-double kernel and the mpmath twin from the same initial
+    condition make the same collisions, end the same way, with gaps within the double-double allowance."""
+    x, v, w = _random_cluster(rng, 16)
+    cluster = _cluster_of(x, v, w)
+    start, _ = mv.cluster_start(cluster, DIGITS)
+    dd = mv.run_isolated_dd(*[a.copy() for a in start], params, verify_gap=1e-300, deep_gap=1e-300,
+                            max_collisions=400)
+    with mpmath.workdps(DIGITS):
+        mp = mv.run_isolated(*mv._mpf_start(start), params, verify_gap=1e-300, deep_gap=1e-300,
+                             max_collisions=400, number=mpmath.mpf)
+    assert len(dd.pairs) > 15  # the cluster did collide
+    assert dd.status == mp.status and dd.pairs == [tuple(p) for p in mp.pairs]
+    allowance = _gap_allowance(2.0 ** -104) * len(dd.pairs)
+    assert np.all(np.abs(np.array(dd.gaps) - np.array(mp.gaps)) <= allowance)
+
+
+def _momenta(x, y, vx, vy, w, inertia):
+    """Linear momentum and angular momentum about the origin (orbital + I * spin), unit masses and radii."""
+    px = sum(vx)
+    py = sum(vy)
+    lz = sum(a * d - b * c for a, b, c, d in zip(x, y, vx, vy)) + inertia * sum(w)
+    return px, py, lz
+
+
+def test_isolated_run_conserves_momentum_and_angular_momentum(rng):
+    """The rule conserves momentum and, rough disks included, the angular momentum of the pair about any point:
+    an inelastic rotating cluster keeps both to the working precision (41 digits)."""
+    params = CollisionParams(0.5, -0.4, 0.5)
+    x, v, w = _random_cluster(rng, 16)
+    with mpmath.workdps(DIGITS):
+        state = _mp_lists(x, v, w)
+        before = _momenta(*state, mpmath.mpf(params.I))
+        run = mv.run_isolated(*state, params, verify_gap=1e-300, deep_gap=1e-300, max_collisions=300,
+                              number=mpmath.mpf)
+        after = _momenta(run.x, run.y, run.vx, run.vy, run.w, mpmath.mpf(params.I))
+        assert len(run.pairs) > 15
+        for a, b in zip(before, after):
+            assert abs(a - b) <= mpmath.mpf(10) ** (6 - DIGITS)
+
+
+@pytest.mark.parametrize("eta", [1.0, -1.0])
+def test_elastic_cluster_keeps_its_energy(rng, eta):
+    """r = 1 with eta = +-1 conserves energy exactly (DESIGN.md section 2): the double-double kernel keeps it to
+    its round-off over the run."""
+    params = CollisionParams(1.0, eta, 1.5)
+    x, v, w = _random_cluster(rng, 16)
+    start, _ = mv.cluster_start(_cluster_of(x, v, w), DIGITS)
+    energy = lambda s: float(np.sum((s[2] + s[3]) ** 2) / 2.0 + params.I * np.sum((s[4] + s[5]) ** 2) / 2.0)  # noqa
+    arrays = [a.copy() for a in start]
+    e0 = energy(arrays)
+    run = mv.run_isolated_dd(*arrays, params, verify_gap=1e-300, deep_gap=1e-300, max_collisions=300)
+    assert len(run.pairs) > 15
+    assert abs(energy(arrays) - e0) <= 1e-14 * e0  # the float64 rounding of the sum, not of the run
+
+
+def test_settled_rate_needs_both_halves_to_agree():
+    """Collisions per decade: 3 and 3 in the two halves is settled, 3 then 9 (a stall) is not."""
+    steady = {m: 3 * m // 2 for m in range(40)}
+    assert mv.settled_rate(steady, 30) == pytest.approx(1.5)
+    stalling = {m: (3 * m if m <= 27 else 81 + 9 * (m - 27)) for m in range(40)}
+    assert mv.settled_rate(stalling, 30) is None
+
+
+# ------------------------------------------------------------------------------------------ built scenes --
+BOX = 40.0
+
+
+def _embed(x3, v3, gas: int, rng, clear: float = 10.0) -> mb.ManyBodyState:
+    """The three disks ``x3, v3`` at the box centre (shifted by an exact float) and ``gas`` disks at least
+    ``clear`` R from all of them (random positions, speeds ~0.3)."""
+    centre = np.array([BOX / 2, BOX / 2])
+    pos = [p + centre for p in x3]
+    vel = list(v3)
+    while len(pos) < 3 + gas:
+        p = rng.uniform(1.5, BOX - 1.5, 2)
+        if all(np.hypot(*(p - q)) > 2.5 for q in pos) and np.min(np.hypot(*(np.array(pos[:3]) - p).T)) > clear:
+            pos.append(p)
+            vel.append(rng.normal(0.0, 0.3, 2))
+    pos, vel = np.array(pos), np.array(vel)
+    return mb.ManyBodyState(x=pos[:, 0], y=pos[:, 1], vx=vel[:, 0], vy=vel[:, 1], omega=np.zeros(len(pos)),
+                            box=BOX, time=0.0)
+
+
+def _settings(**kw) -> mb.RunSettings:
+    return mb.RunSettings(max_collisions=20_000, stop_on_false_alarm=True, **kw)
+
+
+def test_eigenmode_collapse_in_a_gas_is_verified(rng):
+    """(a) Fig. 2's eigenmode triple in a gas of 40 disks: the raw trigger is verified 'real' (the heuristic window,
+    16 collisions below 1e-6, is too long for this fast cascade and calls it a false alarm); the isolated run
+    repeated every recorded collision of the cluster up to the trigger."""
+    scene = tb.eigenmode_scene(FIG2, FIG2_THETA, 1e-3)
+    res = mb.simulate(FIG2, _embed(scene.x, scene.v, 40, rng), _settings())
+    v = res.verification
+    assert res.status == "collapsed" and res.trigger["i"] < 3 and res.trigger["j"] < 3
+    assert v.verdict == "real" and res.verified_verdict == "verified collapse", v.reason
+    assert v.cascade_disks == 3 and v.disks == 3 and v.rungs == "dd"
+    assert v.min_gap <= mv.DEFAULT_VERIFY_GAP and v.to_trigger > 0 and v.reproduced == v.to_trigger
+    assert v.isolation_margin > 1.0
+    assert v.per_decade == pytest.approx(-1.0 / math.log10(FIG2.r / 0.50253604), rel=0.1)  # r / lambda per coll.
+    summary = res.summary()
+    assert summary["verification"] == "real" and summary["verify_reproduced"] == v.reproduced
+
+
+def test_unrelated_near_simultaneous_collisions_are_a_false_alarm():
+    """(b) Two head-on pairs 20 R apart meet 3e-13 apart in time: the second one's gap right after the first
+    collision is ~3e-13, below the criterion's 1e-12. Its two disks then separate: a false alarm at that depth."""
+    delay = 3e-13
+    x = np.array([[10.0, 10.0], [13.0, 10.0], [10.0, 30.0], [13.0 + delay, 30.0], [30.0, 20.0]])
+    v = np.array([[0.5, 0.0], [-0.5, 0.0], [0.5, 0.0], [-0.5, 0.0], [0.0, 0.0]])
+    state = mb.ManyBodyState(x=x[:, 0], y=x[:, 1], vx=v[:, 0], vy=v[:, 1], omega=np.zeros(5), box=BOX, time=0.0)
+    res = mb.simulate(CollisionParams(0.5, 1.0, 1.5), state, _settings())
+    v = res.verification
+    assert res.status == "collapsed" and res.verdict == "false alarm"  # the heuristic agrees here
+    assert {res.trigger["i"], res.trigger["j"]} == {2, 3} and res.trigger["gap"] < 1e-12
+    assert v.verdict == "false_alarm" and v.cascade_disks == 2 and v.collisions == 0, v.reason
+    assert v.min_gap == pytest.approx(delay, rel=1e-2)  # 13 + 3e-13 is a float64 of ulp 1.8e-15
+
+
+def test_shallow_collapse_is_a_false_alarm_at_its_depth(rng):
+    """(c) The triple at theta = 50 degrees shrinks past the float64 trigger and separates at ~2e-14: verified a
+    false alarm, at the deepest gap the three-body twin finds on the same disks (50 digits, alone in space)."""
+    scene = tb.eigenmode_scene(FIG2, SHALLOW_THETA, 1e-3)
+    ref = tb.run_three_body(FIG2, scene, tb.RunSettings(gap_threshold=1e-40, digits=50, max_collisions=3000))
+    gaps = ref.column("next_gap")
+    deepest = float(np.nanmin(gaps))
+    assert ref.status == "flew_apart" and 1e-16 < deepest < 1e-13
+    res = mb.simulate(FIG2, _embed(scene.x, scene.v, 40, rng), _settings())
+    v = res.verification
+    assert res.status == "collapsed" and v.verdict == "false_alarm", v.reason
+    assert v.reproduced == v.to_trigger > 0
+    # the same disks from a float64 state at ~1e-9 (position error ~1e-14 of a box of side 40 at the start, so
+    # the deepest gap agrees to ~1e-14 / 1e-9 relative, amplified by the ~10 collisions in between)
+    assert v.min_gap == pytest.approx(deepest, rel=1e-3)
+
+
+def test_no_verify_takes_no_snapshots_and_reports_off(rng):
+    scene = tb.eigenmode_scene(FIG2, FIG2_THETA, 1e-3)
+    res = mb.simulate(FIG2, _embed(scene.x, scene.v, 10, rng), _settings(verify=False))
+    assert res.status == "collapsed" and res.verification is None
+    assert res.summary()["verification"] == "off" and res.verified_verdict == "not verified"
+
+
+@pytest.mark.parametrize("value", [0.0, 1e-12, 1e-3, -1e-20, 1e-300])
+def test_verify_gap_out_of_range_is_refused(value):
+    with pytest.raises(ParameterError) as exc:
+        mb.RunSettings(verify_gap=value)
+    assert "verify-gap" in str(exc.value)
+
+
+def _cli(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    captured = capsys.readouterr()
+    return exc.value.code, captured.out, captured.err
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--verify-gap", "1e-12"], "--verify-gap"),
+    (["--verify-gap", "0"], "--verify-gap"),
+    (["--verify-gap", "nan"], "--verify-gap"),
+    (["--no-verify", "--verify-gap", "1e-20"], "--verify-gap"),
+])
+def test_cli_refuses_bad_verification_options(tmp_path, capsys, argv, needle):
+    out = tmp_path / "o"
+    code, _, err = _cli(["many-body", "--n", "64", "--max-cpp", "5", "--out", str(out), *argv], capsys)
+    lines = [line for line in err.strip().splitlines() if line]
+    assert code == 2 and len(lines) == 1 and needle in lines[0], err
+    assert not out.exists()
+
+
+def test_cli_summary_has_the_verification(tmp_path, capsys):
+    code, stdout, err = _cli(["many-body", "--n", "64", "--r", "0.6", "--eta", "0.3", "--max-cpp", "20",
+                              "--format", "json"], capsys)
+    assert code == 0, err
+    summary = json.loads(stdout)
+    assert summary["verification"] in ("none", "real", "false_alarm", "undecided")
+    assert summary["verify_gap"] == mv.DEFAULT_VERIFY_GAP
+    code, stdout, err = _cli(["many-body", "--n", "64", "--r", "0.6", "--eta", "0.3", "--max-cpp", "20",
+                              "--no-verify", "--format", "json"], capsys)
+    assert code == 0 and json.loads(stdout)["verification"] == "off", err
