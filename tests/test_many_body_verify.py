@@ -277,3 +277,26 @@ def test_cli_summary_has_the_verification(tmp_path, capsys):
     code, stdout, err = _cli(["many-body", "--n", "64", "--r", "0.6", "--eta", "0.3", "--max-cpp", "20",
                               "--no-verify", "--format", "json"], capsys)
     assert code == 0 and json.loads(stdout)["verification"] == "off", err
+
+
+def test_passed_over_triggers_are_verified(rng):
+    """Without stop_on_false_alarm the heuristic passes (a)'s trigger over; the verification still judges it (the
+    first PASSED_VERIFY_MAX of them), and finds the collapse the heuristic missed."""
+    scene = tb.eigenmode_scene(FIG2, FIG2_THETA, 1e-3)
+    res = mb.simulate(FIG2, _embed(scene.x, scene.v, 40, rng), mb.RunSettings(max_collisions=20_000))
+    assert res.false_alarms and res.false_alarms[0]["verification"] == "real"
+    assert sum("verification" in f for f in res.false_alarms) == min(len(res.false_alarms), mv.PASSED_VERIFY_MAX)
+
+
+def test_tc_would_be_collapse_is_verified_under_the_plain_rule():
+    """test_tc's collapse scene with t_c = 1e-8 (TC acts only after the trigger): the would-be collapse is verified
+    from the TC run's own float64 re-run, under the plain rule - the same verdict as the plain run's trigger."""
+    params = CollisionParams(0.4, 0.3, 1.5)
+    state = mb.initial_state(64, 0.22, seed=0, inertia=1.5)
+    plain = mb.simulate(params, state, mb.RunSettings(max_collisions=20000))
+    res = mb.simulate(params, state, mb.RunSettings(max_collisions=3000, tc=1e-8, keep_events=3000))
+    assert res.would_be and res.would_be[0]["collision"] == plain.trigger["collision"]
+    assert res.would_be[0]["verification"] == plain.verification.verdict
+    assert sum("verification" in w for w in res.would_be) == min(len(res.would_be), mv.TC_VERIFY_MAX)
+    summary = res.summary()
+    assert summary["tc_would_be_verified"] == min(len(res.would_be), mv.TC_VERIFY_MAX)

@@ -290,7 +290,8 @@ def _single(session: Session, job: ManyBodyJob) -> None:
                 "timings_s": {"run": result.wall_time, "total": time.perf_counter() - session.started}}
 
     run_command(session, run, parameters=parameters, report=_report_single, figures=_single_figures, stdout="summary",
-         seed=job.seed, extra_metadata=extra, timings=("wall_time_s", "collisions_per_second"))
+         seed=job.seed, extra_metadata=extra,
+         timings=("wall_time_s", "collisions_per_second", "verify_seconds", "verify_seconds_total"))
 
 
 #: Keys of the summary that describe the line of a collapse (renamed for a run that did not collapse).

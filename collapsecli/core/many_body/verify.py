@@ -19,13 +19,16 @@ The verification decides what the cascade does next (issue 13 item 5, DESIGN.md 
    surface gap to one of them is below NEIGHBOUR_GAP (two diameters), unwrapped from the periodic box around
    the trigger's disk, moved to the cluster's centre-of-mass frame and scaled to unit speed (the isolated
    dynamics is invariant under a common velocity boost and a velocity scale).
-3. **How to continue.** :func:`run_isolated`: a plain-Python event-driven engine over a generic number type
-   (``float`` or ``mpmath.mpf``): no box, no other disks, the project's collision rule
-   (:func:`collapsecli.core.collision.collide_twin`) and pair collision time (:func:`collision_time_twin`),
-   every disk advanced at every event and the 2 (n - 1) pair predictions of the two colliders renewed (a heap
-   with lazy invalidation). mpmath at :func:`collapsecli.core.precision.digits_for_threshold` of the deepest gap
-   it may follow, plus COORDINATE_DIGITS for coordinates up to ~100 R. The criterion gap of each collision is
-   the kernel's: the pair's gap right after the previous collision.
+3. **How to continue.** On the precision ladder, from one initial condition (:func:`cluster_start`: the
+   cluster's centre-of-mass frame, velocities scaled to unit largest speed, rounded once to double-double pairs,
+   which mpmath holds exactly): first the compiled double-double kernel (:func:`run_isolated_dd`,
+   :mod:`collapsecli.kernels.cluster_dd`; gaps to DD_GAP_LIMIT = 1e-28), then, only if the tail has not settled
+   where double-double gives out or precision was lost, mpmath (:func:`run_isolated`, the kernel's generic twin
+   over ``float`` or ``mpmath.mpf``) at :func:`verify_digits`. Both are event-driven engines of isolated disks (no
+   box, no other disks) with the project's collision rule (:func:`collapsecli.core.collision.collide_twin` and
+   its double-double twin) and stable pair collision time: every disk advanced at every event and the 2 (n - 1)
+   pair predictions of the two colliders renewed, O(n) per collision. The criterion gap of each collision is the
+   many-body kernel's: the pair's gap right after the previous collision.
 4. **The verdict.** ``real`` ("verified collapse"): the criterion gap reaches ``verify_gap`` (default 1e-25, as in
    ``probability``) and the cascade goes on geometrically - its collisions per decade of gap, counted over the
    last SETTLE_DECADES decades, agree between the two halves within SETTLE_RTOL (plus SETTLE_SLACK collisions
