@@ -288,6 +288,7 @@ def test_passed_over_triggers_are_verified(rng):
     assert sum("verification" in f for f in res.false_alarms) == min(len(res.false_alarms), mv.PASSED_VERIFY_MAX)
 
 
+@pytest.mark.jit  # 23,000 many-body collisions: minutes without the JIT
 def test_tc_would_be_collapse_is_verified_under_the_plain_rule():
     """test_tc's collapse scene with t_c = 1e-8 (TC acts only after the trigger): the would-be collapse is verified
     from the TC run's own float64 re-run, under the plain rule - the same verdict as the plain run's trigger."""

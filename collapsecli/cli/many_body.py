@@ -416,7 +416,8 @@ def _ensemble(session: Session, job: ManyBodyJob) -> None:
                                                           cols["verified_false_alarms"], cols["verified_undecided"],
                                                           cols["verified_fraction"], cols["verified_ci95_low"],
                                                           cols["verified_ci95_high"])]
-            session.table("verified in extended precision (verified fraction = verified / (verified + capped))",
+            session.table("verified in extended precision (verified fraction = verified / decided runs: a lower "
+                          "bound; the criterion's fraction above is an upper one)",
                           vrows, header=("r", "criterion", "verified", "false alarm", "undecided",
                                          "verified fraction", "95% interval"))
         session.info(result.message)

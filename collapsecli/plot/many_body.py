@@ -205,7 +205,7 @@ def ensemble_figure(result, *, title: str = ""):
         verr = np.vstack([np.maximum(vf - np.asarray(result.verified_ci_low)[good], 0.0),
                           np.maximum(np.asarray(result.verified_ci_high)[good] - vf, 0.0)])
         ax.errorbar(np.asarray(result.r)[good], vf, yerr=verr, fmt="s--", capsize=3,
-                    label="verified collapses / (verified + capped) (extended precision)")
+                    label="verified collapses (extended precision; a lower bound)")
     if not ok.any():
         ax.text(0.5, 0.5, "no decided run", transform=ax.transAxes, ha="center", va="center")
     ax.legend(fontsize=8)

@@ -8,9 +8,11 @@ for other reasons (runaway events, lost precision, interruption, wall time) deci
 Verified columns (with ``settings.verify``): the trigger that stopped each collapsed run is verified in extended
 precision (:mod:`collapsecli.core.many_body.verify`). ``verified_collapsed`` counts the runs whose collapse was
 verified ('real'), ``verified_false_alarms`` and ``verified_undecided`` the others that stopped at a trigger.
-``verified_fraction = verified_collapsed / (verified_collapsed + capped)``: over the runs that the verified
-verdicts decide - a run stopped at a false alarm was cut short, so whether it would have collapsed within its
-cap is unknown, and it is left out like an undecided one (counted, never in the fraction).
+``verified_fraction = verified_collapsed / runs`` (the decided runs, as ``fraction``) with its Wilson interval:
+the runs that verifiably collapsed within the cap. It is a lower bound of the collapse fraction - a run stopped
+at a false alarm was cut short and might still have collapsed later within its cap - as ``fraction`` (the
+criterion's) is an upper one: every run that collapses passes the float64 trigger, but not every trigger is a
+collapse.
 """
 
 from __future__ import annotations
@@ -207,12 +209,12 @@ def _summarize(status: Status, message: str, r_values, results: list, seeds: int
                     "'no collapse within the run length'")
     verified = {}
     if verify:
-        decided = real + capped
         verified = {"verified": real, "verified_false": false, "verified_undecided": open_,
-                    "verified_fraction": np.where(decided > 0, real / np.maximum(decided, 1), np.nan)}
-        verified["verified_ci_low"], verified["verified_ci_high"] = wilson_interval(real, decided)
+                    "verified_fraction": np.where(runs > 0, real / np.maximum(runs, 1), np.nan)}
+        verified["verified_ci_low"], verified["verified_ci_high"] = wilson_interval(real, runs)
         message += (f"; verified in extended precision: {int(real.sum())} collapse(s), {int(false.sum())} false "
-                    f"alarm(s), {int(open_.sum())} undecided (verified_fraction = verified / (verified + capped))")
+                    f"alarm(s), {int(open_.sum())} undecided (verified_fraction = verified / decided runs, a lower "
+                    "bound of the collapse fraction; the criterion's fraction is an upper one)")
     return EnsembleResult(status, message, np.asarray(r_values), runs, coll, frac, err, low, high,
                           [m for m in results if m is not None], undecided, capped, **verified)
 

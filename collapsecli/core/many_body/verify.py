@@ -42,14 +42,16 @@ Why isolation is sound. A collapsing cascade's collision times shrink geometrica
 q = r / lambda^2 < 1 in the linear theory (DESIGN.md section 2), so all that is left of it after the extraction
 lasts T_cascade <= t_0 / (1 - q), with t_0 ~ d_0 / |V_0|: a gap d_0 ~ 1e-8 closed at the cascade's approach speed.
 A disk outside the cluster is at a surface gap of at least NEIGHBOUR_GAP = 4 R (two diameters) from every cascade
-disk, and at some gap g_out from the nearest cluster disk; before it can touch any cluster disk it must close
-g_out, which takes T_out >= g_out / (2 v_max) at the largest speed v_max present (translation plus rolling,
-|v| + |omega| R): an ordinary time of the gas, which does not shrink. :attr:`ClusterVerification.isolation_margin`
-is T_out / T_decided, T_decided the physical time the isolated run needed to decide (the whole run for a
-collapse; for a false alarm the time when the cascade had opened up again beyond its starting gap after its
-deepest point): > 1 means that no outside disk could touch the cluster before the verdict was clear, so the
-isolated continuation is the embedded one until then. A margin below 1 is reported, not hidden: the outside disk
-then reaches a neighbour, not the cascade itself, and must still cross the neighbour shell.
+disk, and at some gap g_o from the nearest cluster disk; before it can touch any cluster disk it must close g_o,
+which in free flight takes at least g_o / (s_o + s_cluster), s the speeds |v| + |omega| R: an ordinary time of the
+gas, which does not shrink. The smallest of these over the outside disks is T_out
+(:attr:`Cluster.outside_time`; a free-flight estimate: collisions among outside disks can change their speeds,
+though not beyond what the energy allows). :attr:`ClusterVerification.isolation_margin` is T_out / T_decided,
+T_decided the physical time the isolated run needed to decide (the whole run for a collapse; for a false alarm the
+time when the cascade had opened up again beyond its starting gap after its deepest point): > 1 means that no
+outside disk reached the cluster before the verdict was clear, so the isolated continuation is the embedded one
+until then. A margin below 1 is reported, not hidden: the outside disk then reaches a neighbour, not the cascade
+itself, and must still cross the neighbour shell, but the verdict is no longer exact.
 
 Units: the many-body engine works in scaled units internally (velocities times a power-of-two scale, a moving
 time origin; :mod:`collapsecli.core.many_body.engine`); :meth:`Engine.state` returns physical ones (R = 1, time in
@@ -218,7 +220,10 @@ class Cluster:
     """Disks taken out of the box: indices ``disks`` (cascade first), their unwrapped positions, physical
     velocities and spins (float64 arrays), ``cascade`` (how many of ``disks`` are the cascade's), the box
     ``collision`` count and physical ``time`` of the state, the smallest surface gap ``outside_gap`` between a
-    cluster disk and any other disk and the largest speed ``v_max`` (|v| + |omega|) of all disks."""
+    cluster disk and any other disk, the largest speed ``v_max`` (|v| + |omega|) of all disks and
+    ``outside_time``, the free-flight estimate of the earliest time an outside disk can touch a cluster disk:
+    min over outside disks o of gap_o / (s_o + s_cluster), gap_o its smallest surface gap to a cluster disk, s its
+    speed |v| + |omega| and s_cluster the cluster's largest (physical time)."""
 
     disks: np.ndarray
     cascade: int
@@ -231,6 +236,7 @@ class Cluster:
     time: float
     outside_gap: float
     v_max: float
+    outside_time: float = math.inf
 
 
 def take_cluster(state, cascade: list, anchor: int, collision: int, *, neighbour_gap: float = NEIGHBOUR_GAP,
@@ -253,17 +259,21 @@ def take_cluster(state, cascade: list, anchor: int, collision: int, *, neighbour
     chosen = cascade + [k for k in chosen if k not in cascade]
     inside = np.zeros(state.n, dtype=bool)
     inside[chosen] = True
-    outside_gap = math.inf
-    if not inside.all():
-        for k in chosen:
-            gaps = np.hypot(dx[~inside] - dx[k], dy[~inside] - dy[k]) - 2.0
-            outside_gap = min(outside_gap, float(np.min(gaps)))
     speed = np.hypot(state.vx, state.vy) + np.abs(state.omega)
+    outside_gap, outside_time = math.inf, math.inf
+    if not inside.all():
+        nearest_out = np.full(int(np.count_nonzero(~inside)), np.inf)
+        for k in chosen:
+            nearest_out = np.minimum(nearest_out, np.hypot(dx[~inside] - dx[k], dy[~inside] - dy[k]) - 2.0)
+        outside_gap = float(np.min(nearest_out))
+        closing = speed[~inside] + float(np.max(speed[chosen]))
+        with np.errstate(divide="ignore"):
+            outside_time = float(np.min(np.where(closing > 0, np.maximum(nearest_out, 0.0) / closing, np.inf)))
     pick = np.array(chosen, dtype=np.int64)
     return Cluster(pick, len(cascade), dx[pick] + state.x[anchor], dy[pick] + state.y[anchor],
                    np.asarray(state.vx, dtype=float)[pick], np.asarray(state.vy, dtype=float)[pick],
                    np.asarray(state.omega, dtype=float)[pick], int(collision), float(state.time), outside_gap,
-                   float(np.max(speed)) if speed.size else 0.0)
+                   float(np.max(speed)) if speed.size else 0.0, outside_time)
 
 
 # =========================================================================================== isolated engine ===
@@ -616,7 +626,7 @@ def verify_cluster(cluster: Cluster, params: CollisionParams, *, verify_gap: flo
     # has gap ~0 and is left out)
     finite = [g for g in run.gaps + [start_gap] if 0.0 < g < math.inf]
     min_gap = min(finite) if finite else math.inf
-    t_out = cluster.outside_gap / (2.0 * cluster.v_max) if cluster.v_max > 0 else math.inf
+    t_out = cluster.outside_time
     decided = decided_time(run, start_gap) / scale
     margin = t_out / decided if decided > 0 else math.inf
     k = len(run.gaps)
