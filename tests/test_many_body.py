@@ -299,7 +299,7 @@ def test_ensemble_is_the_same_on_one_or_two_processes():
     local = mb.ensemble([0.3, 1.0], 1.0, 1.5, 64, workers=2, **kwargs)
     key = lambda m: (m["r"], m["member"])  # noqa: E731
     # wall time is not part of the answer; nan (no verification) is written as the string so that it compares equal
-    strip = lambda m: {k: ("nan" if v != v else v) for k, v in m.items() if k != "wall_time"}  # noqa: E731
+    strip = lambda m: {k: ("nan" if v != v else v) for k, v in m.items() if not k.endswith("wall_time")}  # noqa
     assert [strip(m) for m in sorted(serial.members, key=key)] == [strip(m) for m in sorted(local.members, key=key)]
     assert (serial.runs + serial.undecided).tolist() == [2, 2] and serial.collapsed[1] == 0  # elastic: never
     # elastic runs end at the collision cap: "no collapse within the run length", decided, fraction 0

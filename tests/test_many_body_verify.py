@@ -301,3 +301,17 @@ def test_tc_would_be_collapse_is_verified_under_the_plain_rule():
     assert sum("verification" in w for w in res.would_be) == min(len(res.would_be), mv.TC_VERIFY_MAX)
     summary = res.summary()
     assert summary["tc_would_be_verified"] == min(len(res.would_be), mv.TC_VERIFY_MAX)
+
+
+def test_verdict_does_not_depend_on_the_snapshot():
+    """The float64 re-run replays the run exactly (its own criterion; budget cuts do not matter), so the verdict
+    and every number of it are the same from the run's kept engine copy and from the initial state."""
+    params = CollisionParams(0.4, 0.3, 1.5)
+    state = mb.initial_state(64, 0.22, seed=0, inertia=1.5)
+    res = mb.simulate(params, state, mb.RunSettings(max_collisions=20000, chunk_collisions=333))
+    again = mv.verify_trigger(mv.engine_copy(mb.Engine(state, params, ring=res.settings.keep_events)),
+                              res.events, res.trigger, params)
+    timing = ("seconds", "rerun_collisions")
+    assert {k: v for k, v in again.as_dict().items() if k not in timing} == \
+        {k: v for k, v in res.verification.as_dict().items() if k not in timing}
+    assert again.verdict == "real" and again.reproduced == again.to_trigger > 0

@@ -434,7 +434,7 @@ class _Run:
         started = _time.perf_counter()
         try:
             return verify_trigger(self.keeper.source(), events, trigger, self.engine.params,
-                                  verify_gap=self.settings.verify_gap)
+                                  gap_threshold=self.settings.gap_threshold, verify_gap=self.settings.verify_gap)
         finally:
             self.verify_seconds += _time.perf_counter() - started
 

@@ -7,9 +7,12 @@ The verification decides what the cascade does next (issue 13 item 5, DESIGN.md 
 1. **Where to start.** The driver keeps copies of the engine taken at chunk starts (:class:`SnapshotKeeper`;
    their cost is held below SNAPSHOT_OVERHEAD of the run). At a trigger the older of the two kept copies - at
    least a whole snapshot interval before the trigger's chunk, so before the cascade's few dozen collisions from
-   1e-8 to 1e-12 - is re-run in the same float64 engine (bit for bit the same collisions) with the separation
-   criterion at EXTRACT_GAP = 1e-8, so that it stops at every collision of the cascade's disks below 1e-8, up to
-   the trigger. The state is taken at the latest of these stops at which every approaching pair of cascade disks
+   1e-8 to 1e-12 - is replayed in the same float64 engine, bit for bit the same collisions (the run's own
+   criterion and stops; how the calls are cut does not matter), to LOOKBACK collisions before the trigger. A
+   scratch copy goes on from there with the criterion at EXTRACT_GAP = 1e-8, so that it stops at every collision
+   of the cascade's disks below 1e-8, up to the trigger (a kernel stop and its continuation are not bit for bit
+   the uninterrupted run, so this copy only chooses where; the exact replay then goes there). The state is taken
+   at the latest of these stops at which every approaching pair of cascade disks
    is still at least RESOLVED_GAP = 1e-9 apart (:func:`approaching_gap`; float64 positions carry an error of
    ~ the ulp of the box side, ~1e-14, so such gaps have about five correct digits), or at the first stop if
    there is none. A cascade that lingers near contact for many collisions is so taken as late as it can be
@@ -75,7 +78,7 @@ from collapsecli.core.many_body.analysis import CASCADE_GAP, LAST_COLLISIONS
 from collapsecli.core.many_body.engine import ENGINE_ARRAYS, Checkpoint, Engine
 from collapsecli.core import double_double as cdd
 from collapsecli.core.params import CollisionParams, check_range
-from collapsecli.core.precision import DD, DD_GAP_LIMIT, MAX_DIGITS, digits_for_threshold
+from collapsecli.core.precision import DD, DD_GAP_LIMIT, FLOAT64_THRESHOLD, MAX_DIGITS, digits_for_threshold
 from collapsecli.kernels import cluster_dd as kcl
 from collapsecli.kernels import status as codes
 
@@ -90,8 +93,11 @@ MIN_VERIFY_GAP = 1e-250
 #: The cascade state is taken where its criterion gap first falls below this (units of R): four decades above
 #: the float64 trigger, where float64 (position error ~1e-14) still resolves the gaps to ~6 digits.
 EXTRACT_GAP = 1e-8
-#: ... at a stop whose approaching cascade pairs are all at least this far apart (units of R; module doc).
+#: ... at a stop whose approaching cascade pairs are all at least this far apart (units of R; module doc),
+#: searched for among the last LOOKBACK collisions before the trigger (a cascade takes tens to a few hundred
+#: collisions from 1e-8 to the trigger).
 RESOLVED_GAP = 1e-9
+LOOKBACK = 4000
 #: Neighbours: every disk within this surface gap of a cascade disk (units of R): two diameters.
 NEIGHBOUR_GAP = 4.0
 #: Largest cluster: the cascade and its nearest neighbours up to this many disks (O(n) work per collision).
@@ -671,38 +677,68 @@ def _reproduced(cluster: Cluster, run: IsolatedRun, recorded: Optional[dict]) ->
     return len(mine), reproduced
 
 
-def verify_trigger(source: Checkpoint, events: dict, trigger: dict, params: CollisionParams, *,
-                   verify_gap: float = DEFAULT_VERIFY_GAP, max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS,
-                   max_seconds: float = DEFAULT_VERIFY_MAX_SECONDS) -> ClusterVerification:
-    """Verify the trigger ``trigger`` (``{collision, i, j, ...}``) of a run whose recorded collisions at the
-    trigger are ``events``, from the engine copy ``source`` taken before it (see the module doc).
+def _replay(engine: Engine, end: int, gap_threshold: float) -> int:
+    """Advance ``engine`` to ``end`` collisions exactly as the run did: its own criterion ``gap_threshold`` (the
+    kernel's stops at it, which the run made too, are continued from) and budget cuts, which the kernel's event
+    sequence does not depend on. Returns the last kernel code."""
+    code = codes.RUNNING
+    while engine.collisions < end:
+        code = engine.run_chunk(end - engine.collisions, _NO_EVENT_CAP, gap_threshold, 0)
+        if code not in (codes.RUNNING, codes.COLLAPSED):
+            break
+    return code
 
-    ``params`` is the collision rule of the isolated run (the plain rule; with the TC model the run's own rule
-    applies only to the float64 re-run, which repeats the run's collisions).
-    """
-    started = _time.perf_counter()
-    cascade = cascade_disks(events, trigger["i"], trigger["j"])
+
+def _find_extraction(engine: Engine, end: int, cascade: list) -> Optional[int]:
+    """On a scratch copy: the collision (number) at which to take the cascade, or None if no stop involves it.
+
+    The copy runs with the criterion at EXTRACT_GAP and stops at every collision of a cascade disk below it; the
+    latest stop whose approaching cascade pairs are all RESOLVED_GAP apart is taken, else the first stop. A kernel
+    stop followed by a continuation is not bit for bit the run's uninterrupted sequence (the stops come at other
+    collisions than the run's), so the copy only chooses the collision; the state is then taken from an exact
+    replay (:func:`_replay`)."""
     members = set(cascade)
-    engine = Engine.restore(source)
-    first = engine.collisions
-    end = int(trigger["collision"]) + 1  # collisions done once the trigger has been carried out
-    earliest = latest = None  # (state, collision, criterion gap) of the first stop and of the latest resolved one
+    earliest = latest = None
     while engine.collisions < end:
         code = engine.run_chunk(end - engine.collisions, _NO_EVENT_CAP, EXTRACT_GAP, 0)
         if code == codes.COLLAPSED:
             stop = engine.trigger()
             if stop["i"] in members or stop["j"] in members:
-                state = engine.state()
-                here = (state, engine.collisions - 1, stop["gap"])
-                earliest = earliest or here
-                if approaching_gap(state, cascade) >= RESOLVED_GAP:
-                    latest = here
+                earliest = stop["collision"] if earliest is None else earliest
+                if approaching_gap(engine.state(), cascade) >= RESOLVED_GAP:
+                    latest = stop["collision"]
         elif code != codes.RUNNING:
-            break  # the re-run ended otherwise (it repeats the run, so only at the trigger itself)
-    state, collision, start_gap = latest or earliest or (engine.state(), engine.collisions - 1, math.nan)
-    cluster = take_cluster(state, cascade, int(trigger["j"]), collision)
+            break
+    return latest if latest is not None else earliest
+
+
+def verify_trigger(source: Checkpoint, events: dict, trigger: dict, params: CollisionParams, *,
+                   gap_threshold: float = FLOAT64_THRESHOLD, verify_gap: float = DEFAULT_VERIFY_GAP,
+                   max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS,
+                   max_seconds: float = DEFAULT_VERIFY_MAX_SECONDS, lookback: int = LOOKBACK) -> ClusterVerification:
+    """Verify the trigger ``trigger`` (``{collision, i, j, ...}``) of a run with separation criterion
+    ``gap_threshold`` whose recorded collisions at the trigger are ``events``, from the engine copy ``source``
+    taken before it (see the module doc).
+
+    The float64 re-run: an exact replay (:func:`_replay`) from ``source`` to ``lookback`` collisions before the
+    trigger; a scratch copy from there chooses the extraction collision (:func:`_find_extraction`); the exact
+    replay goes on to it, and the cluster is taken from its state. ``params`` is the collision rule of the
+    isolated run (the plain rule; with the TC model the run's own rule applies only to the float64 re-run, which
+    repeats the run's collisions).
+    """
+    started = _time.perf_counter()
+    cascade = cascade_disks(events, trigger["i"], trigger["j"])
+    engine = Engine.restore(source)
+    first = engine.collisions
+    end = int(trigger["collision"]) + 1  # collisions done once the trigger has been carried out
+    _replay(engine, max(first, end - int(lookback)), gap_threshold)
+    chosen = _find_extraction(Engine.restore(engine_copy(engine)), end, cascade)
+    stop = end if chosen is None else int(chosen) + 1
+    _replay(engine, max(stop, engine.collisions), gap_threshold)
+    recorded = engine.events()
+    start_gap = float(recorded["gap_after_previous"][-1]) if chosen is not None else math.nan
+    cluster = take_cluster(engine.state(), cascade, int(trigger["j"]), engine.collisions - 1)
     result = verify_cluster(cluster, params, verify_gap=verify_gap, max_collisions=max_collisions,
                             max_seconds=max_seconds, start_gap=start_gap,
                             rerun_collisions=engine.collisions - first, recorded=events)
     return ClusterVerification(**{**result.as_dict(), "seconds": _time.perf_counter() - started})
-
