@@ -86,7 +86,8 @@ def run_member(spec: EnsembleSpec) -> dict:
             "verify_disks": 0 if v is None else v.disks,
             "verify_collisions": 0 if v is None else v.collisions,
             "verify_isolation_margin": math.nan if v is None else v.isolation_margin,
-            "verify_reproduced": 0 if v is None else v.reproduced, "verify_to_trigger": 0 if v is None else v.to_trigger,
+            "verify_reproduced": 0 if v is None else v.reproduced,
+            "verify_to_trigger": 0 if v is None else v.to_trigger,
             "verify_wall_time": 0.0 if v is None else v.seconds}
 
 
