@@ -367,7 +367,7 @@ def _single_figures(result):
     p = result.params
     title = f"N = {result.n}, r = {p.r:g}, eta = {p.eta:g}, I = {p.I:g}, nu = {result.nu:.3g}: {result.verdict}"
     if result.verification is not None:
-        title += f"; verified: {result.verified_verdict}"
+        title += f"\nverified in extended precision: {result.verified_verdict}"
     yield "fig6.png", plot_mb.configuration_figure(result.state, result.line, result.events, title=title)
     yield "cooling.png", plot_mb.energy_figure(result.energy, result.cooling_reference, title=title)
     yield from _cooling_figures(result, title)
