@@ -315,3 +315,21 @@ def test_verdict_does_not_depend_on_the_snapshot():
     assert {k: v for k, v in again.as_dict().items() if k not in timing} == \
         {k: v for k, v in res.verification.as_dict().items() if k not in timing}
     assert again.verdict == "real" and again.reproduced == again.to_trigger > 0
+
+
+def test_snapshot_keeper_keeps_the_older_copy_and_one_above_the_memory_bound():
+    state = mb.initial_state(64, 0.22, seed=0, rotating=False)
+    engine = mb.Engine(state, CollisionParams(0.5, 1.0, 1.5))
+    keeper = mv.SnapshotKeeper(64)
+    keeper.offer(engine)
+    first = keeper.source()
+    engine.run_chunk(10, 10 ** 6, 1e-12)
+    keeper.taken_at = -math.inf  # as if long ago: the next offer is taken
+    keeper.offer(engine)
+    assert len(keeper.copies) == 2 and keeper.source() is first  # the older copy is the source
+    assert int(first.arrays["counters"][0]) == 0 and keeper.copies[1].arrays["counters"].sum() > 0
+    big = mv.SnapshotKeeper(mv.TWO_COPIES_MAX_N + 1)
+    big.offer(engine)
+    big.taken_at = -math.inf
+    big.offer(engine)
+    assert len(big.copies) == 1

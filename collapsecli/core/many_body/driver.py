@@ -373,7 +373,7 @@ class _Run:
         self.started = self.last_saved = _time.perf_counter()
         self.trigger, self.confirmation, self.verification = None, None, None
         # Verification: engine copies at chunk starts (SnapshotKeeper), and counts of the optional verifications.
-        self.keeper = SnapshotKeeper() if settings.verify else None
+        self.keeper = SnapshotKeeper(engine.n) if settings.verify else None
         self.verify_seconds = 0.0
         self.passed_verified = sum(1 for f in self.false_alarms if "verification" in f)
         self.tc_verified = sum(1 for w in self.would_be if "verification" in w)

@@ -126,6 +126,9 @@ CONTACT_ULPS = 1e4
 INPUT_CONTACT_TOL = 1e-11
 #: Snapshots: at most this share of the run's wall time goes into copying the engine at chunk starts.
 SNAPSHOT_OVERHEAD = 0.01
+#: Above this many disks only the newest engine copy is kept (memory: BYTES_PER_DISK = 512 of the budget is the
+#: engine's, a copy ~190 bytes per disk); a trigger's cascade then has to start after the last chunk start.
+TWO_COPIES_MAX_N = 2_000_000
 #: With the TC model, the first this many would-be collapses are verified (under the plain rule; later ones are
 #: only counted); unconfirmed triggers passed over are verified up to PASSED_VERIFY_MAX.
 TC_VERIFY_MAX = 3
@@ -158,7 +161,8 @@ def engine_copy(engine: Engine) -> Checkpoint:
 
 
 class SnapshotKeeper:
-    """The two newest engine copies taken at chunk starts, at most SNAPSHOT_OVERHEAD of the wall time apart.
+    """The two newest engine copies taken at chunk starts, at most SNAPSHOT_OVERHEAD of the wall time apart (one
+    above TWO_COPIES_MAX_N disks: a copy is ~190 bytes per disk, over a third of the engine's memory budget per disk).
 
     :meth:`offer` before each chunk: a copy is taken if the wall time since the last one is at least the last
     copy's cost / SNAPSHOT_OVERHEAD (the first offer is always taken). :meth:`source` is the older copy (the
@@ -166,7 +170,8 @@ class SnapshotKeeper:
     trigger fires, so before its cascade went below EXTRACT_GAP.
     """
 
-    def __init__(self):
+    def __init__(self, n: int = 0):
+        self.keep = 2 if n <= TWO_COPIES_MAX_N else 1
         self.copies: list = []
         self.cost = 0.0
         self.taken_at = -math.inf
@@ -176,7 +181,7 @@ class SnapshotKeeper:
         if self.copies and now - self.taken_at < self.cost / SNAPSHOT_OVERHEAD:
             return
         started = _time.perf_counter()
-        self.copies = (self.copies + [engine_copy(engine)])[-2:]
+        self.copies = (self.copies + [engine_copy(engine)])[-self.keep:]
         self.cost = _time.perf_counter() - started
         self.taken_at = _time.perf_counter()
 
