@@ -31,6 +31,9 @@ STEPS: tuple[tuple[str, tuple[str, ...]], ...] = (
                                                  "--workers", "1")),
     ("many-body, rotating", ("many-body", "--n", "64", "--r", "0.7", "--eta", "0.3", "--max-collisions", "500")),
     ("many-body, smooth", ("many-body", "--n", "64", "--r", "0.7", "--eta", "1", "--max-collisions", "500")),
+    # r = 0.2 collapses after ~70 collisions: its trigger is verified, so the isolated-cluster kernel compiles too
+    ("many-body, verification", ("many-body", "--n", "64", "--r", "0.2", "--eta", "0.3", "--max-collisions",
+                                 "3000")),
 )
 #: The start of the line the kernels print when they compile (collapsecli.kernels.jit.COMPILE_NOTICE).
 NOTICE_PREFIX = "collapse: compiling kernels"
