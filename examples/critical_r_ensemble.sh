@@ -4,7 +4,8 @@
 # runs that end in a confirmed collapse within MAX_CPP collisions per disk (counted from ensemble_runs.csv). The paper: about 0.62 without
 # rotation (McNamara & Young), collapse up to r = 0.75 with rotation. Every r sees the same K initial
 # states (common random numbers). The answer depends on the cap: a longer run can still collapse.
-# Printed per series: the largest r with a collapse, where the collapse fraction falls below 1/2, and the
+# Printed per series: the runs collapsing per r by the criterion and, of those, the verified ones (column
+# verification = real), the largest r with a collapse, where the collapse fraction falls below 1/2, and the
 # median straightness of the collapse lines at r <= 0.6 (end-to-end / contour length; 1 = straight).
 #
 # usage: examples/critical_r_ensemble.sh [OUT]  (default OUT = out/critical_r; out/smoke/critical_r in smoke mode)
@@ -29,7 +30,8 @@ $COLLAPSE many-body --n "$n" --nu 0.22 --r "$r" --eta 1 --seeds "$seeds" --max-c
 # cap", as in ensemble.csv (its fraction column; runs stopped otherwise are left out there as undecided).
 for run in rotating nonrotating; do
     awk -F, -v run="$run" 'NR == 1 { for (i = 1; i <= NF; i++) c[$i] = i; next }
-        { r = $c["r"]; if (!(r in n)) order[++k] = r; n[r]++; if ($c["verdict"] == "confirmed collapse") hit[r]++ }
+        { r = $c["r"]; if (!(r in n)) order[++k] = r; n[r]++; if ($c["verdict"] == "confirmed collapse") hit[r]++
+          if ("verification" in c && $c["verification"] == "real") real[r]++ }
         END {
             printf "%s: runs collapsing within the cap, per r:", run
             for (i = 1; i <= k; i++) {
@@ -37,6 +39,8 @@ for run in rotating nonrotating; do
                 if (hit[r] > 0) top = r
                 if (f >= 0.5) half = r; else if (below == "" && half != "") below = r
             }
+            printf "\n%s: of those, verified in extended precision:", run
+            for (i = 1; i <= k; i++) printf " %s:%d", order[i], real[order[i]]
             printf "\n%s: largest r with a collapse: %s; fraction >= 1/2 up to r = %s, below 1/2 from r = %s\n",
                    run, (top == "" ? "none" : top), (half == "" ? "none" : half), (below == "" ? "none" : below)
         }' "$out/$run/ensemble_runs.csv"
