@@ -392,6 +392,7 @@ def test_dilute_few_disk_box_is_no_runaway():
     assert res.counts["crossings"] / res.collisions > 100
 
 
+@pytest.mark.jit  # ~190 s without the JIT (every cell crossing of the runaway in Python); the compiled pass runs it
 def test_runaway_block_still_stops_max_events():
     """A block of disks drifting together (one velocity) crosses cells and never collides: a runaway."""
     box = 40.0

@@ -347,7 +347,9 @@ def test_many_body_pair_at_a_tiny_gap(gap):
     assert res.collisions >= 1
 
 
-@pytest.mark.parametrize("offset", [0.0, 1e-15, -1e-15, -1e-12])
+#: Without the JIT one grazing case takes ~100 s (a runaway to max_events, event by event in Python): the no-JIT
+#: pass runs the exact graze, the compiled pass all four.
+@pytest.mark.parametrize("offset", [0.0] + [pytest.param(o, marks=pytest.mark.jit) for o in (1e-15, -1e-15, -1e-12)])
 def test_many_body_grazing_pair(offset):
     x = np.array([[0.0, 0.0], [-6.0, 2.0 + offset], [0.0, -7.0]])
     v = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]])
