@@ -185,8 +185,8 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point of the console script: run the app and map every failure to one line and an exit code.
 
     As the console script (``argv`` None) the exit is bounded: every output is written before the exit starts, and
-    a worker pool's clean-up that hangs (a CPython pool thread waiting on a worker killed mid-message) cannot keep
-    the process alive past :data:`EXIT_GRACE_S`. Called with ``argv`` (embedded, tests) nothing is armed."""
+    a clean-up that hangs (an atexit handler joining a worker process, say) cannot keep the process alive past
+    :data:`EXIT_GRACE_S`. Called with ``argv`` (embedded, tests) nothing is armed and SystemExit propagates."""
     try:
         with signals.installed():
             _main(argv)

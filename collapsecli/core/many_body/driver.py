@@ -450,25 +450,27 @@ class _Run:
         if confirmation.confirmed and self.engine.tc.active:
             self.would_be_count += 1
             if len(self.would_be) < WOULD_BE_KEEP:
-                entry = {**trigger, "reason": confirmation.reason}
-                if verify and self.tc_verified < TC_VERIFY_MAX:
-                    self.tc_verified += 1
-                    v = self._verify(trigger, events)
-                    entry.update({"verification": v.verdict, "verification_reason": v.reason})
-                self.would_be.append(entry)
+                check = verify and self.tc_verified < TC_VERIFY_MAX
+                self.tc_verified += check
+                self.would_be.append(self._passed_record(trigger, events, confirmation, check))
             return Status.RUNNING
         if confirmation.confirmed or self.settings.stop_on_false_alarm:
             self.trigger, self.confirmation = trigger, confirmation
             if verify:
                 self.verification = self._verify(trigger, events)
             return Status.COLLAPSED
+        check = verify and self.passed_verified < PASSED_VERIFY_MAX
+        self.passed_verified += check
+        self.false_alarms.append(self._passed_record(trigger, events, confirmation, check))
+        return Status.RUNNING
+
+    def _passed_record(self, trigger: dict, events: dict, confirmation, verify: bool) -> dict:
+        """The record of a trigger the run goes on past, with its verified verdict when ``verify``."""
         entry = {**trigger, "reason": confirmation.reason}
-        if verify and self.passed_verified < PASSED_VERIFY_MAX:
-            self.passed_verified += 1
+        if verify:
             v = self._verify(trigger, events)
             entry.update({"verification": v.verdict, "verification_reason": v.reason})
-        self.false_alarms.append(entry)
-        return Status.RUNNING
+        return entry
 
     def step(self, budget: int) -> tuple[Status, int]:
         """One kernel call of at most ``budget`` collisions, ending at the next planned sample."""
