@@ -84,8 +84,7 @@ def test_classification_kernel_matches_core(rng):
     for _ in range(2000):
         z = random_roots()
         r = rng.uniform(0, 1)
-        wr, wi = np.ascontiguousarray(z.real), np.ascontiguousarray(z.imag)
-        code, _ = kl.classify_roots(wr, wi, 4, r, lr.TIE_RTOL)
+        code, _ = kl.classify_roots(tuple(z.real), tuple(z.imag), 4, r, lr.TIE_RTOL)
         assert code == lr.classify(list(z), r)
 
 
@@ -106,9 +105,8 @@ def test_tangential_pair_offsets_are_accurate():
             assert abs(mu - float((1 - plus) / e)) <= 1e-13 * mu
             assert abs(nu - float((1 + minus) / e)) <= 1e-13 * nu
             # and the kernel's refinement gives the same offsets
-            wr, wi = np.ascontiguousarray(roots.real), np.ascontiguousarray(roots.imag)
-            _, _, kmu, knu, ok = kl.tangential_pair(eta, math.cos(math.radians(theta)), inertia, r, wr, wi,
-                                                    kl.NEAR_ONE)
+            _, _, kmu, knu, ok, _ = kl.tangential_pair(eta, math.cos(math.radians(theta)), inertia, r,
+                                                       tuple(roots.real), tuple(roots.imag), kl.NEAR_ONE)
             assert ok and abs(kmu - mu) <= 1e-14 * mu and abs(knu - nu) <= 1e-14 * nu
 
 
@@ -253,7 +251,7 @@ def test_factors_apart_is_the_hypot_rule(rng):
     for wr, wi in cases:
         distances = [math.hypot(wr[i] - wr[j], wi[i] - wi[j]) for i in range(2) for j in range(2, 4)]
         rule = min((d for d in distances if not math.isnan(d)), default=math.inf) >= t
-        assert kl._factors_apart(np.ascontiguousarray(wr), np.ascontiguousarray(wi)) == rule
+        assert kl._factors_apart(tuple(wr), tuple(wi)) == rule
 
 
 def test_real_modulus_without_hypot_is_exact(rng):
@@ -386,13 +384,13 @@ def test_erratum4_wedge_exists_and_is_real(fig3):
 
 
 def _sweep_codes(eta, theta, rs, warm):
-    h, wr, wi, f = np.empty((4, 4)), np.empty(4), np.empty(4), np.empty(4)
-    have_f = False
+    h, wr, wi = np.empty((4, 4)), np.empty(4), np.empty(4)
+    f, have_f = (0.0, 0.0, 0.0, 0.0), False
     c = math.cos(math.radians(theta))
     codes = []
     for r in rs:
         if warm:
-            code, have_f = kl.point_code_warm(r, eta, c, 1.5, lr.TIE_RTOL, h, wr, wi, f, have_f)
+            code, f, have_f, _ = kl.point_code_warm(r, eta, c, 1.5, lr.TIE_RTOL, f, have_f)
         else:
             code, _, _ = kl.point_code(r, eta, c, 1.5, lr.TIE_RTOL, h, wr, wi)
         codes.append(code)
@@ -410,15 +408,14 @@ def test_warm_started_factorization_gives_the_qr_verdicts(eta, theta):
 
 
 def test_warm_roots_are_backward_stable(rng):
-    h, wr, wi, f = np.empty((4, 4)), np.empty(4), np.empty(4), np.empty(4)
     a = rng.normal(size=4)
-    have_f = False
+    f, have_f = (0.0, 0.0, 0.0, 0.0), False
     for _ in range(200):
         a = a + 0.01 * rng.normal(size=4)  # a slowly moving quartic, as along the r scan
-        status, have_f = kl.quartic_roots_warm(*a, f, have_f, h, wr, wi)
+        status, re, im, f, have_f, _ = kl.quartic_roots_warm(*a, f, have_f)
         assert status == 0
         scale = 1.0 + np.max(np.abs(a))
-        np.testing.assert_allclose(_poly_from_roots(wr + 1j * wi)[1:], a, rtol=0,
+        np.testing.assert_allclose(_poly_from_roots(np.array(re) + 1j * np.array(im))[1:], a, rtol=0,
                                    atol=POLY_BACKWARD_RTOL * scale ** 2)
 
 

@@ -197,48 +197,69 @@ def companion_eigenvalues(a3, a2, a1, a0, h, wr, wi):
     return 0
 
 
+# -- roots as values ----------------------------------------------------------------------------------------------
+# From here on the four roots travel as two 4-tuples ``(re, im)`` (real parts, imaginary parts; a real root has im
+# exactly 0.0) and the quadratic factorization as ``f = (s1, p1, s2, p2)``, returned rather than written into work
+# arrays: LLVM then keeps them in registers across the helpers. With arrays each helper was a real call that passed
+# seven words per array (the scan ran ~2x slower) and numba typed every array access (a longer first compile).
+
+#: Placeholder of an absent root (quadratic case, n = 2): never read, since every loop stops at n.
+_NO_ROOT = 0.0
+
+
 @kernel
-def quadratic_roots(b, c, wr, wi):
-    """Roots of ``x^2 - b x + c`` into ``wr[0:2]``, ``wi[0:2]`` (the nonrotating k+- of eq. 10 for c = r)."""
+def quadratic_roots(b, c):
+    """Roots of ``x^2 - b x + c`` (the nonrotating k+- of eq. 10 for c = r) as ``(re, im)`` 4-tuples, the first
+    two entries counted."""
     disc = 0.25 * b * b - c
     if disc >= 0.0:
         big = 0.5 * b + math.copysign(math.sqrt(disc), b)
         small = c / big if big != 0.0 else 0.0
-        wr[0] = big
-        wr[1] = small
-        wi[0] = 0.0
-        wi[1] = 0.0
-    else:
-        root = math.sqrt(-disc)
-        wr[0] = 0.5 * b
-        wr[1] = 0.5 * b
-        wi[0] = root
-        wi[1] = -root
+        return (big, small, _NO_ROOT, _NO_ROOT), (0.0, 0.0, _NO_ROOT, _NO_ROOT)
+    root = math.sqrt(-disc)
+    return (0.5 * b, 0.5 * b, _NO_ROOT, _NO_ROOT), (root, -root, _NO_ROOT, _NO_ROOT)
 
 
 @kernel
-def classify_roots(wr, wi, n, r, tie_rtol):
-    """Verdict code of the collapse criterion for the ``n`` roots ``wr + i wi``; twin: core ``classify``.
+def _modulus(x, y):
+    """|x + i y|; ``abs(x)`` for a real root (hypot(x, 0) is |x| exactly, C99 Annex F)."""
+    return abs(x) if y == 0.0 else math.hypot(x, y)
 
-    Returns ``(code, k)`` with ``k`` the index of the dominant root.
-    """
+
+@kernel
+def _moduli(re, im, n):
+    """|root| of the first ``n`` roots (-1.0 for absent ones); a conjugate of the root before it reuses its modulus
+    (hypot ignores signs, so it is the same number), which halves the hypot calls of complex roots."""
+    m0 = _modulus(re[0], im[0])
+    m1 = m0 if (re[1] == re[0] and im[1] == -im[0] and im[0] != 0.0) else _modulus(re[1], im[1])
+    if n == 2:
+        return (m0, m1, -1.0, -1.0)
+    m2 = _modulus(re[2], im[2])
+    m3 = m2 if (re[3] == re[2] and im[3] == -im[2] and im[2] != 0.0) else _modulus(re[3], im[3])
+    return (m0, m1, m2, m3)
+
+
+@kernel
+def classify_roots(re, im, n, r, tie_rtol):
+    """Verdict code of the collapse criterion for the first ``n`` roots ``re + i im`` (4-tuples); twin: core
+    ``classify``. Returns ``(code, k)`` with ``k`` the index of the dominant root (the first of equal moduli)."""
+    mods = _moduli(re, im, n)
     top = -1.0
     k = 0
     for j in range(n):
-        mod = abs(wr[j]) if wi[j] == 0.0 else math.hypot(wr[j], wi[j])  # hypot(x, 0) is |x| exactly
-        if mod > top:
-            top = mod
+        if mods[j] > top:
+            top = mods[j]
             k = j
     if top == 0.0:
         return ZERO, k
-    if wi[k] != 0.0:
+    if im[k] != 0.0:
         return COMPLEX, k
     for j in range(n):
-        if j != k and (abs(wr[j]) if wi[j] == 0.0 else math.hypot(wr[j], wi[j])) >= top * (1.0 - tie_rtol):
-            if wi[j] != 0.0:
+        if j != k and mods[j] >= top * (1.0 - tie_rtol):
+            if im[j] != 0.0:
                 return COMPLEX, k
             return TIE, k
-    lam = wr[k]
+    lam = re[k]
     if lam < 0.0:
         return NEGATIVE, k
     if lam >= 1.0:
@@ -259,6 +280,7 @@ def _pair_offset(sign, eps, b, r, q3, q2, q1, q0, start):
     eps is divided out analytically, so x is found to relative round-off however small eps is).
     Returns ``(x, ok)``."""
     x = start
+    step = 0.0
     for _ in range(PAIR_NEWTON_STEPS):
         lam = sign * (1.0 - eps * x)
         k = lam * lam - b * lam + r
@@ -278,73 +300,79 @@ def _pair_offset(sign, eps, b, r, q3, q2, q1, q0, start):
 
 
 @kernel
-def tangential_pair(eta, cos_theta, inertia, r, wr, wi, near_one):
+def _with_root(re, j, value):
+    """``re`` with entry ``j`` replaced by ``value``."""
+    return (value if j == 0 else re[0], value if j == 1 else re[1], value if j == 2 else re[2],
+            value if j == 3 else re[3])
+
+
+@kernel
+def tangential_pair(eta, cos_theta, inertia, r, re, im, near_one):
     """Refine the two real roots near +1 and -1 for ``0 < 1 - eta <= near_one``.
 
-    Returns ``(ip, im, mu, nu, ok)``: indices of the roots ``1 - eps mu`` and ``-1 + eps nu`` in ``wr``
-    (refined in place) and their offsets; ``ok`` False when not applicable.
+    Returns ``(ip, jm, mu, nu, ok, re)``: indices of the roots ``1 - eps mu`` and ``-1 + eps nu``, their offsets, and
+    the real parts with those two roots refined; ``ok`` False (and ``re`` unchanged) when not applicable.
     """
     eps = 1.0 - eta
     if not (0.0 < eps <= near_one):
-        return -1, -1, 0.0, 0.0, False
+        return -1, -1, 0.0, 0.0, False, re
     ip = -1
-    im = -1
+    jm = -1
     for j in range(4):
-        if wi[j] == 0.0:
-            if ip < 0 or wr[j] > wr[ip]:
+        if im[j] == 0.0:
+            if ip < 0 or re[j] > re[ip]:
                 ip = j
-            if im < 0 or wr[j] < wr[im]:
-                im = j
-    if ip < 0 or ip == im:
-        return -1, -1, 0.0, 0.0, False
+            if jm < 0 or re[j] < re[jm]:
+                jm = j
+    if ip < 0 or ip == jm:
+        return -1, -1, 0.0, 0.0, False, re
     kk = 2.0 * (inertia + 1.0)
     b = 0.5 * (1.0 + r) * cos_theta
     q3 = -(1.0 - inertia * cos_theta) / kk
     q2 = 1.0 + (1.0 + r) * (cos_theta - inertia) / (2.0 * kk)
     q1 = -b + r * (inertia * cos_theta - 1.0) / kk
     q0 = r
-    if wr[ip] > 1.0 - eps and wr[im] < -1.0 + eps:
-        start_p = (1.0 - wr[ip]) / eps
-        start_m = (1.0 + wr[im]) / eps
-    elif eps < UNRESOLVED_EPS and abs(wr[ip] - 1.0) <= PAIR_WINDOW and abs(wr[im] + 1.0) <= PAIR_WINDOW:
+    if re[ip] > 1.0 - eps and re[jm] < -1.0 + eps:
+        start_p = (1.0 - re[ip]) / eps
+        start_m = (1.0 + re[jm]) / eps
+    elif eps < UNRESOLVED_EPS and abs(re[ip] - 1.0) <= PAIR_WINDOW and abs(re[jm] + 1.0) <= PAIR_WINDOW:
         # the roots' round-off exceeds eps * offset: start from the offsets' eps -> 0 limit q(+-1) / (2 k(+-1))
         start_p = (q3 + q2 + q1 + q0) / (2.0 * (1.0 - b + r))
         start_m = (-q3 + q2 - q1 + q0) / (2.0 * (1.0 + b + r))
     else:
-        return -1, -1, 0.0, 0.0, False
+        return -1, -1, 0.0, 0.0, False, re
     mu, ok_p = _pair_offset(1.0, eps, b, r, q3, q2, q1, q0, start_p)
     nu, ok_m = _pair_offset(-1.0, eps, b, r, q3, q2, q1, q0, start_m)
     if not (ok_p and ok_m) or mu <= 0.0 or nu <= 0.0:
-        return -1, -1, 0.0, 0.0, False
-    wr[ip] = 1.0 - eps * mu
-    wr[im] = -(1.0 - eps * nu)
-    return ip, im, mu, nu, True
+        return -1, -1, 0.0, 0.0, False, re
+    refined = _with_root(_with_root(re, ip, 1.0 - eps * mu), jm, -(1.0 - eps * nu))
+    return ip, jm, mu, nu, True, refined
 
 
 @kernel
-def classify_with_pair(wr, wi, n, r, tie_rtol, ip, im, mu, nu, eps):
-    """Verdict when the roots ``ip`` (``1 - eps mu``) and ``im`` (``-1 + eps nu``) are known by their offsets:
+def classify_with_pair(re, im, n, r, tie_rtol, ip, jm, mu, nu, eps):
+    """Verdict when the roots ``ip`` (``1 - eps mu``) and ``jm`` (``-1 + eps nu``) are known by their offsets:
     which of the two dominates, or whether they tie, is decided on ``mu`` vs ``nu`` (their moduli differ by
     ``eps (nu - mu)``, which float64 moduli near 1 cannot resolve for small eps). Twin: core ``classify_pair``.
     Returns ``(code, k)``."""
     top_other = -1.0
     j_other = -1
     for j in range(n):
-        if j != ip and j != im:
-            mod = abs(wr[j]) if wi[j] == 0.0 else math.hypot(wr[j], wi[j])
+        if j != ip and j != jm:
+            mod = _modulus(re[j], im[j])
             if mod > top_other:
                 top_other = mod
                 j_other = j
     small = mu if mu < nu else nu
-    winner = ip if mu < nu else im
+    winner = ip if mu < nu else jm
     pair_mod = 1.0 - eps * small
     if top_other > pair_mod * (1.0 + tie_rtol):
-        return classify_roots(wr, wi, n, r, tie_rtol)  # the pair is not dominant: nothing to refine
+        return classify_roots(re, im, n, r, tie_rtol)  # the pair is not dominant: nothing to refine
     if top_other >= pair_mod * (1.0 - tie_rtol):
-        return (COMPLEX if wi[j_other] != 0.0 else TIE), winner
+        return (COMPLEX if im[j_other] != 0.0 else TIE), winner
     if abs(nu - mu) <= tie_rtol * (mu if mu > nu else nu):
         return TIE, winner
-    lam = wr[winner]
+    lam = re[winner]
     if lam < 0.0:
         return NEGATIVE, winner
     if lam * lam * lam <= r:
@@ -353,25 +381,48 @@ def classify_with_pair(wr, wi, n, r, tie_rtol, ip, im, mu, nu, eps):
 
 
 @kernel
-def point_code(r, eta, cos_theta, inertia, tie_rtol, h, wr, wi):
-    """Verdict code at one point; fills ``wr``, ``wi`` with the counted roots and returns ``(code, n_roots, k)``."""
-    if eta == 1.0:
-        quadratic_roots(0.5 * (1.0 + r) * cos_theta, r, wr, wi)
-        code, k = classify_roots(wr, wi, np.int64(2), r, tie_rtol)
-        return code, 2, k
+def quartic_coefficients(r, eta, cos_theta, inertia):
+    """``(a3, a2, a1, a0)`` of eq. (9): the characteristic polynomial of the recursion map, linear in r."""
     kk = 2.0 * (inertia + 1.0)
     a3 = -((1.0 + r) / 2.0 * cos_theta + (1.0 - eta) * (1.0 - inertia * cos_theta) / kk)
     a2 = r - eta + (1.0 + r) * (1.0 - eta) * (cos_theta - inertia) / (2.0 * kk)
     a1 = eta * (1.0 + r) / 2.0 * cos_theta + r * (1.0 - eta) * (inertia * cos_theta - 1.0) / kk
     a0 = -eta * r
-    if companion_eigenvalues(a3, a2, a1, a0, h, wr, wi) != 0:
-        return NO_CONVERGENCE, 4, 0
-    ip, im, mu, nu, ok = tangential_pair(eta, cos_theta, inertia, r, wr, wi, NEAR_ONE)
+    return a3, a2, a1, a0
+
+
+@kernel
+def _classify_counted(re, im, r, eta, cos_theta, inertia, tie_rtol):
+    """Verdict of the four roots of eq. (9), the tangential pair refined near +-1: ``(code, k, re)``, ``re`` with
+    the refined pair."""
+    ip, jm, mu, nu, ok, re = tangential_pair(eta, cos_theta, inertia, r, re, im, NEAR_ONE)
     if ok:
-        code, k = classify_with_pair(wr, wi, np.int64(4), r, tie_rtol, ip, im, mu, nu, 1.0 - eta)
+        code, k = classify_with_pair(re, im, np.int64(4), r, tie_rtol, ip, jm, mu, nu, 1.0 - eta)
     else:
-        code, k = classify_roots(wr, wi, np.int64(4), r, tie_rtol)
-    return code, 4, k
+        code, k = classify_roots(re, im, np.int64(4), r, tie_rtol)
+    return code, k, re
+
+
+@kernel
+def point_code(r, eta, cos_theta, inertia, tie_rtol, h, wr, wi):
+    """Verdict code at one point by the companion QR; fills ``wr``, ``wi`` (shape (4,)) with the counted roots
+    (the tangential pair refined) and returns ``(code, n_roots, k)``, ``k`` the dominant root's index."""
+    if eta == 1.0:
+        re, im = quadratic_roots(0.5 * (1.0 + r) * cos_theta, r)
+        n = 2
+        code, k = classify_roots(re, im, np.int64(n), r, tie_rtol)
+    else:
+        a3, a2, a1, a0 = quartic_coefficients(r, eta, cos_theta, inertia)
+        if companion_eigenvalues(a3, a2, a1, a0, h, wr, wi) != 0:
+            return NO_CONVERGENCE, 4, 0
+        n = 4
+        code, k, re = _classify_counted((wr[0], wr[1], wr[2], wr[3]), (wi[0], wi[1], wi[2], wi[3]), r, eta,
+                                        cos_theta, inertia, tie_rtol)
+        im = (wi[0], wi[1], wi[2], wi[3])
+    for j in range(n):
+        wr[j] = re[j]
+        wi[j] = im[j]
+    return code, n, k
 
 
 #: Newton steps allowed for the quadratic factorization (it starts from the neighbouring r: 2-3 steps suffice).
@@ -421,16 +472,12 @@ def factor_newton(a3, a2, a1, a0, f):
     """Refine ``f = (s1, p1, s2, p2)`` so that ``(x^2 - s1 x + p1)(x^2 - s2 x + p2)`` is the quartic, by Newton.
 
     A real quartic always factors into two real quadratics; from the factorization at a neighbouring r, Newton
-    converges quadratically unless the factors share a root. Returns True when the residual is at round-off
-    (:data:`FACTOR_RESIDUAL_ULP`): whatever the rounding of the steps, the accepted factors then multiply out to
-    eq. (9) within a few ulp (backward stable).
+    converges quadratically unless the factors share a root. Returns ``(converged, f)``, converged when the
+    residual is at round-off (:data:`FACTOR_RESIDUAL_ULP`): whatever the rounding of the steps, the accepted
+    factors then multiply out to eq. (9) within a few ulp (backward stable).
     """
     scale = 1.0 + max(max(abs(a3), abs(a2)), max(abs(a1), abs(a0)))
-    s1 = f[0]
-    p1 = f[1]
-    s2 = f[2]
-    p2 = f[3]
-    converged = False
+    s1, p1, s2, p2 = f
     for _ in range(FACTOR_NEWTON_STEPS + 1):
         r1 = -(s1 + s2) - a3
         r2 = p1 + p2 + s1 * s2 - a2
@@ -438,8 +485,7 @@ def factor_newton(a3, a2, a1, a0, f):
         r4 = p1 * p2 - a0
         res = max(max(abs(r1), abs(r2)), max(abs(r3), abs(r4)))
         if res <= FACTOR_RESIDUAL_ULP * _EPS * scale:
-            converged = True
-            break
+            return True, (s1, p1, s2, p2)
         d_s1, d_p1, d_s2, d_p2, ok = _factor_step(s1, p1, s2, p2, r1, r2, r3, r4)
         if not ok:
             break
@@ -447,43 +493,49 @@ def factor_newton(a3, a2, a1, a0, f):
         p1 -= d_p1
         s2 -= d_s2
         p2 -= d_p2
-    f[0] = s1
-    f[1] = p1
-    f[2] = s2
-    f[3] = p2
-    return converged
+    return False, (s1, p1, s2, p2)
 
 
 @kernel
-def _factors_from_roots(wr, wi, f):
-    """Pair the roots into two real quadratic factors: conjugates together; real roots so that the two factors'
-    roots are as far apart as possible (the factorization is then best conditioned)."""
+def _sorted_down(x0, x1, x2, x3):
+    """Four numbers in decreasing order (a sorting network of five compare-exchanges)."""
+    if x1 > x0:
+        x0, x1 = x1, x0
+    if x3 > x2:
+        x2, x3 = x3, x2
+    if x2 > x0:
+        x0, x2 = x2, x0
+    if x3 > x1:
+        x1, x3 = x3, x1
+    if x2 > x1:
+        x1, x2 = x2, x1
+    return x0, x1, x2, x3
+
+
+@kernel
+def _factors_from_roots(re, im):
+    """Pair the roots into two real quadratic factors ``(s1, p1, s2, p2)``: conjugates together; real roots so
+    that the two factors' roots are as far apart as possible (the factorization is then best conditioned)."""
     n_complex = 0
     for j in range(4):
-        if wi[j] != 0.0:
+        if im[j] != 0.0:
             n_complex += 1
     if n_complex == 4:
-        # two conjugate pairs: (0, 1) and (2, 3) as the QR returns them; find each root's partner
-        a = 0
+        # two conjugate pairs: root 0 with its partner, the other two together
         b = 1
         for j in range(1, 4):
-            if wr[j] == wr[0] and wi[j] == -wi[0]:
+            if re[j] == re[0] and im[j] == -im[0]:
                 b = j
-        c = -1
-        d = -1
-        for j in range(1, 4):
-            if j != b:
-                if c < 0:
-                    c = j
-                else:
-                    d = j
+        c = 2 if b == 1 else 1
+        d = 6 - b - c  # the remaining index of 1, 2, 3
+        a = 0
     elif n_complex == 2:
         a = -1
         b = -1
         c = -1
         d = -1
         for j in range(4):
-            if wi[j] != 0.0:
+            if im[j] != 0.0:
                 if a < 0:
                     a = j
                 else:
@@ -494,48 +546,23 @@ def _factors_from_roots(wr, wi, f):
                 else:
                     d = j
     else:
-        # four real roots: sort indices by value
-        idx = np.empty(4, dtype=np.int64)
-        for j in range(4):
-            idx[j] = j
-        for i in range(4):
-            for j in range(i + 1, 4):
-                if wr[idx[j]] > wr[idx[i]]:
-                    t = idx[i]
-                    idx[i] = idx[j]
-                    idx[j] = t
-        x0 = wr[idx[0]]
-        x1 = wr[idx[1]]
-        x2 = wr[idx[2]]
-        x3 = wr[idx[3]]
-        adjacent = x1 - x2  # pairing {x0, x1}, {x2, x3}
-        nested = min(x0 - x1, x2 - x3)  # pairing {x0, x3}, {x1, x2}
-        if adjacent >= nested:
-            a, b, c, d = idx[0], idx[1], idx[2], idx[3]
-        else:
-            a, b, c, d = idx[0], idx[3], idx[1], idx[2]
-    f[0] = wr[a] + wr[b]
-    f[1] = wr[a] * wr[b] - wi[a] * wi[b]
-    f[2] = wr[c] + wr[d]
-    f[3] = wr[c] * wr[d] - wi[c] * wi[d]
+        # four real roots x0 >= x1 >= x2 >= x3: adjacent {x0, x1}, {x2, x3} or nested {x0, x3}, {x1, x2}
+        x0, x1, x2, x3 = _sorted_down(re[0], re[1], re[2], re[3])
+        if x1 - x2 >= min(x0 - x1, x2 - x3):
+            return x0 + x1, x0 * x1, x2 + x3, x2 * x3
+        return x0 + x3, x0 * x3, x1 + x2, x1 * x2
+    return (re[a] + re[b], re[a] * re[b] - im[a] * im[b], re[c] + re[d], re[c] * re[d] - im[c] * im[d])
 
 
 @kernel
-def _roots_of_factor(s, p, wr, wi, j):
-    """Roots of ``x^2 - s x + p`` into ``wr[j:j+2]``, ``wi[j:j+2]`` (real iff the discriminant is >= 0)."""
+def _factor_roots(s, p):
+    """Roots of ``x^2 - s x + p``: ``(re1, im1, re2, im2)``, real iff the discriminant is >= 0."""
     disc = 0.25 * s * s - p
     if disc >= 0.0:
         big = 0.5 * s + math.copysign(math.sqrt(disc), s)
-        wr[j] = big
-        wr[j + 1] = p / big if big != 0.0 else 0.0
-        wi[j] = 0.0
-        wi[j + 1] = 0.0
-    else:
-        root = math.sqrt(-disc)
-        wr[j] = 0.5 * s
-        wr[j + 1] = 0.5 * s
-        wi[j] = root
-        wi[j + 1] = -root
+        return big, 0.0, (p / big if big != 0.0 else 0.0), 0.0
+    root = math.sqrt(-disc)
+    return 0.5 * s, root, 0.5 * s, -root
 
 
 #: Relative margin around FACTOR_MIN_CROSS**2 within which the squared distance (a few ulp off the true one)
@@ -544,15 +571,15 @@ _CROSS_MARGIN = 1e-12
 
 
 @kernel
-def _factors_apart(wr, wi):
-    """True when every root of factor 1 (``wr[0:2]``) is at least :data:`FACTOR_MIN_CROSS` from every root of
-    factor 2 (``wr[2:4]``): ``hypot(dx, dy) >= FACTOR_MIN_CROSS``, decided on ``dx^2 + dy^2`` unless that is
+def _factors_apart(re, im):
+    """True when every root of factor 1 (entries 0, 1) is at least :data:`FACTOR_MIN_CROSS` from every root of
+    factor 2 (entries 2, 3): ``hypot(dx, dy) >= FACTOR_MIN_CROSS``, decided on ``dx^2 + dy^2`` unless that is
     within :data:`_CROSS_MARGIN` of the threshold (hypot then); the same verdict at a third of the cost."""
     near = FACTOR_MIN_CROSS * FACTOR_MIN_CROSS
     for i in range(2):
         for j in range(2, 4):
-            dx = wr[i] - wr[j]
-            dy = wi[i] - wi[j]
+            dx = re[i] - re[j]
+            dy = im[i] - im[j]
             d2 = dx * dx + dy * dy
             if d2 >= near * (1.0 + _CROSS_MARGIN):
                 continue
@@ -562,45 +589,56 @@ def _factors_apart(wr, wi):
 
 
 @kernel
-def quartic_roots_warm(a3, a2, a1, a0, f, have_f, h, wr, wi):
-    """Roots of the quartic, warm-started from the factorization ``f`` of a neighbouring quartic.
-
-    Newton on the factorization (:func:`factor_newton`) when ``have_f`` and the factors stay apart; otherwise
-    the companion QR, whose roots then seed ``f``. Returns ``(status, have_f)``: status 0, or 1 if the QR failed.
-    """
-    if have_f:
-        if factor_newton(a3, a2, a1, a0, f):
-            _roots_of_factor(f[0], f[1], wr, wi, np.int64(0))
-            _roots_of_factor(f[2], f[3], wr, wi, np.int64(2))
-            if _factors_apart(wr, wi):
-                return 0, True
-    if companion_eigenvalues(a3, a2, a1, a0, h, wr, wi) != 0:
-        return 1, False
-    _factors_from_roots(wr, wi, f)
-    return 0, True
+def quartic_roots_qr(a3, a2, a1, a0):
+    """:func:`companion_eigenvalues` with work arrays of its own: ``(status, re, im)``. The arrays are made here,
+    on the rare QR path, so that the scan's hot helpers take and return only numbers: every array passed to a
+    compiled call costs two atomic reference-count updates, which took a fifth of the scan's time."""
+    h = np.empty((4, 4))
+    wr = np.empty(4)
+    wi = np.empty(4)
+    status = companion_eigenvalues(a3, a2, a1, a0, h, wr, wi)
+    return status, (wr[0], wr[1], wr[2], wr[3]), (wi[0], wi[1], wi[2], wi[3])
 
 
 @kernel
-def point_code_warm(r, eta, cos_theta, inertia, tie_rtol, h, wr, wi, f, have_f):
-    """:func:`point_code` with the quartic solved by :func:`quartic_roots_warm`; returns ``(code, have_f)``."""
-    if eta == 1.0:
-        quadratic_roots(0.5 * (1.0 + r) * cos_theta, r, wr, wi)
-        code, k = classify_roots(wr, wi, np.int64(2), r, tie_rtol)
-        return code, have_f
-    kk = 2.0 * (inertia + 1.0)
-    a3 = -((1.0 + r) / 2.0 * cos_theta + (1.0 - eta) * (1.0 - inertia * cos_theta) / kk)
-    a2 = r - eta + (1.0 + r) * (1.0 - eta) * (cos_theta - inertia) / (2.0 * kk)
-    a1 = eta * (1.0 + r) / 2.0 * cos_theta + r * (1.0 - eta) * (inertia * cos_theta - 1.0) / kk
-    a0 = -eta * r
-    status, have_f = quartic_roots_warm(a3, a2, a1, a0, f, have_f, h, wr, wi)
+def quartic_roots_warm(a3, a2, a1, a0, f, have_f):
+    """Roots of the quartic, warm-started from the factorization ``f = (s1, p1, s2, p2)`` of a neighbouring quartic.
+
+    Newton on the factorization (:func:`factor_newton`) when ``have_f`` and the factors stay apart; otherwise
+    the companion QR (:func:`quartic_roots_qr`), whose roots then seed ``f``. Returns
+    ``(status, re, im, f, have_f, newton)``: status 0, or 1 if the QR failed (the roots are then meaningless);
+    ``newton`` True when the roots came from Newton (``f`` then continues the pairing of the start).
+    """
+    if have_f:
+        converged, g = factor_newton(a3, a2, a1, a0, f)
+        if converged:
+            x1, y1, x2, y2 = _factor_roots(g[0], g[1])
+            x3, y3, x4, y4 = _factor_roots(g[2], g[3])
+            re = (x1, x2, x3, x4)
+            im = (y1, y2, y3, y4)
+            if _factors_apart(re, im):
+                return 0, re, im, g, True, True
+    status, re, im = quartic_roots_qr(a3, a2, a1, a0)
     if status != 0:
-        return NO_CONVERGENCE, False
-    ip, im, mu, nu, ok = tangential_pair(eta, cos_theta, inertia, r, wr, wi, NEAR_ONE)
-    if ok:
-        code, k = classify_with_pair(wr, wi, np.int64(4), r, tie_rtol, ip, im, mu, nu, 1.0 - eta)
-    else:
-        code, k = classify_roots(wr, wi, np.int64(4), r, tie_rtol)
-    return code, have_f
+        return 1, re, im, f, False, False
+    return 0, re, im, _factors_from_roots(re, im), True, False
+
+
+@kernel
+def point_code_warm(r, eta, cos_theta, inertia, tie_rtol, f, have_f):
+    """:func:`point_code`'s verdict with the quartic solved by :func:`quartic_roots_warm`; returns
+    ``(code, f, have_f, newton)``: ``f`` the factorization to warm-start the next r from (valid if ``have_f``),
+    ``newton`` as in :func:`quartic_roots_warm` (False at eta = 1, where no quartic is solved)."""
+    if eta == 1.0:
+        re, im = quadratic_roots(0.5 * (1.0 + r) * cos_theta, r)
+        code, _ = classify_roots(re, im, np.int64(2), r, tie_rtol)
+        return code, f, have_f, False
+    a3, a2, a1, a0 = quartic_coefficients(r, eta, cos_theta, inertia)
+    status, re, im, f, have_f, newton = quartic_roots_warm(a3, a2, a1, a0, f, have_f)
+    if status != 0:
+        return NO_CONVERGENCE, f, False, False
+    code, _, _ = _classify_counted(re, im, r, eta, cos_theta, inertia, tie_rtol)
+    return code, f, have_f, newton
 
 
 @kernel
@@ -614,7 +652,7 @@ def _boundary_kind(r_possible, eta, cos_theta, inertia, tie_rtol, outside_code, 
     j2 = -1
     for j in range(n):
         if j != k:
-            mod = abs(wr[j]) if wi[j] == 0.0 else math.hypot(wr[j], wi[j])
+            mod = _modulus(wr[j], wi[j])
             if mod > second:
                 second = mod
                 j2 = j
@@ -640,21 +678,33 @@ def region_intervals(eta, cos_theta, inertia, r_scan, tol, tie_rtol, lo, hi, lo_
     n_points = eta.shape[0]
     n_scan = r_scan.shape[0]
     n_max = lo.shape[1]
-    h = np.empty((4, 4))
+    h = np.empty((4, 4))  # work arrays of point_code at the boundaries
     wr = np.empty(4)
     wi = np.empty(4)
-    f = np.empty(4)
     for p in range(n_points):
+        f = (0.0, 0.0, 0.0, 0.0)
         have_f = np.bool_(False)
         e = eta[p]
         c = cos_theta[p]
         n_found = 0
-        prev_code, have_f = point_code_warm(r_scan[0], e, c, inertia, tie_rtol, h, wr, wi, f, have_f)
+        prev_code, f, have_f, newton = point_code_warm(r_scan[0], e, c, inertia, tie_rtol, f, have_f)
+        f_back = f
+        back_ok = False
         inside = prev_code == POSSIBLE
         start = r_scan[0]
         start_kind = DOMAIN_LO
         for j in range(1, n_scan):
-            code, have_f = point_code_warm(r_scan[j], e, c, inertia, tie_rtol, h, wr, wi, f, have_f)
+            # Newton's start: the factorization at the previous scan value, extrapolated linearly through the one
+            # before when both are on the same pairing (the later one refined by Newton from the earlier): its error
+            # is then O(dr^2) instead of O(dr), which saves one Newton step of three
+            start_f = f
+            if back_ok and newton:
+                w = (r_scan[j] - r_scan[j - 1]) / (r_scan[j - 1] - r_scan[j - 2])
+                start_f = (f[0] + w * (f[0] - f_back[0]), f[1] + w * (f[1] - f_back[1]),
+                           f[2] + w * (f[2] - f_back[2]), f[3] + w * (f[3] - f_back[3]))
+            f_back = f
+            back_ok = have_f
+            code, f, have_f, newton = point_code_warm(r_scan[j], e, c, inertia, tie_rtol, start_f, have_f)
             now_inside = code == POSSIBLE
             if now_inside != inside:
                 # bisection on the verdict "collapse possible" inside [r_scan[j-1], r_scan[j]]
@@ -662,11 +712,13 @@ def region_intervals(eta, cos_theta, inertia, r_scan, tol, tie_rtol, lo, hi, lo_
                 b = r_scan[j]
                 code_a = prev_code
                 code_b = code
+                f_b = f  # the bisection's own warm start; the scan goes on from its own values
+                have_b = have_f
                 while b - a > tol:
                     mid = 0.5 * (a + b)
                     if mid <= a or mid >= b:
                         break
-                    mc, have_f = point_code_warm(mid, e, c, inertia, tie_rtol, h, wr, wi, f, have_f)
+                    mc, f_b, have_b, _ = point_code_warm(mid, e, c, inertia, tie_rtol, f_b, have_b)
                     if (mc == POSSIBLE) == inside:
                         a = mid
                         code_a = mc
