@@ -7,7 +7,7 @@ DEMO   := demo-out
 
 WHEEL_VENV := dist/venv
 
-.PHONY: demo test test-nojit test-slow test-wheel bench install clean
+.PHONY: demo test test-compiled test-nojit test-slow test-wheel bench install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,11 +25,14 @@ demo: $(STAMP)
 	@echo "wrote $(DEMO)/region and $(DEMO)/three-body (CSV, PNG, metadata.json)"
 
 ## test: compile every kernel once (`collapse warmup`: one process, no two test processes compiling the same kernel
-## at once), the default suite with compiled kernels, then the kernels as plain Python (test-nojit)
+## at once), then the default suite with compiled kernels (test-compiled) and the kernels as plain Python
+## (test-nojit) side by side, two jobs (each one's output is printed whole when it ends)
 test: $(STAMP)
 	$(BIN)/collapse warmup -q
+	@$(MAKE) --no-print-directory -j2 --output-sync=target test-compiled test-nojit
+
+test-compiled: $(STAMP)
 	$(BIN)/python -m pytest -q
-	$(MAKE) --no-print-directory test-nojit
 
 ## test-nojit: NUMBA_DISABLE_JIT=1 on the tests that run kernels in the test process (marker `kernels`, from
 ## tests/conftest.py KERNEL_MODULES), leaving out those whose cost is an mpmath reference (the same either way)
