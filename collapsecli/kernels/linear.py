@@ -300,13 +300,6 @@ def _pair_offset(sign, eps, b, r, q3, q2, q1, q0, start):
 
 
 @kernel
-def _with_root(re, j, value):
-    """``re`` with entry ``j`` replaced by ``value``."""
-    return (value if j == 0 else re[0], value if j == 1 else re[1], value if j == 2 else re[2],
-            value if j == 3 else re[3])
-
-
-@kernel
 def tangential_pair(eta, cos_theta, inertia, r, re, im, near_one):
     """Refine the two real roots near +1 and -1 for ``0 < 1 - eta <= near_one``.
 
@@ -345,7 +338,10 @@ def tangential_pair(eta, cos_theta, inertia, r, re, im, near_one):
     nu, ok_m = _pair_offset(-1.0, eps, b, r, q3, q2, q1, q0, start_m)
     if not (ok_p and ok_m) or mu <= 0.0 or nu <= 0.0:
         return -1, -1, 0.0, 0.0, False, re
-    refined = _with_root(_with_root(re, ip, 1.0 - eps * mu), jm, -(1.0 - eps * nu))
+    plus = 1.0 - eps * mu
+    minus = -(1.0 - eps * nu)
+    refined = (plus if ip == 0 else (minus if jm == 0 else re[0]), plus if ip == 1 else (minus if jm == 1 else re[1]),
+               plus if ip == 2 else (minus if jm == 2 else re[2]), plus if ip == 3 else (minus if jm == 3 else re[3]))
     return ip, jm, mu, nu, True, refined
 
 
@@ -642,21 +638,32 @@ def point_code_warm(r, eta, cos_theta, inertia, tie_rtol, f, have_f):
 
 
 @kernel
-def _boundary_kind(r_possible, eta, cos_theta, inertia, tie_rtol, outside_code, h, wr, wi):
+def _boundary_kind(r_possible, eta, cos_theta, inertia, tie_rtol, outside_code):
     """What ends the collapse set at a refined boundary: the verdict just outside, with COMPLEX split into a
-    complex pair overtaking (the runner-up root inside is complex) and a double root (it is real)."""
+    complex pair overtaking (the runner-up root inside is complex) and a double root (it is real). The roots at
+    ``r_possible`` by the companion QR, as in :func:`point_code` (the same numbers, without its work arrays)."""
     if outside_code != COMPLEX:
         return outside_code
-    code, n, k = point_code(r_possible, eta, cos_theta, inertia, tie_rtol, h, wr, wi)
+    if eta == 1.0:
+        re, im = quadratic_roots(0.5 * (1.0 + r_possible) * cos_theta, r_possible)
+        n = 2
+        _, k = classify_roots(re, im, np.int64(n), r_possible, tie_rtol)
+    else:
+        a3, a2, a1, a0 = quartic_coefficients(r_possible, eta, cos_theta, inertia)
+        status, re, im = quartic_roots_qr(a3, a2, a1, a0)
+        if status != 0:
+            return NO_CONVERGENCE
+        n = 4
+        _, k, re = _classify_counted(re, im, r_possible, eta, cos_theta, inertia, tie_rtol)
     second = -1.0
     j2 = -1
     for j in range(n):
         if j != k:
-            mod = _modulus(wr[j], wi[j])
+            mod = _modulus(re[j], im[j])
             if mod > second:
                 second = mod
                 j2 = j
-    if j2 >= 0 and wi[j2] == 0.0:
+    if j2 >= 0 and im[j2] == 0.0:
         return DOUBLE_ROOT
     return COMPLEX
 
@@ -678,9 +685,6 @@ def region_intervals(eta, cos_theta, inertia, r_scan, tol, tie_rtol, lo, hi, lo_
     n_points = eta.shape[0]
     n_scan = r_scan.shape[0]
     n_max = lo.shape[1]
-    h = np.empty((4, 4))  # work arrays of point_code at the boundaries
-    wr = np.empty(4)
-    wi = np.empty(4)
     for p in range(n_points):
         f = (0.0, 0.0, 0.0, 0.0)
         have_f = np.bool_(False)
@@ -733,14 +737,13 @@ def region_intervals(eta, cos_theta, inertia, r_scan, tol, tie_rtol, lo, hi, lo_
                 edge = 0.5 * (a + b)
                 if now_inside:  # an interval starts; the possible side is b
                     start = edge
-                    start_kind = _boundary_kind(b, e, c, inertia, tie_rtol, outside_code, h, wr, wi)
+                    start_kind = _boundary_kind(b, e, c, inertia, tie_rtol, outside_code)
                 else:  # an interval ends; the possible side is a
                     if n_found < n_max:
                         lo[p, n_found] = start
                         hi[p, n_found] = edge
                         lo_kind[p, n_found] = start_kind
-                        hi_kind[p, n_found] = _boundary_kind(a, e, c, inertia, tie_rtol, outside_code,
-                                                             h, wr, wi)
+                        hi_kind[p, n_found] = _boundary_kind(a, e, c, inertia, tie_rtol, outside_code)
                     n_found += 1
                 inside = now_inside
             prev_code = code
