@@ -219,6 +219,7 @@ def test_threads_do_not_change_results(monkeypatch):
     """The scan runs on slices of the points in parallel threads: any number of threads gives the same bits, and
     the slices (views of the chunk's arrays) reuse the one compiled specialization of the kernel."""
     grid = rg.RegionGrid(np.linspace(-0.3, 1.0, 9), np.linspace(0.0, 150.0, 31), scan=20)
+    monkeypatch.setattr(rg, "SLICE_POINTS", 16)  # 18 slices taken in turn by the threads
     runs = {}
     for threads in (1, 3):
         monkeypatch.setattr(rg, "compute_threads", lambda threads=threads: threads)

@@ -43,6 +43,7 @@ from __future__ import annotations
 import concurrent.futures
 import math
 import os
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional
@@ -261,6 +262,10 @@ class RegionResult:
 
 #: Fewest points per thread: below this a slice's compute is shorter than starting a thread (~0.1 ms).
 MIN_POINTS_PER_THREAD = 64
+#: Points per slice that a thread takes at a time. The cost of a point varies along the grid (the tangential pair is
+#: refined only near eta = 1), so equal halves of a chunk end up to ~10% apart; slices of this size, taken in turn
+#: from a shared counter, keep the threads busy to the end at ~20 us of call overhead each (~1% of a slice).
+SLICE_POINTS = 256
 
 
 def compute_threads() -> int:
@@ -276,21 +281,35 @@ def compute_threads() -> int:
 def _in_threads(run: Callable[[int, int], None], n: int) -> None:
     """``run(a, b)`` on disjoint slices covering ``range(n)``, in parallel threads (the kernel releases the GIL).
 
-    This thread computes the first slice itself, so a signal arrives as it did with one compiled call: when the
-    kernel returns (Python handlers run between bytecodes); the other slices, of equal cost, end about together.
+    The slices (:data:`SLICE_POINTS` each) are handed out in turn: whichever thread is free takes the next. This
+    thread computes slices too, so a signal arrives as it did with one compiled call: when a slice returns (Python
+    handlers run between bytecodes), after which no thread takes another slice.
     """
     threads = max(1, min(compute_threads(), n // MIN_POINTS_PER_THREAD))
-    edges = np.linspace(0, n, threads + 1).astype(int)
     if threads == 1:
         run(0, n)
         return
+    edges = list(range(0, n, SLICE_POINTS)) + [n]
+    slices = iter(zip(edges[:-1], edges[1:]))  # next() on it is atomic under the GIL
+    stop = threading.Event()
+
+    def work() -> None:
+        for a, b in slices:
+            if stop.is_set():
+                return
+            run(a, b)
+
     with concurrent.futures.ThreadPoolExecutor(threads - 1, thread_name_prefix="collapse-region") as pool:
-        others = [pool.submit(run, int(a), int(b)) for a, b in zip(edges[1:-1], edges[2:])]
+        others = [pool.submit(work) for _ in range(threads - 1)]
         try:
-            run(int(edges[0]), int(edges[1]))
+            work()
+        except BaseException:
+            stop.set()
+            raise
         finally:
             for future in others:  # a failed or interrupted slice: the others still end before the arrays go
-                future.exception()
+                if future.exception() is not None:
+                    stop.set()
         for future in others:
             future.result()
 
