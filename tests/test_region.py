@@ -255,6 +255,21 @@ def test_factors_apart_is_the_hypot_rule(rng):
         assert kl._factors_apart(tuple(wr), tuple(wi)) == rule
 
 
+def test_complex_modulus_is_hypot_within_two_ulp(rng):
+    """The scan's modulus of a complex root, sqrt(x^2 + y^2) (rounding of two squares, a sum and a root: <= ~1.25
+    ulp), is within 2 ulp of hypot (<= 1 ulp) at any scale: the squares' range guard hands tiny and huge parts to
+    hypot. The tie band (16 ulp) is far wider."""
+    scale = 10.0 ** rng.integers(-320, 308, 3000)
+    x, y = rng.normal(size=3000) * scale, rng.normal(size=3000) * scale
+    x = np.concatenate([x, [1e-200, 3e-170, 1e300, 0.6]])
+    y = np.concatenate([y, [1e-200, 1e-171, 1e300, 0.8]])
+    for a, b in zip(x.tolist(), y.tolist()):  # Python floats, as the kernel's scalars (no numpy warnings)
+        if b == 0.0 or not math.isfinite(math.hypot(a, b)):
+            continue
+        ref = math.hypot(a, b)
+        assert abs(kl._modulus(a, b) - ref) <= 2 * math.ulp(ref)
+
+
 def test_real_modulus_without_hypot_is_exact(rng):
     """classify_roots takes |x| for a real root instead of hypot(x, 0): the same number (C99 Annex F)."""
     x = np.concatenate([rng.normal(size=200) * 10.0 ** rng.integers(-300, 300, 200), [0.0, -0.0, 5e-324, 1e308]])

@@ -220,10 +220,23 @@ def quadratic_roots(b, c):
     return (0.5 * b, 0.5 * b, _NO_ROOT, _NO_ROOT), (root, -root, _NO_ROOT, _NO_ROOT)
 
 
+#: Range of x^2 + y^2 in which sqrt(x^2 + y^2) is within 2 ulp of hypot(x, y) (no underflow or overflow of the
+#: squares); outside it (never met by the roots of eq. 9, which are O(1) or exactly 0) hypot is taken.
+_SQUARES_MIN = 2.0 ** -960
+_SQUARES_MAX = 2.0 ** 960
+
+
 @kernel
 def _modulus(x, y):
-    """|x + i y|; ``abs(x)`` for a real root (hypot(x, 0) is |x| exactly, C99 Annex F)."""
-    return abs(x) if y == 0.0 else math.hypot(x, y)
+    """|x + i y|: ``abs(x)`` for a real root; for a complex one ``sqrt(x^2 + y^2)``, within 2 ulp of hypot (the
+    libm call was a seventh of the region scan's time), far inside the tie band TIE_RTOL (16 ulp) that decides
+    every comparison of moduli; hypot when the squares would underflow or overflow."""
+    if y == 0.0:
+        return abs(x)
+    squares = x * x + y * y
+    if _SQUARES_MIN < squares < _SQUARES_MAX:
+        return math.sqrt(squares)
+    return math.hypot(x, y)
 
 
 @kernel
