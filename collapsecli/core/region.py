@@ -28,11 +28,14 @@ eta)^2``, so plain float64 moduli would put that boundary off by ~1e-14/(1 - eta
 changes with the sign of a 2x2 discriminant, which is smooth in r, so those boundaries are as accurate as any other.
 
 Speed: along the scan (and the bisection) the quartic is solved by Newton on its factorization into two real
-quadratics, warm-started from the neighbouring r (2-3 steps, accepted at a residual of a few ulp, i.e. backward
-stable like the QR; each step is the structured 4x4 Jacobian solved by hand in scalars); the companion QR is the
-fallback whenever Newton does not converge or a root of one factor comes near a root of the other (the
-factorization degenerates there, e.g. at double roots). The scan is ~94% of the evaluations (~213 per point at
-scan 200: 201 scan values, ~12 bisection steps on average).
+quadratics, warm-started from the neighbouring r (along the scan extrapolated linearly through the two previous
+values: 2 steps instead of 3), accepted at a residual of a few ulp, i.e. backward stable like the QR; each step is
+the structured 4x4 Jacobian solved by hand in scalars. Roots and factorizations pass between the kernel's helpers as
+values, never as work arrays (each array argument of a compiled call costs two atomic reference-count updates).
+The companion QR is the fallback whenever Newton does not converge or a root of one factor comes near a root of the
+other (the factorization degenerates there, e.g. at double roots), and seeds the first r of each point (~0.6% of
+the evaluations in all). The scan is ~94% of the evaluations (~213 per point at scan 200: 201 scan values, ~12
+bisection steps on average); threads take slices of :data:`SLICE_POINTS` points in turn.
 
 Intervals narrower than the scan step (1/scan) can be missed when both ends of a scan cell fail the criterion;
 refine ``scan`` to find them.
