@@ -165,6 +165,9 @@ WHY_CONTACT = 1
 WHY_ZERO_PROGRESS = 2
 WHY_NONFINITE = 3
 WHY_OVERLAP = 4
+#: "No disk" (a disk index of -1), an int64 so that a kernel called with it compiles once for int64 (numba
+#: compiles a callee once per literal value it is called with: a bare -1 would be a second specialization).
+NO_DISK = np.int64(-1)
 
 
 # ---------------------------------------------------------------------------------------------- prefetching --
@@ -511,11 +514,12 @@ def reorigin_and_predict(i, j, clock, counters, rotating, m, s, P, Q, w, tlast, 
     check every disk against its last partner (:func:`partner_overlap`). Returns False on an overlap beyond
     ``CONTACT_TOLERANCE`` (the caller stops PRECISION_LOST, ``WHY_OVERLAP``)."""
     reorigin(clock, counters, rotating, P, w, tlast, queue)
-    predict_full(i, 0.0, m, s, P, Q, head)
-    queue_update(queue, i, P[i, P_KEY])
-    if j >= 0:
-        predict_full(j, 0.0, m, s, P, Q, head)
-        queue_update(queue, j, P[j, P_KEY])
+    for q in range(2):  # one site each of the inlined prediction and queue update (the compile's size)
+        d = i if q == 0 else j
+        if d < 0:
+            break
+        predict_full(d, 0.0, m, s, P, Q, head)
+        queue_update(queue, d, P[d, P_KEY])
     return partner_overlap(0.0, m, s, P, Q, lastp) >= -CONTACT_TOLERANCE
 
 
@@ -622,6 +626,14 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
         counters[C_EVENTS] += 1
         now = t
         clock[F_NOW] = now
+        # Every branch below ends in one shared tail: disk i's (and after a collision j's) new events go into the
+        # queue, then the resolution guard. One call site per inlined function keeps the compile short (numba
+        # re-types an inlined body at every site); j = -1 when only i has new events.
+        collided = False
+        judged = True  # whether i's new prediction is judged by the resolution guard (not a kept one)
+        t_own = -math.inf
+        raw_gap = math.inf
+        has_prev = False
         if P[i, P_CT] <= P[i, P_XT]:
             j = Q[i, Q_CP]
             prefetch(P, j * 8)
@@ -629,127 +641,110 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
             prefetch(tlast, i)
             prefetch(tlast, j)
             prefetch_cells(head, m, Q[i, Q_CX], Q[i, Q_CY])
-            if Q[j, Q_NCOLL] != Q[i, Q_CC]:
-                # the partner has collided since this prediction: predict afresh
-                counters[C_INVALID] += 1
-                dt = now - P[i, P_TP]
-                P[i, P_XL] += P[i, P_VX] * dt
-                P[i, P_YL] += P[i, P_VY] * dt
-                P[i, P_TP] = now
-                predict_full(i, now, m, s, P, Q, head)
-                queue_update(queue, i, P[i, P_KEY])
-                if unresolved(P[i, P_CT] - now, now):
-                    if not reorigin_and_predict(i, -1, clock, counters, rotating, m, s, P, Q, w, tlast, lastp, head,
-                                                queue):
-                        counters[C_PRECISION_WHY] = WHY_OVERLAP
-                        return st.PRECISION_LOST
-                continue
-            # ---- a collision of i and j at time now
-            prefetch_cells(head, m, Q[j, Q_CX], Q[j, Q_CY])
             dt = now - P[i, P_TP]
             P[i, P_XL] += P[i, P_VX] * dt
             P[i, P_YL] += P[i, P_VY] * dt
             P[i, P_TP] = now
-            dt = now - P[j, P_TP]
-            P[j, P_XL] += P[j, P_VX] * dt
-            P[j, P_YL] += P[j, P_VY] * dt
-            P[j, P_TP] = now
-            ox = image_offset(Q[j, Q_CX] - Q[i, Q_CX], m)
-            oy = image_offset(Q[j, Q_CY] - Q[i, Q_CY], m)
-            dx = (P[j, P_XL] - P[i, P_XL]) + ox * s
-            dy = (P[j, P_YL] - P[i, P_YL]) + oy * s
-            excess = contact_excess(dx, dy)
-            contact_gap = gap_from_excess(excess)
-            if not (abs(contact_gap) <= CONTACT_TOLERANCE):
-                counters[C_PRECISION_WHY] = WHY_CONTACT if math.isfinite(contact_gap) else WHY_NONFINITE
-                clock[F_WORST_CONTACT] = max(clock[F_WORST_CONTACT], abs(contact_gap))
-                return st.PRECISION_LOST
-            if abs(contact_gap) > clock[F_WORST_CONTACT]:
-                clock[F_WORST_CONTACT] = abs(contact_gap)
-            dvx = P[j, P_VX] - P[i, P_VX]
-            dvy = P[j, P_VY] - P[i, P_VY]
-            # gaps on the pair's current straight relative path at earlier times: back from contact
-            raw_gap = math.inf
-            has_prev = counters[C_HAS_PREV] == 1
-            if has_prev:
-                back = now - clock[F_PREV]
-                e = contact_excess(dx - dvx * back, dy - dvy * back)
-                raw_gap = gap_from_excess(e)
-            t_own = max(tlast[i], tlast[j])
-            own_gap = math.inf
-            if t_own > -math.inf:
-                back = now - t_own
-                e = contact_excess(dx - dvx * back, dy - dvy * back)
-                own_gap = gap_from_excess(e)
-            # TC model: elastic if either disk collided less than t_c ago (physical time; t_own = -inf: never)
-            c_n, c_t, c_w = a_n, a_t, b_w
-            elastic = False
-            if tc > 0.0 and (now - t_own) * clock[F_SCALE] < tc:
-                elastic = True
-                c_n, c_t, c_w = tc_a_n, tc_a_t, tc_b_w
-                counters[C_TC_ELASTIC] += 1
-            step = now - clock[F_PREV]
-            if has_prev and step == 0.0:
-                counters[C_ZERO_STEPS] += 1
-                if counters[C_ZERO_STEPS] > MAX_ZERO_STEPS:
-                    counters[C_PRECISION_WHY] = WHY_ZERO_PROGRESS
-                    return st.PRECISION_LOST
+            if Q[j, Q_NCOLL] != Q[i, Q_CC]:
+                # the partner has collided since this prediction: predict afresh
+                counters[C_INVALID] += 1
+                j = NO_DISK
             else:
-                counters[C_ZERO_STEPS] = 0
-            dist = math.sqrt(excess + 4.0)
-            nx = dx / dist
-            ny = dy / dist
-            u_n = dvx * nx + dvy * ny
-            if rotating:
-                vix, viy, wi, vjx, vjy, wj = collide(P[i, P_VX], P[i, P_VY], w[i], P[j, P_VX], P[j, P_VY], w[j], nx, ny, c_n, c_t, c_w)
-                w[i] = wi
-                w[j] = wj
-            else:
-                vix, viy, vjx, vjy = collide_smooth(P[i, P_VX], P[i, P_VY], P[j, P_VX], P[j, P_VY], nx, ny, c_n)
-            P[i, P_VX] = vix
-            P[i, P_VY] = viy
-            P[j, P_VX] = vjx
-            P[j, P_VY] = vjy
-            Q[i, Q_NCOLL] += 1
-            Q[j, Q_NCOLL] += 1
-            tlast[i] = now
-            tlast[j] = now
-            lastp[i] = j
-            lastp[j] = i
-            number = counters[C_COLLISIONS]
-            slot = number % n_ring
-            ev_coll[slot] = number
-            ev_time[slot] = clock[F_ORIGIN] + now * clock[F_SCALE]
-            ev_i[slot] = min(i, j)
-            ev_j[slot] = max(i, j)
-            ev_gap[slot] = raw_gap
-            ev_own[slot] = own_gap
-            ev_un[slot] = u_n / clock[F_SCALE]
-            ev_tc[slot] = 1 if elastic else 0
-            counters[C_COLLISIONS] += 1
-            counters[C_HAS_PREV] = 1
-            if window > 0 and counters[C_COLLISIONS] % window == 0:
-                counters[C_WINDOW_START] = counters[C_EVENTS]  # a new runaway-guard window begins
-            clock[F_PREV] = now
-            done += 1
-            predict_full(i, now, m, s, P, Q, head)
-            queue_update(queue, i, P[i, P_KEY])
-            predict_full(j, now, m, s, P, Q, head)
-            queue_update(queue, j, P[j, P_KEY])
-            # the resolution guard: the pair's own flight and the disks' next steps (RESOLUTION_GUARD)
-            if unresolved(now - t_own, now) or unresolved(P[i, P_CT] - now, now) or \
-                    unresolved(P[j, P_CT] - now, now):
-                if not reorigin_and_predict(i, j, clock, counters, rotating, m, s, P, Q, w, tlast, lastp, head,
-                                            queue):
-                    counters[C_PRECISION_WHY] = WHY_OVERLAP
+                # ---- a collision of i and j at time now
+                collided = True
+                prefetch_cells(head, m, Q[j, Q_CX], Q[j, Q_CY])
+                dt = now - P[j, P_TP]
+                P[j, P_XL] += P[j, P_VX] * dt
+                P[j, P_YL] += P[j, P_VY] * dt
+                P[j, P_TP] = now
+                ox = image_offset(Q[j, Q_CX] - Q[i, Q_CX], m)
+                oy = image_offset(Q[j, Q_CY] - Q[i, Q_CY], m)
+                dx = (P[j, P_XL] - P[i, P_XL]) + ox * s
+                dy = (P[j, P_YL] - P[i, P_YL]) + oy * s
+                excess = contact_excess(dx, dy)
+                contact_gap = gap_from_excess(excess)
+                if not (abs(contact_gap) <= CONTACT_TOLERANCE):
+                    counters[C_PRECISION_WHY] = WHY_CONTACT if math.isfinite(contact_gap) else WHY_NONFINITE
+                    clock[F_WORST_CONTACT] = max(clock[F_WORST_CONTACT], abs(contact_gap))
                     return st.PRECISION_LOST
-            if has_prev and raw_gap < threshold:
-                counters[C_TRIGGER_I] = min(i, j)
-                counters[C_TRIGGER_J] = max(i, j)
-                clock[F_TRIGGER_GAP] = raw_gap
-                return st.COLLAPSED
+                if abs(contact_gap) > clock[F_WORST_CONTACT]:
+                    clock[F_WORST_CONTACT] = abs(contact_gap)
+                dvx = P[j, P_VX] - P[i, P_VX]
+                dvy = P[j, P_VY] - P[i, P_VY]
+                # gaps on the pair's current straight relative path at earlier times: back from contact
+                has_prev = counters[C_HAS_PREV] == 1
+                if has_prev:
+                    back = now - clock[F_PREV]
+                    e = contact_excess(dx - dvx * back, dy - dvy * back)
+                    raw_gap = gap_from_excess(e)
+                t_own = max(tlast[i], tlast[j])
+                own_gap = math.inf
+                if t_own > -math.inf:
+                    back = now - t_own
+                    e = contact_excess(dx - dvx * back, dy - dvy * back)
+                    own_gap = gap_from_excess(e)
+                # TC model: elastic if either disk collided less than t_c ago (physical time; t_own = -inf: never)
+                c_n, c_t, c_w = a_n, a_t, b_w
+                elastic = False
+                if tc > 0.0 and (now - t_own) * clock[F_SCALE] < tc:
+                    elastic = True
+                    c_n, c_t, c_w = tc_a_n, tc_a_t, tc_b_w
+                    counters[C_TC_ELASTIC] += 1
+                step = now - clock[F_PREV]
+                if has_prev and step == 0.0:
+                    counters[C_ZERO_STEPS] += 1
+                    if counters[C_ZERO_STEPS] > MAX_ZERO_STEPS:
+                        counters[C_PRECISION_WHY] = WHY_ZERO_PROGRESS
+                        return st.PRECISION_LOST
+                else:
+                    counters[C_ZERO_STEPS] = 0
+                dist = math.sqrt(excess + 4.0)
+                nx = dx / dist
+                ny = dy / dist
+                u_n = dvx * nx + dvy * ny
+                if rotating:
+                    vix, viy, wi, vjx, vjy, wj = collide(P[i, P_VX], P[i, P_VY], w[i], P[j, P_VX], P[j, P_VY], w[j],
+                                                         nx, ny, c_n, c_t, c_w)
+                    w[i] = wi
+                    w[j] = wj
+                else:
+                    vix, viy, vjx, vjy = collide_smooth(P[i, P_VX], P[i, P_VY], P[j, P_VX], P[j, P_VY], nx, ny, c_n)
+                P[i, P_VX] = vix
+                P[i, P_VY] = viy
+                P[j, P_VX] = vjx
+                P[j, P_VY] = vjy
+                Q[i, Q_NCOLL] += 1
+                Q[j, Q_NCOLL] += 1
+                tlast[i] = now
+                tlast[j] = now
+                lastp[i] = j
+                lastp[j] = i
+                number = counters[C_COLLISIONS]
+                slot = number % n_ring
+                ev_coll[slot] = number
+                ev_time[slot] = clock[F_ORIGIN] + now * clock[F_SCALE]
+                ev_i[slot] = min(i, j)
+                ev_j[slot] = max(i, j)
+                ev_gap[slot] = raw_gap
+                ev_own[slot] = own_gap
+                ev_un[slot] = u_n / clock[F_SCALE]
+                ev_tc[slot] = 1 if elastic else 0
+                counters[C_COLLISIONS] += 1
+                counters[C_HAS_PREV] = 1
+                if window > 0 and counters[C_COLLISIONS] % window == 0:
+                    counters[C_WINDOW_START] = counters[C_EVENTS]  # a new runaway-guard window begins
+                clock[F_PREV] = now
+                done += 1
+            # predictions only read positions, velocities and counters, never the queue: predicting both disks
+            # before queueing both gives the events of predict-queue-predict-queue
+            for q in range(2):
+                d = i if q == 0 else j
+                if d < 0:
+                    break
+                predict_full(d, now, m, s, P, Q, head)
         else:
             # ---- disk i leaves its cell
+            j = NO_DISK
             counters[C_CROSSINGS] += 1
             dt = now - P[i, P_TP]
             P[i, P_XL] += P[i, P_VX] * dt
@@ -758,14 +753,17 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
             c_old = Q[i, Q_CX] + m * Q[i, Q_CY]
             direction = Q[i, Q_XD]
             # the cells entered: the 3 x 3 block two cells ahead covers them (and the new cell's head)
+            ahead_x = Q[i, Q_CX]
+            ahead_y = Q[i, Q_CY]
             if direction == 0:
-                prefetch_cells(head, m, Q[i, Q_CX] + 2 if Q[i, Q_CX] + 2 < m else Q[i, Q_CX] + 2 - m, Q[i, Q_CY])
+                ahead_x = Q[i, Q_CX] + 2 if Q[i, Q_CX] + 2 < m else Q[i, Q_CX] + 2 - m
             elif direction == 1:
-                prefetch_cells(head, m, Q[i, Q_CX] - 2 if Q[i, Q_CX] >= 2 else Q[i, Q_CX] - 2 + m, Q[i, Q_CY])
+                ahead_x = Q[i, Q_CX] - 2 if Q[i, Q_CX] >= 2 else Q[i, Q_CX] - 2 + m
             elif direction == 2:
-                prefetch_cells(head, m, Q[i, Q_CX], Q[i, Q_CY] + 2 if Q[i, Q_CY] + 2 < m else Q[i, Q_CY] + 2 - m)
+                ahead_y = Q[i, Q_CY] + 2 if Q[i, Q_CY] + 2 < m else Q[i, Q_CY] + 2 - m
             else:
-                prefetch_cells(head, m, Q[i, Q_CX], Q[i, Q_CY] - 2 if Q[i, Q_CY] >= 2 else Q[i, Q_CY] - 2 + m)
+                ahead_y = Q[i, Q_CY] - 2 if Q[i, Q_CY] >= 2 else Q[i, Q_CY] - 2 + m
+            prefetch_cells(head, m, ahead_x, ahead_y)
             if direction == 0:
                 Q[i, Q_CX] = Q[i, Q_CX] + 1 if Q[i, Q_CX] + 1 < m else 0
                 P[i, P_XL] -= s
@@ -782,13 +780,25 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
             _link(head, Q, Q[i, Q_CX] + m * Q[i, Q_CY], i)
             kept = P[i, P_CT]
             predict_after_crossing(i, direction, now, m, s, P, Q, head)
-            queue_update(queue, i, P[i, P_KEY])
             # a kept prediction was judged when it was made; only a new one (another time) is judged here
-            if P[i, P_CT] != kept and unresolved(P[i, P_CT] - now, now):
-                if not reorigin_and_predict(i, -1, clock, counters, rotating, m, s, P, Q, w, tlast, lastp, head,
-                                            queue):
-                    counters[C_PRECISION_WHY] = WHY_OVERLAP
-                    return st.PRECISION_LOST
+            judged = P[i, P_CT] != kept
+        # ---- the shared tail: queue the new events, then the resolution guard (RESOLUTION_GUARD): the pair's own
+        # flight after a collision and the new predictions' steps
+        for q in range(2):
+            d = i if q == 0 else j
+            if d < 0:
+                break
+            queue_update(queue, d, P[d, P_KEY])
+        if (collided and unresolved(now - t_own, now)) or (judged and unresolved(P[i, P_CT] - now, now)) or \
+                (j >= 0 and unresolved(P[j, P_CT] - now, now)):
+            if not reorigin_and_predict(i, j, clock, counters, rotating, m, s, P, Q, w, tlast, lastp, head, queue):
+                counters[C_PRECISION_WHY] = WHY_OVERLAP
+                return st.PRECISION_LOST
+        if collided and has_prev and raw_gap < threshold:
+            counters[C_TRIGGER_I] = min(i, j)
+            counters[C_TRIGGER_J] = max(i, j)
+            clock[F_TRIGGER_GAP] = raw_gap
+            return st.COLLAPSED
     return st.RUNNING
 
 
