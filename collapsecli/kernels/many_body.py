@@ -310,17 +310,36 @@ def _scan_cell(i, c, ox, oy, now, xi, yi, vxi, vyi, P, head, Q, best, partner):
 
 
 @kernel(inline="always")
-def predict_full(i, now, m, s, P, Q, head):
-    """All next events of disk i (advanced to ``now``) over its 3 x 3 cells, and its next crossing; sets ``P[i, P_KEY]``."""
+def predict_events(i, full, direction, now, m, s, P, Q, head):
+    """Next events of disk i (advanced to ``now``): its best collision prediction and its next crossing; sets
+    ``P[i, P_KEY]``.
+
+    ``full``: over its 3 x 3 cells. Otherwise disk i has just entered a new cell moving in ``direction``: only the
+    3 newly adjacent cells are scanned. The kept prediction ``ct`` was the earliest over the old 3 x 3 block, which
+    contains the overlap of old and new blocks; if it has been invalidated meanwhile it pops early and is then
+    recomputed in full. (One function for both, so that the main loop inlines one body: a shorter compile.)
+    """
     xi = P[i, P_XL]
     yi = P[i, P_YL]
     vxi = P[i, P_VX]
     vyi = P[i, P_VY]
-    best = math.inf
-    partner = -1
-    for a in range(-1, 2):
+    a_lo, a_hi, b_lo, b_hi = -1, 2, -1, 2  # the cell offsets a = a_lo .. a_hi - 1, b = b_lo .. b_hi - 1
+    if full:
+        best = math.inf
+    else:
+        best = P[i, P_CT] - now
+        if direction == 0:
+            a_lo = 1
+        elif direction == 1:
+            a_hi = 0
+        elif direction == 2:
+            b_lo = 1
+        else:
+            b_hi = 0
+    partner = NO_DISK
+    for a in range(a_lo, a_hi):
         gx = wrap_cell(Q[i, Q_CX] + a, m)
-        for b in range(-1, 2):
+        for b in range(b_lo, b_hi):
             gy = wrap_cell(Q[i, Q_CY] + b, m)
             best, partner = _scan_cell(i, gx + m * gy, a * s, b * s, now, xi, yi, vxi, vyi, P, head, Q, best, partner)
     if partner >= 0:
@@ -329,7 +348,7 @@ def predict_full(i, now, m, s, P, Q, head):
         P[i, P_CT] = now + best
         Q[i, Q_CP] = partner
         Q[i, Q_CC] = Q[partner, Q_NCOLL]
-    else:
+    elif full:
         P[i, P_CT] = math.inf
         Q[i, Q_CP] = -1
     _crossing(i, now, P, Q, s)
@@ -337,36 +356,9 @@ def predict_full(i, now, m, s, P, Q, head):
 
 
 @kernel(inline="always")
-def predict_after_crossing(i, direction, now, m, s, P, Q, head):
-    """After disk i entered a new cell moving in ``direction``: scan only the 3 newly adjacent cells.
-
-    The kept prediction ``ct`` was the earliest over the old 3 x 3 block, which contains the overlap of old and
-    new blocks; if it has been invalidated meanwhile it pops early and is then recomputed in full.
-    """
-    xi = P[i, P_XL]
-    yi = P[i, P_YL]
-    vxi = P[i, P_VX]
-    vyi = P[i, P_VY]
-    best = P[i, P_CT] - now
-    partner = -1
-    for q in range(-1, 2):
-        if direction < 2:
-            a = 1 if direction == 0 else -1
-            b = q
-        else:
-            a = q
-            b = 1 if direction == 2 else -1
-        gx = wrap_cell(Q[i, Q_CX] + a, m)
-        gy = wrap_cell(Q[i, Q_CY] + b, m)
-        best, partner = _scan_cell(i, gx + m * gy, a * s, b * s, now, xi, yi, vxi, vyi, P, head, Q, best, partner)
-    if partner >= 0:
-        if best < 0.0:
-            best = 0.0
-        P[i, P_CT] = now + best
-        Q[i, Q_CP] = partner
-        Q[i, Q_CC] = Q[partner, Q_NCOLL]
-    _crossing(i, now, P, Q, s)
-    P[i, P_KEY] = min(P[i, P_CT], P[i, P_XT])
+def predict_full(i, now, m, s, P, Q, head):
+    """All next events of disk i (advanced to ``now``) over its 3 x 3 cells, and its next crossing; sets ``P[i, P_KEY]``."""
+    predict_events(i, True, 0, now, m, s, P, Q, head)
 
 
 # ------------------------------------------------------------------------------------------------- set-up ------
@@ -507,22 +499,6 @@ def unresolved(step, now):
     return now > 0.0 and step < RESOLUTION_GUARD * now
 
 
-@kernel  # a call, not inlined: it is rare, and inlining its two predictions at four sites multiplied the compile
-def reorigin_and_predict(i, j, clock, counters, rotating, m, s, P, Q, w, tlast, lastp, head, queue):
-    """Move the origin to now, predict disks ``i`` and ``j`` (``j < 0``: only i) afresh at the new origin (their
-    steps are then exact; both were just advanced to now, so the re-origin leaves their positions unchanged), and
-    check every disk against its last partner (:func:`partner_overlap`). Returns False on an overlap beyond
-    ``CONTACT_TOLERANCE`` (the caller stops PRECISION_LOST, ``WHY_OVERLAP``)."""
-    reorigin(clock, counters, rotating, P, w, tlast, queue)
-    for q in range(2):  # one site each of the inlined prediction and queue update (the compile's size)
-        d = i if q == 0 else j
-        if d < 0:
-            break
-        predict_full(d, 0.0, m, s, P, Q, head)
-        queue_update(queue, d, P[d, P_KEY])
-    return partner_overlap(0.0, m, s, P, Q, lastp) >= -CONTACT_TOLERANCE
-
-
 # ------------------------------------------------------------------------------------------------- main loop ---
 @kernel
 def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
@@ -626,11 +602,13 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
         counters[C_EVENTS] += 1
         now = t
         clock[F_NOW] = now
-        # Every branch below ends in one shared tail: disk i's (and after a collision j's) new events go into the
-        # queue, then the resolution guard. One call site per inlined function keeps the compile short (numba
-        # re-types an inlined body at every site); j = -1 when only i has new events.
+        # Every branch below ends in one shared tail: the new events of disk i (and after a collision of j) are
+        # predicted and queued, then the resolution guard. One call site per inlined function keeps the compile
+        # short (numba copies and re-types an inlined body at every site); j = NO_DISK when only i has new events.
         collided = False
-        judged = True  # whether i's new prediction is judged by the resolution guard (not a kept one)
+        full = True  # a prediction over all 9 cells (False: after a crossing, the 3 cells entered)
+        direction = Q[i, Q_XD]
+        kept = math.nan  # a crossing's kept prediction (the guard judges only a new one)
         t_own = -math.inf
         raw_gap = math.inf
         has_prev = False
@@ -735,13 +713,6 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                     counters[C_WINDOW_START] = counters[C_EVENTS]  # a new runaway-guard window begins
                 clock[F_PREV] = now
                 done += 1
-            # predictions only read positions, velocities and counters, never the queue: predicting both disks
-            # before queueing both gives the events of predict-queue-predict-queue
-            for q in range(2):
-                d = i if q == 0 else j
-                if d < 0:
-                    break
-                predict_full(d, now, m, s, P, Q, head)
         else:
             # ---- disk i leaves its cell
             j = NO_DISK
@@ -751,7 +722,6 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
             P[i, P_YL] += P[i, P_VY] * dt
             P[i, P_TP] = now
             c_old = Q[i, Q_CX] + m * Q[i, Q_CY]
-            direction = Q[i, Q_XD]
             # the cells entered: the 3 x 3 block two cells ahead covers them (and the new cell's head)
             ahead_x = Q[i, Q_CX]
             ahead_y = Q[i, Q_CY]
@@ -778,22 +748,39 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                 P[i, P_YL] += s
             _unlink(head, Q, c_old, i)
             _link(head, Q, Q[i, Q_CX] + m * Q[i, Q_CY], i)
+            full = False
             kept = P[i, P_CT]
-            predict_after_crossing(i, direction, now, m, s, P, Q, head)
-            # a kept prediction was judged when it was made; only a new one (another time) is judged here
-            judged = P[i, P_CT] != kept
-        # ---- the shared tail: queue the new events, then the resolution guard (RESOLUTION_GUARD): the pair's own
-        # flight after a collision and the new predictions' steps
-        for q in range(2):
-            d = i if q == 0 else j
-            if d < 0:
+        # ---- the shared tail: predict and queue the new events, then the resolution guard (RESOLUTION_GUARD): the
+        # pair's own flight after a collision and the new predictions' steps. When it fails, the origin moves to
+        # now and the same disks are predicted afresh in full at the new origin (their steps are then exact; both
+        # were just advanced to now, so the re-origin leaves their positions unchanged), then every disk is checked
+        # against its last partner (partner_overlap). Rare: its second pass reuses the same inlined bodies.
+        for attempt in range(2):
+            # predictions read positions, velocities and counters, never the queue: predicting both disks before
+            # queueing both gives the events of predict-queue-predict-queue
+            for q in range(2):
+                d = i if q == 0 else j
+                if d < 0:
+                    break
+                predict_events(d, full, direction, now, m, s, P, Q, head)
+            for q in range(2):
+                d = i if q == 0 else j
+                if d < 0:
+                    break
+                queue_update(queue, d, P[d, P_KEY])
+            if attempt == 1:
+                if not (partner_overlap(0.0, m, s, P, Q, lastp) >= -CONTACT_TOLERANCE):
+                    counters[C_PRECISION_WHY] = WHY_OVERLAP
+                    return st.PRECISION_LOST
                 break
-            queue_update(queue, d, P[d, P_KEY])
-        if (collided and unresolved(now - t_own, now)) or (judged and unresolved(P[i, P_CT] - now, now)) or \
-                (j >= 0 and unresolved(P[j, P_CT] - now, now)):
-            if not reorigin_and_predict(i, j, clock, counters, rotating, m, s, P, Q, w, tlast, lastp, head, queue):
-                counters[C_PRECISION_WHY] = WHY_OVERLAP
-                return st.PRECISION_LOST
+            # a crossing's kept prediction was judged when it was made; only a new one (another time) is judged
+            judged = full or P[i, P_CT] != kept
+            if not ((collided and unresolved(now - t_own, now)) or (judged and unresolved(P[i, P_CT] - now, now))
+                    or (j >= 0 and unresolved(P[j, P_CT] - now, now))):
+                break
+            reorigin(clock, counters, rotating, P, w, tlast, queue)
+            now = 0.0
+            full = True
         if collided and has_prev and raw_gap < threshold:
             counters[C_TRIGGER_I] = min(i, j)
             counters[C_TRIGGER_J] = max(i, j)
