@@ -5,7 +5,8 @@ Run:  .venv/bin/python benchmarks/bench_many_body_ab.py TREE_A TREE_B [...] [--r
 Each tree (a folder holding a ``collapsecli`` package) gets one long-lived worker process with its own numba cache
 folder (so trees never share machine code); the workers build the same scenes, warm up (compiling if their cache
 is cold: excluded from the timing), then run one timed chunk each in turn, round after round, so that all trees see
-the same machine load. Printed: per tree and scene the median collisions/s and the ratio of medians to the first
+the same machine load. Both scenes conserve energy (r = 1, eta = +1 and -1: smooth and rough disks), so their
+rate is stationary and every round compares the trees on the same kind of state. Printed: per tree and scene the median collisions/s and the ratio of medians to the first
 tree; the round-by-round ratios' median too (robust to slow drifts of a shared machine's load).
 """
 
@@ -26,7 +27,7 @@ from collapsecli.core import many_body as mb
 from collapsecli.core.params import CollisionParams
 n, collisions = int(sys.argv[1]), int(sys.argv[2])
 scenes = {}
-for name, r, eta in (("smooth elastic", 1.0, 1.0), ("rotating r=0.95 eta=0.3", 0.95, 0.3)):
+for name, r, eta in (("smooth elastic", 1.0, 1.0), ("rough elastic eta=-1", 1.0, -1.0)):
     params = CollisionParams(r, eta)
     eng = mb.Engine(mb.initial_state(n, 0.22, seed=1, rotating=params.rotating), params, rescale=True)
     eng.run_chunk(max(1000, 2 * n), 10 ** 12, 1e-300)  # compile or load; relax the random start

@@ -317,31 +317,35 @@ def predict_events(i, full, direction, now, m, s, P, Q, head):
     ``full``: over its 3 x 3 cells. Otherwise disk i has just entered a new cell moving in ``direction``: only the
     3 newly adjacent cells are scanned. The kept prediction ``ct`` was the earliest over the old 3 x 3 block, which
     contains the overlap of old and new blocks; if it has been invalidated meanwhile it pops early and is then
-    recomputed in full. (One function for both, so that the main loop inlines one body: a shorter compile.)
+    recomputed in full. (One function for both, so that the main loop inlines one body: a shorter compile. The
+    loops keep constant bounds: with bounds set per case the scan was 14% slower.)
     """
     xi = P[i, P_XL]
     yi = P[i, P_YL]
     vxi = P[i, P_VX]
     vyi = P[i, P_VY]
-    a_lo, a_hi, b_lo, b_hi = -1, 2, -1, 2  # the cell offsets a = a_lo .. a_hi - 1, b = b_lo .. b_hi - 1
+    partner = NO_DISK
     if full:
         best = math.inf
+        for a in range(-1, 2):
+            gx = wrap_cell(Q[i, Q_CX] + a, m)
+            for b in range(-1, 2):
+                gy = wrap_cell(Q[i, Q_CY] + b, m)
+                best, partner = _scan_cell(i, gx + m * gy, a * s, b * s, now, xi, yi, vxi, vyi, P, head, Q, best,
+                                           partner)
     else:
         best = P[i, P_CT] - now
-        if direction == 0:
-            a_lo = 1
-        elif direction == 1:
-            a_hi = 0
-        elif direction == 2:
-            b_lo = 1
-        else:
-            b_hi = 0
-    partner = NO_DISK
-    for a in range(a_lo, a_hi):
-        gx = wrap_cell(Q[i, Q_CX] + a, m)
-        for b in range(b_lo, b_hi):
+        for q in range(-1, 2):
+            if direction < 2:
+                a = 1 if direction == 0 else -1
+                b = q
+            else:
+                a = q
+                b = 1 if direction == 2 else -1
+            gx = wrap_cell(Q[i, Q_CX] + a, m)
             gy = wrap_cell(Q[i, Q_CY] + b, m)
-            best, partner = _scan_cell(i, gx + m * gy, a * s, b * s, now, xi, yi, vxi, vyi, P, head, Q, best, partner)
+            best, partner = _scan_cell(i, gx + m * gy, a * s, b * s, now, xi, yi, vxi, vyi, P, head, Q, best,
+                                       partner)
     if partner >= 0:
         if best < 0.0:
             best = 0.0  # approaching and overlapping by round-off: collide now (the contact check judges it)
