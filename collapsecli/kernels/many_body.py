@@ -82,8 +82,8 @@ included) at every call site, then types the grown caller. So :func:`run_chunk` 
 inlined body (:func:`predict_events`, ``queue_update``, ``queue_top``): every event ends in one shared tail that
 predicts and queues its disks, and the resolution guard's re-origin is a second pass of that tail. Plain calls
 instead of inlining compile faster still but ran 12-20% slower (the five largest bodies called), 30-45% (all; LLVM
-does not inline the large callees and their
-tuple arguments); a callee called with a bare literal compiles once per value (hence :data:`NO_DISK`).
+does not inline the large callees and their tuple arguments); a callee called with a bare literal compiles once per
+value (hence :data:`NO_DISK`).
 
 The slow, obviously correct twin is :func:`collapsecli.core.many_body.brute_force_run` (O(N^2) event search).
 """
