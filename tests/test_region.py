@@ -400,7 +400,7 @@ def test_erratum4_wedge_exists_and_is_real(fig3):
 
 
 def _sweep_codes(eta, theta, rs, warm):
-    h, wr, wi = np.empty((4, 4)), np.empty(4), np.empty(4)
+    wr, wi = np.empty(4), np.empty(4)
     f, have_f = (0.0, 0.0, 0.0, 0.0), False
     c = math.cos(math.radians(theta))
     codes = []
@@ -408,7 +408,7 @@ def _sweep_codes(eta, theta, rs, warm):
         if warm:
             code, f, have_f, _ = kl.point_code_warm(r, eta, c, 1.5, lr.TIE_RTOL, f, have_f)
         else:
-            code, _, _ = kl.point_code(r, eta, c, 1.5, lr.TIE_RTOL, h, wr, wi)
+            code, _, _ = kl.point_code(r, eta, c, 1.5, lr.TIE_RTOL, wr, wi)
         codes.append(code)
     return np.array(codes)
 

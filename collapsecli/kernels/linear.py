@@ -413,21 +413,29 @@ def _classify_counted(re, im, r, eta, cos_theta, inertia, tie_rtol):
 
 
 @kernel
-def point_code(r, eta, cos_theta, inertia, tie_rtol, h, wr, wi):
-    """Verdict code at one point by the companion QR; fills ``wr``, ``wi`` (shape (4,)) with the counted roots
-    (the tangential pair refined) and returns ``(code, n_roots, k)``, ``k`` the dominant root's index."""
+def counted_roots(r, eta, cos_theta, inertia, tie_rtol):
+    """Verdict at one point by the companion QR with the roots that count: ``(code, n, k, re, im)``, ``n`` = 2 at
+    eta = 1 (k+- of eq. 10) or 4 (eq. 9, the tangential pair refined), ``k`` the dominant root's index; code
+    NO_CONVERGENCE (roots meaningless) if the QR failed."""
     if eta == 1.0:
         re, im = quadratic_roots(0.5 * (1.0 + r) * cos_theta, r)
-        n = 2
-        code, k = classify_roots(re, im, np.int64(n), r, tie_rtol)
-    else:
-        a3, a2, a1, a0 = quartic_coefficients(r, eta, cos_theta, inertia)
-        if companion_eigenvalues(a3, a2, a1, a0, h, wr, wi) != 0:
-            return NO_CONVERGENCE, 4, 0
-        n = 4
-        code, k, re = _classify_counted((wr[0], wr[1], wr[2], wr[3]), (wi[0], wi[1], wi[2], wi[3]), r, eta,
-                                        cos_theta, inertia, tie_rtol)
-        im = (wi[0], wi[1], wi[2], wi[3])
+        code, k = classify_roots(re, im, np.int64(2), r, tie_rtol)
+        return code, 2, k, re, im
+    a3, a2, a1, a0 = quartic_coefficients(r, eta, cos_theta, inertia)
+    status, re, im = quartic_roots_qr(a3, a2, a1, a0)
+    if status != 0:
+        return NO_CONVERGENCE, 4, 0, re, im
+    code, k, re = _classify_counted(re, im, r, eta, cos_theta, inertia, tie_rtol)
+    return code, 4, k, re, im
+
+
+@kernel
+def point_code(r, eta, cos_theta, inertia, tie_rtol, wr, wi):
+    """:func:`counted_roots` into arrays: fills ``wr``, ``wi`` (shape (4,)) with the counted roots (untouched if
+    the QR failed) and returns ``(code, n_roots, k)``."""
+    code, n, k, re, im = counted_roots(r, eta, cos_theta, inertia, tie_rtol)
+    if code == NO_CONVERGENCE:
+        return code, n, k
     for j in range(n):
         wr[j] = re[j]
         wi[j] = im[j]
@@ -653,21 +661,13 @@ def point_code_warm(r, eta, cos_theta, inertia, tie_rtol, f, have_f):
 @kernel
 def _boundary_kind(r_possible, eta, cos_theta, inertia, tie_rtol, outside_code):
     """What ends the collapse set at a refined boundary: the verdict just outside, with COMPLEX split into a
-    complex pair overtaking (the runner-up root inside is complex) and a double root (it is real). The roots at
-    ``r_possible`` by the companion QR, as in :func:`point_code` (the same numbers, without its work arrays)."""
+    complex pair overtaking (the runner-up root inside is complex) and a double root (it is real), from the roots
+    at ``r_possible`` by the companion QR (:func:`counted_roots`)."""
     if outside_code != COMPLEX:
         return outside_code
-    if eta == 1.0:
-        re, im = quadratic_roots(0.5 * (1.0 + r_possible) * cos_theta, r_possible)
-        n = 2
-        _, k = classify_roots(re, im, np.int64(n), r_possible, tie_rtol)
-    else:
-        a3, a2, a1, a0 = quartic_coefficients(r_possible, eta, cos_theta, inertia)
-        status, re, im = quartic_roots_qr(a3, a2, a1, a0)
-        if status != 0:
-            return NO_CONVERGENCE
-        n = 4
-        _, k, re = _classify_counted(re, im, r_possible, eta, cos_theta, inertia, tie_rtol)
+    code, n, k, re, im = counted_roots(r_possible, eta, cos_theta, inertia, tie_rtol)
+    if code == NO_CONVERGENCE:
+        return NO_CONVERGENCE
     second = -1.0
     j2 = -1
     for j in range(n):

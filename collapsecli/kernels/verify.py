@@ -247,7 +247,6 @@ def verify_rows(rows, coefficients, rotating, r, eta, inertia, tie_rtol, gap_a, 
     p_b = np.empty(4)
     m = np.empty((4, 4))
     block = np.empty((4, 4))
-    h = np.empty((4, 4))
     wr = np.empty(4)
     wi = np.empty(4)
     smooth = not rotating
@@ -263,7 +262,7 @@ def verify_rows(rows, coefficients, rotating, r, eta, inertia, tie_rtol, gap_a, 
         w_lo[:] = 0.0
         out[c, :] = math.nan
         trigger_code, _, _ = point_code(r, eta, math.cos(math.radians(min(rows[c, CAND_THETA], 180.0))), inertia,
-                                        tie_rtol, h, wr, wi)
+                                        tie_rtol, wr, wi)
         out[c, OUT_TRIGGER_CODE] = trigger_code
         status, n_a, clock, clock_lo, last, nxt = advance_dd(x, x_lo, v, v_lo, w, w_lo, 0.0, 0.0, -1, coefficients,
                                                              rotating, gap_a, max_collisions, record)
@@ -289,19 +288,19 @@ def verify_rows(rows, coefficients, rotating, r, eta, inertia, tie_rtol, gap_a, 
         if status != st.COLLAPSED:
             continue
         theta = tail_state_dd(x, x_lo, v, v_lo, w, w_lo, last, nxt, s_b)
-        _measure_tail(out[c], r, eta, inertia, tie_rtol, smooth, theta, k_ab, s_a, s_b, limit, m, block, h, wr, wi,
+        _measure_tail(out[c], r, eta, inertia, tie_rtol, smooth, theta, k_ab, s_a, s_b, limit, m, block, wr, wi,
                       p_a, p_b)
 
 
 @kernel
-def _measure_tail(row, r, eta, inertia, tie_rtol, smooth, theta, k_ab, s_a, s_b, limit, m, block, h, wr, wi, p_a,
+def _measure_tail(row, r, eta, inertia, tie_rtol, smooth, theta, k_ab, s_a, s_b, limit, m, block, wr, wi, p_a,
                   p_b):
     """The measurements at state B of one candidate into its ``out`` row (frozen angle ``theta`` in degrees,
     states ``s_a``, ``s_b`` (4,) at A and B, ``k_ab`` collisions between them); the rest are work arrays."""
     row[OUT_STATE:OUT_STATE + 4] = s_b
     cos_theta = math.cos(math.radians(theta))
     row[OUT_THETA] = theta
-    code, n_roots, top = point_code(r, eta, cos_theta, inertia, tie_rtol, h, wr, wi)
+    code, n_roots, top = point_code(r, eta, cos_theta, inertia, tie_rtol, wr, wi)
     row[OUT_CODE] = code
     row[OUT_LAM_RE] = wr[top]
     row[OUT_LAM_IM] = wi[top]
@@ -375,7 +374,6 @@ def verify_rows_td(rows, coefficients, rotating, r, eta, inertia, tie_rtol, gap_
     p_b = np.empty(4)
     m = np.empty((4, 4))
     block = np.empty((4, 4))
-    h = np.empty((4, 4))
     wr = np.empty(4)
     wi = np.empty(4)
     smooth = not rotating
@@ -391,7 +389,7 @@ def verify_rows_td(rows, coefficients, rotating, r, eta, inertia, tie_rtol, gap_
             w[k, 0] = rows[c, CAND_W + k]
         out[c, :] = math.nan
         trigger_code, _, _ = point_code(r, eta, math.cos(math.radians(min(rows[c, CAND_THETA], 180.0))), inertia,
-                                        tie_rtol, h, wr, wi)
+                                        tie_rtol, wr, wi)
         out[c, OUT_TRIGGER_CODE] = trigger_code
         status, n_a, clock, last, nxt = advance_td(x, v, w, (0.0, 0.0, 0.0), -1, coefficients, rotating, gap_a,
                                                    max_collisions, record)
@@ -416,5 +414,5 @@ def verify_rows_td(rows, coefficients, rotating, r, eta, inertia, tie_rtol, gap_
         if status != st.COLLAPSED:
             continue
         theta = tail_state_td(x, v, w, last, nxt, s_b)
-        _measure_tail(out[c], r, eta, inertia, tie_rtol, smooth, theta, k_ab, s_a, s_b, limit, m, block, h, wr, wi,
+        _measure_tail(out[c], r, eta, inertia, tie_rtol, smooth, theta, k_ab, s_a, s_b, limit, m, block, wr, wi,
                       p_a, p_b)
