@@ -3,4 +3,4 @@
 Layers (imports point downwards only): ``kernels`` (numba) <- ``core`` (physics) <- ``io``, ``plot`` <- ``cli``.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
