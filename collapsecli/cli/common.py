@@ -472,6 +472,22 @@ def inertia_values(text: str) -> list[float]:
     return out
 
 
+# -- --dim: 2 (disks, the paper) or 3 (spheres with vector spins), shared by the commands that offer it ----------
+
+DimOption = Annotated[str, typer.Option("--dim", metavar="2|3", help="Dimension: 2 (disks in a plane, the paper's "
+                                        "model) or 3 (spheres with vector spins; docs/three_d.md).")]
+#: --I when not given: the paper's 1.5 for disks, the uniform sphere's 0.4 in 3D.
+DEFAULT_INERTIA = {2: "1.5", 3: "sphere"}
+
+
+def dim_value(text) -> int:
+    """``--dim`` as the integer 2 or 3, or :class:`ParameterError` naming ``dim``."""
+    value = str(text).strip()
+    if value not in ("2", "3"):
+        raise ParameterError("dim", text, "2 or 3")
+    return int(value)
+
+
 def write_json_file(session: Session, name: str, obj) -> None:
     """Write ``obj`` as ``NAME`` (JSON) into ``--out`` and list it in the metadata (nothing without a folder)."""
     if session.out is not None:
