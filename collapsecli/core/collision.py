@@ -46,8 +46,8 @@ def collide_twin(v_i, v_j, w_i, w_j, n, params: CollisionParams, coefficients=No
     """
     a_n, a_t, b_w = params.coefficients() if coefficients is None else coefficients
     t = tangent(n)
+    u_n = _dot((v_j[0] - v_i[0], v_j[1] - v_i[1]), n)  # from the velocities alone, never through u
     u = contact_velocity(v_i, v_j, w_i, w_j, n)
-    u_n = _dot(u, n)
     u_t = _dot(u, t)
     p_n = -a_n * u_n
     p_t = -a_t * u_t

@@ -2,7 +2,8 @@
 
 Conventions (DESIGN.md section 2): unit radius and mass, contact at centre distance 2; ``n`` is the unit vector
 from disk i to disk j, ``t = z x n = (-n_y, n_x)``; the relative contact-point velocity is
-``u = v_j - v_i - (w_i + w_j) t``. The rule (paper eq. 1) is ``u_n' = -r u_n``, ``u_t' = eta u_t``.
+``u = v_j - v_i - (w_i + w_j) t``. The rule (paper eq. 1) is ``u_n' = -r u_n``, ``u_t' = eta u_t``; the normal
+part is formed as ``u_n = (v_j - v_i).n``, never through ``u``.
 
 The coefficients come precomputed from :meth:`collapsecli.core.params.CollisionParams.coefficients`:
 ``a_n = (1 + r)/2``, ``a_t = I (1 - eta) / (2 (I + 1))``, ``b_w = (1 - eta) / (2 (I + 1))``. The impulse on j is
@@ -28,9 +29,13 @@ def collide(vix, viy, wi, vjx, vjy, wj, nx, ny, a_n, a_t, b_w):
     tx = -ny
     ty = nx
     spin_sum = wi + wj
-    ux = vjx - vix - spin_sum * tx
-    uy = vjy - viy - spin_sum * ty
-    u_n = ux * nx + uy * ny
+    dvx = vjx - vix
+    dvy = vjy - viy
+    # u_n from the velocities alone: the spin term has no normal component, but through u its round-off would
+    # enter u_n (DESIGN.md section 6); this order also makes the 3D rule reduce to this one bit for bit.
+    u_n = dvx * nx + dvy * ny
+    ux = dvx - spin_sum * tx
+    uy = dvy - spin_sum * ty
     u_t = ux * tx + uy * ty
     p_n = -a_n * u_n
     p_t = -a_t * u_t

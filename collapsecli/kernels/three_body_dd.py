@@ -224,7 +224,7 @@ def collide(vix, vixl, viy, viyl, wi, wil, vjx, vjxl, vjy, vjyl, wj, wjl, nx, nx
     ay, ayl = dd_sub(vjy, vjyl, viy, viyl)
     by, byl = dd_mul(ssh, ssl, tyh, tyl)
     uyh, uyl = dd_sub(ay, ayl, by, byl)
-    unh, unl = _dot(uxh, uxl, uyh, uyl, nx, nxl, ny, nyl)
+    unh, unl = _dot(ax, axl, ay, ayl, nx, nxl, ny, nyl)  # u_n from the velocities alone, never through u
     uth, utl = _dot(uxh, uxl, uyh, uyl, txh, txl, tyh, tyl)
     pnh, pnl = dd_mul(a_nh, a_nl, unh, unl)
     pnh, pnl = -pnh, -pnl

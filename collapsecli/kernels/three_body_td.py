@@ -175,9 +175,11 @@ def collide(v, w, i, j, nx, ny, coefficients):
     ty = nx
     spin = td_add(_spin(w, i), _spin(w, j))
     # u = v_j - v_i - (w_i + w_j) t
-    ux = td_sub(td_sub(_get(v, j, 0), _get(v, i, 0)), td_mul(spin, tx))
-    uy = td_sub(td_sub(_get(v, j, 1), _get(v, i, 1)), td_mul(spin, ty))
-    un = _dot(ux, uy, nx, ny)
+    dvx = td_sub(_get(v, j, 0), _get(v, i, 0))
+    dvy = td_sub(_get(v, j, 1), _get(v, i, 1))
+    ux = td_sub(dvx, td_mul(spin, tx))
+    uy = td_sub(dvy, td_mul(spin, ty))
+    un = _dot(dvx, dvy, nx, ny)  # u_n from the velocities alone, never through u
     ut = _dot(ux, uy, tx, ty)
     pn = td_neg(td_mul(a_n, un))
     pt = td_neg(td_mul(a_t, ut))
