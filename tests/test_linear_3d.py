@@ -145,8 +145,6 @@ def test_18_dim_map_is_the_two_blocks(rule, rng):
     """At random (r, eta, q, theta), orientations of the plane and choice of collider, the frozen-normal map of the
     18 velocity components, seen through the 6 contact components, is exactly the in-plane 4x4 (I = q) and the
     out-of-plane 2x2 (to 1e-14), and it closes on them (the other 12 directions do not feed back)."""
-    if rule is package_collide:
-        pytest.importorskip("collapsecli.core.collision3d")
     for _ in range(40):
         r, eta = rng.uniform(0.0, 1.0), rng.uniform(-1.0, 1.0)
         q, theta = rng.uniform(0.1, 2.0), rng.uniform(10.0, 120.0)
@@ -188,8 +186,6 @@ def test_normal_velocities_do_not_see_the_out_of_plane_block(rule, rng):
     """Exactly (rational arithmetic): over 12 alternating collisions, adding an out-of-plane part (v_z, in-plane
     spins) to the state changes no normal velocity (v_j - v_0).n_j and no in-plane contact component, while W
     changes."""
-    if rule is package_collide:
-        pytest.importorskip("collapsecli.core.collision3d")
     r, eta, q = _EXACT
     x = _random_rational_state(rng)
     y = [a + b for a, b in zip(x, _odd(_random_rational_state(rng)))]
@@ -212,8 +208,6 @@ def test_normal_velocities_do_not_see_the_out_of_plane_block(rule, rng):
 def test_spins_along_the_normals_drop_out(rule, rng):
     """Exactly: an outer sphere's spin along its own normal is invisible to every contact component and is never
     changed; the spin changes of a collision are perpendicular to its normal."""
-    if rule is package_collide:
-        pytest.importorskip("collapsecli.core.collision3d")
     r, eta, q = _EXACT
     x = _random_rational_state(rng)
     for j, n in ((1, _N1), (2, _N2)):

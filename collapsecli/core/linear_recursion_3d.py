@@ -57,6 +57,8 @@ DOMINANCE_RTOL = lr.TIE_RTOL
 
 NOTE_3D = ("3D spheres: the in-plane block is the paper's matrix with I := q; the out-of-plane block acts on "
            "W = u.z; the verdict is the in-plane one")
+NOTE_3D_COLLINEAR = ("theta = 0: by the rotational symmetry about the chain the out-of-plane pair equals the in-plane "
+                     "tangential pair; it ties and does not dominate")
 NOTE_3D_SMOOTH = ("eta = 1: the out-of-plane pair +-1 is the decoupled tangential motion along z (like the "
                   "in-plane +-1 modes)")
 
@@ -154,6 +156,15 @@ class LinearAnalysis3D:
         return "; ".join((self.in_plane.reason,) + self.notes)
 
 
+def dominates(out_modulus, in_max_modulus, cos_theta):
+    """Whether the out-of-plane pair dominates |u| (broadcasts over arrays): its modulus above the largest in-plane
+    one beyond :data:`DOMINANCE_RTOL`, and theta > 0. At theta = 0 the out-of-plane pair is exactly the in-plane
+    tangential pair (rotational symmetry about the chain), a tie that float64 eigenvalues would split at random."""
+    result = (np.asarray(out_modulus) > np.asarray(in_max_modulus) * (1.0 + DOMINANCE_RTOL)) & (np.asarray(cos_theta)
+                                                                                             != 1.0)
+    return bool(result) if result.ndim == 0 else result
+
+
 def analyse_3d(params: CollisionParams, theta_deg: float) -> LinearAnalysis3D:
     """Linear analysis of three-sphere collapse; ``params.I`` is the spheres' q (0.4 for uniform spheres)."""
     if not isinstance(params, CollisionParams):
@@ -163,12 +174,13 @@ def analyse_3d(params: CollisionParams, theta_deg: float) -> LinearAnalysis3D:
     q = params.I
     dominant, other = out_of_plane_eigenvalues(params.eta, q, c)
     in_max = float(abs(inner.eigenvalues[0]))
-    notes = inner.notes + (NOTE_3D,) + ((NOTE_3D_SMOOTH,) if params.eta == 1.0 else ())
+    notes = (inner.notes + (NOTE_3D,) + ((NOTE_3D_SMOOTH,) if params.eta == 1.0 else ())
+             + ((NOTE_3D_COLLINEAR,) if c == 1.0 else ()))
     return LinearAnalysis3D(
         in_plane=inner, q=q, out_of_plane_a=out_of_plane_coefficient(params.eta, q, c),
         out_of_plane_matrix=np.array(out_of_plane_matrix_generic(params.eta, q, c), dtype=float) + 0.0,
         out_of_plane_eigenvalues=np.array([dominant, other]), lambda_out_of_plane=dominant,
-        out_of_plane_dominant=bool(abs(dominant) > in_max * (1.0 + DOMINANCE_RTOL)), notes=notes,
+        out_of_plane_dominant=dominates(abs(dominant), in_max, c), notes=notes,
     )
 
 
@@ -210,10 +222,11 @@ def analysis_record_3d(a: LinearAnalysis3D, flat: bool = False) -> dict:
 
 # -- where the out-of-plane pair dominates |u| along an interval of r (for `region --dim 3`) ------------------------
 
-#: Cells per collapse interval on which the sign of |lambda_out| - max|lambda_in(r)| is sampled before each change of
-#: sign is bisected: a dominated stretch narrower than (r_hi - r_lo)/DOMINANCE_CELLS that starts and ends inside one
-#: cell can be missed (like the region scan's own caveat).
-DOMINANCE_CELLS = 32
+#: Cells per collapse interval on which dominance is sampled before each change is bisected: a dominated stretch
+#: that starts and ends inside one cell can be missed (like the region scan's own caveat). Over the default region
+#: grid (eta step 0.01, theta step 1 degree, q = 0.4) 16, 32, 64 and 128 cells give the same total dominated length
+#: to 1e-15 relative (the stretch is a single [r_lo, r*) where it exists).
+DOMINANCE_CELLS = 16
 
 
 def in_plane_max_modulus(r, eta, q: float, cos_theta) -> np.ndarray:
@@ -243,10 +256,10 @@ def out_of_plane_modulus(eta, q: float, cos_theta) -> np.ndarray:
 def dominated_length(r_lo, r_hi, eta, q: float, cos_theta, tol: float, cells: int = DOMINANCE_CELLS) -> np.ndarray:
     """Length of the part of each r interval ``(r_lo, r_hi)`` where the out-of-plane pair dominates |u|.
 
-    All arguments but q, tol and cells are arrays of one shape (one entry per interval). The sign of
-    ``f(r) = |lambda_out| - max|lambda_in(r)|`` is sampled at ``cells + 1`` equally spaced r; each change of sign is
-    bisected to ``tol``; the dominated length is the sum over cells (whole cells where f > 0 at both ends; at a
-    change of sign, the side where f > 0). Within a collapse interval the dominant in-plane eigenvalue is above
+    All arguments but q, tol and cells are arrays of one shape (one entry per interval). Whether the pair
+    dominates (:func:`dominates`) is sampled at ``cells + 1`` equally spaced r; each change is
+    bisected to ``tol``; the dominated length is the sum over cells (whole cells dominated at both ends; at a
+    change, the dominated side). Within a collapse interval the dominant in-plane eigenvalue is above
     ``r^(1/3)`` (lambda^3 > r), so an interval with ``|lambda_out| <= r_lo^(1/3)`` has no dominated part and is not
     sampled.
     """
@@ -261,8 +274,8 @@ def dominated_length(r_lo, r_hi, eta, q: float, cos_theta, tol: float, cells: in
     lo, hi, et, co, mm = (x[todo] for x in (r_lo, r_hi, eta, cos_theta, m))
     frac = np.linspace(0.0, 1.0, cells + 1)
     rs = lo[:, None] + (hi - lo)[:, None] * frac[None, :]
-    f = mm[:, None] - in_plane_max_modulus(rs, et[:, None], q, co[:, None])
-    pos = f > 0.0
+    # dominant: beyond the tie band DOMINANCE_RTOL, as in analyse_3d
+    pos = dominates(mm[:, None], in_plane_max_modulus(rs, et[:, None], q, co[:, None]), co[:, None])
     width = (hi - lo) / cells
     length = np.sum(pos[:, :-1] & pos[:, 1:], axis=1) * width
     k_int, k_cell = np.nonzero(pos[:, :-1] != pos[:, 1:])
@@ -272,7 +285,7 @@ def dominated_length(r_lo, r_hi, eta, q: float, cos_theta, tol: float, cells: in
         steps = int(math.ceil(math.log2(max(float(np.max(b - a)), tol) / tol))) + 1
         for _ in range(steps):
             mid = 0.5 * (a + b)
-            mid_pos = mm[k_int] - in_plane_max_modulus(mid, et[k_int], q, co[k_int]) > 0.0
+            mid_pos = dominates(mm[k_int], in_plane_max_modulus(mid, et[k_int], q, co[k_int]), co[k_int])
             same = mid_pos == a_pos
             a, b = np.where(same, mid, a), np.where(same, b, mid)
         edge = 0.5 * (a + b)

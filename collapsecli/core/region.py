@@ -44,6 +44,7 @@ refine ``scan`` to find them.
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import math
 import os
 import threading
@@ -55,6 +56,7 @@ import numba
 import numpy as np
 
 from collapsecli.core import linear_recursion as lr
+from collapsecli.core import linear_recursion_3d as l3
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import check_range, inertia_coefficient
 from collapsecli.core.run import Status
@@ -173,6 +175,35 @@ class Interval:
 
 
 @dataclass(frozen=True)
+class OutOfPlaneRegion:
+    """Where the out-of-plane pair of the 3D linear theory dominates |u| inside the collapse region (``--dim 3``).
+
+    q:              the spheres' moment of inertia / (m R^2); the region itself is the in-plane one at I = q.
+    modulus:        (n_eta, n_theta) |lambda_out| of the dominant out-of-plane eigenvalue (independent of r).
+    complex_pair:   (n_eta, n_theta) bool, the out-of-plane pair is complex.
+    row_length:     per row of the long table (interval), the length of r inside the interval where
+                    |lambda_out| > max|lambda_in(r)| (:func:`~collapsecli.core.linear_recursion_3d.dominated_length`).
+    row_modulus:    per row, |lambda_out| at its (eta, theta).
+    point_length:   (n_eta, n_theta) the dominated length summed over the point's intervals (NaN: not computed).
+    fraction:       dominated length / collapse length summed over the grid points with theta <= 120 and eta < 1:
+                    on a uniform grid, the fraction of the collapse region's volume in (eta, theta, r) (NaN if that
+                    region is empty).
+    """
+
+    q: float
+    modulus: np.ndarray
+    complex_pair: np.ndarray
+    row_length: np.ndarray
+    row_modulus: np.ndarray
+    point_length: np.ndarray
+    fraction: float
+
+    @property
+    def dominated_points(self) -> int:
+        return int(np.sum(self.point_length > 0))
+
+
+@dataclass(frozen=True)
 class RegionResult:
     """The collapse region on a grid.
 
@@ -191,6 +222,8 @@ class RegionResult:
                   comparison (the paper's dotted line), computed whether or not eta = 1 is on the grid.
     critical_angle_deg: corrected eq. (11) for this I (NaN when I <= 1: no critical angle).
     elapsed_s:    wall time of the computation.
+    out_of_plane: ``None`` (2D disks) or, for 3D spheres (the in-plane region at I = q), the
+                  :class:`OutOfPlaneRegion`: where the out-of-plane pair dominates |u|.
     """
 
     grid: RegionGrid
@@ -210,6 +243,11 @@ class RegionResult:
     nonrotating_r_max: np.ndarray = field(default_factory=lambda: np.zeros(0))
     critical_angle_deg: float = math.nan
     elapsed_s: float = 0.0
+    out_of_plane: Optional[OutOfPlaneRegion] = None
+
+    @property
+    def dim(self) -> int:
+        return 2 if self.out_of_plane is None else 3
 
     def intervals_at(self, i_eta: int, i_theta: int) -> list[Interval]:
         """The intervals at grid point (eta[i_eta], theta[i_theta])."""
@@ -224,6 +262,11 @@ class RegionResult:
         cols = {"eta": list(self.eta), "theta_deg": list(self.theta_deg), "interval": list(self.interval),
                 "r_lo": list(self.r_lo), "r_hi": list(self.r_hi), "lo_condition": list(self.lo_condition),
                 "hi_condition": list(self.hi_condition)}
+        oop = self.out_of_plane
+        if oop is not None:  # 3D: |lambda_out| and the dominated length of each interval
+            cols["out_of_plane_abs"] = list(oop.row_modulus)
+            cols["out_of_plane_dominant"] = [bool(x > 0) for x in oop.row_length]
+            cols["out_of_plane_dominant_length"] = list(oop.row_length)
         if include_empty:
             empty = np.argwhere(self.n_intervals == 0)
             for i, j in empty:
@@ -234,6 +277,10 @@ class RegionResult:
                 cols["r_hi"].append(math.nan)
                 cols["lo_condition"].append("none")
                 cols["hi_condition"].append("none")
+                if oop is not None:
+                    cols["out_of_plane_abs"].append(float(oop.modulus[i, j]))
+                    cols["out_of_plane_dominant"].append(False)
+                    cols["out_of_plane_dominant_length"].append(math.nan)
             order = np.lexsort((np.array(cols["interval"]), np.array(cols["theta_deg"]), np.array(cols["eta"])))
             cols = {k: [v[i] for i in order] for k, v in cols.items()}
         cols["allowed"] = [bool(t <= lr.THETA_GEOMETRIC_MAX) for t in cols["theta_deg"]]
@@ -248,7 +295,7 @@ class RegionResult:
         counts = {}
         for name in list(self.lo_condition) + list(self.hi_condition):
             counts[name] = counts.get(name, 0) + 1
-        return {
+        out = {
             "points": int(self.grid.size), "computed": int(computed.sum()), "with_collapse": int(nonempty.sum()),
             "intervals": int(len(self.r_lo)), "intervals_with_r_lo_above_0": int(np.sum(np.asarray(self.r_lo) > 0)),
             "max_r_max": float(np.nanmax(self.r_max)) if computed.any() else math.nan,
@@ -256,6 +303,13 @@ class RegionResult:
             "condition_counts": counts, "status": Status.parse(self.status).value, "problem": self.problem,
             "elapsed_s": self.elapsed_s,
         }
+        if self.out_of_plane is not None:
+            out.update({"dim": 3, "model": MODEL_3D.format(q=self.grid.I),
+                        "out_of_plane_dominant_fraction": self.out_of_plane.fraction,
+                        "out_of_plane_dominant_fraction_measure": FRACTION_MEASURE,
+                        "out_of_plane_dominant_points": self.out_of_plane.dominated_points,
+                        "out_of_plane_dominant_intervals": int(np.sum(self.out_of_plane.row_length > 0))})
+        return out
 
     def tables(self) -> dict:
         """The CSV file of the run: ``region.csv``, the long table (:meth:`long_table`) with one row per interval
@@ -423,6 +477,42 @@ def collapse_region(grid: RegionGrid, observer: Optional[Callable[[int, int], No
         lo_condition=[CONDITIONS[int(c)] for c in lo_kind], hi_condition=[CONDITIONS[int(c)] for c in hi_kind],
         status=status, message=message, problem=problem, elapsed_s=time.perf_counter() - t0,
     )
+
+
+MODEL_3D = ("3D spheres: the in-plane collapse region of the paper's matrix at I = q = {q:g} (the out-of-plane "
+            "block on W = u.z cannot create or forbid a collapse)")
+FRACTION_MEASURE = ("dominated r-length / collapse r-length, summed over the grid points with theta <= 120 and "
+                    "eta < 1 (on a uniform grid: the volume fraction in (eta, theta, r))")
+
+
+def collapse_region_3d(grid: RegionGrid, observer: Optional[Callable[[int, int], None]] = None) -> RegionResult:
+    """The 3D (three-sphere) collapse region: :func:`collapse_region` of the in-plane block at I = q = ``grid.I``
+    (the same compiled scan; no new kernel), plus where the out-of-plane pair dominates |u| inside each interval
+    (:class:`OutOfPlaneRegion`, bisected to ``grid.tol`` in r)."""
+    result = collapse_region(grid, observer)
+    q, shape = grid.I, grid.shape
+    cos_grid = np.cos(np.radians(grid.theta_deg))[None, :]
+    eta_grid = grid.eta[:, None]
+    modulus = l3.out_of_plane_modulus(eta_grid, q, cos_grid)
+    a = l3.out_of_plane_coefficient(eta_grid, q, cos_grid)
+    complex_pair = 0.25 * a * a + eta_grid < 0.0
+    row_cos = np.cos(np.radians(result.theta_deg))
+    row_modulus = l3.out_of_plane_modulus(result.eta, q, row_cos)
+    row_length = l3.dominated_length(result.r_lo, result.r_hi, result.eta, q, row_cos, grid.tol)
+    # grid indices of each row (the grid's values are unique: first occurrences)
+    index_eta = {float(v): k for k, v in enumerate(grid.eta)}
+    index_theta = {float(v): k for k, v in enumerate(grid.theta_deg)}
+    i_eta = np.array([index_eta[float(v)] for v in result.eta], dtype=np.int64)
+    i_theta = np.array([index_theta[float(v)] for v in result.theta_deg], dtype=np.int64)
+    point_length = np.where(result.n_intervals >= 0, 0.0, math.nan)
+    np.add.at(point_length, (i_eta, i_theta), row_length)
+    counted = (result.theta_deg <= lr.THETA_GEOMETRIC_MAX) & (result.eta < 1.0)
+    total = float(np.sum((result.r_hi - result.r_lo)[counted]))
+    fraction = float(np.sum(row_length[counted])) / total if total > 0 else math.nan
+    oop = OutOfPlaneRegion(q=q, modulus=modulus.reshape(shape), complex_pair=complex_pair.reshape(shape),
+                           row_length=row_length, row_modulus=row_modulus, point_length=point_length,
+                           fraction=fraction)
+    return dataclasses.replace(result, out_of_plane=oop)
 
 
 def collapse_intervals(eta: float, theta_deg: float, I=1.5, tol: float = DEFAULT_TOL,  # noqa: E741
