@@ -489,6 +489,7 @@ def collapse_region_3d(grid: RegionGrid, observer: Optional[Callable[[int, int],
     """The 3D (three-sphere) collapse region: :func:`collapse_region` of the in-plane block at I = q = ``grid.I``
     (the same compiled scan; no new kernel), plus where the out-of-plane pair dominates |u| inside each interval
     (:class:`OutOfPlaneRegion`, bisected to ``grid.tol`` in r)."""
+    t0 = time.perf_counter()
     result = collapse_region(grid, observer)
     q, shape = grid.I, grid.shape
     cos_grid = np.cos(np.radians(grid.theta_deg))[None, :]
@@ -498,7 +499,13 @@ def collapse_region_3d(grid: RegionGrid, observer: Optional[Callable[[int, int],
     complex_pair = 0.25 * a * a + eta_grid < 0.0
     row_cos = np.cos(np.radians(result.theta_deg))
     row_modulus = l3.out_of_plane_modulus(result.eta, q, row_cos)
-    row_length = l3.dominated_length(result.r_lo, result.r_hi, result.eta, q, row_cos, grid.tol)
+    replace = {}
+    try:
+        row_length = l3.dominated_length(result.r_lo, result.r_hi, result.eta, q, row_cos, grid.tol)
+    except KeyboardInterrupt:  # the region is kept; the dominance is unknown (NaN), as for uncomputed points
+        row_length = np.full(result.r_lo.size, math.nan)
+        replace = {"status": Status.INTERRUPTED,
+                   "message": "interrupted while locating where the out-of-plane pair dominates; region kept"}
     # grid indices of each row (the grid's values are unique: first occurrences)
     index_eta = {float(v): k for k, v in enumerate(grid.eta)}
     index_theta = {float(v): k for k, v in enumerate(grid.theta_deg)}
@@ -508,11 +515,11 @@ def collapse_region_3d(grid: RegionGrid, observer: Optional[Callable[[int, int],
     np.add.at(point_length, (i_eta, i_theta), row_length)
     counted = (result.theta_deg <= lr.THETA_GEOMETRIC_MAX) & (result.eta < 1.0)
     total = float(np.sum((result.r_hi - result.r_lo)[counted]))
-    fraction = float(np.sum(row_length[counted])) / total if total > 0 else math.nan
+    fraction = float(np.sum(row_length[counted])) / total if total > 0 else math.nan  # NaN if interrupted
     oop = OutOfPlaneRegion(q=q, modulus=modulus.reshape(shape), complex_pair=complex_pair.reshape(shape),
                            row_length=row_length, row_modulus=row_modulus, point_length=point_length,
                            fraction=fraction)
-    return dataclasses.replace(result, out_of_plane=oop)
+    return dataclasses.replace(result, out_of_plane=oop, elapsed_s=time.perf_counter() - t0, **replace)
 
 
 def collapse_intervals(eta: float, theta_deg: float, I=1.5, tol: float = DEFAULT_TOL,  # noqa: E741

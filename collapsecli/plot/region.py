@@ -29,7 +29,9 @@ def region_figure(result, *, title: str | None = None):
 
     Marked: theta > 120 degrees (geometrically prohibited, hatched), the region without collapse (white, incl. the
     small-angle prohibited region at large eta), the critical angle of corrected eq. (11) and the points where the
-    collapse set does not start at r = 0 (erratum 4, outlined).
+    collapse set does not start at r = 0 (erratum 4, outlined). For 3D spheres (``result.out_of_plane`` set) the
+    region is the in-plane one at I = q, and the points where the out-of-plane pair dominates |u| somewhere in
+    their collapse set are outlined too.
     """
     grid = result.grid
     r_max = np.where(result.n_intervals >= 0, result.r_max, np.nan)
@@ -37,7 +39,9 @@ def region_figure(result, *, title: str | None = None):
     fig, (top, ax) = new_figure(7.6, 6.6, layout=None, nrows=2, sharex=True,
                                 gridspec_kw={"height_ratios": [1, 4.2], **FRAME})
     _draw_nonrotating(top, grid.theta_deg, np.asarray(result.nonrotating_r_max))
-    top.set_title(title or f"collapse region of the linear theory, I = {grid.I:g}", fontsize=11)
+    default_title = (f"collapse region of the linear theory, I = {grid.I:g}" if result.out_of_plane is None else
+                     f"3D spheres: in-plane collapse region at I = q = {grid.I:g}")
+    top.set_title(title or default_title, fontsize=11)
     filled = _draw_rotating(ax, result, r_max)
     bar = fig.colorbar(filled, cax=fig.add_axes(COLORBAR), ticks=LEVELS)
     bar.set_label(f"{R_MAX}: collapse possible for r below (linear theory)")
@@ -82,7 +86,23 @@ def _draw_rotating(ax, result, r_max: np.ndarray):
     wedge = np.where(np.isfinite(r_min_rot) & (r_min_rot > 0), 1.0, 0.0)
     if wedge.any():
         ax.contour(theta, eta_rot, wedge, levels=[0.5], colors="m", linewidths=1.2)
+    dominated = _out_of_plane_points(result)
+    if dominated is not None and dominated[rotating].any():
+        ax.contour(theta, eta_rot, dominated[rotating].astype(float), levels=[0.5], colors=OUT_OF_PLANE_COLOUR,
+                   linewidths=1.4, linestyles="--")
     return filled
+
+
+#: Outline of the points where the out-of-plane pair dominates |u| (3D).
+OUT_OF_PLANE_COLOUR = "tab:red"
+
+
+def _out_of_plane_points(result):
+    """(n_eta, n_theta) bool: the out-of-plane pair dominates |u| for part of the point's collapse set; None in 2D."""
+    oop = result.out_of_plane
+    if oop is None:
+        return None
+    return np.nan_to_num(oop.point_length, nan=0.0) > 0.0
 
 
 def _mark_angles(top, ax, result, r_max: np.ndarray) -> None:
@@ -122,6 +142,10 @@ def _legend_and_limits(ax, result) -> None:
         legend.append(Line2D([], [], color="k", ls=":", lw=2.0, label="η = 1: nonrotating (strip above)"))
     if np.any(np.isfinite(result.r_min) & (result.r_min > 0)):
         legend.append(Patch(facecolor="none", edgecolor="m", label="collapse only for r in (r_lo, r_hi), r_lo > 0"))
+    dominated = _out_of_plane_points(result)
+    if dominated is not None and dominated.any():
+        legend.append(Patch(facecolor="none", edgecolor=OUT_OF_PLANE_COLOUR, ls="--",
+                            label="3D: out-of-plane pair dominates |u| for some r"))
     ax.legend(handles=legend, loc="lower left", fontsize=8, framealpha=0.9)
     ax.set_xlabel("θ (degrees)")
     ax.set_ylabel("η (tangential restitution)")
