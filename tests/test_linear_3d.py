@@ -323,3 +323,14 @@ def test_dominated_length_against_a_fine_sampling(eta, theta, r_hi):
     assert abs(got - slow) <= 2 * r_hi / 4001
     if theta != 60.0 and eta < 0:
         assert 0.0 < got < r_hi  # a crossing inside: the bisection is exercised
+
+
+def test_collinear_out_of_plane_pair_is_the_in_plane_tangential_pair(rng):
+    """theta = 0: rotating the plane about the chain turns W into the in-plane tangential motion, so the out-of-plane
+    roots are two of the in-plane ones (to the eigensolver's round-off) and the tie is reported as not dominating."""
+    for _ in range(10):
+        r, eta, q = rng.uniform(0.0, 0.5), rng.uniform(-0.9, 0.9), rng.uniform(0.2, 2.0)
+        a = l3.analyse_3d(CollisionParams(r, eta, q), 0.0)
+        for z in a.out_of_plane_eigenvalues:
+            assert np.min(np.abs(a.in_plane.eigenvalues - z)) < 1e-12  # eigvals of a 4x4 with O(1) entries
+        assert not a.out_of_plane_dominant and l3.NOTE_3D_COLLINEAR in a.notes
