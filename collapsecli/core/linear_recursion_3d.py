@@ -169,16 +169,20 @@ def analyse_3d(params: CollisionParams, theta_deg: float) -> LinearAnalysis3D:
     """Linear analysis of three-sphere collapse; ``params.I`` is the spheres' q (0.4 for uniform spheres)."""
     if not isinstance(params, CollisionParams):
         raise ParameterError("params", params, "a CollisionParams")
-    inner = lr.analyse(params, theta_deg)
+    return with_out_of_plane(lr.analyse(params, theta_deg))
+
+
+def with_out_of_plane(inner: lr.LinearAnalysis) -> LinearAnalysis3D:
+    """The 3D analysis from the in-plane one (the paper's 4x4 analysed at I = q): adds the out-of-plane block."""
     c = math.cos(math.radians(inner.theta_deg))
-    q = params.I
-    dominant, other = out_of_plane_eigenvalues(params.eta, q, c)
+    q, eta = inner.I, inner.eta
+    dominant, other = out_of_plane_eigenvalues(eta, q, c)
     in_max = float(abs(inner.eigenvalues[0]))
-    notes = (inner.notes + (NOTE_3D,) + ((NOTE_3D_SMOOTH,) if params.eta == 1.0 else ())
+    notes = (inner.notes + (NOTE_3D,) + ((NOTE_3D_SMOOTH,) if eta == 1.0 else ())
              + ((NOTE_3D_COLLINEAR,) if c == 1.0 else ()))
     return LinearAnalysis3D(
-        in_plane=inner, q=q, out_of_plane_a=out_of_plane_coefficient(params.eta, q, c),
-        out_of_plane_matrix=np.array(out_of_plane_matrix_generic(params.eta, q, c), dtype=float) + 0.0,
+        in_plane=inner, q=q, out_of_plane_a=out_of_plane_coefficient(eta, q, c),
+        out_of_plane_matrix=np.array(out_of_plane_matrix_generic(eta, q, c), dtype=float) + 0.0,
         out_of_plane_eigenvalues=np.array([dominant, other]), lambda_out_of_plane=dominant,
         out_of_plane_dominant=dominates(abs(dominant), in_max, c), notes=notes,
     )
@@ -187,8 +191,7 @@ def analyse_3d(params: CollisionParams, theta_deg: float) -> LinearAnalysis3D:
 def analyse_points_3d(rs, etas, qs, thetas) -> list[LinearAnalysis3D]:
     """:func:`analyse_3d` for every combination (order and duplicates as
     :func:`~collapsecli.core.linear_recursion.analyse_points`)."""
-    return [analyse_3d(CollisionParams(a.r, a.eta, a.I), a.theta_deg)
-            for a in lr.analyse_points(rs, etas, qs, thetas)]
+    return [with_out_of_plane(a) for a in lr.analyse_points(rs, etas, qs, thetas)]
 
 
 def _complex_record(z: complex) -> dict:
