@@ -227,9 +227,10 @@ def analysis_record_3d(a: LinearAnalysis3D, flat: bool = False) -> dict:
 
 #: Cells per collapse interval on which dominance is sampled before each change is bisected: a dominated stretch
 #: that starts and ends inside one cell can be missed (like the region scan's own caveat). Over the default region
-#: grid (eta step 0.01, theta step 1 degree, q = 0.4) 16, 32, 64 and 128 cells give the same total dominated length
-#: to 1e-15 relative (the stretch is a single [r_lo, r*) where it exists).
-DOMINANCE_CELLS = 16
+#: grid (eta step 0.01, theta 0..180 step 1 degree) 4, 8, 16 and 64 cells give the same total dominated length to
+#: 1e-12 relative at q = 0.4 and 1.5 (64 cells find one more stretch at q = 1.5, of length 4e-10): where the
+#: stretch exists it is one end of the interval. The cost is the numpy eigenvalues at the cells + 1 points.
+DOMINANCE_CELLS = 8
 
 
 def in_plane_max_modulus(r, eta, q: float, cos_theta) -> np.ndarray:
