@@ -245,10 +245,6 @@ class RegionResult:
     elapsed_s: float = 0.0
     out_of_plane: Optional[OutOfPlaneRegion] = None
 
-    @property
-    def dim(self) -> int:
-        return 2 if self.out_of_plane is None else 3
-
     def intervals_at(self, i_eta: int, i_theta: int) -> list[Interval]:
         """The intervals at grid point (eta[i_eta], theta[i_theta])."""
         eta, theta = self.grid.eta[i_eta], self.grid.theta_deg[i_theta]
