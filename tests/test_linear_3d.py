@@ -294,11 +294,12 @@ def test_examples_against_mpmath(point, lam_in, mods_out, is_complex):
 def test_smooth_spheres_out_of_plane_pair_is_plus_minus_one():
     """eta = 1: a = 0 and the pair is +-1 (tangential z-velocities only swap), tied with the in-plane +-1 modes:
     not dominating."""
-    a = l3.analyse_3d(CollisionParams(0.05, 1.0, 0.4), 60.0)
-    assert a.out_of_plane_a == 0.0
-    assert list(a.out_of_plane_eigenvalues) == [1.0, -1.0]
-    assert not a.out_of_plane_dominant
-    assert l3.NOTE_3D_SMOOTH in a.notes
+    for theta in (60.0, 30.0):  # q - cos(theta) < 0 and > 0 (a = +0.0 and -0.0)
+        a = l3.analyse_3d(CollisionParams(0.05, 1.0, 0.4), theta)
+        assert a.out_of_plane_a == 0.0 and math.copysign(1.0, a.out_of_plane_a) == 1.0
+        assert list(a.out_of_plane_eigenvalues) == [1.0, -1.0]
+        assert not a.out_of_plane_dominant
+        assert l3.NOTE_3D_SMOOTH in a.notes
 
 
 # -- the dominated stretch of an r interval --------------------------------------------------------------------

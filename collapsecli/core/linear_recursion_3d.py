@@ -94,7 +94,7 @@ def out_of_plane_eigenvalues(eta: float, q: float, cos_theta: float) -> tuple[co
     a = out_of_plane_coefficient(eta, q, cos_theta)
     disc = 0.25 * a * a + eta
     if disc >= 0.0:
-        big = 0.5 * a + math.copysign(math.sqrt(disc), a)
+        big = 0.5 * a + (math.sqrt(disc) if a >= 0.0 else -math.sqrt(disc))  # a = -0.0 (eta = 1) counts as 0
         small = -eta / big if big != 0.0 else 0.0
         return complex(big) + 0.0, complex(small) + 0.0
     root = math.sqrt(-disc)
@@ -181,7 +181,7 @@ def with_out_of_plane(inner: lr.LinearAnalysis) -> LinearAnalysis3D:
     notes = (inner.notes + (NOTE_3D,) + ((NOTE_3D_SMOOTH,) if eta == 1.0 else ())
              + ((NOTE_3D_COLLINEAR,) if c == 1.0 else ()))
     return LinearAnalysis3D(
-        in_plane=inner, q=q, out_of_plane_a=out_of_plane_coefficient(eta, q, c),
+        in_plane=inner, q=q, out_of_plane_a=out_of_plane_coefficient(eta, q, c) + 0.0,  # no -0.0
         out_of_plane_matrix=np.array(out_of_plane_matrix_generic(eta, q, c), dtype=float) + 0.0,
         out_of_plane_eigenvalues=np.array([dominant, other]), lambda_out_of_plane=dominant,
         out_of_plane_dominant=dominates(abs(dominant), in_max, c), notes=notes,
