@@ -73,3 +73,43 @@ def collide3d_smooth_twin(v_i, v_j, n, a_n):
 def kinetic_energy3d(velocities, spins, q):
     """``sum |v|^2/2 + (q/2) sum |w|^2`` for sequences of 3-vectors (unit mass and radius)."""
     return sum(dot3(v, v) for v in velocities) / 2 + q * sum(dot3(w, w) for w in spins) / 2
+
+
+def _py(kernel_function):
+    """The plain-Python body of a kernel (the kernel itself when numba is disabled)."""
+    return getattr(kernel_function, "py_func", kernel_function)
+
+
+def collision_time3d_twin(dx, dv):
+    """Time until contact of two spheres (relative position ``dx`` and velocity ``dv``, 3-tuples, j minus i), or
+    ``inf``; negative for an approaching overlapping pair.
+
+    For ``float`` it runs the kernel's algorithm (:func:`collapsecli.kernels.collision3d.collision_time3d`,
+    compensated contact excess and graze discriminant) and agrees with it bit for bit; for ``mpf`` it is the
+    direct formula ``c / (-b + sqrt(b^2 - |dv|^2 c))`` at the working precision.
+    """
+    import math
+
+    import mpmath
+
+    if all(isinstance(a, float) for a in (*dx, *dv)):
+        from collapsecli.kernels.collision3d import collision_time3d
+
+        return _py(collision_time3d)(*dx, *dv)
+    b = dot3(dx, dv)
+    if b >= 0:
+        return math.inf
+    c = dot3(dx, dx) - 4
+    discriminant = b * b - dot3(dv, dv) * c
+    if discriminant <= 0:
+        return math.inf
+    return c / (-b + mpmath.sqrt(discriminant))
+
+
+def contact_excess3d_twin(d):
+    """``|d|^2 - 4`` for a centre-to-centre 3-tuple: the kernel's compensated sum for floats, direct for mpf."""
+    if all(isinstance(a, float) for a in d):
+        from collapsecli.kernels.collision3d import contact_excess3d
+
+        return _py(contact_excess3d)(*d)
+    return dot3(d, d) - 4

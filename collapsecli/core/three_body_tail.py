@@ -48,6 +48,11 @@ class TailFit:
     gap_ratio: float
     theory: LinearAnalysis
 
+    @staticmethod
+    def series(sequence: np.ndarray) -> dict:
+        """The named quantities of a record the fit compares (:func:`fig2_series`; the 3D fit adds |W_c|)."""
+        return fig2_series(sequence)
+
     @property
     def n_points(self) -> int:
         return self.last - self.first + 1
@@ -70,7 +75,7 @@ class TailFit:
         Quantities as in :meth:`rows`; absent where the theory has no value.
         """
         index = np.arange(self.first, self.last + 1, dtype=float)
-        data = fig2_series(sequence[self.first:self.last + 1])
+        data = self.series(sequence[self.first:self.last + 1])
         lines = {}
         for name, _, ratio in self.rows():
             q = data[name]
