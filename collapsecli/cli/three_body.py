@@ -18,10 +18,11 @@ from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, Quiet
                                     count_value, run_command, seed_value, write_json_file)
 from collapsecli.core import precision
 from collapsecli.core import three_body as tb
+from collapsecli.core import three_body3d as tb3
 from collapsecli.core import trials
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams
-from collapsecli.io.scenes import load_scene
+from collapsecli.io.scenes import load_scene, load_scene3d
 
 #: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
 OUTPUT_FILES = ("sequence.csv", "ratios.csv", "summary.json", "fig2.png")
@@ -48,6 +49,13 @@ default threshold then scales down to 1e-(N-4) ({precision.FLOAT64_THRESHOLD:g} 
 the cheapest of these that resolves --gap (alias --threshold) and, if a run loses precision, re-runs it from
 its initial condition one rung up; the summary's "rungs" lists the rungs used.
 
+3D (--dim 3): three rough spheres with vector spins (--I default sphere, 0.4), the rule u = v_j - v_i - (w_i + w_j)
+x n, u_n' = -r u_n, u_t' = eta u_t, and the same precision ladder (float64, dd, mpmath). --theta starts on the
+in-plane eigenmode (the paper's 4x4 with I := q) plus the out-of-plane W mode with relative size --out-of-plane
+(default {tb3.DEFAULT_OUT_OF_PLANE:g}); --scene takes x, y, z, vx, vy, vz (and wx, wy, wz); --seed/--trial replay a trial
+of `collapse probability --dim 3`. sequence.csv gains W_c, the out-of-plane contact velocity (u.z of the centres'
+plane), and the tail fit sets |W_c| beside the out-of-plane block's modulus.
+
 Output: a summary on stderr (status, collisions, the fitted tail ratios of |V|, |u x n|, t_i, d_i next to the
 theory's lambda, lambda, r/lambda^2, r/lambda, final theta); with --out DIR: sequence.csv (one row per
 collision), summary.json, ratios.csv, fig2.png, metadata.json. --format csv|json puts the sequence (csv) or
@@ -64,9 +72,10 @@ def three_body_command(
     r: Annotated[float, typer.Option("--r", help="Normal restitution r, 0 <= r <= 1.")] = 0.1,
     eta: Annotated[float, typer.Option("--eta", help="Tangential restitution eta, -1 <= eta <= 1 (1: smooth, no "
                                        "spin; -1: perfectly rough).")] = 0.05,
-    inertia: Annotated[str, typer.Option("--I", help="Moment of inertia about the centre / (m R^2), > 0, or a body "
-                                         "name: paper (1.5, the paper's value), disk (0.5), sphere (0.4), ring "
-                                         "(1.0).")] = "1.5",
+    inertia: Annotated[Optional[str], typer.Option("--I", help="Moment of inertia about the centre / (m R^2), > 0, "
+                                                   "or a body name: paper (1.5, the paper's value), disk (0.5), "
+                                                   "sphere (0.4), ring (1.0) (default: 1.5 in 2D, sphere in "
+                                                   "3D).")] = None,
     theta: Annotated[Optional[float], typer.Option("--theta", help="Eigenmode scene: angle at the central disk in "
                                                    "degrees, 0 <= theta < 120 (default: 84.8 when no --scene or "
                                                    "--seed is given).")] = None,
@@ -76,6 +85,10 @@ def three_body_command(
     off_mode: Annotated[Optional[float], typer.Option("--off-mode", help="Eigenmode scene: add this amount (0..10) of "
                                                       "a fixed unit direction orthogonal to the eigenmode, to watch "
                                                       "the approach to it (default 0).")] = None,
+    out_of_plane: Annotated[Optional[float], typer.Option("--out-of-plane", help="Eigenmode scene, --dim 3: size of "
+                                                          "the out-of-plane (W) mode relative to the in-plane one, "
+                                                          f"0..{tb3.OUT_OF_PLANE_MAX:g} (default "
+                                                          f"{tb3.DEFAULT_OUT_OF_PLANE:g}).")] = None,
     scene_file: Annotated[Optional[Path], typer.Option("--scene", help="Scene file (JSON or CSV) with x, y, vx, vy "
                                                        "and optionally w of three disks.")] = None,
     seed: Annotated[Optional[str], typer.Option("--seed", metavar="INTEGER", help="Scene of a Monte Carlo trial: "
@@ -98,21 +111,32 @@ def three_body_command(
                                         "decimal digits of mpmath (16..300).")] = "float64",
     max_collisions: Annotated[str, typer.Option("--max-collisions", metavar="INTEGER", help="Collision cap, "
                                                 "1 <= max-collisions <= 1e15.")] = str(tb.DEFAULT_MAX_COLLISIONS),
+    dim: Annotated[str, typer.Option("--dim", metavar="2|3", help="Dimension: 2 (disks, the paper) or 3 (spheres "
+                                     "with vector spins).")] = "2",
     out: OutOption = None,
     fmt: FormatOption = OutputFormat.table,
     quiet: QuietOption = False,
     verbose: VerboseOption = False,
 ):
-    params = CollisionParams(r, eta, inertia)
+    dim = dimension_value(dim)
+    params = CollisionParams(r, eta, inertia if inertia is not None else ("sphere" if dim == 3 else "1.5"))
     chosen_digits, gap_threshold, climb = precision.resolve_ladder(digits, gap_threshold)
     max_collisions = count_value(max_collisions, "max-collisions", *tb.MAX_COLLISIONS_RANGE)
-    scene = _scene(params, theta, spectator_gap, off_mode, scene_file, seed, trial, chunk_size, nu)
+    if dim == 3:
+        if off_mode is not None:
+            raise ParameterError("off-mode", off_mode, "only with --dim 2", "in 3D use --out-of-plane")
+        scene = _scene3d(params, theta, spectator_gap, out_of_plane, scene_file, seed, trial, chunk_size, nu)
+    else:
+        if out_of_plane is not None:
+            raise ParameterError("out-of-plane", out_of_plane, "only with --dim 3", "a 2D scene has no z axis")
+        scene = _scene(params, theta, spectator_gap, off_mode, scene_file, seed, trial, chunk_size, nu)
     settings = tb.RunSettings(gap_threshold=gap_threshold, max_collisions=max_collisions, digits=chosen_digits,
                               climb=climb)
     session = Session("three-body", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
     _warn_below_floor(session, settings)
+    run_parameters = tb3.run_parameters3d if dim == 3 else tb.run_parameters
     run_command(session, lambda: _run(session, params, scene, settings),
-                parameters=tb.run_parameters(params, scene, settings), report=_outputs, figures=_figures,
+                parameters=run_parameters(params, scene, settings), report=_outputs, figures=_figures,
                 stdout="sequence.csv" if fmt is OutputFormat.csv else None, seed=scene.info.get("seed"),
                 extra_metadata=lambda result: {"timings_s": {"run": result.elapsed_s,
                                                              "total": _elapsed(session)}})
@@ -121,20 +145,26 @@ def three_body_command(
 three_body_command.__doc__ = HELP
 
 
-def _scene(params, theta, gap, off_mode, scene_file, seed, trial, chunk_size, nu) -> tb.Scene:
-    """The one scene the options ask for. An option of another scene kind is refused (it would be ignored):
-    --spectator-gap/--off-mode belong to the eigenmode scene, --trial/--chunk-size/--nu to --seed."""
+def _check_scene_options(theta, scene_file, seed, belongs) -> None:
+    """One scene kind at most, and no option of another kind (``belongs``: (name, value, kind) triples)."""
     given = [name for name, value in (("theta", theta), ("scene", scene_file), ("seed", seed)) if value is not None]
     if len(given) > 1:
         raise ParameterError(given[1], {"theta": theta, "scene": scene_file, "seed": seed}[given[1]],
                              "one scene: --theta, --scene or --seed", f"--{given[0]} is given too")
     kind = given[0] if given else "theta"
-    for name, value, needs in (("spectator-gap", gap, "theta"), ("off-mode", off_mode, "theta"),
-                               ("trial", trial, "seed"), ("chunk-size", chunk_size, "seed"), ("nu", nu, "seed")):
+    for name, value, needs in belongs:
         if value is not None and kind != needs:
             what = ("the eigenmode scene (--theta, the default), not --" + kind if needs == "theta"
                     else "--seed S (the trial of a probability run)")
             raise ParameterError(name, value, f"only with {what}", "it would be ignored")
+
+
+def _scene(params, theta, gap, off_mode, scene_file, seed, trial, chunk_size, nu) -> tb.Scene:
+    """The one scene the options ask for. An option of another scene kind is refused (it would be ignored):
+    --spectator-gap/--off-mode belong to the eigenmode scene, --trial/--chunk-size/--nu to --seed."""
+    _check_scene_options(theta, scene_file, seed, (("spectator-gap", gap, "theta"), ("off-mode", off_mode, "theta"),
+                                                   ("trial", trial, "seed"), ("chunk-size", chunk_size, "seed"),
+                                                   ("nu", nu, "seed")))
     if scene_file is not None:
         return load_scene(scene_file)
     if seed is not None:
@@ -143,6 +173,32 @@ def _scene(params, theta, gap, off_mode, scene_file, seed, trial, chunk_size, nu
     return tb.eigenmode_scene(params, DEFAULT_THETA if theta is None else theta,
                               gap=tb.EIGENMODE_GAP if gap is None else gap,
                               off_mode=0.0 if off_mode is None else off_mode)
+
+
+def dimension_value(dim) -> int:
+    """``--dim`` as 2 or 3, or :class:`ParameterError` naming the option."""
+    text = str(dim).strip().lower().removesuffix("d")
+    if text not in ("2", "3"):
+        raise ParameterError("dim", dim, "2 (disks) or 3 (spheres)")
+    return int(text)
+
+
+def _scene3d(params, theta, gap, out_of_plane, scene_file, seed, trial, chunk_size, nu) -> tb3.Scene3D:
+    """The one 3D scene the options ask for (the rules of :func:`_scene`)."""
+    _check_scene_options(theta, scene_file, seed, (("spectator-gap", gap, "theta"),
+                                                   ("out-of-plane", out_of_plane, "theta"), ("trial", trial, "seed"),
+                                                   ("chunk-size", chunk_size, "seed"), ("nu", nu, "seed")))
+    if scene_file is not None:
+        return load_scene3d(scene_file)
+    if seed is not None:
+        from collapsecli.core import trials3d
+
+        return trials3d.seeded_scene3d(seed_value(seed), params,
+                                       count_value(trial or 0, "trial", *trials.TRIAL_RANGE), nu=nu,
+                                       chunk_size=count_value(chunk_size, "chunk-size", *trials.CHUNK_SIZE_RANGE))
+    return tb3.eigenmode_scene3d(params, DEFAULT_THETA if theta is None else theta,
+                                 gap=tb.EIGENMODE_GAP if gap is None else gap,
+                                 out_of_plane=tb3.DEFAULT_OUT_OF_PLANE if out_of_plane is None else out_of_plane)
 
 
 def _warn_below_floor(session: Session, settings: tb.RunSettings) -> None:
@@ -157,11 +213,12 @@ def _elapsed(session: Session) -> float:
 
 
 def _run(session: Session, params, scene, settings) -> tb.ThreeBodyResult:
+    run = tb3.run_three_body3d if isinstance(scene, tb3.Scene3D) else tb.run_three_body
     if settings.engine == "kernel" and settings.max_collisions < PROGRESS_MIN_CAP:
-        return tb.run_three_body(params, scene, settings)
+        return run(params, scene, settings)
     with session.observer("collisions", None, "collisions",
                           fields=lambda p: "" if math.isnan(p.next_gap) else f"next gap {p.next_gap:.1e}") as seen:
-        return tb.run_three_body(params, scene, settings, seen)
+        return run(params, scene, settings, seen)
 
 
 def _figures(result: tb.ThreeBodyResult):
@@ -196,7 +253,10 @@ def _report(session: Session, result: tb.ThreeBodyResult, summary: dict) -> None
             ("last next-pair gap", _g(summary["last_next_gap"], 3)),
             ("energy initial -> final", f"{result.energy_initial:.6g} -> {result.energy_final:.6g}"),
             ("time (s)", f"{result.elapsed_s:.3g}")]
-    session.table(f"three-body run: r = {p.r:g}, eta = {p.eta:g}, I = {p.I:g}", rows)
+    dim = " (3D spheres)" if isinstance(result, tb3.ThreeBodyResult3D) else ""
+    if dim:
+        rows.append(("centre-of-mass drift", _g(result.centre_of_mass_drift, 3)))
+    session.table(f"three-body run{dim}: r = {p.r:g}, eta = {p.eta:g}, I = {p.I:g}", rows)
     fit = result.fit
     if fit is not None:
         places = 7 if result.settings.digits is None else 10

@@ -25,6 +25,7 @@ from collapsecli.core.errors import InputFileError
 from collapsecli.core.many_body import DEFAULT_NU, ManyBodyState, box_side, check_state
 from collapsecli.core.params import check_range
 from collapsecli.core.three_body import Scene, magnitude_problem, scene_problem
+from collapsecli.core.three_body3d import Scene3D, scene3d_problem
 from collapsecli.io.tables import read_user_csv, read_user_json, write_table
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -117,6 +118,55 @@ def load_scene(path) -> Scene:
     if problem:
         raise InputFileError(path, problem)
     return Scene(x, v, w, "file", {"path": str(path)})
+
+
+#: Columns every 3D scene row needs (the spin components ``wx, wy, wz`` are optional, default 0).
+SCENE3D_COLUMNS = ("x", "y", "z", "vx", "vy", "vz")
+SCENE3D_SPINS = ("wx", "wy", "wz")
+
+
+def _sphere_rows(rows, path) -> np.ndarray:
+    """(3, 9) float rows x, y, z, vx, vy, vz, wx, wy, wz of a list of mappings (JSON objects or CSV rows)."""
+    out = []
+    for k, row in enumerate(rows):
+        if not isinstance(row, dict):
+            raise InputFileError(path, f"sphere {k} must be an object with x, y, z, vx, vy, vz (and wx, wy, wz)")
+        try:
+            out.append([float(row[c]) for c in SCENE3D_COLUMNS] + [float(row.get(c) or 0.0) for c in SCENE3D_SPINS])
+        except KeyError as exc:
+            raise InputFileError(path, f"sphere {k} has no {exc.args[0]!r}") from None
+        except (TypeError, ValueError):
+            raise InputFileError(path, f"sphere {k}: x, y, z, vx, vy, vz, wx, wy, wz must be numbers") from None
+    return np.array(out, dtype=float).reshape(-1, 9)
+
+
+def load_scene3d(path) -> Scene3D:
+    """Read a three-sphere scene (``collapse three-body --dim 3 --scene``): JSON ``{"spheres": [{x, y, z, vx, vy,
+    vz, wx, wy, wz} x3]}`` (or that list alone), or CSV with a header naming ``x, y, z, vx, vy, vz`` and optionally
+    ``wx, wy, wz`` (the format of :meth:`Scene3D.as_columns`), three rows. Spins default to 0; R = m = 1."""
+    path = Path(path)
+    if path.suffix.lower() == ".json" or _starts_like_json(path):
+        data = read_user_json(path)
+        if isinstance(data, dict) and "spheres" in data:
+            data = data["spheres"]
+        if not isinstance(data, list):
+            raise InputFileError(path, "expected {\"spheres\": [...]} or a list of three spheres")
+        table = _sphere_rows(data, path)
+    else:
+        header, body = read_user_csv(path)
+        names = [h.lower() for h in header]
+        missing = [c for c in SCENE3D_COLUMNS if c not in names]
+        if missing:
+            raise InputFileError(path, f"CSV needs the columns x, y, z, vx, vy, vz (and optionally wx, wy, wz); "
+                                       f"missing {missing}")
+        table = _sphere_rows([dict(zip(names, raw)) for raw in body], path)
+    if table.shape[0] != 3:
+        raise InputFileError(path, f"need exactly 3 spheres; got {table.shape[0]}")
+    x, v, w = table[:, 0:3], table[:, 3:6], table[:, 6:9]
+    problem = scene3d_problem(x, v, w)
+    if problem:
+        raise InputFileError(path, problem)
+    return Scene3D(x, v, w, "file", {"path": str(path)})
 
 
 # ====================================================================================== many-body state files ==

@@ -1,6 +1,7 @@
 """Figure of ``collapse three-body``: the paper's Fig. 2, the collapse sequence on a log scale against collision i.
 
-Draws a :class:`collapsecli.core.three_body.ThreeBodyResult`; the theory lines come from
+Draws a :class:`collapsecli.core.three_body.ThreeBodyResult` (or its 3D twin
+:class:`collapsecli.core.three_body3d.ThreeBodyResult3D`, which adds |W_c|); the theory lines come from
 :meth:`collapsecli.core.three_body.TailFit.theory_lines`. No physics is computed here.
 """
 
@@ -18,8 +19,11 @@ STYLE = {
     "|u x n|": dict(marker="o", color="tab:orange", mfc="white", label=r"$|\vec u_i^c\times\vec n_i^c|$"),
     "t_i": dict(marker="x", color="tab:green", mfc="tab:green", label=r"$t_i$ (time since the previous collision)"),
     "d_i": dict(marker="<", color="tab:red", mfc="tab:red", label=r"$d_i$ (spectator gap)"),
+    # 3D (three spheres): the out-of-plane contact velocity, against the out-of-plane block's modulus
+    "|W_c|": dict(marker="s", color="tab:purple", mfc="white", label=r"$|W_i^c|$ (out-of-plane, 3D)"),
 }
-THEORY_SYMBOL = {"|V^c|": r"\lambda", "|u x n|": r"\lambda", "t_i": r"r/\lambda^2", "d_i": r"r/\lambda"}
+THEORY_SYMBOL = {"|V^c|": r"\lambda", "|u x n|": r"\lambda", "t_i": r"r/\lambda^2", "d_i": r"r/\lambda",
+                 "|W_c|": r"|\lambda_\perp|"}
 
 
 def fig2_figure(result, *, title: str | None = None):
