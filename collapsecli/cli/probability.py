@@ -43,6 +43,13 @@ forbids collapse, e.g. a near-tie of eigenvalue moduli, or the mode mix will sep
 fly apart) or undecided (a cap, or no settled tail; never counted). p_verified counts the real collapses,
 p_deep the deep transients, each with its Wilson interval.
 
+3D (--dim 3), recipe "three-spheres-cube": three unit spheres (moment --I, default sphere 0.4) with centres
+uniform in a cube of side L = (4 pi / nu)^(1/3) (nu a volume fraction), the configuration redrawn on any
+overlap; velocities N(0, 1) per component; spins N(0, 1/q) per component (none for eta = 1); then the
+centre-of-mass frame, free space, the 3D float64 engine and the same separation criterion. Candidates are
+verified on the same ladder (double-double, then mpmath), the attractor judged by the in-plane block of the
+linear theory (the paper's 4x4 with I := q), which alone decides whether a collapse can happen.
+
 --r and --eta take a value, a list 0.1,0.2 or an inclusive range START:STOP:STEP; every (r, eta) pair is run.
 Trials run in chunks of --chunk-size with independent seeded streams, so the counts depend only on (--seed,
 --trials, --chunk-size): identical on 1 process, N processes or a dask cluster (--scheduler tcp://HOST:PORT).
@@ -56,12 +63,16 @@ fig4_probability.png (with its verified twin fig4_probability_verified.png), fig
 RValues = Annotated[str, typer.Option("--r", help="Normal restitution(s) r in [0, 1]: 0.1, 0.1,0.2 or 0.05:0.3:0.05.")]
 EtaValues = Annotated[str, typer.Option("--eta", help="Tangential restitution(s) eta in [-1, 1] (1: smooth, "
                                         "no spin); list or range like --r.")]
-IOption = Annotated[str, typer.Option("--I", help="Moment of inertia about the centre / (m R^2), > 0, or a body "
-                                      "name: paper (1.5, the paper's value), disk (0.5), sphere (0.4), ring (1.0).")]
+IOption = Annotated[Optional[str], typer.Option("--I", help="Moment of inertia about the centre / (m R^2), > 0, or a "
+                                                "body name: paper (1.5, the paper's value), disk (0.5), sphere "
+                                                "(0.4), ring (1.0) (default: 1.5 in 2D, sphere in 3D).")]
+DimOption = Annotated[str, typer.Option("--dim", metavar="2|3", help="Dimension: 2 (disks, the paper) or 3 "
+                                        "(spheres, recipe three-spheres-cube).")]
 TrialsOption = Annotated[str, typer.Option("--trials", help="Trials per (r, eta) point, 1 <= trials <= 1e15; "
                                            "1e7 notation accepted.")]
 NuOption = Annotated[float, typer.Option("--nu", help=f"Area fraction of the placement square, 0 < nu <= "
-                                         f"{mc.NU_MAX:g}; side L = sqrt(3 pi / nu).")]
+                                         f"{mc.NU_MAX:g}; side L = sqrt(3 pi / nu) (3D: volume fraction of the "
+                                         "cube, L = (4 pi / nu)^(1/3)).")]
 GapOption = Annotated[float, typer.Option("--gap", "--threshold", help="Separation criterion: collapse if the gap "
                                           "of the next colliding pair is below this (units of R) right after a "
                                           f"collision; {mc.MIN_GAP:g} <= gap < 1.")]
@@ -97,18 +108,27 @@ VerifyGapOption = Annotated[float, typer.Option("--verify-gap", help="Threshold 
 
 
 def probability_command(
-    r: RValues = "0.1", eta: EtaValues = "0.05", inertia: IOption = "1.5", trials: TrialsOption = "1e5",
+    r: RValues = "0.1", eta: EtaValues = "0.05", inertia: IOption = None, trials: TrialsOption = "1e5",
     nu: NuOption = mc.DEFAULT_NU, gap: GapOption = mc.DEFAULT_GAP,
     max_collisions: MaxCollisionsOption = str(mc.DEFAULT_MAX_COLLISIONS), seed: SeedOption = "0",
     chunk_size: ChunkSizeOption = str(mc.DEFAULT_CHUNK_SIZE), workers: WorkersOption = None,
     scheduler: SchedulerOption = None, connect_timeout: ConnectTimeoutOption = DEFAULT_CONNECT_TIMEOUT,
     resume: ResumeOption = False, verify: VerifyOption = True, verify_max: VerifyMaxOption = "all",
     verify_digits: VerifyDigitsOption = "auto", verify_gap: VerifyGapOption = mc.DEFAULT_VERIFY_GAP,
-    out: OutOption = None, fmt: FormatOption = OutputFormat.table, quiet: QuietOption = False,
+    dim: DimOption = "2", out: OutOption = None, fmt: FormatOption = OutputFormat.table, quiet: QuietOption = False,
     verbose: VerboseOption = False,
 ):
     # Every option is checked against its documented range here, before anything runs or is written.
-    recipe = mc.TrialRecipe(nu=nu, gap_threshold=gap, max_collisions=max_collisions)
+    from collapsecli.cli.three_body import dimension_value
+
+    dim = dimension_value(dim)
+    if dim == 3:
+        from collapsecli.core.trials3d import TrialRecipe3D
+
+        recipe = TrialRecipe3D(nu=nu, gap_threshold=gap, max_collisions=max_collisions)
+    else:
+        recipe = mc.TrialRecipe(nu=nu, gap_threshold=gap, max_collisions=max_collisions)
+    inertia = inertia if inertia is not None else ("sphere" if dim == 3 else "1.5")
     run = mc.ProbabilityRun.grid(parse_values(r, "r"), parse_values(eta, "eta"), inertia, trials=trials, seed=seed,
                                  chunk_size=chunk_size, recipe=recipe, verify=verify, verify_max=verify_max,
                                  verify_digits=verify_digits, verify_gap=verify_gap)
@@ -173,7 +193,8 @@ def _report(session: Session, result: mc.ProbabilityResult) -> None:
                            f"{p.false_alarms:,}", f"{p.undecided:,}", _sci(p.p_verified), v_interval))
     trials = sorted({p.trials for p in points})
     per_point = f"{trials[0]:,}" if len(trials) == 1 else f"{trials[0]:,}..{trials[-1]:,}"
-    session.table(f"Collapse probability, {per_point} trials per point (I = {run.I:g}, nu = {run.recipe.nu:g}, "
+    bodies = "three spheres, " if getattr(run.recipe, "dim", 2) == 3 else ""
+    session.table(f"Collapse probability, {bodies}{per_point} trials per point (I = {run.I:g}, nu = {run.recipe.nu:g}, "
                   f"gap < {run.recipe.gap_threshold:g}, seed {run.seed})", rows,
                   ("r", "eta", "collapses", "p", "95% CI"))
     if verified:

@@ -19,6 +19,8 @@ with (3, 3) float64 arrays of high and low words for positions, velocities and s
 
 import math
 
+import numpy as np
+
 from collapsecli.kernels import status as st
 from collapsecli.kernels.collision import GRAZE_FRACTION
 from collapsecli.kernels.double_double import (DD_EPS, dd_add, dd_add_fp, dd_div, dd_lt, dd_mul, dd_mul_fp,
@@ -328,3 +330,38 @@ def advance3d_dd(x, x_lo, v, v_lo, w, w_lo, time, time_lo, last_pair, coefficien
             record[n, COL_WC] = w_c
         last_pair = p
         n += 1
+
+
+@kernel
+def tail_state_dd(x, x_lo, v, v_lo, w, w_lo, last_pair, next_pair):
+    """``(V^c, U^c, V^s, U^s, cos_theta)`` of the in-plane linear theory right after a collision, formed in
+    double-double and rounded (collider ``last_pair``, spectator ``next_pair``, central ``3 - both``): with
+    ``u = v_k - v_c - (w_c + w_k) x n``, ``V = (v_k - v_c).n`` (from the velocities alone) and the cross parts
+    ``U`` from u. Twin: :func:`collapsecli.core.monte_carlo.verify3d.tail_state3d`."""
+    c = 3 - last_pair - next_pair
+    normal = np.empty((2, 6))  # unit normals c -> collider, c -> spectator: (x hi, lo, y hi, lo, z hi, lo)
+    for slot in range(2):
+        k = last_pair if slot == 0 else next_pair
+        dxh, dxl, dyh, dyl, dzh, dzl = _relative(x, x_lo, c, k)
+        sh, sl = _dot(dxh, dxl, dyh, dyl, dzh, dzl, dxh, dxl, dyh, dyl, dzh, dzl)
+        rh, rl = dd_sqrt(sh, sl)
+        normal[slot, 0], normal[slot, 1] = dd_div(dxh, dxl, rh, rl)
+        normal[slot, 2], normal[slot, 3] = dd_div(dyh, dyl, rh, rl)
+        normal[slot, 4], normal[slot, 5] = dd_div(dzh, dzl, rh, rl)
+    result = np.empty(5)
+    for slot in range(2):
+        k = last_pair if slot == 0 else next_pair
+        a = normal[slot]
+        b = normal[1 - slot]
+        dvxh, dvxl, dvyh, dvyl, dvzh, dvzl = _relative(v, v_lo, c, k)
+        vh, vl = _dot(dvxh, dvxl, dvyh, dvyl, dvzh, dvzl, a[0], a[1], a[2], a[3], a[4], a[5])
+        uxh, uxl, uyh, uyl, uzh, uzl = _contact_velocity(v, v_lo, w, w_lo, c, k, a[0], a[1], a[2], a[3], a[4], a[5],
+                                                         True)
+        uh, ul = _dot(uxh, uxl, uyh, uyl, uzh, uzl, b[0], b[1], b[2], b[3], b[4], b[5])
+        result[2 * slot] = vh + vl
+        result[2 * slot + 1] = uh + ul
+    a = normal[0]
+    b = normal[1]
+    ch, cl = _dot(a[0], a[1], a[2], a[3], a[4], a[5], b[0], b[1], b[2], b[3], b[4], b[5])
+    result[4] = -(ch + cl)
+    return result

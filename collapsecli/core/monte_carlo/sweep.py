@@ -139,9 +139,12 @@ class ProbabilityRun:
         """The ``collapse three-body`` command that replays trial ``trial`` of ``point`` (a PointResult or
         CollisionParams) with the float64 engine, as this run drew it (:func:`collapsecli.core.trials.
         replay_command`)."""
-        return replay_command(self.seed, trial, getattr(point, "params", point), nu=self.recipe.nu,
-                              chunk_size=self.chunk_size, gap_threshold=self.recipe.gap_threshold,
-                              max_collisions=self.recipe.max_collisions)
+        command = replay_command(self.seed, trial, getattr(point, "params", point), nu=self.recipe.nu,
+                                 chunk_size=self.chunk_size, gap_threshold=self.recipe.gap_threshold,
+                                 max_collisions=self.recipe.max_collisions)
+        if getattr(self.recipe, "dim", 2) == 3:  # 3D: the same options, replayed by three-body --dim 3
+            command = command.replace("three-body", "three-body --dim 3", 1)
+        return command
 
     def signature(self) -> dict:
         """What a checkpoint must agree on to be reused: everything that changes a chunk's record."""
@@ -150,7 +153,8 @@ class ProbabilityRun:
                 "gap": self.recipe.gap_threshold, "max_collisions": self.recipe.max_collisions,
                 "candidates_per_chunk": "all" if self.verify_max is None else self.verify_max,
                 "verify": ({"gap": plan.gap_threshold, "rungs": [[str(a), g] for a, g in plan.rungs()],
-                            "max_collisions": plan.max_collisions} if self.verify else None)}
+                            "max_collisions": plan.max_collisions} if self.verify else None),
+                **({"dim": 3, "recipe": self.recipe.name} if getattr(self.recipe, "dim", 2) == 3 else {})}
 
     def parameters(self) -> dict:
         """The run's parameters as recorded in metadata.json."""
@@ -162,7 +166,16 @@ class ProbabilityRun:
             "verify_rungs": [str(a) for a, _ in self.plan().rungs()] if self.verify else [],
             "verify_climb_gap": self.plan().deep_gap, "verify_max_collisions": self.verify_max_collisions,
             "recipe": RECIPE_TEXT,
+            **(self._parameters3d() if getattr(self.recipe, "dim", 2) == 3 else {}),
         }
+
+
+    def _parameters3d(self) -> dict:
+        """The metadata keys a 3D run changes: dimension, named recipe, the cube's side, the 3D ladder."""
+        from collapsecli.core.monte_carlo.verify3d import rungs3d
+
+        return {"dim": 3, "recipe": self.recipe.text, "recipe_name": self.recipe.name, "side_L": self.recipe.side,
+                "verify_rungs": [str(a) for a, _ in rungs3d(self.plan())] if self.verify else []}
 
 
 class _Sweep:

@@ -27,7 +27,6 @@ from collapsecli.core.monte_carlo.verify import (ITERATED_COLLISIONS, MIN_SETTLE
                                                  _theory, _verdict_name, recursion_block)
 from collapsecli.core.params import CollisionParams
 from collapsecli.core.precision import TD, digits_for_threshold
-from collapsecli.core.three_body import RunSettings
 from collapsecli.kernels import monte_carlo3d as mk3
 from collapsecli.kernels import status as codes
 from collapsecli.kernels import verify as kv
@@ -55,62 +54,91 @@ def tail_state3d(x, v, w, last_pair: int, next_pair: int, sqrt=math.sqrt) -> tup
     return [dot3(dvc, nc), dot3(uc, ns), dot3(dvs_, ns), dot3(us_, nc)], -dot3(nc, ns)
 
 
-def _engine(params: CollisionParams, x, v, w, arithmetic, gap: float, max_collisions: int):
-    """A 3D engine path (double-double or mpmath twin) on the float64 candidate state, recording."""
-    scene = t3.Scene3D(np.asarray(x), np.asarray(v), np.asarray(w), "candidate")
-    settings = RunSettings(gap_threshold=gap, max_collisions=max_collisions, digits=arithmetic, record=True)
-    return t3._path(params, scene, settings)
+class _Rung:
+    """One verification run of a 3D candidate from its exact float64 initial condition (the state the float64
+    engine received; no shift), in compiled double-double or in the mpmath twin at ``digits``."""
 
+    #: Collisions per engine call (the record array of a call is this long; a run is a few hundred).
+    CHUNK = 1024
 
-def _mp_state(path):
-    """The path's state as nested mpf lists at the current precision (double-double pairs summed exactly)."""
-    if isinstance(path, t3._TwinPath3D):
-        return path.x, path.v, path.w
-    to = cdd.to_mpf
-    return tuple([[to(float(h[k, d]), float(lo[k, d])) for d in range(3)] for k in range(3)]
-                 for h, lo in ((path.x, path.x_lo), (path.v, path.v_lo), (path.w, path.w_lo)))
+    def __init__(self, params: CollisionParams, x, v, w, arithmetic, coefficients_dd=None):
+        self.digits = arithmetic if isinstance(arithmetic, int) else None
+        self.rotating = params.rotating
+        self.last_pair, self.next_pair = -1, -1
+        if self.digits is None:
+            self.state = [np.array(a, dtype=float) for a in (x, v, w)]
+            self.low = [np.zeros((3, 3)) for _ in range(3)]
+            self.coefficients = cdd.coefficients_dd(params) if coefficients_dd is None else coefficients_dd
+            self.clock = (0.0, 0.0)
+        else:
+            with mpmath.workdps(self.digits):
+                self.state = [[[mpmath.mpf(float(a)) for a in row] for row in np.asarray(q, dtype=float)]
+                              for q in (x, v, w)]
+                self.coefficients = params.coefficients(mpmath.mpf)
+                self.clock = mpmath.mpf(0)
 
+    def advance(self, gap: float, budget: int):
+        """Run until the criterion at ``gap`` (or another stop, or ``budget`` collisions): (code, collisions,
+        record rows)."""
+        pieces, done, code = [], 0, codes.RUNNING
+        while code == codes.RUNNING and done < budget:
+            n = min(self.CHUNK, budget - done)
+            if self.digits is None:
+                (x, v, w), (xl, vl, wl) = self.state, self.low
+                record = np.zeros((n, t3.NCOL3))
+                code, m, hi, lo, self.last_pair, self.next_pair = t3.kernel_dd.advance3d_dd(
+                    x, xl, v, vl, w, wl, self.clock[0], self.clock[1], self.last_pair, self.coefficients,
+                    self.rotating, gap, n, record)
+                self.clock = (hi, lo)
+                pieces.append(record[:int(m)])
+            else:
+                rows = []
+                with mpmath.workdps(self.digits):
+                    code, m, self.clock, self.last_pair, self.next_pair = t3.advance3d_twin(
+                        *self.state, self.clock, self.last_pair, self.coefficients, self.rotating, mpmath.mpf(gap),
+                        n, rows, mpmath.mpf)
+                pieces.append(np.array([[float(a) for a in row] for row in rows]).reshape(-1, t3.NCOL3))
+            code, done = int(code), done + int(m)
+        return code, done, np.concatenate(pieces)
 
-def _tail(path) -> tuple[np.ndarray, float]:
-    x, v, w = _mp_state(path)
-    state, cos_theta = tail_state3d(x, v, w, path.last_pair, path.next_pair, mpmath.sqrt)
-    return (np.array([float(q) for q in state]), math.degrees(math.acos(min(1.0, max(-1.0, float(cos_theta))))))
-
-
-def _advance(path, gap: float, budget: int):
-    path.gap_threshold = path.gap_threshold.__class__(gap) if not isinstance(path.gap_threshold, float) else gap
-    path.pieces = []
-    code, m = path.step(budget)
-    rows = np.concatenate(path.pieces) if path.pieces else np.zeros((0, t3.NCOL3))
-    return int(code), int(m), rows
+    def tail(self) -> tuple[np.ndarray, float]:
+        """``((V^c, U^c, V^s, U^s), theta_deg)`` formed in the run's arithmetic, rounded to float64."""
+        if self.digits is None:
+            (x, v, w), (xl, vl, wl) = self.state, self.low
+            out = t3.kernel_dd.tail_state_dd(x, xl, v, vl, w, wl, self.last_pair, self.next_pair)
+            state, cos_theta = out[:4].copy(), float(out[4])
+        else:
+            with mpmath.workdps(self.digits):
+                values, cos = tail_state3d(*self.state, self.last_pair, self.next_pair, mpmath.sqrt)
+                state, cos_theta = np.array([float(q) for q in values]), float(cos)
+        return state, math.degrees(math.acos(min(1.0, max(-1.0, cos_theta))))
 
 
 def measure3d(params: CollisionParams, x, v, w, arithmetic, gap: float, max_collisions: int,
-              trigger_theta: float = math.nan) -> np.ndarray:
+              trigger_theta: float = math.nan, coefficients_dd=None) -> np.ndarray:
     """One rung (``'dd'`` or mpmath digits) on a 3D candidate: the measurements of the 2D
     :func:`collapsecli.core.monte_carlo.verify.measure_mp` as one row of :mod:`collapsecli.kernels.verify`'s
-    ``OUT_*`` columns, with the in-plane state and block."""
+    ``OUT_*`` columns, with the in-plane state and block. ``coefficients_dd``: the rule's (3, 2) double-double
+    coefficients if already computed (:func:`collapsecli.core.double_double.coefficients_dd`)."""
     out = np.full(kv.OUT_COLUMNS, math.nan)
     if math.isfinite(trigger_theta):
         out[kv.OUT_TRIGGER_CODE] = _theory(params, trigger_theta)[0]
-    digits = arithmetic if isinstance(arithmetic, int) else cdd.DIGITS
-    with mpmath.workdps(digits):
-        path = _engine(params, x, v, w, arithmetic, gap * 10.0 ** SETTLE_DECADES, max_collisions)
-        code, n_a, rows_a = _advance(path, gap * 10.0 ** SETTLE_DECADES, max_collisions)
-        gaps = rows_a[:, COL_NEXT_GAP]
-        least = float(np.nanmin(gaps)) if np.isfinite(gaps).any() else math.inf
-        out[[kv.OUT_STATUS, kv.OUT_COLLISIONS, kv.OUT_MIN_GAP]] = code, n_a, least
-        if code != codes.COLLAPSED:
-            return out
-        s_a, _ = _tail(path)
-        code, k, rows_b = _advance(path, gap, max_collisions - n_a)
-        if np.isfinite(rows_b[:, COL_NEXT_GAP]).any():
-            least = min(least, float(np.nanmin(rows_b[:, COL_NEXT_GAP])))
-        out[[kv.OUT_STATUS, kv.OUT_COLLISIONS, kv.OUT_MIN_GAP, kv.OUT_K]] = code, n_a + k, least, k
-        out[kv.OUT_ALTERNATING] = float(_alternates(rows_b))
-        if code != codes.COLLAPSED:
-            return out
-        s_b, theta = _tail(path)
+    path = _Rung(params, x, v, w, arithmetic, coefficients_dd)
+    code, n_a, rows_a = path.advance(gap * 10.0 ** SETTLE_DECADES, max_collisions)
+    gaps = rows_a[:, COL_NEXT_GAP]
+    least = float(np.nanmin(gaps)) if np.isfinite(gaps).any() else math.inf
+    out[[kv.OUT_STATUS, kv.OUT_COLLISIONS, kv.OUT_MIN_GAP]] = code, n_a, least
+    if code != codes.COLLAPSED:
+        return out
+    s_a, _ = path.tail()
+    code, k, rows_b = path.advance(gap, max_collisions - n_a)
+    if np.isfinite(rows_b[:, COL_NEXT_GAP]).any():
+        least = min(least, float(np.nanmin(rows_b[:, COL_NEXT_GAP])))
+    out[[kv.OUT_STATUS, kv.OUT_COLLISIONS, kv.OUT_MIN_GAP, kv.OUT_K]] = code, n_a + k, least, k
+    out[kv.OUT_ALTERNATING] = float(_alternates(rows_b))
+    if code != codes.COLLAPSED:
+        return out
+    s_b, theta = path.tail()
     out[kv.OUT_STATE:kv.OUT_STATE + 4] = s_b
     theory, lam, ratio = _theory(params, theta)
     out[[kv.OUT_THETA, kv.OUT_CODE, kv.OUT_LAM_RE, kv.OUT_LAM_IM, kv.OUT_MODULUS_RATIO]] = (
@@ -142,6 +170,7 @@ def classify_rows3d(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan 
     rows (K, CAND3_COLUMNS): each climbs the ladder only as far as its tail needs."""
     rows = np.atleast_2d(np.asarray(rows, dtype=float))
     rungs = rungs3d(plan)
+    coefficients = cdd.coefficients_dd(params)
     verdicts = []
     for row in rows:
         trial = first_trial + int(row[mk3.CAND3_TRIAL])
@@ -150,7 +179,7 @@ def classify_rows3d(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan 
         for step, (arithmetic, gap) in enumerate(rungs):
             used.append(str(arithmetic))
             measured = measure3d(params, *start3d(row), arithmetic, gap, plan.max_collisions,
-                                 trigger_theta if step == 0 else math.nan)
+                                 trigger_theta if step == 0 else math.nan, coefficients)
             if step == 0:
                 trigger = _verdict_name(params, int(measured[kv.OUT_TRIGGER_CODE]), trigger_theta)[1]
             verdict = _decide(params, measured, trial, "+".join(used), step == len(rungs) - 1, trigger,
