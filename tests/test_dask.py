@@ -107,6 +107,26 @@ def test_sweep_on_dask_equals_the_local_run(cluster, local_counts, tmp_path):
     assert meta["backend"]["scheduler"] == cluster["address"] and meta["backend"]["workers"] == 2
 
 
+#: The 3D sweep (probability --dim 3, recipe three-spheres-cube): 1 point x 8 chunks, verified.
+SWEEP3D = ["--dim", "3", "--r", "0.1", "--eta", "0.05", "--trials", "4e5", "--chunk-size", "5e4", "--seed", "5",
+           "--quiet"]
+
+
+def test_3d_sweep_on_dask_equals_the_local_run(cluster, tmp_path):
+    """probability --dim 3: the dask back-end gives the counts and verdicts of two local workers."""
+    local, remote = tmp_path / "local", tmp_path / "dask"
+    for out, where in ((local, ["--workers", "2"]), (remote, ["--scheduler", cluster["address"]])):
+        run = subprocess.run([str(COLLAPSE), "probability", *SWEEP3D, *where, "--out", str(out)],
+                             capture_output=True, text=True, timeout=RUN_TIMEOUT, env=_env())
+        assert run.returncode == 0, run.stderr
+    assert _counts(remote) == _counts(local)
+    verdicts = [[io.read_csv(out / "probability.csv")[c].tolist() for c in ("real", "deep_transients",
+                                                                             "false_alarms", "undecided")]
+                for out in (local, remote)]
+    assert verdicts[0] == verdicts[1]
+    assert io.read_json(remote / "metadata.json")["parameters"]["recipe_name"] == "three-spheres-cube"
+
+
 def test_killed_worker_mid_sweep_still_gives_the_same_counts(cluster, local_counts, tmp_path):
     """SIGKILL one of the two workers once chunks are coming in; the scheduler re-runs its lost chunks on the
     other worker, and the sweep ends with the counts of the local run."""

@@ -255,6 +255,7 @@ def _report(session: Session, result: tb.ThreeBodyResult, summary: dict) -> None
             ("time (s)", f"{result.elapsed_s:.3g}")]
     dim = " (3D spheres)" if isinstance(result, tb3.ThreeBodyResult3D) else ""
     if dim:
+        rows = [("central sphere", value) if name == "central disk" else (name, value) for name, value in rows]
         rows.append(("centre-of-mass drift", _g(result.centre_of_mass_drift, 3)))
     session.table(f"three-body run{dim}: r = {p.r:g}, eta = {p.eta:g}, I = {p.I:g}", rows)
     fit = result.fit
@@ -263,7 +264,8 @@ def _report(session: Session, result: tb.ThreeBodyResult, summary: dict) -> None
         fit_rows = [(q, "-" if math.isnan(m) else f"{m:.{places}f}", "-" if math.isnan(t) else f"{t:.{places}f}",
                      "-" if math.isnan(t) else f"{m - t:+.2e}") for q, m, t in fit.rows()]
         note = "" if math.isfinite(fit.tangential_theory) else " (|u x n| at eta = 1: decoupled modes +-1)"
-        session.table(f"tail ratios per collision, i = {fit.first}..{fit.last} around disk {fit.central}, "
+        body = "sphere" if dim else "disk"
+        session.table(f"tail ratios per collision, i = {fit.first}..{fit.last} around {body} {fit.central}, "
                       f"theory at theta = {fit.theta_deg:.4f} deg ({fit.theory.verdict}){note}", fit_rows,
                       ("quantity", "measured", "theory", "measured - theory"))
     else:

@@ -33,8 +33,8 @@ RECIPE3D_NAME = "three-spheres-cube"
 RECIPE3D_TEXT = ("three unit spheres, centres uniform in a cube of side (4 pi/nu)^(1/3), redrawn on any overlap; "
                  "v ~ N(0,1) per component; spins ~ N(0, 1/q) per component (none for eta = 1); centre-of-mass "
                  "frame; free space")
-#: Acceptance of the placement: at nu = 0.2 about 1 draw in 2.3 is free of overlaps (tests count it), at the
-#: largest nu (0.6, as in 2D) about 1 in 12.
+#: Largest volume fraction, as in 2D. The placement is accepted about once in 2.7 draws at nu = 0.2 (measured:
+#: 270,633 draws for 100,000 trials; tests hold the acceptance against an independent count).
 NU3D_MAX = NU_MAX
 
 
