@@ -99,9 +99,9 @@ def run_chunk(spec: ChunkSpec) -> ChunkResult:
     """Run one chunk of trials, then verify its candidates if the spec says so (the function the back-end calls on
     the workers). The trials go in calls of TRIALS_PER_CALL from the chunk's one stream."""
     if getattr(spec.recipe, "dim", 2) == 3:  # three spheres (probability --dim 3): their own compiled loop
-        from collapsecli.core.monte_carlo.chunks3d import run_chunk3d
+        from collapsecli.core.monte_carlo.chunks3d import tally_chunk3d
 
-        return run_chunk3d(spec)
+        return ChunkResult(**tally_chunk3d(spec))
     started = time.perf_counter()
     params, recipe = spec.params, spec.recipe
     a_n, a_t, b_w = params.coefficients()
