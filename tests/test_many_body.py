@@ -607,8 +607,10 @@ def _one_by_one(state, threshold, cap=200):
 
 #: The triple's trigger at the default threshold, recorded before the guard judged own flights (d87dd3e, where it
 #: judged the step between consecutive collisions of the box): collision 14, disks 0 and 1, this gap. Neither rule
-#: re-origins this cascade above 1e-12, so both follow the same arithmetic, bit for bit.
-CASCADE_TRIGGER = {0.0: 7.778150488908695e-13, 8.0: 7.777648353786208e-13}
+#: re-origins this cascade above 1e-12, so both follow the same arithmetic, bit for bit. Re-recorded at delay 8
+#: (was 7.777648353786208e-13) when the rough rule began to form u_n from v_j - v_i instead of through u (issue 24,
+#: DESIGN.md section 6): a 2.3e-16 change of the gap, below the cell-local ulp of the positions (~4e-16).
+CASCADE_TRIGGER = {0.0: 7.778150488908695e-13, 8.0: 7.77994404454673e-13}
 
 
 @pytest.mark.parametrize("delay", [0.0, 8.0])

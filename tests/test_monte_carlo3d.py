@@ -75,6 +75,7 @@ def test_trial_loop_equals_its_twin(params):
     assert int(result.theta_hist.sum()) == len(thetas) == counts.get("collapsed", 0)
 
 
+@pytest.mark.jit  # 20,000 trials and their verification: compiled kernels only
 def test_candidate_replays_from_its_seed():
     """A collapse the loop keeps (its exact initial condition) is the trial trial_initial_condition3d replays, and
     the replayed scene collapses after the same number of collisions."""
@@ -88,6 +89,7 @@ def test_candidate_replays_from_its_seed():
     assert math.isclose(rerun.theta_deg, first.theta_deg, rel_tol=1e-12)
 
 
+@pytest.mark.jit  # 20,000 trials and their verification: compiled kernels only
 def test_candidates_are_verified_by_the_in_plane_block():
     """The candidates of 20,000 trials at (0.1, 0.05), q = 0.4: each gets a verdict; a real one is decided on the
     double-double rung with its settled tail (residual <= SETTLE_RTOL) on the in-plane theory at its frozen angle
