@@ -26,13 +26,18 @@ from test_many_body import TWIN_COLLISIONS, TWIN_EARLY, TWIN_EARLY_RTOL, TWIN_TI
 #: changed). ``--tc 0`` must reproduce them byte for byte.
 #: (r, eta, I), N, seed, settings -> {file: digest}
 BEFORE_TC = [
-    ((0.4, 0.3, 1.5), 64, 0, {"max_collisions": 20000},  # a confirmed collapse at collision 857
-     {"state.csv": "3371e57c043dfc22", "events.csv": "d580fe428bd4ccde", "energy.csv": "b302400d9234b3b9"}),
+    ((0.4, 0.3, 1.5), 64, 0, {"max_collisions": 20000},  # a confirmed collapse at collision 848
+     {"state.csv": "1f0b4e05b0b5c04a", "events.csv": "3b97ea63ab658e85", "energy.csv": "8672eb6edd9cab30"}),
     ((0.3, 1.0, 1.5), 64, 5, {"max_collisions": 5000},  # smooth, several velocity rescalings
      {"state.csv": "ec8a4145dee73eec", "events.csv": "694a70161e19bedd", "energy.csv": "ba341e61a23c9d88"}),
     ((0.8, 0.3, 1.5), 128, 4, {"max_collisions": 6000},
-     {"state.csv": "dea61a0b346efda6", "events.csv": "674f8f0e313862a2", "energy.csv": "fae3ff2a57a9ccb5"}),
+     {"state.csv": "63a74cc8c0232926", "events.csv": "8cff972c428be382", "energy.csv": "c9daf14d77696ea3"}),
 ]
+#: The two rough digests were re-recorded when the rough rule began to form u_n from v_j - v_i instead of through
+#: u (issue 24, DESIGN.md section 6; the smooth rule did so already, its digest is unchanged): the last bits of each
+#: rough collision moved, and the chaotic 64-disk gas then took another path (the collapse came at collision 848
+#: instead of 857). Before: collapse 3371e57c043dfc22 / d580fe428bd4ccde / b302400d9234b3b9, rough
+#: dea61a0b346efda6 / 674f8f0e313862a2 / fae3ff2a57a9ccb5.
 #: Energy of one TC-elastic collision is conserved up to round-off: the velocities and spins (|v| ~ 1) are each
 #: rounded once or twice (a few ulp), so |dE| / E stays below ~10 ulp; 1e-14 (45 ulp) is the bound.
 ELASTIC_ENERGY_RTOL = 1e-14
