@@ -84,3 +84,20 @@ def test_probability_3d_is_the_same_on_one_and_two_workers_and_resumed(tmp_path)
     assert meta["parameters"]["recipe_name"] == "three-spheres-cube" and "cube" in meta["parameters"]["recipe"]
     help_text = _run("probability", "--help").stdout
     assert "three-spheres-cube" in help_text
+
+
+def test_verification_replay_line_reproduces_the_trigger(tmp_path):
+    """verification.csv's replay line of a 3D candidate (`collapse three-body --dim 3 ... --seed S --trial N`) runs
+    that trial again: it collapses after the trigger's number of collisions, at the trigger's angle."""
+    run = _run("probability", "--dim", "3", "--r", "0.1", "--eta", "0.05", "--trials", "5e4", "--seed", "4",
+               "--quiet", "--out", str(tmp_path))
+    assert run.returncode == 0, run.stderr
+    table = io.read_csv(tmp_path / "verification.csv")
+    assert len(table["replay"]) > 0, "no candidate in 50,000 trials at p ~ 6e-4"
+    words = str(table["replay"][0]).split()
+    assert words[:4] == ["collapse", "three-body", "--dim", "3"]
+    again = _run(*words[1:], "--format", "json", "--quiet")
+    assert again.returncode == 0, again.stderr
+    summary = json.loads(again.stdout)
+    assert summary["status"] == "collapsed" and summary["collisions"] == int(table["trigger_collisions"][0])
+    assert abs(summary["final_theta_deg"] - float(table["trigger_theta_deg"][0])) < 1e-9
