@@ -196,16 +196,15 @@ def _eigenmode_state(params: CollisionParams, theta_deg: float, gap: float, out_
     _, f = _dominant_real_vector(out_of_plane_matrix(r, eta, q, c), 0, False)
     f = [mpf(out_of_plane) * a for a in f]
     n_c, n_s = (mpf(-1), mpf(0)), (c, s)
-    # u^c.n^c = V^c, u^c.n^s = U^c; u^s.n^s = V^s, u^s.n^c = U^s (the 2D scene's projections); 2x2 solves
-    det = n_c[0] * n_s[1] - n_c[1] * n_s[0]
 
-    def solve(a, b, p, q_):  # rows a, b; right-hand side p, q_
+    def solve(a, b, p, q_):
+        """The in-plane u with u.a = p and u.b = q_ (Cramer; a x b = +-sin theta != 0 for 0 < theta < 120)."""
         d = a[0] * b[1] - a[1] * b[0]
         return ((p * b[1] - a[1] * q_) / d, (a[0] * q_ - p * b[0]) / d)
 
+    # the 2D scene's projections: u^c.n^c = V^c, u^c.n^s = U^c; u^s.n^s = V^s, u^s.n^c = U^s
     u_c = solve(n_c, n_s, e[0], e[1])
     u_s = solve(n_s, n_c, e[2], e[3])
-    assert det != 0
     x = [[mpf(0)] * 3, [2 * n_c[0], 2 * n_c[1], mpf(0)], [(2 + mpf(gap)) * n_s[0], (2 + mpf(gap)) * n_s[1], mpf(0)]]
     v = [[mpf(0)] * 3, [u_c[0], u_c[1], f[0]], [u_s[0], u_s[1], f[1]]]
     w = [[mpf(0)] * 3 for _ in range(3)]
