@@ -10,6 +10,7 @@ import pytest
 
 from collapsecli.core import three_body3d as t3
 from collapsecli.core.params import CollisionParams
+from collapsecli.core import three_body as tb
 from collapsecli.core.three_body import RunSettings, eigenmode_scene
 from collapsecli.core.trials import trial_initial_condition
 from collapsecli.kernels import three_body as k2
@@ -165,3 +166,18 @@ def test_out_of_plane_block_is_the_issue_formula():
     params = CollisionParams(0.02, -0.15, 0.4)
     big, small = t3.out_of_plane_eigenvalues(params, 50.39)
     assert big.imag != 0 and abs(abs(big) - 0.38730) < 5e-6 and abs(abs(small) - abs(big)) < 1e-12
+
+
+@pytest.mark.parametrize("r, eta, theta", [(0.05, 1.0, 30.0), (0.1, 0.3, 39.5), (0.1, 0.05, 84.8)],
+                         ids=["smooth", "sphere-fig2", "paper-angle"])
+def test_eigenmode_scene_without_out_of_plane_part_is_the_2d_scene(r, eta, theta):
+    """With --out-of-plane 0 the 3D eigenmode run is the 2D one (same collisions and status): the in-plane vector
+    is the theory's dominant mode, also at eta = 1, where the decoupled tangential modes +-1 are larger in modulus
+    but are not it. The scenes differ in round-off (mpmath eigenvector here, LAPACK in 2D): V_c to 1e-8 relative
+    (the collapse amplifies a 1e-16 departure from the mode by at most ~1/lambda^n over n <= 20 collisions)."""
+    params = CollisionParams(r, eta, 0.4)
+    two = tb.run_three_body(params, eigenmode_scene(params, theta))
+    three = t3.run_three_body3d(params, t3.eigenmode_scene3d(params, theta, out_of_plane=0.0))
+    assert two.status == three.status and two.n_collisions == three.n_collisions > 5
+    assert np.allclose(three.column("V_c"), two.column("V_c"), rtol=1e-8, atol=0)
+    assert not three.column("W_c").any()

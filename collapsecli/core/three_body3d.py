@@ -169,11 +169,12 @@ class Scene3D:
         return out
 
 
-def _dominant_real_vector(matrix, sign_index: int, want_negative: bool):
-    """Unit eigenvector (mpmath list) of the eigenvalue of largest modulus of ``matrix`` (mpmath, real entries),
-    its real part if that eigenvalue is complex; sign fixed by component ``sign_index``. Returns (lambda, vector)."""
+def _dominant_real_vector(matrix, target: complex, sign_index: int, want_negative: bool):
+    """Unit eigenvector (mpmath list) of the eigenvalue of ``matrix`` (mpmath, real entries) nearest to ``target``
+    (the float64 theory's dominant one: at eta = 1 the decoupled tangential modes +-1 are not it), its real part
+    if that eigenvalue is complex; sign fixed by component ``sign_index``. Returns (lambda, vector)."""
     values, vectors = mpmath.eig(mpmath.matrix(matrix))
-    k = max(range(len(values)), key=lambda m: abs(values[m]))
+    k = min(range(len(values)), key=lambda m: abs(complex(values[m]) - target))
     vec = [mpmath.re(vectors[m, k]) for m in range(len(values))]
     if all(c == 0 for c in vec):
         vec = [mpmath.im(vectors[m, k]) for m in range(len(values))]
@@ -192,8 +193,9 @@ def _eigenmode_state(params: CollisionParams, theta_deg: float, gap: float, out_
     r, eta, q = mpf(params.r), mpf(params.eta), mpf(params.I)
     th = mpmath.radians(mpf(theta_deg))
     c, s = mpmath.cos(th), mpmath.sin(th)
-    _, e = _dominant_real_vector(recursion_matrix_generic(r, eta, q, c), 0, True)
-    _, f = _dominant_real_vector(out_of_plane_matrix(r, eta, q, c), 0, False)
+    _, e = _dominant_real_vector(recursion_matrix_generic(r, eta, q, c), analyse(params, theta_deg).dominant, 0, True)
+    _, f = _dominant_real_vector(out_of_plane_matrix(r, eta, q, c), out_of_plane_eigenvalues(params, theta_deg)[0],
+                                 0, False)
     f = [mpf(out_of_plane) * a for a in f]
     n_c, n_s = (mpf(-1), mpf(0)), (c, s)
 
