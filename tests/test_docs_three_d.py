@@ -66,8 +66,9 @@ def test_doc_example_matches_the_tool(command, shown, tmp_path):
 
 def test_prose_numbers_of_the_dominating_out_of_plane_example():
     """(0.02, -0.15, 50.39 deg), q = 0.4, 50 digits: in-plane 0.37836, out-of-plane a complex pair of modulus
-    0.38730; collapse after 35 collisions, |V_c| at lambda to 1e-6, |W_c| to 2e-3 of the modulus (the beat), and
-    W/V from 0.17 to 0.30 at collision 24 (to the 2 digits quoted)."""
+    0.38730; collapse after 35 collisions, |V_c| at lambda to 1e-6; |W_c|'s straight-line fit within 1e-2 of the
+    modulus (a beating pair: the fit depends on the beat's phase over the window; the document quotes the value);
+    W/V 0.40 at collision 1 and 0.88 at collision 34 (to the 2 digits quoted)."""
     params = CollisionParams(0.02, -0.15, 0.4)
     assert abs(t3.analyse(params, 50.39).lam - 0.37836) < 5e-6
     big, _ = t3.out_of_plane_eigenvalues(params, 50.39)
@@ -75,9 +76,10 @@ def test_prose_numbers_of_the_dominating_out_of_plane_example():
     result = t3.run_three_body3d(params, t3.eigenmode_scene3d(params, 50.39), RunSettings(digits=50))
     assert result.status == "collapsed" and result.n_collisions == 35
     assert abs(result.fit.V_ratio - result.fit.theory.lam) < 1e-6
-    assert abs(result.fit.W_ratio - abs(result.fit.out_of_plane)) < 2e-3
+    assert abs(result.fit.W_ratio - abs(result.fit.out_of_plane)) < 1e-2
+    assert round(result.fit.W_ratio, 4) == 0.3946
     ratio = abs(result.column("W_c") / result.column("V_c"))
-    assert round(ratio[0], 2) == 0.17 and round(ratio[24], 2) == 0.30
+    assert round(ratio[1], 2) == 0.40 and round(ratio[34], 2) == 0.88
 
 def test_prose_numbers_of_the_fig2_example():
     """(0.1, 0.3, 39.5 deg): both blocks at 39.5 and at the final angle 39.918178 deg, and "W/V falls by 0.883

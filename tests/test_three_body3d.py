@@ -181,3 +181,25 @@ def test_eigenmode_scene_without_out_of_plane_part_is_the_2d_scene(r, eta, theta
     assert two.status == three.status and two.n_collisions == three.n_collisions > 5
     assert np.allclose(three.column("V_c"), two.column("V_c"), rtol=1e-8, atol=0)
     assert not three.column("W_c").any()
+
+
+@pytest.mark.parametrize("eta, theta", [(0.3, 39.5), (-0.15, 50.39), (1.0, 30.0), (0.0, 60.0)])
+def test_out_of_plane_scene_vector_is_the_dominant_mode(eta, theta):
+    """The scene's (W^c, W^s) is an eigenvector of the 2x2 block for its dominant root (real pair), or the real part
+    of the dominant mode (a complex pair): M f = lambda f to 1e-45 at 50 digits, resp. f = (Re lambda, eta)/norm."""
+    params = CollisionParams(0.1, eta, 0.4)
+    with mpmath.workdps(50):
+        c = mpmath.cos(mpmath.radians(theta))
+        q, e = mpmath.mpf(0.4), mpmath.mpf(eta)
+        a = t3.out_of_plane_coefficient(0.1, e, q, c)
+        f = t3._out_of_plane_vector(a, e)
+        m = t3.out_of_plane_matrix(0.1, e, q, c)
+        lam = t3.out_of_plane_eigenvalues(params, theta)[0]
+        if lam.imag == 0:
+            lam = mpmath.mpf(lam.real)
+            image = [m[0][0] * f[0] + m[0][1] * f[1], m[1][0] * f[0] + m[1][1] * f[1]]
+            # lambda itself is a float64 root: its 1e-16 error enters the residual
+            assert max(abs(image[k] - lam * f[k]) for k in range(2)) < 1e-14
+        else:
+            assert abs(f[0] / f[1] - (a / 2) / e) < mpmath.mpf("1e-45")
+        assert abs(f[0] ** 2 + f[1] ** 2 - 1) < mpmath.mpf("1e-45") and f[0] >= 0

@@ -185,17 +185,35 @@ def _dominant_real_vector(matrix, target: complex, sign_index: int, want_negativ
     return values[k], vec
 
 
+def _out_of_plane_vector(a, eta) -> list:
+    """Unit ``(W^c, W^s)`` of the out-of-plane block's dominant mode (mpmath, current precision): the eigenvector
+    of ``lambda`` is ``(lambda, eta)`` (``W^s' = eta W^c = lambda W^s``); for a complex pair its real part
+    ``(a/2, eta)``, the same for both members of the pair, so the scene does not depend on an eigenvector's phase.
+    Sign: ``W^c >= 0``."""
+    disc = a * a + 4 * eta
+    if disc >= 0:
+        root = mpmath.sqrt(disc)
+        lam = (a + root) / 2 if abs(a + root) >= abs(a - root) else (a - root) / 2
+    else:
+        lam = a / 2
+    vec = [lam, eta + 0 * a]
+    norm = mpmath.sqrt(vec[0] ** 2 + vec[1] ** 2)
+    if norm == 0:  # a = eta = 0: the block is nilpotent; any W^c decays in one step
+        return [mpmath.mpf(1), mpmath.mpf(0)]
+    sign = -1 if vec[0] < 0 or (vec[0] == 0 and vec[1] < 0) else 1
+    return [sign * x / norm for x in vec]
+
+
 def _eigenmode_state(params: CollisionParams, theta_deg: float, gap: float, out_of_plane: float):
     """The eigenmode scene at the current mpmath precision: nested mpf lists ``(x, v, w)`` in the centre-of-mass
     frame. In-plane: the dominant eigenvector of the 4x4 (``V^c < 0``, approaching); out-of-plane: that of the 2x2
-    (real part where it is complex; ``W^c >= 0``), scaled to ``out_of_plane`` times the in-plane norm."""
+    (:func:`_out_of_plane_vector`), scaled to ``out_of_plane`` times the in-plane norm."""
     mpf = mpmath.mpf
     r, eta, q = mpf(params.r), mpf(params.eta), mpf(params.I)
     th = mpmath.radians(mpf(theta_deg))
     c, s = mpmath.cos(th), mpmath.sin(th)
     _, e = _dominant_real_vector(recursion_matrix_generic(r, eta, q, c), analyse(params, theta_deg).dominant, 0, True)
-    _, f = _dominant_real_vector(out_of_plane_matrix(r, eta, q, c), out_of_plane_eigenvalues(params, theta_deg)[0],
-                                 0, False)
+    f = _out_of_plane_vector(out_of_plane_coefficient(r, eta, q, c), eta)
     f = [mpf(out_of_plane) * a for a in f]
     n_c, n_s = (mpf(-1), mpf(0)), (c, s)
 
