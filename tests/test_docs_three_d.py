@@ -1,6 +1,6 @@
-"""docs/three_d.md shows what the tool prints: its console example is run and matched as the README's are
-(tests/test_readme_examples.py: rich rows cell by cell, in order), and its table of dominated fractions is
-re-measured (slow)."""
+"""docs/three_d.md shows what the tool prints: each console example (linear theory, three spheres, probability in
+3D) is run and matched as the README's are (tests/test_readme_examples.py: rich rows cell by cell, in order); the
+numbers quoted in the prose are recomputed, and its table of dominated fractions is re-measured (slow)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,10 @@ from pathlib import Path
 import pytest
 from test_readme_examples import MARKER as README_MARKER
 from test_readme_examples import WIDTH, _match
+
+from collapsecli.core import three_body3d as t3
+from collapsecli.core.params import CollisionParams
+from collapsecli.core.three_body import RunSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "three_d.md"
@@ -37,9 +41,10 @@ def examples():
     return found
 
 
-def test_the_doc_has_its_example():
+def test_the_doc_has_its_examples():
     commands = [cmd for _, cmd, shown in examples() if shown]
-    assert any(cmd.startswith("collapse eigen --dim 3") for cmd in commands), commands
+    for command in ("collapse eigen --dim 3", "collapse three-body --dim 3", "collapse probability --dim 3"):
+        assert any(cmd.startswith(command) for cmd in commands), (command, commands)
 
 
 def _run(command: str, cwd) -> subprocess.CompletedProcess:
@@ -49,6 +54,7 @@ def _run(command: str, cwd) -> subprocess.CompletedProcess:
     return subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=900, cwd=cwd, env=env)
 
 
+@pytest.mark.jit
 @pytest.mark.parametrize("number, command, shown", examples())
 def test_doc_example_matches_the_tool(number, command, shown, tmp_path):
     run = _run(command, tmp_path)
@@ -68,3 +74,31 @@ def test_the_dominated_fractions_of_the_doc(inertia, tmp_path):
     fraction = json.loads((tmp_path / "out" / "metadata.json").read_text())["summary"]["out_of_plane_dominant_fraction"]
     digits = len(str(shown).split(".")[1])
     assert round(100 * fraction, digits) == shown
+
+
+def test_prose_numbers_of_the_dominating_out_of_plane_example():
+    """(0.02, -0.15, 50.39 deg), q = 0.4, 50 digits: in-plane 0.37836, out-of-plane a complex pair of modulus
+    0.38730; collapse after 35 collisions, |V_c| at lambda to 1e-6; |W_c|'s straight-line fit within 1e-2 of the
+    modulus (a beating pair: the fit depends on the beat's phase over the window; the document quotes the value);
+    W/V 0.40 at collision 1 and 0.88 at collision 34 (to the 2 digits quoted)."""
+    params = CollisionParams(0.02, -0.15, 0.4)
+    assert abs(t3.analyse(params, 50.39).lam - 0.37836) < 5e-6
+    big, _ = t3.out_of_plane_eigenvalues(params, 50.39)
+    assert big.imag != 0 and abs(abs(big) - 0.38730) < 5e-6
+    result = t3.run_three_body3d(params, t3.eigenmode_scene3d(params, 50.39), RunSettings(digits=50))
+    assert result.status == "collapsed" and result.n_collisions == 35
+    assert abs(result.fit.V_ratio - result.fit.theory.lam) < 1e-6
+    assert abs(result.fit.W_ratio - abs(result.fit.out_of_plane)) < 1e-2
+    assert round(result.fit.W_ratio, 4) == 0.3946
+    ratio = abs(result.column("W_c") / result.column("V_c"))
+    assert round(ratio[1], 2) == 0.40 and round(ratio[34], 2) == 0.88
+
+def test_prose_numbers_of_the_fig2_example():
+    """(0.1, 0.3, 39.5 deg): both blocks at 39.5 and at the final angle 39.918178 deg, and "W/V falls by 0.883
+    per collision" (their ratio at the final angle), to the digits quoted."""
+    params = CollisionParams(0.1, 0.3, 0.4)
+    inside, outside = t3.analyse(params, 39.5).lam, t3.out_of_plane_eigenvalues(params, 39.5)
+    assert (round(inside, 5), round(abs(outside[0]), 5), round(abs(outside[1]), 5)) == (0.67392, 0.59614, 0.50324)
+    final_in, final_out = t3.analyse(params, 39.918178).lam, abs(t3.out_of_plane_eigenvalues(params, 39.918178)[0])
+    assert (round(final_in, 5), round(final_out, 5)) == (0.67454, 0.59551)
+    assert round(final_out / final_in, 3) == 0.883
