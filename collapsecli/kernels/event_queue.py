@@ -14,17 +14,23 @@ the two queues, and a queue rebuilt from the keys (at a restore), give the same 
 
 Interface (the queue tuple of :func:`queue_arrays`, ``kind`` first): :func:`queue_top` (time and disk of the next
 event), :func:`queue_update` (a disk's new key), :func:`queue_load` (all keys), :func:`queue_shift` (the engine's
-re-origin and rescaling of every time), :func:`queue_after_top` (disks to prefetch). The heap's own functions
+re-origin and rescaling of every time), :func:`queue_after_top` (disks to prefetch), :func:`queue_refresh`. The
+kind is chosen when a caller is compiled, never by a run-time branch (DESIGN.md section 6): the two kinds' tuples
+have different types (:data:`HEAP_FIELDS`, :data:`CALENDAR_FIELDS`), so a kernel taking a queue is compiled once
+per kind, and each interface function is a numba ``overload`` that hands the caller the ``heap_queue_*`` or
+``calendar_queue_*`` version of its queue's type (inlined for the three hot-path calls). Called from Python (or
+with ``NUMBA_DISABLE_JIT=1``) the same functions dispatch on ``queue[0]``. The heap's own functions
 (:func:`heap_build`, :func:`heap_update`, :func:`queue_build`, :func:`queue_set` on ``heap, hkey, hpos, dkey,
 gdisk``) keep their signatures. Times in engine units.
 """
 
+import functools
 import math
 
 import numpy as np
 
 from collapsecli.kernels import calendar_queue as cq
-from collapsecli.kernels.jit import kernel
+from collapsecli.kernels.jit import JIT_OPTIONS, jit_disabled, kernel
 
 # ------------------------------------------------------------------------------------------------ binary heap --
 # A 4-ary min-heap: half the depth of a binary heap, and the 4 children of a slot sit side by side in memory
@@ -179,17 +185,22 @@ QUEUE_HEAP = 0
 QUEUE_CALENDAR = 1
 #: Names of the queues (``Engine(queue=...)``).
 QUEUE_KINDS = {"heap": QUEUE_HEAP, "calendar": QUEUE_CALENDAR}
+#: Length of each kind's queue tuple. The kinds are tuples of different types, so a kernel that takes a queue is
+#: compiled once per kind, and the interface below picks each kind's code when it is compiled (no run-time branch).
+HEAP_FIELDS = 6  # (kind, dkey, gdisk, heap, hkey, hpos)
+CALENDAR_FIELDS = 7  # (kind, dkey, gdisk, crec, chead, cf, ci)
 
 
 def queue_arrays(kind, n):
     """A fresh queue tuple for ``n`` disks (all keys inf until :func:`queue_load`)::
 
-        queue = (kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci)
+        heap:      queue = (QUEUE_HEAP, dkey, gdisk, heap, hkey, hpos)
+        calendar:  queue = (QUEUE_CALENDAR, dkey, gdisk, crec, chead, cf, ci)
 
     ``dkey`` float64 (8 G,) per-disk keys (padded with inf), ``gdisk`` int64 (G,) the disk holding each group's key;
-    the heap's ``heap, hkey, hpos`` (G,) and the calendar's ``crec`` (G, 4), ``chead`` (nb + 3,), ``cf``, ``ci``
-    (:mod:`collapsecli.kernels.calendar_queue`); the arrays of the other queue are empty. The Engine allocates
-    ``dkey`` 64-byte aligned (one group, one cache line) and passes its own; this helper is for tests.
+    the heap's ``heap, hkey, hpos`` (G,), the calendar's ``crec`` (G, 4), ``chead`` (nb + 3,), ``cf``, ``ci``
+    (:mod:`collapsecli.kernels.calendar_queue`). The Engine allocates ``dkey`` 64-byte aligned (one group, one cache
+    line) and passes its own; this helper is for tests.
     """
     groups = queue_groups(n)
     dkey = np.full(groups * QUEUE_GROUP, math.inf)
@@ -199,66 +210,70 @@ def queue_arrays(kind, n):
 def queue_with(kind, dkey, groups):
     """The queue tuple of :func:`queue_arrays` around a given ``dkey`` (8 G,)."""
     gdisk = np.zeros(groups, dtype=np.int64)
-    heap_n = groups if kind == QUEUE_HEAP else 0
-    cal_n = groups if kind == QUEUE_CALENDAR else 0
-    nb = cq.calendar_buckets(cal_n) if kind == QUEUE_CALENDAR else 0
+    if kind == QUEUE_HEAP:
+        return (QUEUE_HEAP, dkey, gdisk, np.zeros(groups, dtype=np.int64), np.zeros(groups),
+                np.zeros(groups, dtype=np.int64))
+    if kind != QUEUE_CALENDAR:
+        raise ValueError(f"unknown queue kind {kind!r}")
+    nb = cq.calendar_buckets(groups)
     ci = np.zeros(cq.CAL_NI, dtype=np.int64)
     ci[cq.CI_NB] = nb
-    return (int(kind), dkey, gdisk, np.zeros(heap_n, dtype=np.int64), np.zeros(heap_n),
-            np.zeros(heap_n, dtype=np.int64), np.zeros((cal_n, 4)), -np.ones(nb + 3 if cal_n else 0, dtype=np.int64),
-            np.zeros(cq.CAL_NF), ci)
+    return (QUEUE_CALENDAR, dkey, gdisk, np.zeros((groups, 4)), -np.ones(nb + 3, dtype=np.int64), np.zeros(cq.CAL_NF),
+            ci)
 
 
 @kernel
-def _calendar_rebuild(dkey, gdisk, crec, chead, cf, ci):
-    groups = gdisk.shape[0]
-    gkey = np.empty(groups)
-    for g in range(groups):
-        gdisk[g] = group_argmin(dkey, g)
-        gkey[g] = dkey[gdisk[g]]
-    cq.calendar_build(crec, chead, cf, ci, gkey)
-
-
-@kernel
-def queue_load(queue, key):
-    """Fill the queue from the per-disk keys ``key`` (length N <= 8 G; the rest of ``dkey`` is set to inf)."""
-    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+def _fill(dkey, key):
+    """``dkey <- key`` (length N <= 8 G), the padding set to inf."""
     n = key.shape[0]
     for c in range(dkey.shape[0]):
         dkey[c] = key[c] if c < n else math.inf
-    queue_refresh(queue)
 
 
-@kernel
-def queue_refresh(queue):
-    """Rebuild the queue from its own ``dkey`` (after the keys were shifted or scaled all together)."""
-    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
-    if kind == QUEUE_HEAP:
-        queue_rebuild(heap, hkey, hpos, dkey, gdisk)
-    else:
-        _calendar_rebuild(dkey, gdisk, crec, chead, cf, ci)
+# -- the heap's side --
+@kernel(inline="always")
+def heap_queue_top(queue):
+    _, dkey, gdisk, heap, hkey, hpos = queue
+    return hkey[0], gdisk[heap[0]]
 
 
 @kernel(inline="always")
-def queue_top(queue):
-    """The next event: ``(time, disk)`` of the front entry in the queue's order (nan first; ``(inf, any)`` when no
-    disk has an event)."""
-    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
-    if kind == QUEUE_HEAP:
-        return hkey[0], gdisk[heap[0]]
+def heap_queue_after_top(queue, c):
+    _, dkey, gdisk, heap, hkey, hpos = queue
+    if c + 1 < heap.shape[0]:
+        return gdisk[heap[c + 1]]
+    return -1
+
+
+@kernel(inline="always")
+def heap_queue_update(queue, i, k):
+    _, dkey, gdisk, heap, hkey, hpos = queue
+    queue_set(heap, hkey, hpos, dkey, gdisk, i, k)
+
+
+@kernel
+def heap_queue_refresh(queue):
+    _, dkey, gdisk, heap, hkey, hpos = queue
+    queue_rebuild(heap, hkey, hpos, dkey, gdisk)
+
+
+@kernel
+def heap_queue_load(queue, key):
+    _fill(queue[1], key)
+    heap_queue_refresh(queue)
+
+
+# -- the calendar's side --
+@kernel(inline="always")
+def calendar_queue_top(queue):
+    _, dkey, gdisk, crec, chead, cf, ci = queue
     g = cq.calendar_top(crec, chead, cf, ci)
     return crec[g, cq.R_KEY], gdisk[g]
 
 
 @kernel(inline="always")
-def queue_after_top(queue, c):
-    """A disk likely to have one of the next events after the front one (``c = 0 .. HEAP_ARITY - 1``; -1: none),
-    for prefetching: the heap's root children, or the calendar front's successor in its bucket."""
-    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
-    if kind == QUEUE_HEAP:
-        if c + 1 < heap.shape[0]:
-            return gdisk[heap[c + 1]]
-        return -1
+def calendar_queue_after_top(queue, c):
+    _, dkey, gdisk, crec, chead, cf, ci = queue
     if c > 0:
         return -1
     g = chead[ci[cq.CI_CUR]] if ci[cq.CI_CUR] < ci[cq.CI_NB] else -1
@@ -269,12 +284,8 @@ def queue_after_top(queue, c):
 
 
 @kernel(inline="always")
-def queue_update(queue, i, k):
-    """Give disk ``i`` the event time ``k`` (re-keying its group when the group's key changes)."""
-    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
-    if kind == QUEUE_HEAP:
-        queue_set(heap, hkey, hpos, dkey, gdisk, i, k)
-        return
+def calendar_queue_update(queue, i, k):
+    _, dkey, gdisk, crec, chead, cf, ci = queue
     dkey[i] = k
     g = i >> QUEUE_SHIFT
     arg = group_argmin(dkey, g)
@@ -282,6 +293,67 @@ def queue_update(queue, i, k):
     gdisk[g] = arg
     if m != crec[g, cq.R_KEY]:  # (always true for a nan)
         cq.calendar_update(crec, chead, cf, ci, g, m)
+
+
+@kernel
+def calendar_queue_refresh(queue):
+    _, dkey, gdisk, crec, chead, cf, ci = queue
+    groups = gdisk.shape[0]
+    gkey = np.empty(groups)
+    for g in range(groups):
+        gdisk[g] = group_argmin(dkey, g)
+        gkey[g] = dkey[gdisk[g]]
+    cq.calendar_build(crec, chead, cf, ci, gkey)
+
+
+@kernel
+def calendar_queue_load(queue, key):
+    _fill(queue[1], key)
+    calendar_queue_refresh(queue)
+
+
+#: The hot path's versions of each kind, by the interface's name: the engine's main loop is compiled once per kind
+#: with these names bound to its kind's inlined bodies (:func:`collapsecli.kernels.many_body.run_chunk`).
+QUEUE_HOT_PATH = {
+    QUEUE_HEAP: {"queue_top": heap_queue_top, "queue_after_top": heap_queue_after_top,
+                 "queue_update": heap_queue_update},
+    QUEUE_CALENDAR: {"queue_top": calendar_queue_top, "queue_after_top": calendar_queue_after_top,
+                     "queue_update": calendar_queue_update},
+}
+
+
+# -- the interface: called from Python it dispatches on ``queue[0]``; compiled, on the tuple's type --
+def queue_top(queue):
+    """The next event: ``(time, disk)`` of the front entry in the queue's order (nan first; ``(inf, any)`` when no
+    disk has an event)."""
+    return (heap_queue_top if queue[0] == QUEUE_HEAP else calendar_queue_top)(queue)
+
+
+def queue_after_top(queue, c):
+    """A disk likely to have one of the next events after the front one (``c = 0 .. HEAP_ARITY - 1``; -1: none),
+    for prefetching: the heap's root children, or the calendar front's successor in its bucket."""
+    return (heap_queue_after_top if queue[0] == QUEUE_HEAP else calendar_queue_after_top)(queue, c)
+
+
+def queue_update(queue, i, k):
+    """Give disk ``i`` the event time ``k`` (re-keying its group when the group's key changes)."""
+    (heap_queue_update if queue[0] == QUEUE_HEAP else calendar_queue_update)(queue, i, k)
+
+
+def queue_refresh(queue):
+    """Rebuild the queue from its own ``dkey`` (after the keys were shifted or scaled all together)."""
+    (heap_queue_refresh if queue[0] == QUEUE_HEAP else calendar_queue_refresh)(queue)
+
+
+def queue_load(queue, key):
+    """Fill the queue from the per-disk keys ``key`` (length N <= 8 G; the rest of ``dkey`` is set to inf)."""
+    (heap_queue_load if queue[0] == QUEUE_HEAP else calendar_queue_load)(queue, key)
+
+
+def queue_shift(queue, now, f):
+    """Move the time origin to ``now`` and divide every time by ``f`` (see :func:`heap_queue_shift`)."""
+    (heap_queue_shift if queue[0] == QUEUE_HEAP else calendar_queue_shift)(queue, now, f)
+
 
 
 #: The smallest normal float64: a key divided by the rescaling factor below it may have been rounded.
@@ -326,28 +398,33 @@ def _shifted(k, now, f):
     return r, tie, tiny
 
 
-@kernel
-def queue_shift(queue, now, f):
-    """Move the time origin to ``now`` and divide every time by ``f`` (a power of two >= 1; 1: no rescaling):
-    ``key <- (key - now) / f`` for every disk (the same two roundings as the engine's ``P_KEY``).
-
-    Both steps are monotone, so the queue is shifted in place (the heap's keys; the calendar's keys and window,
-    moving the few entries whose bucket changed by rounding), O(G) without sorting. Two keys can become equal only
-    by rounding ties (:func:`shift_keeps_order`); for each key whose rounding was a tie the queue checks its
-    neighbours in the queue's order (heap parent, next in its bucket; the group's other disks) and, if equal keys
-    are now out of the tie order, rebuilds (:func:`queue_refresh`), as for ``now < 0`` or a result below the
-    normal range. Either way the queue is then exactly a queue of the shifted keys.
-    """
-    kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci = queue
+@kernel(inline="always")
+def _shift_keys(dkey, now, f):
+    """``dkey <- (dkey - now) / f``; False if a result went below the normal range (the queue must be rebuilt)."""
     ok = now >= 0.0
     for c in range(dkey.shape[0]):
         r, tie, tiny = _shifted(dkey[c], now, f)
         dkey[c] = r
         if tiny:
             ok = False
-    if kind == QUEUE_CALENDAR and not (cf[cq.CF_INV_W] * f < math.inf):
-        ok = False
-    if ok and kind == QUEUE_HEAP:
+    return ok
+
+
+@kernel
+def heap_queue_shift(queue, now, f):
+    """Move the time origin to ``now`` and divide every time by ``f`` (a power of two >= 1; 1: no rescaling):
+    ``key <- (key - now) / f`` for every disk (the same two roundings as the engine's ``P_KEY``).
+
+    Both steps are monotone, so the queue is shifted in place (the heap's keys; the calendar's keys and window,
+    moving the few entries whose bucket changed by rounding: :func:`calendar_queue_shift`), O(G) without sorting.
+    Two keys can become equal only by rounding ties (:func:`shift_keeps_order`); for each key whose rounding was a
+    tie the queue checks its neighbours in the queue's order (heap parent, next in its bucket; the group's other
+    disks) and, if equal keys are now out of the tie order, rebuilds (:func:`queue_refresh`), as for ``now < 0`` or a
+    result below the normal range. Either way the queue is then exactly a queue of the shifted keys.
+    """
+    _, dkey, gdisk, heap, hkey, hpos = queue
+    ok = _shift_keys(dkey, now, f)
+    if ok:
         for p in range(hkey.shape[0]):  # parents before children: a parent's key is already shifted
             r, tie, tiny = _shifted(hkey[p], now, f)
             hkey[p] = r
@@ -358,7 +435,18 @@ def queue_shift(queue, now, f):
                     parent = (p - 1) >> 2
                     if hkey[parent] == r and heap[parent] > g:
                         ok = False
-    elif ok:
+    if not ok:
+        heap_queue_refresh(queue)
+
+
+@kernel
+def calendar_queue_shift(queue, now, f):
+    """The calendar's :func:`heap_queue_shift` (its keys and its window shifted in place)."""
+    _, dkey, gdisk, crec, chead, cf, ci = queue
+    ok = _shift_keys(dkey, now, f)
+    if not (cf[cq.CF_INV_W] * f < math.inf):
+        ok = False
+    if ok:
         tied = np.zeros(crec.shape[0], dtype=np.bool_)
         for g in range(crec.shape[0]):
             r, tie, tiny = _shifted(crec[g, cq.R_KEY], now, f)
@@ -373,4 +461,29 @@ def queue_shift(queue, now, f):
                 if q >= 0 and q < g and crec[q, cq.R_KEY] == crec[g, cq.R_KEY]:
                     ok = False
     if not ok:
-        queue_refresh(queue)
+        calendar_queue_refresh(queue)
+
+
+# ------------------------------------------------------------------------ the interface, chosen when compiled --
+def _compile_by_kind(generic, heap_version, calendar_version):
+    """Let compiled code calling ``generic(queue, ...)`` get the queue's own version, chosen by the queue tuple's
+    type when the caller is compiled (numba ``overload``): no run-time branch on the kind, and only that kind's
+    code in the caller. For the rare calls (load, refresh, shift), not inlined: numba 0.68's typed inlining of an
+    overload mixed up the variables of two inlined queue bodies in one loop (wrong events), so the hot path's
+    versions are bound by name instead (:data:`QUEUE_HOT_PATH`)."""
+    @functools.wraps(generic)  # numba checks that the versions' arguments are the generic's
+    def typer(queue, *args):
+        version = heap_version if len(queue) == HEAP_FIELDS else calendar_version
+        return version.py_func
+
+    options = {key: value for key, value in JIT_OPTIONS.items() if key != "cache"}  # (the caller is cached)
+    overload(generic, jit_options=options)(typer)
+
+
+if not jit_disabled():
+    from numba.extending import overload
+
+    for _generic, _heap, _calendar in ((queue_refresh, heap_queue_refresh, calendar_queue_refresh),
+                                       (queue_load, heap_queue_load, calendar_queue_load),
+                                       (queue_shift, heap_queue_shift, calendar_queue_shift)):
+        _compile_by_kind(_generic, _heap, _calendar)

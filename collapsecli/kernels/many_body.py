@@ -89,6 +89,7 @@ The slow, obviously correct twin is :func:`collapsecli.core.many_body.brute_forc
 """
 
 import math
+import types
 
 import numpy as np
 
@@ -96,10 +97,10 @@ from collapsecli.kernels import status as st
 from collapsecli.kernels.collision import (collide, collide_smooth, collision_time, contact_excess,
                                           gap_from_excess)
 from collapsecli.kernels.event_queue import (HEAP_ARITY, QUEUE_CALENDAR, QUEUE_GROUP, QUEUE_HEAP,  # noqa: F401
-                                            QUEUE_KINDS, QUEUE_SHIFT, group_argmin, heap_build, heap_sift_down,
-                                            heap_sift_up, heap_update, queue_after_top, queue_arrays, queue_build,
-                                            queue_groups, queue_load, queue_refresh, queue_set, queue_shift,
-                                            queue_top, queue_update, queue_with)
+                                            QUEUE_HOT_PATH, QUEUE_KINDS, QUEUE_SHIFT, group_argmin, heap_build,
+                                            heap_sift_down, heap_sift_up, heap_update, queue_after_top, queue_arrays,
+                                            queue_build, queue_groups, queue_load, queue_refresh, queue_set,
+                                            queue_shift, queue_top, queue_update, queue_with)
 from collapsecli.kernels.jit import jit_disabled, kernel
 from collapsecli.kernels.placement import PLACEMENT_CELL_CAPACITY, place_random  # noqa: F401
 
@@ -513,7 +514,6 @@ def unresolved(step, now):
 
 
 # ------------------------------------------------------------------------------------------------- main loop ---
-@kernel
 def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
     """Process events until ``max_collisions`` collisions (or ``max_events`` events) have happened in this chunk.
 
@@ -577,6 +577,11 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
     chunks of any sizes gives the same event sequence bit for bit. Units: lengths in R, engine time and velocities
     in engine units (physical = engine / ``clock[F_SCALE]`` for velocities, origin + scale x engine for times).
     """
+    return RUN_CHUNK[queue[0]](counters, clock, rule, limits, grid, disks, queue, ring)
+
+
+def _run_chunk_loop(counters, clock, rule, limits, grid, disks, queue, ring):
+    """The main loop of :func:`run_chunk`, compiled once per queue kind (:func:`_for_queue`)."""
     rotating, a_n, a_t, b_w, tc, tc_a_n, tc_a_t, tc_b_w = rule
     threshold, max_collisions, max_events, window = limits
     m, s, head = grid
@@ -802,6 +807,21 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
     return st.RUNNING
 
 
+def _for_queue(function, kind):
+    """``function`` compiled for the event queue ``kind``: the same code with its hot-path queue calls
+    (``queue_top``, ``queue_after_top``, ``queue_update``) bound to that kind's inlined versions
+    (:data:`~collapsecli.kernels.event_queue.QUEUE_HOT_PATH`), so the compiled loop holds one queue's code and no
+    run-time branch on the kind (DESIGN.md section 6). It is a copy of the function object with those globals
+    replaced (taken when this module has been loaded); numba caches it under its own name, keyed by its code and
+    signature (the kinds' queue tuples are of different types).
+    """
+    name = f"{function.__name__}_{'heap' if kind == QUEUE_HEAP else 'calendar'}"
+    bound = types.FunctionType(function.__code__, {**function.__globals__, **QUEUE_HOT_PATH[kind]}, name)
+    bound.__qualname__ = name
+    bound.__doc__ = function.__doc__
+    return kernel(bound)
+
+
 @kernel
 def min_gap(now, m, s, P, Q, head):
     """Smallest surface gap between any two disks at engine time ``now`` (negative: overlap); O(N) via cells."""
@@ -827,3 +847,7 @@ def min_gap(now, m, s, P, Q, head):
                             best = g
                     k = Q[k, Q_NXT]
     return best
+
+
+#: :func:`run_chunk` per queue kind (``queue[0]``).
+RUN_CHUNK = {kind: _for_queue(_run_chunk_loop, kind) for kind in (QUEUE_HEAP, QUEUE_CALENDAR)}

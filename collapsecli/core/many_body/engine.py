@@ -125,15 +125,21 @@ class Engine:
                       *self.tc.kernel_rule(self.params))
         self._grid = (int(self.m), float(self.s), self.head)
         self._disks = (self.P, self.Q, self.w, self.tlast, self.lastp)
-        self._queue = (mbk.QUEUE_KINDS[self.queue], self.dkey, self.gdisk, self.heap, self.hkey, self.hpos,
-                       self.crec, self.chead, self.cf, self.ci)
         self._ring = (self.ev_coll, self.ev_time, self.ev_i, self.ev_j, self.ev_gap, self.ev_own, self.ev_un,
                       self.ev_tc)
 
     def _queue_arrays(self) -> None:
-        """Fresh queue arrays of the chosen kind around ``self.dkey`` (filled by ``mbk.build`` or a refresh)."""
-        (_, _, self.gdisk, self.heap, self.hkey, self.hpos, self.crec, self.chead, self.cf,
-         self.ci) = mbk.queue_with(mbk.QUEUE_KINDS[self.queue], self.dkey, mbk.queue_groups(self.n))
+        """A fresh queue of the chosen kind around ``self.dkey`` (filled by ``mbk.build`` or a refresh): the kernel's
+        queue tuple ``self._queue``, and its arrays by name (the other kind's empty; the heap's are saved)."""
+        self._queue = mbk.queue_with(mbk.QUEUE_KINDS[self.queue], self.dkey, mbk.queue_groups(self.n))
+        self.gdisk = self._queue[2]
+        empty_int, empty = np.zeros(0, dtype=np.int64), np.zeros(0)
+        if self.queue == "heap":
+            self.heap, self.hkey, self.hpos = self._queue[3:]
+            self.crec, self.chead, self.cf, self.ci = np.zeros((0, 4)), empty_int, empty, empty_int
+        else:
+            self.heap, self.hkey, self.hpos = empty_int, empty, empty_int
+            self.crec, self.chead, self.cf, self.ci = self._queue[3:]
 
     @classmethod
     def restore(cls, checkpoint: "Checkpoint", queue: str | None = None) -> "Engine":
