@@ -592,6 +592,10 @@ def _run_chunk_loop(counters, clock, rule, limits, grid, disks, queue, ring):
     done = 0
     if window <= 0:
         counters[C_WINDOW_START] = counters[C_EVENTS]
+    # The ring slot (collision number mod n_ring) and the end of the runaway-guard window (the next multiple of
+    # window) are counted on, not divided out at every collision (a 64-bit division costs tens of cycles).
+    slot = counters[C_COLLISIONS] % n_ring
+    window_end = (counters[C_COLLISIONS] // window + 1) * window if window > 0 else NO_DISK
     while done < max_collisions:
         if counters[C_EVENTS] - counters[C_WINDOW_START] >= max_events:
             return st.MAX_EVENTS
@@ -716,7 +720,6 @@ def _run_chunk_loop(counters, clock, rule, limits, grid, disks, queue, ring):
                 lastp[i] = j
                 lastp[j] = i
                 number = counters[C_COLLISIONS]
-                slot = number % n_ring
                 ev_coll[slot] = number
                 ev_time[slot] = clock[F_ORIGIN] + now * clock[F_SCALE]
                 ev_i[slot] = min(i, j)
@@ -725,10 +728,14 @@ def _run_chunk_loop(counters, clock, rule, limits, grid, disks, queue, ring):
                 ev_own[slot] = own_gap
                 ev_un[slot] = u_n / clock[F_SCALE]
                 ev_tc[slot] = 1 if elastic else 0
+                slot += 1
+                if slot == n_ring:
+                    slot = 0
                 counters[C_COLLISIONS] += 1
                 counters[C_HAS_PREV] = 1
-                if window > 0 and counters[C_COLLISIONS] % window == 0:
+                if counters[C_COLLISIONS] == window_end:
                     counters[C_WINDOW_START] = counters[C_EVENTS]  # a new runaway-guard window begins
+                    window_end += window
                 clock[F_PREV] = now
                 done += 1
         else:
