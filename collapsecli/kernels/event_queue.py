@@ -230,25 +230,96 @@ def _fill(dkey, key):
         dkey[c] = key[c] if c < n else math.inf
 
 
-# -- the heap's side --
+# -- each kind's hot path on arrays: the main loop unpacks its queue tuple once and passes the queue's six arrays
+# (``queue_parts``) to these inlined bodies. Unpacking the tuple inside each inlined body instead costs a reference
+# count update of every array taken out of it at every event (0.2.0 ran at ~0.6x the engine of 23a69a6 with that).
 @kernel(inline="always")
-def heap_queue_top(queue):
-    _, dkey, gdisk, heap, hkey, hpos = queue
+def heap_parts(queue):
+    """The six arrays the heap's hot path takes: ``dkey, gdisk, heap, hkey, hpos`` and ``hpos`` again (a spare: the
+    heap has three arrays of its own, the calendar four)."""
+    return queue[1], queue[2], queue[3], queue[4], queue[5], queue[5]
+
+
+@kernel(inline="always")
+def heap_front(dkey, gdisk, heap, hkey, hpos, spare):
     return hkey[0], gdisk[heap[0]]
 
 
 @kernel(inline="always")
-def heap_queue_after_top(queue, c):
-    _, dkey, gdisk, heap, hkey, hpos = queue
+def heap_after_front(dkey, gdisk, heap, hkey, hpos, spare, c):
     if c + 1 < heap.shape[0]:
         return gdisk[heap[c + 1]]
     return -1
 
 
 @kernel(inline="always")
+def heap_rekey(dkey, gdisk, heap, hkey, hpos, spare, i, k):
+    queue_set(heap, hkey, hpos, dkey, gdisk, i, k)
+
+
+@kernel(inline="always")
+def calendar_parts(queue):
+    """The six arrays the calendar's hot path takes: ``dkey, gdisk, crec, chead, cf, ci``."""
+    return queue[1], queue[2], queue[3], queue[4], queue[5], queue[6]
+
+
+@kernel(inline="always")
+def calendar_front(dkey, gdisk, crec, chead, cf, ci):
+    g = cq.calendar_top(crec, chead, cf, ci)
+    return crec[g, cq.R_KEY], gdisk[g]
+
+
+@kernel(inline="always")
+def calendar_after_front(dkey, gdisk, crec, chead, cf, ci, c):
+    if c > 0:
+        return -1
+    g = chead[ci[cq.CI_CUR]] if ci[cq.CI_CUR] < ci[cq.CI_NB] else -1
+    if g < 0:
+        return -1
+    nxt = int(crec[g, cq.R_NEXT])
+    return gdisk[nxt] if nxt >= 0 else -1
+
+
+@kernel(inline="always")
+def calendar_rekey(dkey, gdisk, crec, chead, cf, ci, i, k):
+    dkey[i] = k
+    g = i >> QUEUE_SHIFT
+    arg = group_argmin(dkey, g)
+    m = dkey[arg]
+    gdisk[g] = arg
+    if m != crec[g, cq.R_KEY]:  # (always true for a nan)
+        cq.calendar_update(crec, chead, cf, ci, g, m)
+
+
+#: The hot path of each kind by the names the engine's main loop calls (``queue_parts(queue)`` once, then
+#: ``queue_front(q...)``, ``queue_after_front(q..., c)``, ``queue_rekey(q..., i, k)`` on those six arrays ``q...``):
+#: the loop is compiled
+#: once per kind with these names bound to its kind's inlined bodies (:func:`collapsecli.kernels.many_body.run_chunk`).
+QUEUE_HOT_PATH = {
+    QUEUE_HEAP: {"queue_parts": heap_parts, "queue_front": heap_front, "queue_after_front": heap_after_front,
+                 "queue_rekey": heap_rekey},
+    QUEUE_CALENDAR: {"queue_parts": calendar_parts, "queue_front": calendar_front,
+                     "queue_after_front": calendar_after_front, "queue_rekey": calendar_rekey},
+}
+
+
+# -- each kind on its queue tuple (Python callers, the overloads below) --
+@kernel
+def heap_queue_top(queue):
+    _, dkey, gdisk, heap, hkey, hpos = queue
+    return heap_front(dkey, gdisk, heap, hkey, hpos, hpos)
+
+
+@kernel
+def heap_queue_after_top(queue, c):
+    _, dkey, gdisk, heap, hkey, hpos = queue
+    return heap_after_front(dkey, gdisk, heap, hkey, hpos, hpos, c)
+
+
+@kernel
 def heap_queue_update(queue, i, k):
     _, dkey, gdisk, heap, hkey, hpos = queue
-    queue_set(heap, hkey, hpos, dkey, gdisk, i, k)
+    heap_rekey(dkey, gdisk, heap, hkey, hpos, hpos, i, k)
 
 
 @kernel
@@ -263,36 +334,22 @@ def heap_queue_load(queue, key):
     heap_queue_refresh(queue)
 
 
-# -- the calendar's side --
-@kernel(inline="always")
+@kernel
 def calendar_queue_top(queue):
     _, dkey, gdisk, crec, chead, cf, ci = queue
-    g = cq.calendar_top(crec, chead, cf, ci)
-    return crec[g, cq.R_KEY], gdisk[g]
+    return calendar_front(dkey, gdisk, crec, chead, cf, ci)
 
 
-@kernel(inline="always")
+@kernel
 def calendar_queue_after_top(queue, c):
     _, dkey, gdisk, crec, chead, cf, ci = queue
-    if c > 0:
-        return -1
-    g = chead[ci[cq.CI_CUR]] if ci[cq.CI_CUR] < ci[cq.CI_NB] else -1
-    if g < 0:
-        return -1
-    nxt = int(crec[g, cq.R_NEXT])
-    return gdisk[nxt] if nxt >= 0 else -1
+    return calendar_after_front(dkey, gdisk, crec, chead, cf, ci, c)
 
 
-@kernel(inline="always")
+@kernel
 def calendar_queue_update(queue, i, k):
     _, dkey, gdisk, crec, chead, cf, ci = queue
-    dkey[i] = k
-    g = i >> QUEUE_SHIFT
-    arg = group_argmin(dkey, g)
-    m = dkey[arg]
-    gdisk[g] = arg
-    if m != crec[g, cq.R_KEY]:  # (always true for a nan)
-        cq.calendar_update(crec, chead, cf, ci, g, m)
+    calendar_rekey(dkey, gdisk, crec, chead, cf, ci, i, k)
 
 
 @kernel
@@ -310,16 +367,6 @@ def calendar_queue_refresh(queue):
 def calendar_queue_load(queue, key):
     _fill(queue[1], key)
     calendar_queue_refresh(queue)
-
-
-#: The hot path's versions of each kind, by the interface's name: the engine's main loop is compiled once per kind
-#: with these names bound to its kind's inlined bodies (:func:`collapsecli.kernels.many_body.run_chunk`).
-QUEUE_HOT_PATH = {
-    QUEUE_HEAP: {"queue_top": heap_queue_top, "queue_after_top": heap_queue_after_top,
-                 "queue_update": heap_queue_update},
-    QUEUE_CALENDAR: {"queue_top": calendar_queue_top, "queue_after_top": calendar_queue_after_top,
-                     "queue_update": calendar_queue_update},
-}
 
 
 # -- the interface: called from Python it dispatches on ``queue[0]``; compiled, on the tuple's type --

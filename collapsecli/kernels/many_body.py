@@ -76,6 +76,11 @@ runaway-guard window of the run's collisions - runaway cell crossings), FLEW_APA
 The entry point and its contract: :func:`run_chunk`. The event queue is :mod:`collapsecli.kernels.event_queue`, the
 random placement :mod:`collapsecli.kernels.placement` (both re-exported here).
 
+The queue kind is chosen at compile time (DESIGN.md section 6): :func:`run_chunk` calls the main loop compiled for
+its queue's kind (:data:`RUN_CHUNK`: the same source with the kind's inlined queue bodies bound, :func:`_for_queue`),
+so the loop holds one queue's code and no run-time branch on the kind. With the kind read at run time (0.2.0) the
+engine ran at ~0.6x the speed of the heap-only engine of 23a69a6 (``benchmarks/bench_many_body_ab.py``).
+
 Compile time (the first run after an install or a kernel change; ``benchmarks/bench_compile.py``): numba inlines an
 ``inline="always"`` function by copying its IR and re-running its untyped passes (its own inlined callees
 included) at every call site, then types the grown caller. So :func:`run_chunk` has one call site for each heavy
@@ -545,12 +550,13 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                        ``P_*``, ``Q_*`` of the module doc), spins ``w`` float64 (N,) (or (0,) for smooth disks),
                        engine time of each disk's last collision ``tlast`` float64 (N,) (-inf: none), last
                        collision partner ``lastp`` int64 (N,) (-1: none).
-        queue = (kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci)   the grouped event queue
-                       (:func:`~collapsecli.kernels.event_queue.queue_arrays`): ``kind`` QUEUE_HEAP or
-                       QUEUE_CALENDAR, per-disk next event times ``dkey`` float64 (8 G,) (padded with inf), the disk
-                       holding each group's key ``gdisk`` int64 (G,), the 4-ary heap of groups (``heap``, its keys
-                       in heap order ``hkey``, each group's slot ``hpos``; empty for the calendar) and the calendar
-                       (:mod:`collapsecli.kernels.calendar_queue`; empty for the heap); ``G = queue_groups(N)``.
+        queue = (QUEUE_HEAP, dkey, gdisk, heap, hkey, hpos) or (QUEUE_CALENDAR, dkey, gdisk, crec, chead, cf, ci)
+                       the grouped event queue (:func:`~collapsecli.kernels.event_queue.queue_arrays`): per-disk
+                       next event times ``dkey`` float64 (8 G,) (padded with inf), the disk holding each group's key
+                       ``gdisk`` int64 (G,), and the 4-ary heap of groups (``heap``, its keys in heap order
+                       ``hkey``, each group's slot ``hpos``) or the calendar
+                       (:mod:`collapsecli.kernels.calendar_queue`); ``G = queue_groups(N)``. The call goes to
+                       :data:`RUN_CHUNK` ``[queue[0]]``, the main loop compiled for that queue kind alone.
         ring = (ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un, ev_tc)   ring buffers of length K: collision ``c``
                        goes to slot ``c % K``: its number (int64; -1 marks an empty slot), physical time, disks
                        i < j (int64), the pair's gap right after the previous collision of the whole system
@@ -580,13 +586,19 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
     return RUN_CHUNK[queue[0]](counters, clock, rule, limits, grid, disks, queue, ring)
 
 
+#: The hot path of the event queue: bound per queue kind in each compiled copy of the main loop (:func:`_for_queue`,
+#: :data:`~collapsecli.kernels.event_queue.QUEUE_HOT_PATH`); the module itself never calls these names.
+queue_parts = queue_front = queue_after_front = queue_rekey = None
+
+
 def _run_chunk_loop(counters, clock, rule, limits, grid, disks, queue, ring):
     """The main loop of :func:`run_chunk`, compiled once per queue kind (:func:`_for_queue`)."""
     rotating, a_n, a_t, b_w, tc, tc_a_n, tc_a_t, tc_b_w = rule
     threshold, max_collisions, max_events, window = limits
     m, s, head = grid
     P, Q, w, tlast, lastp = disks
-    dkey = queue[1]
+    # the queue's arrays, taken out of its tuple once (the bodies below take arrays: no reference counting per event)
+    dkey, gdisk, qa, qb, qc, qd = queue_parts(queue)
     ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un, ev_tc = ring
     n_ring = ev_coll.shape[0]
     done = 0
@@ -599,7 +611,7 @@ def _run_chunk_loop(counters, clock, rule, limits, grid, disks, queue, ring):
     while done < max_collisions:
         if counters[C_EVENTS] - counters[C_WINDOW_START] >= max_events:
             return st.MAX_EVENTS
-        t, i = queue_top(queue)
+        t, i = queue_front(dkey, gdisk, qa, qb, qc, qd)
         if t == math.inf:
             return st.FLEW_APART
         if not (t >= clock[F_NOW]):  # nan, or a time in the past: the predictions are corrupt
@@ -616,7 +628,7 @@ def _run_chunk_loop(counters, clock, rule, limits, grid, disks, queue, ring):
         # once i has its next event).
         prefetch(dkey, i)
         for c in range(HEAP_ARITY):
-            d = queue_after_top(queue, c)
+            d = queue_after_front(dkey, gdisk, qa, qb, qc, qd, c)
             if d < 0:
                 break
             prefetch(P, 8 * d)
@@ -792,7 +804,7 @@ def _run_chunk_loop(counters, clock, rule, limits, grid, disks, queue, ring):
                 d = i if q == 0 else j
                 if d < 0:
                     break
-                queue_update(queue, d, P[d, P_KEY])
+                queue_rekey(dkey, gdisk, qa, qb, qc, qd, d, P[d, P_KEY])
             if attempt == 1:
                 if not (partner_overlap(0.0, m, s, P, Q, lastp) >= -CONTACT_TOLERANCE):
                     counters[C_PRECISION_WHY] = WHY_OVERLAP
@@ -816,7 +828,7 @@ def _run_chunk_loop(counters, clock, rule, limits, grid, disks, queue, ring):
 
 def _for_queue(function, kind):
     """``function`` compiled for the event queue ``kind``: the same code with its hot-path queue calls
-    (``queue_top``, ``queue_after_top``, ``queue_update``) bound to that kind's inlined versions
+    (``queue_parts``, ``queue_front``, ``queue_after_front``, ``queue_rekey``) bound to that kind's inlined versions
     (:data:`~collapsecli.kernels.event_queue.QUEUE_HOT_PATH`), so the compiled loop holds one queue's code and no
     run-time branch on the kind (DESIGN.md section 6). It is a copy of the function object with those globals
     replaced (taken when this module has been loaded); numba caches it under its own name, keyed by its code and
