@@ -15,6 +15,7 @@ from collapsecli.core.many_body.tc import TCModel
 from collapsecli.core.params import CollisionParams
 from collapsecli.kernels import calendar_queue as cq
 from collapsecli.kernels import event_queue as eq
+from collapsecli.kernels.jit import kernel
 
 KINDS = {"heap": eq.QUEUE_HEAP, "calendar": eq.QUEUE_CALENDAR}
 
@@ -93,7 +94,7 @@ def test_queue_pops_in_order_like_an_event_loop(kind, seed, n, ties):
 
 def test_calendar_changes_windows_between_rebuilds():
     """Long enough for the calendar to run through windows (year changes, re-tuned widths) between re-origins."""
-    ci = _event_loop("calendar", 7, 400, False)[9]
+    ci = _event_loop("calendar", 7, 400, False)[-1]  # (the calendar tuple ends with ci)
     assert ci[cq.CI_YEARS] > 2 * ci[cq.CI_BUILDS]
 
 
@@ -134,7 +135,7 @@ def test_calendar_shift_in_place_moves_few_entries():
     keys = rng.exponential(1.0, n) + 0.3
     queue = eq.queue_arrays(eq.QUEUE_CALENDAR, n)
     eq.queue_load(queue, keys)
-    ci = queue[9]
+    ci = queue[-1]
     builds = ci[cq.CI_BUILDS]
     eq.queue_shift(queue, 0.1 + 1e-9, 1.0)
     eq.queue_shift(queue, 0.1, 16.0)
@@ -249,3 +250,33 @@ def test_a_checkpoint_restores_into_either_queue(tmp_path):
 def test_unknown_queue_is_refused():
     with pytest.raises(ValueError, match="queue must be one of heap, calendar"):
         mb.Engine(mb.initial_state(10, 0.2, seed=1), CollisionParams(1.0, 1.0), queue="fifo")
+
+
+@kernel
+def _compiled_pops(queue, updates):
+    """(time, disk) after each update ``(disk, key)``, through the interface called from compiled code (each kind's
+    version chosen by the queue tuple's type)."""
+    out = np.empty((updates.shape[0], 2))
+    for s in range(updates.shape[0]):
+        eq.queue_update(queue, int(updates[s, 0]), updates[s, 1])
+        t, d = eq.queue_top(queue)
+        out[s, 0] = t
+        out[s, 1] = d
+    return out
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_compiled_callers_get_their_kinds_queue(kind):
+    """Compiled code calling the interface pops what the Python-side calls pop (numba 0.68 inlining the per-kind
+    versions as typed overloads mixed up the variables of two inlined queue bodies in one loop: wrong fronts)."""
+    n = 50
+    rng = np.random.default_rng(1)
+    keys = rng.random(n)
+    updates = np.column_stack([rng.integers(0, n, 300), rng.random(300)])
+    compiled = eq.queue_arrays(KINDS[kind], n)
+    eq.queue_load(compiled, keys)
+    got = _compiled_pops(compiled, updates)
+    keys = list(keys)
+    for s, (d, k) in enumerate(updates):
+        keys[int(d)] = k
+        assert (got[s, 0], int(got[s, 1])) == twin_front(keys)

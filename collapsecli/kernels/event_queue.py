@@ -135,11 +135,19 @@ def group_argmin(dkey, g):
     base = g << QUEUE_SHIFT
     m = dkey[base]
     arg = base
+    nan = False
+    # the plain minimum (a nan never compares smaller) without branches on the data: comparisons of random keys
+    # mispredict, a select does not; a nan (corrupt predictions, rare) is then looked for apart
     for c in range(base + 1, base + QUEUE_GROUP):
         kc = dkey[c]
-        if kc < m or (kc != kc and m == m):
-            m = kc
-            arg = c
+        smaller = kc < m
+        m = kc if smaller else m
+        arg = c if smaller else arg
+        nan |= kc != kc
+    if nan and m == m:
+        for c in range(base + 1, base + QUEUE_GROUP):
+            if dkey[c] != dkey[c]:
+                return c
     return arg
 
 
@@ -515,9 +523,9 @@ def calendar_queue_shift(queue, now, f):
 def _compile_by_kind(generic, heap_version, calendar_version):
     """Let compiled code calling ``generic(queue, ...)`` get the queue's own version, chosen by the queue tuple's
     type when the caller is compiled (numba ``overload``): no run-time branch on the kind, and only that kind's
-    code in the caller. For the rare calls (load, refresh, shift), not inlined: numba 0.68's typed inlining of an
-    overload mixed up the variables of two inlined queue bodies in one loop (wrong events), so the hot path's
-    versions are bound by name instead (:data:`QUEUE_HOT_PATH`)."""
+    code in the caller. Not inlined (for kernels other than the main loop: build, re-origin, tests): numba 0.68's
+    typed inlining of an overload mixed up the variables of two inlined queue bodies in one loop (wrong events), so
+    the main loop's hot path is bound by name instead (:data:`QUEUE_HOT_PATH`)."""
     @functools.wraps(generic)  # numba checks that the versions' arguments are the generic's
     def typer(queue, *args):
         version = heap_version if len(queue) == HEAP_FIELDS else calendar_version
@@ -530,7 +538,10 @@ def _compile_by_kind(generic, heap_version, calendar_version):
 if not jit_disabled():
     from numba.extending import overload
 
-    for _generic, _heap, _calendar in ((queue_refresh, heap_queue_refresh, calendar_queue_refresh),
+    for _generic, _heap, _calendar in ((queue_top, heap_queue_top, calendar_queue_top),
+                                       (queue_after_top, heap_queue_after_top, calendar_queue_after_top),
+                                       (queue_update, heap_queue_update, calendar_queue_update),
+                                       (queue_refresh, heap_queue_refresh, calendar_queue_refresh),
                                        (queue_load, heap_queue_load, calendar_queue_load),
                                        (queue_shift, heap_queue_shift, calendar_queue_shift)):
         _compile_by_kind(_generic, _heap, _calendar)
