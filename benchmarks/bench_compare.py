@@ -83,23 +83,21 @@ def git(*args: str) -> str:
     return subprocess.run(["git", "-C", str(HERE), *args], check=True, capture_output=True, text=True).stdout.strip()
 
 
-def release_commit() -> str:
-    """The commit named in the latest release section of CHANGELOG.md ("(commit abc1234)"), the fallback base."""
-    text = (HERE / "CHANGELOG.md").read_text()
-    sections = re.split(r"^## \[", text, flags=re.M)
-    for section in sections[1:]:
+def release_commit(text: str) -> str | None:
+    """The commit named in the latest release section of a CHANGELOG text ("(commit abc1234)"), the fallback base;
+    None if that section names none."""
+    for section in re.split(r"^## \[", text, flags=re.M)[1:]:
         if section.startswith("Unreleased"):
             continue
         found = re.search(r"\(commit ([0-9a-f]{7,40})\)", section)
-        if found:
-            return found.group(1)
-        break
-    raise SystemExit("bench_compare: no --base given, no tag v0.2.0 and no commit in CHANGELOG's latest release")
+        return found.group(1) if found else None
+    return None
 
 
 def resolve_base(rev: str | None) -> str:
     """The full commit hash of ``rev`` (default: the release tag, else CHANGELOG's release commit)."""
-    for candidate in ([rev] if rev else [DEFAULT_BASE, release_commit()]):
+    candidates = [rev] if rev else [DEFAULT_BASE, release_commit((HERE / "CHANGELOG.md").read_text())]
+    for candidate in filter(None, candidates):
         try:
             return git("rev-parse", "--verify", "--quiet", f"{candidate}^{{commit}}")
         except subprocess.CalledProcessError:

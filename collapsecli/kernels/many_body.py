@@ -78,13 +78,15 @@ random placement :mod:`collapsecli.kernels.placement` (both re-exported here).
 
 The queue kind is chosen at compile time (DESIGN.md section 6): :func:`run_chunk` calls the main loop compiled for
 its queue's kind (:data:`RUN_CHUNK`: the same source with the kind's inlined queue bodies bound, :func:`_for_queue`),
-so the loop holds one queue's code and no run-time branch on the kind. With the kind read at run time (0.2.0) the
-engine ran at ~0.6x the speed of the heap-only engine of 23a69a6 (``benchmarks/bench_many_body_ab.py``).
+so the loop holds one queue's code and no run-time branch on the kind, and it takes the queue's arrays out of its
+tuple once (the inlined queue bodies take arrays). A run compiles only its own kind's loop. (0.2.0, with the kind
+read at run time, ran at 0.54-0.60x the heap-only engine of 23a69a6; this loop at 0.74-0.81x of it, N = 1024:
+``benchmarks/bench_many_body_ab.py``, CPU seconds, loaded machine.)
 
 Compile time (the first run after an install or a kernel change; ``benchmarks/bench_compile.py``): numba inlines an
 ``inline="always"`` function by copying its IR and re-running its untyped passes (its own inlined callees
-included) at every call site, then types the grown caller. So :func:`run_chunk` has one call site for each heavy
-inlined body (:func:`predict_events`, ``queue_update``, ``queue_top``): every event ends in one shared tail that
+included) at every call site, then types the grown caller. So the main loop has one call site for each heavy
+inlined body (:func:`predict_events`, ``queue_rekey``, ``queue_front``): every event ends in one shared tail that
 predicts and queues its disks, and the resolution guard's re-origin is a second pass of that tail. Plain calls
 instead of inlining compile faster still but ran 12-20% slower (the five largest bodies called), 30-45% (all; LLVM
 does not inline the large callees and their tuple arguments); a callee called with a bare literal compiles once per
