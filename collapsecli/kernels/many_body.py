@@ -76,10 +76,17 @@ runaway-guard window of the run's collisions - runaway cell crossings), FLEW_APA
 The entry point and its contract: :func:`run_chunk`. The event queue is :mod:`collapsecli.kernels.event_queue`, the
 random placement :mod:`collapsecli.kernels.placement` (both re-exported here).
 
+The queue kind is chosen at compile time (DESIGN.md section 6): :func:`run_chunk` calls the main loop compiled for
+its queue's kind (:data:`RUN_CHUNK`: the same source with the kind's inlined queue bodies bound, :func:`_for_queue`),
+so the loop holds one queue's code and no run-time branch on the kind, and it takes the queue's arrays out of its
+tuple once (the inlined queue bodies take arrays). A run compiles only its own kind's loop. (0.2.0, with the kind
+read at run time, ran at 0.54-0.60x the heap-only engine of 23a69a6; this loop at 0.74-0.81x of it, N = 1024:
+``benchmarks/bench_many_body_ab.py``, CPU seconds, loaded machine.)
+
 Compile time (the first run after an install or a kernel change; ``benchmarks/bench_compile.py``): numba inlines an
 ``inline="always"`` function by copying its IR and re-running its untyped passes (its own inlined callees
-included) at every call site, then types the grown caller. So :func:`run_chunk` has one call site for each heavy
-inlined body (:func:`predict_events`, ``queue_update``, ``queue_top``): every event ends in one shared tail that
+included) at every call site, then types the grown caller. So the main loop has one call site for each heavy
+inlined body (:func:`predict_events`, ``queue_rekey``, ``queue_front``): every event ends in one shared tail that
 predicts and queues its disks, and the resolution guard's re-origin is a second pass of that tail. Plain calls
 instead of inlining compile faster still but ran 12-20% slower (the five largest bodies called), 30-45% (all; LLVM
 does not inline the large callees and their tuple arguments); a callee called with a bare literal compiles once per
@@ -89,6 +96,7 @@ The slow, obviously correct twin is :func:`collapsecli.core.many_body.brute_forc
 """
 
 import math
+import types
 
 import numpy as np
 
@@ -96,10 +104,10 @@ from collapsecli.kernels import status as st
 from collapsecli.kernels.collision import (collide, collide_smooth, collision_time, contact_excess,
                                           gap_from_excess)
 from collapsecli.kernels.event_queue import (HEAP_ARITY, QUEUE_CALENDAR, QUEUE_GROUP, QUEUE_HEAP,  # noqa: F401
-                                            QUEUE_KINDS, QUEUE_SHIFT, group_argmin, heap_build, heap_sift_down,
-                                            heap_sift_up, heap_update, queue_after_top, queue_arrays, queue_build,
-                                            queue_groups, queue_load, queue_refresh, queue_set, queue_shift,
-                                            queue_top, queue_update, queue_with)
+                                            QUEUE_HOT_PATH, QUEUE_KINDS, QUEUE_SHIFT, group_argmin, heap_build,
+                                            heap_sift_down, heap_sift_up, heap_update, queue_after_top, queue_arrays,
+                                            queue_build, queue_groups, queue_load, queue_refresh, queue_set,
+                                            queue_shift, queue_top, queue_update, queue_with)
 from collapsecli.kernels.jit import jit_disabled, kernel
 from collapsecli.kernels.placement import PLACEMENT_CELL_CAPACITY, place_random  # noqa: F401
 
@@ -513,7 +521,6 @@ def unresolved(step, now):
 
 
 # ------------------------------------------------------------------------------------------------- main loop ---
-@kernel
 def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
     """Process events until ``max_collisions`` collisions (or ``max_events`` events) have happened in this chunk.
 
@@ -545,12 +552,13 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                        ``P_*``, ``Q_*`` of the module doc), spins ``w`` float64 (N,) (or (0,) for smooth disks),
                        engine time of each disk's last collision ``tlast`` float64 (N,) (-inf: none), last
                        collision partner ``lastp`` int64 (N,) (-1: none).
-        queue = (kind, dkey, gdisk, heap, hkey, hpos, crec, chead, cf, ci)   the grouped event queue
-                       (:func:`~collapsecli.kernels.event_queue.queue_arrays`): ``kind`` QUEUE_HEAP or
-                       QUEUE_CALENDAR, per-disk next event times ``dkey`` float64 (8 G,) (padded with inf), the disk
-                       holding each group's key ``gdisk`` int64 (G,), the 4-ary heap of groups (``heap``, its keys
-                       in heap order ``hkey``, each group's slot ``hpos``; empty for the calendar) and the calendar
-                       (:mod:`collapsecli.kernels.calendar_queue`; empty for the heap); ``G = queue_groups(N)``.
+        queue = (QUEUE_HEAP, dkey, gdisk, heap, hkey, hpos) or (QUEUE_CALENDAR, dkey, gdisk, crec, chead, cf, ci)
+                       the grouped event queue (:func:`~collapsecli.kernels.event_queue.queue_arrays`): per-disk
+                       next event times ``dkey`` float64 (8 G,) (padded with inf), the disk holding each group's key
+                       ``gdisk`` int64 (G,), and the 4-ary heap of groups (``heap``, its keys in heap order
+                       ``hkey``, each group's slot ``hpos``) or the calendar
+                       (:mod:`collapsecli.kernels.calendar_queue`); ``G = queue_groups(N)``. The call goes to
+                       :data:`RUN_CHUNK` ``[queue[0]]``, the main loop compiled for that queue kind alone.
         ring = (ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un, ev_tc)   ring buffers of length K: collision ``c``
                        goes to slot ``c % K``: its number (int64; -1 marks an empty slot), physical time, disks
                        i < j (int64), the pair's gap right after the previous collision of the whole system
@@ -577,20 +585,35 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
     chunks of any sizes gives the same event sequence bit for bit. Units: lengths in R, engine time and velocities
     in engine units (physical = engine / ``clock[F_SCALE]`` for velocities, origin + scale x engine for times).
     """
+    return RUN_CHUNK[queue[0]](counters, clock, rule, limits, grid, disks, queue, ring)
+
+
+#: The hot path of the event queue: bound per queue kind in each compiled copy of the main loop (:func:`_for_queue`,
+#: :data:`~collapsecli.kernels.event_queue.QUEUE_HOT_PATH`); the module itself never calls these names.
+queue_parts = queue_front = queue_after_front = queue_rekey = None
+
+
+def _run_chunk_loop(counters, clock, rule, limits, grid, disks, queue, ring):
+    """The main loop of :func:`run_chunk`, compiled once per queue kind (:func:`_for_queue`)."""
     rotating, a_n, a_t, b_w, tc, tc_a_n, tc_a_t, tc_b_w = rule
     threshold, max_collisions, max_events, window = limits
     m, s, head = grid
     P, Q, w, tlast, lastp = disks
-    dkey = queue[1]
+    # the queue's arrays, taken out of its tuple once (the bodies below take arrays: no reference counting per event)
+    dkey, gdisk, qa, qb, qc, qd = queue_parts(queue)
     ev_coll, ev_time, ev_i, ev_j, ev_gap, ev_own, ev_un, ev_tc = ring
     n_ring = ev_coll.shape[0]
     done = 0
     if window <= 0:
         counters[C_WINDOW_START] = counters[C_EVENTS]
+    # The ring slot (collision number mod n_ring) and the end of the runaway-guard window (the next multiple of
+    # window) are counted on, not divided out at every collision (a 64-bit division costs tens of cycles).
+    slot = counters[C_COLLISIONS] % n_ring
+    window_end = (counters[C_COLLISIONS] // window + 1) * window if window > 0 else NO_DISK
     while done < max_collisions:
         if counters[C_EVENTS] - counters[C_WINDOW_START] >= max_events:
             return st.MAX_EVENTS
-        t, i = queue_top(queue)
+        t, i = queue_front(dkey, gdisk, qa, qb, qc, qd)
         if t == math.inf:
             return st.FLEW_APART
         if not (t >= clock[F_NOW]):  # nan, or a time in the past: the predictions are corrupt
@@ -607,7 +630,7 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
         # once i has its next event).
         prefetch(dkey, i)
         for c in range(HEAP_ARITY):
-            d = queue_after_top(queue, c)
+            d = queue_after_front(dkey, gdisk, qa, qb, qc, qd, c)
             if d < 0:
                 break
             prefetch(P, 8 * d)
@@ -711,7 +734,6 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                 lastp[i] = j
                 lastp[j] = i
                 number = counters[C_COLLISIONS]
-                slot = number % n_ring
                 ev_coll[slot] = number
                 ev_time[slot] = clock[F_ORIGIN] + now * clock[F_SCALE]
                 ev_i[slot] = min(i, j)
@@ -720,10 +742,14 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                 ev_own[slot] = own_gap
                 ev_un[slot] = u_n / clock[F_SCALE]
                 ev_tc[slot] = 1 if elastic else 0
+                slot += 1
+                if slot == n_ring:
+                    slot = 0
                 counters[C_COLLISIONS] += 1
                 counters[C_HAS_PREV] = 1
-                if window > 0 and counters[C_COLLISIONS] % window == 0:
+                if counters[C_COLLISIONS] == window_end:
                     counters[C_WINDOW_START] = counters[C_EVENTS]  # a new runaway-guard window begins
+                    window_end += window
                 clock[F_PREV] = now
                 done += 1
         else:
@@ -780,7 +806,7 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
                 d = i if q == 0 else j
                 if d < 0:
                     break
-                queue_update(queue, d, P[d, P_KEY])
+                queue_rekey(dkey, gdisk, qa, qb, qc, qd, d, P[d, P_KEY])
             if attempt == 1:
                 if not (partner_overlap(0.0, m, s, P, Q, lastp) >= -CONTACT_TOLERANCE):
                     counters[C_PRECISION_WHY] = WHY_OVERLAP
@@ -800,6 +826,21 @@ def run_chunk(counters, clock, rule, limits, grid, disks, queue, ring):
             clock[F_TRIGGER_GAP] = raw_gap
             return st.COLLAPSED
     return st.RUNNING
+
+
+def _for_queue(function, kind):
+    """``function`` compiled for the event queue ``kind``: the same code with its hot-path queue calls
+    (``queue_parts``, ``queue_front``, ``queue_after_front``, ``queue_rekey``) bound to that kind's inlined versions
+    (:data:`~collapsecli.kernels.event_queue.QUEUE_HOT_PATH`), so the compiled loop holds one queue's code and no
+    run-time branch on the kind (DESIGN.md section 6). It is a copy of the function object with those globals
+    replaced (taken when this module has been loaded); numba caches it under its own name, keyed by its code and
+    signature (the kinds' queue tuples are of different types).
+    """
+    name = f"{function.__name__}_{'heap' if kind == QUEUE_HEAP else 'calendar'}"
+    bound = types.FunctionType(function.__code__, {**function.__globals__, **QUEUE_HOT_PATH[kind]}, name)
+    bound.__qualname__ = name
+    bound.__doc__ = function.__doc__
+    return kernel(bound)
 
 
 @kernel
@@ -827,3 +868,7 @@ def min_gap(now, m, s, P, Q, head):
                             best = g
                     k = Q[k, Q_NXT]
     return best
+
+
+#: :func:`run_chunk` per queue kind (``queue[0]``).
+RUN_CHUNK = {kind: _for_queue(_run_chunk_loop, kind) for kind in (QUEUE_HEAP, QUEUE_CALENDAR)}
