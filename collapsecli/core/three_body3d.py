@@ -41,6 +41,7 @@ import mpmath
 import numpy as np
 
 from collapsecli.core import double_double as cdd
+from collapsecli.core import linear_recursion_3d as l3
 from collapsecli.core.collision3d import (collide3d_smooth_twin, collide3d_twin, collision_time3d_twin,
                                           contact_excess3d_twin, cross3, dot3)
 from collapsecli.core.errors import ParameterError
@@ -80,24 +81,20 @@ _FLOAT_EPS = float(np.finfo(float).eps)
 # ---------------------------------------------------------------------------------------------------------------
 
 def out_of_plane_coefficient(r, eta, q, cos_theta):
-    """``a = -(1 - eta)(q - cos theta)/(2 (1 + q))`` in the arithmetic of the inputs (r does not enter)."""
-    one = q * 0 + 1
-    return -(one - eta) * (q - cos_theta) / (2 * (one + q))
+    """``a`` of the out-of-plane block in the arithmetic of the inputs (r does not enter);
+    :func:`collapsecli.core.linear_recursion_3d.out_of_plane_coefficient`."""
+    return l3.out_of_plane_coefficient(eta, q, cos_theta)
 
 
 def out_of_plane_matrix(r, eta, q, cos_theta):
     """The 2x2 map of ``(W^c, W^s)`` over one collision, nested lists in the arithmetic of the inputs."""
-    one = q * 0 + 1
-    return [[out_of_plane_coefficient(r, eta, q, cos_theta), one], [eta * one, one * 0]]
+    return l3.out_of_plane_matrix_generic(eta, q, cos_theta)
 
 
 def out_of_plane_eigenvalues(params: CollisionParams, theta_deg: float) -> tuple[complex, complex]:
-    """Roots of ``lambda^2 - a lambda - eta = 0``, largest modulus first (complex where the pair is)."""
-    a = out_of_plane_coefficient(params.r, params.eta, params.I, math.cos(math.radians(theta_deg)))
-    disc = complex(a * a + 4 * params.eta)
-    root = disc ** 0.5
-    roots = sorted(((a + root) / 2, (a - root) / 2), key=lambda z: -abs(z))
-    return roots[0], roots[1]
+    """Roots of ``lambda^2 - a lambda - eta = 0``, largest modulus first (complex where the pair is);
+    :func:`collapsecli.core.linear_recursion_3d.out_of_plane_eigenvalues` at ``params`` (``I`` is q)."""
+    return l3.out_of_plane_eigenvalues(params.eta, params.I, math.cos(math.radians(theta_deg)))
 
 
 # ---------------------------------------------------------------------------------------------------------------
