@@ -9,7 +9,7 @@ Run: ``.venv/bin/python benchmarks/bench_many_body_verify.py [--n 1024] [--seeds
    re-run and isolated, and the verdict; and one isolated run in double-double and in mpmath alone
    (``engine='mpmath'``) from the same extraction, for the ratio;
 2. no trigger: the same run with ``verify`` on and off, interleaved, medians over ``--repeats`` (elastic disks,
-   r = 1, never trigger): the snapshots' overhead, held below SNAPSHOT_OVERHEAD = 1% by construction;
+   r = 1, never trigger): the snapshots' overhead (copies every SNAPSHOT_PER_DISK collisions per disk, < 1%);
 3. cluster size: the double-double kernel's wall time per collision for isolated clusters of ``--sizes`` disks
    (a jittered square lattice at area fraction ~0.5 converging on its centre, r = 0.7, eta = 0.3), the basis of
    MAX_CLUSTER. Per trigger (1.) also reports the growth: rounds, admitted disks, margin, isolated.

@@ -52,16 +52,17 @@ def test_ensemble_on_the_serial_backend(tmp_path, capsys):
                               "--max-cpp", "200", "--workers", "1", "--out", str(out), "--format", "csv"], capsys)
     assert code == 0, err
     lines = stdout.strip().splitlines()
-    assert lines[0] == ("r,runs,collapsed,capped,undecided,fraction,stderr,ci95_low,ci95_high,verified_collapsed,"
-                        "verified_false_alarms,verified_undecided,verified_fraction,verified_ci95_low,"
-                        "verified_ci95_high")
-    rows = [line.split(",") for line in lines[1:]]
-    # every criterion collapse was verified: real + false alarm + undecided = collapsed
-    assert all(int(r[9]) + int(r[10]) + int(r[11]) == int(r[2]) for r in rows)
-    assert float(rows[1][12]) == 0.0  # elastic runs: no verified collapse among the capped runs
-    assert [float(r[0]) for r in rows] == [0.3, 1.0] and all(int(r[1]) + int(r[4]) == 2 for r in rows)
-    assert int(rows[1][2]) == 0  # elastic disks never collapse
-    assert int(rows[1][3]) == 2 and float(rows[1][5]) == 0.0  # ... they reach the --max-cpp cap: "no collapse"
+    assert lines[0] == ("r,outcome,runs,collapsed,capped,undecided,fraction,stderr,ci95_low,ci95_high,"
+                        "criterion_collapsed,criterion_fraction,criterion_ci95_low,criterion_ci95_high,"
+                        "passed_false_alarms,passed_undecided")
+    rows = [dict(zip(lines[0].split(","), line.split(","))) for line in lines[1:]]
+    assert all(r["outcome"] == "verified" for r in rows)  # the verified outcome first, the criterion beside
+    assert all(int(r["collapsed"]) <= int(r["runs"]) and int(r["criterion_collapsed"]) <= int(r["runs"])
+               for r in rows)
+    assert [float(r["r"]) for r in rows] == [0.3, 1.0] and all(int(r["runs"]) + int(r["undecided"]) == 2
+                                                               for r in rows)
+    assert int(rows[1]["collapsed"]) == 0 and int(rows[1]["criterion_collapsed"]) == 0  # elastic: never
+    assert int(rows[1]["capped"]) == 2 and float(rows[1]["fraction"]) == 0.0  # the --max-cpp cap: "no collapse"
     assert (out / "ensemble.csv").is_file() and (out / "ensemble.png").is_file()
     assert io.read_csv(out / "ensemble_runs.csv")["member"].size == 4
 
@@ -93,10 +94,11 @@ def test_bad_state_file_is_exit_2(tmp_path, capsys):
 
 @pytest.mark.jit
 def test_the_issue_command_ends_in_a_confirmed_collapse(tmp_path, capsys):
-    """`collapse many-body --n 1024 --r 0.7 --eta 0.3 --out DIR` (issue 6, 'done when')."""
+    """`collapse many-body --n 1024 --r 0.7 --eta 0.3 --no-verify --out DIR` (issue 6, 'done when': the
+    criterion's collapse; the verified run is tested in test_many_body_verify.py)."""
     out = tmp_path / "fig6"
     code, stdout, err = _run(["many-body", "--n", "1024", "--r", "0.7", "--eta", "0.3", "--out", str(out),
-                              "--format", "json", "-q"], capsys)
+                              "--no-verify", "--format", "json", "-q"], capsys)
     assert code == 0, err
     summary = json.loads(stdout)
     assert summary["status"] == "collapsed" and summary["verdict"] == "confirmed collapse"

@@ -351,6 +351,8 @@ def test_cut_short_members_are_undecided():
         assert not mb.member_decided({"status": status})
     assert mb.member_decided({"status": "collapsed"}) and mb.member_decided({"status": "flew_apart"})
     assert mb.member_decided({"status": mb.CAPPED_STATUS})  # reached the run length without collapsing
+    # a trigger left undecided by a work cap decides nothing either (the run went on past it)
+    assert not mb.member_decided({"status": mb.CAPPED_STATUS, "verdict": "undecided"})
 
 
 def test_ensemble_is_validated_before_any_work():

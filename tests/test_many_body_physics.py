@@ -133,10 +133,11 @@ def test_rough_inelastic_early_cooling_follows_homogeneous_theory(eta):
 
 
 def test_collapse_of_the_paper_run_is_confirmed():
-    """Fig. 6's parameters: N = 1024, r = 0.7, eta = 0.3, I = 1.5, nu = 0.22 collapse (confirmed)."""
+    """Fig. 6's parameters: N = 1024, r = 0.7, eta = 0.3, I = 1.5, nu = 0.22 collapse (confirmed by the float64
+    criterion; the verification is tested in test_many_body_verify.py)."""
     params = CollisionParams(0.7, 0.3, 1.5)
     state = mb.initial_state(N, 0.22, seed=0, inertia=1.5)
-    res = mb.simulate(params, state, mb.RunSettings(max_collisions_per_particle=5000))
+    res = mb.simulate(params, state, mb.RunSettings(max_collisions_per_particle=5000, verify=False))
     assert res.status == "collapsed" and res.verdict == "confirmed collapse"
     assert res.trigger["gap"] < mb.DEFAULT_THRESHOLD
     assert res.worst_contact_gap < mbk.CONTACT_TOLERANCE

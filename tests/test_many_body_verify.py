@@ -218,7 +218,13 @@ def _embed(x3, v3, gas: int, rng, clear: float = 10.0) -> mb.ManyBodyState:
 
 
 def _settings(**kw) -> mb.RunSettings:
-    return mb.RunSettings(max_collisions=20_000, stop_on_false_alarm=True, **kw)
+    return mb.RunSettings(max_collisions=20_000, **kw)
+
+
+def _first_verified(res) -> mv.ClusterVerification:
+    """The verification of the run's first verified trigger: the stopping one (a verified collapse) or the first
+    the run went on past."""
+    return res.verifications[0][1] if res.verifications else res.verification
 
 
 def test_eigenmode_collapse_in_a_gas_is_verified(rng):
@@ -230,6 +236,7 @@ def test_eigenmode_collapse_in_a_gas_is_verified(rng):
     v = res.verification
     assert res.status == "collapsed" and res.trigger["i"] < 3 and res.trigger["j"] < 3
     assert v.verdict == "real" and res.verified_verdict == "verified collapse", v.reason
+    assert res.verdict == "verified collapse" and res.criterion_verdict == "false alarm"  # the headline: verified
     assert v.cascade_disks == 3 and v.disks == 3 and v.rungs == "dd"
     assert v.min_gap <= mv.DEFAULT_VERIFY_GAP and v.to_trigger > 0 and v.reproduced == v.to_trigger
     assert v.isolation_margin > 1.0
@@ -245,10 +252,11 @@ def test_unrelated_near_simultaneous_collisions_are_a_false_alarm():
     x = np.array([[10.0, 10.0], [13.0, 10.0], [10.0, 30.0], [13.0 + delay, 30.0], [30.0, 20.0]])
     v = np.array([[0.5, 0.0], [-0.5, 0.0], [0.5, 0.0], [-0.5, 0.0], [0.0, 0.0]])
     state = mb.ManyBodyState(x=x[:, 0], y=x[:, 1], vx=v[:, 0], vy=v[:, 1], omega=np.zeros(5), box=BOX, time=0.0)
-    res = mb.simulate(CollisionParams(0.5, 1.0, 1.5), state, _settings())
-    v = res.verification
-    assert res.status == "collapsed" and res.verdict == "false alarm"  # the heuristic agrees here
-    assert {res.trigger["i"], res.trigger["j"]} == {2, 3} and res.trigger["gap"] < 1e-12
+    res = mb.simulate(CollisionParams(0.5, 1.0, 1.5), state, mb.RunSettings(max_collisions=40))
+    v = _first_verified(res)
+    first = res.false_alarms[0]
+    assert res.status != "collapsed" and res.verdict == "no collapse" and not first["confirmed"]  # it went on
+    assert {first["i"], first["j"]} == {2, 3} and first["gap"] < 1e-12 and first["verification"] == "false_alarm"
     assert v.verdict == "false_alarm" and v.cascade_disks == 2 and v.collisions == 0, v.reason
     assert v.isolated and v.isolation_margin >= 1.0
     assert v.min_gap == pytest.approx(delay, rel=1e-2)  # 13 + 3e-13 is a float64 of ulp 1.8e-15
@@ -263,8 +271,8 @@ def test_shallow_collapse_is_a_false_alarm_at_its_depth(rng):
     deepest = float(np.nanmin(gaps))
     assert ref.status == "flew_apart" and 1e-16 < deepest < 1e-13
     res = mb.simulate(FIG2, _embed(scene.x, scene.v, 40, rng), _settings())
-    v = res.verification
-    assert res.status == "collapsed" and v.verdict == "false_alarm", v.reason
+    v = _first_verified(res)
+    assert res.verifications and v.verdict == "false_alarm", v.reason
     assert v.reproduced == v.to_trigger > 0 and v.isolated and v.isolation_margin >= 1.0
     # the same disks from a float64 state at ~1e-9 (position error ~1e-14 of a box of side 40 at the start, so
     # the deepest gap agrees to ~1e-14 / 1e-9 relative, amplified by the ~10 collisions in between)
@@ -324,27 +332,41 @@ def _two_pairs_state(delay: float = 3e-13) -> mb.ManyBodyState:
     return mb.ManyBodyState(x=x[:, 0], y=x[:, 1], vx=v[:, 0], vy=v[:, 1], omega=np.zeros(5), box=BOX, time=0.0)
 
 
-def test_a_verified_false_alarm_need_not_stop_the_run():
-    """pass_verified_false_alarms: scene (b)'s trigger, verified a false alarm, is recorded with the passed-over
-    triggers and the run goes on past it (to its cap here); without the option it stops the run there. Elastic
+def test_a_verified_false_alarm_does_not_stop_the_run():
+    """Scene (b)'s trigger, verified a false alarm, is recorded with the passed-over triggers and the run goes on
+    past it (to its cap here); the criterion alone (--no-verify --stop-on-false-alarm) stops there. Elastic
     disks (r = 1), so that the gas does not cool to nothing; the two lanes then repeat the trigger every other
-    collision, each one verified and passed."""
+    collision, each one verified and passed; the list keeps them all (fewer than PASSED_KEEP) and the counts agree."""
     params = CollisionParams(1.0, 1.0, 1.5)
-    stopped = mb.simulate(params, _two_pairs_state(), mb.RunSettings(max_collisions=20, stop_on_false_alarm=True))
-    went_on = mb.simulate(params, _two_pairs_state(), mb.RunSettings(max_collisions=20, stop_on_false_alarm=True,
-                                                                    pass_verified_false_alarms=True))
-    assert stopped.status == "collapsed" and stopped.verification.verdict == "false_alarm"
+    stopped = mb.simulate(params, _two_pairs_state(), mb.RunSettings(max_collisions=20, stop_on_false_alarm=True,
+                                                                    verify=False))
+    went_on = mb.simulate(params, _two_pairs_state(), mb.RunSettings(max_collisions=20))
+    assert stopped.status == "collapsed" and stopped.verdict == "false alarm"
     first = went_on.false_alarms[0]
     assert first["collision"] == stopped.trigger["collision"] and first["verification"] == "false_alarm"
-    assert went_on.collisions > stopped.collisions
-    assert went_on.trigger is None or went_on.verification.verdict != "false_alarm"
+    assert went_on.status == "max_collisions" and went_on.collisions == 20 and went_on.trigger is None
+    assert went_on.verdict == "no collapse"
+    total = len(went_on.false_alarms)
+    verified = min(total, mv.PASSED_VERIFY_MAX)  # unconfirmed triggers: the first PASSED_VERIFY_MAX are verified
+    assert went_on.passed_counts == {"false_alarm": verified, **({"criterion": total - verified} if total > verified
+                                                                  else {})}
+    assert "went on from its float64 state" in went_on.message
     with pytest.raises(ParameterError):
-        mb.RunSettings(verify=False, pass_verified_false_alarms=True)
+        mb.RunSettings(stop_on_false_alarm=True)  # criterion only: needs verify=False
+
+
+def test_passed_list_is_bounded(monkeypatch):
+    """Past PASSED_KEEP the triggers are only counted: the list stops growing, the counts go on."""
+    from collapsecli.core.many_body import driver
+    monkeypatch.setattr(driver, "PASSED_KEEP", 2)
+    res = mb.simulate(CollisionParams(1.0, 1.0, 1.5), _two_pairs_state(), mb.RunSettings(max_collisions=20))
+    assert len(res.false_alarms) == 2 and res.passed_count > 2
+    assert res.summary()["passed_triggers"] == res.passed_count
 
 
 def test_no_verify_takes_no_snapshots_and_reports_off(rng):
     scene = tb.eigenmode_scene(FIG2, FIG2_THETA, 1e-3)
-    res = mb.simulate(FIG2, _embed(scene.x, scene.v, 10, rng), _settings(verify=False))
+    res = mb.simulate(FIG2, _embed(scene.x, scene.v, 10, rng), _settings(verify=False, stop_on_false_alarm=True))
     assert res.status == "collapsed" and res.verification is None
     assert res.summary()["verification"] == "off" and res.verified_verdict == "not verified"
 
@@ -389,13 +411,16 @@ def test_cli_summary_has_the_verification(tmp_path, capsys):
     assert code == 0 and json.loads(stdout)["verification"] == "off", err
 
 
-def test_passed_over_triggers_are_verified(rng):
-    """Without stop_on_false_alarm the heuristic passes (a)'s trigger over; the verification still judges it (the
-    first PASSED_VERIFY_MAX of them), and finds the collapse the heuristic missed."""
+def test_unconfirmed_trigger_verified_real_stops_the_run(rng):
+    """The heuristic does not confirm (a)'s trigger; the verification does verify it (one of the first
+    PASSED_VERIFY_MAX unconfirmed ones), finds the collapse the heuristic missed, and the run stops there; without
+    the verification the run passes it over."""
     scene = tb.eigenmode_scene(FIG2, FIG2_THETA, 1e-3)
-    res = mb.simulate(FIG2, _embed(scene.x, scene.v, 40, rng), mb.RunSettings(max_collisions=20_000))
-    assert res.false_alarms and res.false_alarms[0]["verification"] == "real"
-    assert sum("verification" in f for f in res.false_alarms) == min(len(res.false_alarms), mv.PASSED_VERIFY_MAX)
+    state = _embed(scene.x, scene.v, 40, rng)
+    res = mb.simulate(FIG2, state, mb.RunSettings(max_collisions=20_000))
+    assert res.status == "collapsed" and not res.confirmation.confirmed and res.verification.verdict == "real"
+    plain = mb.simulate(FIG2, state, mb.RunSettings(max_collisions=2_000, verify=False))
+    assert plain.false_alarms and plain.false_alarms[0]["collision"] == res.trigger["collision"]
 
 
 @pytest.mark.jit  # 23,000 many-body collisions: minutes without the JIT
@@ -429,18 +454,105 @@ def test_verdict_does_not_depend_on_the_snapshot():
 
 
 def test_snapshot_keeper_keeps_the_older_copy_and_one_above_the_memory_bound():
+    """Copies are taken at multiples of the interval in collisions (not wall time), the older one is the source,
+    and above the memory bound only one is kept."""
     state = mb.initial_state(64, 0.22, seed=0, rotating=False)
     engine = mb.Engine(state, CollisionParams(0.5, 1.0, 1.5))
-    keeper = mv.SnapshotKeeper(64)
+    keeper = mv.SnapshotKeeper(64, interval=10)
     keeper.offer(engine)
     first = keeper.source()
-    engine.run_chunk(10, 10 ** 6, 1e-12)
-    keeper.taken_at = -math.inf  # as if long ago: the next offer is taken
+    assert keeper.next_due == 10
+    engine.run_chunk(7, 10 ** 6, 1e-12)
+    keeper.offer(engine)  # 7 < 10: not due
+    assert len(keeper.copies) == 1
+    engine.run_chunk(3, 10 ** 6, 1e-12)
     keeper.offer(engine)
-    assert len(keeper.copies) == 2 and keeper.source() is first  # the older copy is the source
+    assert len(keeper.copies) == 2 and keeper.source() is first and keeper.next_due == 20
     assert int(first.arrays["counters"][0]) == 0 and keeper.copies[1].arrays["counters"].sum() > 0
-    big = mv.SnapshotKeeper(mv.TWO_COPIES_MAX_N + 1)
+    assert mv.snapshot_interval(64) == mv.MIN_SNAPSHOT_INTERVAL
+    assert mv.snapshot_interval(10 ** 6) == int(mv.SNAPSHOT_PER_DISK * 10 ** 6 / 2)
+    big = mv.SnapshotKeeper(mv.TWO_COPIES_MAX_N + 1, interval=1)
     big.offer(engine)
-    big.taken_at = -math.inf
+    engine.run_chunk(1, 10 ** 6, 1e-12)
     big.offer(engine)
     assert len(big.copies) == 1
+
+
+# ------------------------------------------------------------------------- budgets of work, not of time --
+def _hog():
+    """A busy-loop process beside the test (one core of load)."""
+    import subprocess
+    import sys
+    return subprocess.Popen([sys.executable, "-c", "while True: pass"])
+
+
+def test_verdict_does_not_depend_on_the_load(rng):
+    """The same run, once alone and once beside a CPU hog: the same verdict, collisions and depth (the caps count
+    work and the engine copies sit at fixed collision counts, so nothing depends on the wall time)."""
+    scene = tb.eigenmode_scene(FIG2, FIG2_THETA, 1e-3)
+    state = _embed(scene.x, scene.v, 40, rng)
+    settings = mb.RunSettings(max_collisions=20_000, chunk_collisions=97)
+    alone = mb.simulate(FIG2, state, settings)
+    hog = _hog()
+    try:
+        loaded = mb.simulate(FIG2, state, mb.RunSettings(max_collisions=20_000))  # chunks sized by wall time
+    finally:
+        hog.kill()
+        hog.wait()
+    assert alone.verification is not None and alone.verification.verdict == "real"
+    timing = ("seconds",)
+    a, b = alone.verification.as_dict(), loaded.verification.as_dict()
+    assert {k: v for k, v in a.items() if k not in timing} == {k: v for k, v in b.items() if k not in timing}
+    assert (alone.verdict, alone.collisions) == (loaded.verdict, loaded.collisions)
+
+
+def test_work_cap_decides_undecided_never_the_clock(rng):
+    """A work cap too small for the cascade leaves it undecided and says which cap; the same cap gives the same
+    record twice."""
+    scene = tb.eigenmode_scene(FIG2, FIG2_THETA, 1e-3)
+    state = _embed(scene.x, scene.v, 40, rng)
+    res = mb.simulate(FIG2, state, _settings())
+    source = mv.engine_copy(mb.Engine(state, FIG2, ring=res.settings.keep_events))
+    small = [mv.verify_trigger(source, res.events, res.trigger, FIG2, max_work=30) for _ in range(2)]
+    assert small[0].verdict == "undecided" and small[0].status == "max_collisions"
+    assert "work cap" in small[0].reason and small[0].work <= 30
+    assert {k: v for k, v in small[0].as_dict().items() if k != "seconds"} == \
+        {k: v for k, v in small[1].as_dict().items() if k != "seconds"}
+
+
+def test_a_passed_deadline_stops_the_verification_not_the_verdict():
+    """--max-wall bounds the verification too: a run whose wall-time cap passes while a trigger is verified ends
+    'wall_time' with that trigger undecided (not verified either way), and verify_trigger past its deadline raises
+    VerificationStopped."""
+    params = CollisionParams(0.5, 1.0, 1.5)
+    res = mb.simulate(params, _two_pairs_state(), mb.RunSettings(max_collisions=20, max_wall_time=1e-9))
+    assert res.status == "wall_time" and res.verification is None and "while verifying" in res.message
+    assert res.verdict == "undecided"
+    ref = mb.simulate(params, _two_pairs_state(), mb.RunSettings(max_collisions=20, stop_on_false_alarm=True,
+                                                                 verify=False))
+    source = mv.engine_copy(mb.Engine(_two_pairs_state(), params, ring=ref.settings.keep_events))
+    with pytest.raises(mv.VerificationStopped):
+        mv.verify_trigger(source, ref.events, ref.trigger, params, deadline=0.0)
+
+
+# ------------------------------------------------------------------- every allowed --verify-gap works (26/2) --
+def test_verify_gap_below_the_double_double_floor_climbs_to_mpmath(tmp_path, capsys):
+    """--verify-gap 1e-30 (below DD_GAP_LIMIT = 1e-28) crashed with an AttributeError: the growth rounds ran no
+    engine. Now double-double goes to its floor and the climb to mpmath decides: the seed-0 collapse at r = 0.4
+    (test_tc) is verified real at 1e-30, in double-double then mpmath at verify_digits(1e-30)."""
+    code, stdout, err = _cli(["many-body", "--n", "64", "--r", "0.4", "--eta", "0.3", "--seed", "0",
+                              "--max-collisions", "20000", "--verify-gap", "1e-30", "--format", "json"], capsys)
+    assert code == 0, err
+    summary = json.loads(stdout)
+    assert summary["verdict"] == "verified collapse" and summary["verification"] == "real", summary["message"]
+    assert summary["verify_rungs"] == f"dd+{mv.verify_digits(1e-30)}" and summary["verify_min_gap"] <= 1e-30
+
+
+def test_deepest_allowed_verify_gap_works():
+    """MIN_VERIFY_GAP = 1e-250, the deepest the help allows, on Fig. 2's triple alone (the cheapest collapse):
+    verified real in mpmath at verify_digits(1e-250) digits."""
+    scene = tb.eigenmode_scene(FIG2, FIG2_THETA, 1e-3).centre_of_mass()
+    cluster = _cluster_of(scene.x, scene.v, scene.w)
+    v = mv.verify_cluster(cluster, FIG2, verify_gap=mv.MIN_VERIFY_GAP)
+    assert v.verdict == "real" and v.min_gap <= mv.MIN_VERIFY_GAP, v.reason
+    assert v.rungs == f"dd+{mv.verify_digits(mv.MIN_VERIFY_GAP)}"

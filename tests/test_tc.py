@@ -208,7 +208,7 @@ def test_a_collapse_with_tc_is_no_stop():
     params = CollisionParams(0.4, 0.3, 1.5)
     state = mb.initial_state(64, 0.22, seed=0, inertia=1.5)
     plain = mb.simulate(params, state, mb.RunSettings(max_collisions=20000))
-    assert plain.verdict == "confirmed collapse"
+    assert plain.verdict == "verified collapse" and plain.criterion_verdict == "confirmed collapse"
     res = mb.simulate(params, state, mb.RunSettings(max_collisions=3000, tc=1e-8, keep_events=3000))
     assert res.status == "max_collisions" and res.collisions == 3000 and res.verdict == "no collapse"
     assert res.would_be_count >= 1 and res.would_be[0]["collision"] == plain.trigger["collision"]

@@ -79,8 +79,8 @@ PlacementOption = Annotated[str, typer.Option("--placement", help="Initial posit
                                               "addition, nu <= 0.45) or 'lattice' (jiggled square lattice).")]
 RescaleOption = Annotated[bool, typer.Option("--rescale/--no-rescale", help="Rescale the velocities of a cooling "
                                              "system by powers of two (exact; the factor is recorded).")]
-FalseAlarmOption = Annotated[bool, typer.Option("--stop-on-false-alarm", help="Stop at the first raw trigger even "
-                                                "if it is not confirmed.")]
+FalseAlarmOption = Annotated[bool, typer.Option("--stop-on-false-alarm", help="Criterion only (with --no-verify): "
+                                                "stop at the first raw trigger even if it is not confirmed.")]
 SeedsOption = Annotated[str, typer.Option("--seeds", metavar="INTEGER",
                                           help="Runs per r value (ensemble), 1 <= seeds <= 1e6.")]
 WorkersOption = Annotated[Optional[str], typer.Option("--workers", metavar="INTEGER",
@@ -107,12 +107,13 @@ SnapshotsOption = Annotated[Optional[str], typer.Option(
 ClusterGapOption = Annotated[float, typer.Option(
     "--cluster-gap", help="Two disks belong to one cluster when their surface gap is below this (units of R), > 0.")]
 VerifyOption = Annotated[bool, typer.Option(
-    "--verify/--no-verify", help="Verify the trigger that stops the run in extended precision (default on): the "
-    "cascade's disks and their neighbours within two diameters, taken from a float64 re-run where the cascade "
-    "first fell below 1e-8, are continued isolated in mpmath to --verify-gap: verified collapse (it goes on "
-    "geometrically), false alarm (the cluster separates) or undecided (a cap). Also the first 5 unconfirmed "
-    "triggers passed over and, with --tc, the first 3 would-be collapses (under the plain rule). Summary keys "
-    "verification, verified_verdict, verify_*; --no-verify: the criterion only.")]
+    "--verify/--no-verify", help="Verify triggers in extended precision (default on): every confirmed trigger and "
+    "the first 5 unconfirmed ones (at most 50 per run). The cascade's disks and their neighbours, taken from a "
+    "float64 re-run where the cascade first fell below 1e-8, are continued in double-double (mpmath below 1e-28) "
+    "to --verify-gap: verified collapse (it goes on geometrically; the run stops), false alarm (it separates; the "
+    "run goes on) or undecided (a work cap, stated; the run goes on). Caps count work, never seconds. With --tc the "
+    "first 3 would-be collapses (under the plain rule). Summary keys verdict (verified first), criterion_verdict, "
+    "verified_verdict, verify_*, passed_*; --no-verify: the criterion alone stops the run.")]
 VerifyGapOption = Annotated[float, typer.Option(
     "--verify-gap", help="Depth a verified collapse must reach (units of R), "
     f"{mb.MIN_VERIFY_GAP:g} <= verify-gap < --gap.")]
@@ -299,7 +300,8 @@ LINE_KEYS = ("line_straightness", "line_transverse_rms_diameters", "line_mean_be
 
 
 def _collapsed(result) -> bool:
-    return result.verdict == "confirmed collapse"
+    """A collapse by the run's own standard: verified (default) or, with --no-verify, a confirmed trigger."""
+    return result.verdict in (mb.VERIFIED_COLLAPSE, mb.CONFIRMED_COLLAPSE)
 
 
 def _labelled_summary(result) -> dict:
@@ -334,7 +336,7 @@ def _summary_rows(result) -> list:
             (f"{of}line straightness (end-to-end / contour)", f"{line.straightness:.3f}"),
             (f"{of}line transverse rms / diameter", f"{line.transverse_rms:.3f}"),
             (f"{of}line mean bend angle (deg)", f"{line.mean_bend_deg:.1f}"),
-            ("unconfirmed triggers passed over", len(result.false_alarms)),
+            ("triggers passed over", _passed_text(result)),
             ("collisions / s", f"{result.collisions_per_second:,.0f}"),
             ("velocity scale (power of 2)", f"{result.counts['velocity_scale']:g}")]
     if result.tc.active:
@@ -343,11 +345,23 @@ def _summary_rows(result) -> list:
         rows.append(("would-be collapses passed (confirmed triggers)", f"{result.would_be_count:,}"))
     if result.trigger is not None:
         t = result.trigger
-        rows.insert(2, ("raw trigger", f"collision {t['collision']:,}, disks {t['i']} and {t['j']}, gap {t['gap']:.3g}"))
-        rows.insert(3, ("confirmation", result.confirmation.reason))
         v = result.verification
-        rows.insert(4, ("verification", "off (--no-verify)" if v is None else f"{v.word}: {v.reason}"))
+        rows.insert(2, ("verification", "off (--no-verify)" if v is None else f"{v.word}: {v.reason}"))
+        rows.insert(3, ("criterion (float64): raw trigger", f"collision {t['collision']:,}, disks {t['i']} and "
+                                                          f"{t['j']}, gap {t['gap']:.3g}"))
+        rows.insert(4, ("criterion (float64): confirmation", f"{result.criterion_verdict}: "
+                                                             f"{result.confirmation.reason}"))
     return rows
+
+
+def _passed_text(result) -> str:
+    """How many triggers the run went on past, by verdict."""
+    counts = result.passed_counts or {}
+    if not counts:
+        return str(len(result.false_alarms))
+    words = {"false_alarm": "verified false alarm", "undecided": "undecided", "unverified": "not verified (cap)",
+             "criterion": "unconfirmed, not verified"}
+    return f"{sum(counts.values())} (" + ", ".join(f"{v} {words.get(k, k)}" for k, v in sorted(counts.items())) + ")"
 
 
 def _report_single(session: Session, result) -> None:
@@ -366,8 +380,8 @@ def _single_figures(result):
 
     p = result.params
     title = f"N = {result.n}, r = {p.r:g}, eta = {p.eta:g}, I = {p.I:g}, nu = {result.nu:.3g}: {result.verdict}"
-    if result.verification is not None:
-        title += f"\nverified in extended precision: {result.verified_verdict}"
+    if result.trigger is not None and result.settings.verify:
+        title += f"\ncriterion (float64 separation test): {result.criterion_verdict}"
     yield "fig6.png", plot_mb.configuration_figure(result.state, result.line, result.events, title=title)
     yield "cooling.png", plot_mb.energy_figure(result.energy, result.cooling_reference, title=title)
     yield from _cooling_figures(result, title)
@@ -403,23 +417,25 @@ def _ensemble(session: Session, job: ManyBodyJob) -> None:
 
     def report(session, result):
         cols = result.columns()
+        verified = result.outcome == "verified"
         rows = [(f"{r:g}", int(k), int(c), int(cap), int(u), f"{f:.3f} +- {e:.3f}", f"[{lo:.3f}, {hi:.3f}]")
                 for r, k, c, cap, u, f, e, lo, hi in zip(result.r, result.runs, result.collapsed, result.capped,
                                                          result.undecided, result.fraction, result.stderr,
                                                          result.ci_low, result.ci_high)]
+        what = "verified collapses (extended precision)" if verified else "confirmed collapses (float64 criterion)"
         session.table(f"many-body ensemble: N={job.n}, eta={job.eta:g}, I={job.inertia:g}, nu={job.nu:g}, "
-                      f"{job.seeds} runs per r (fraction collapsing within the collision cap, over decided runs)",
+                      f"{job.seeds} runs per r (fraction of {what} within the collision cap, over decided runs)",
                       rows, header=("r", "decided", "collapsed", "capped", "undecided", "fraction", "95% interval"))
-        if job.settings.verify:
-            vrows = [(f"{r:g}", int(c), int(v), int(fa), int(u), f"{f:.3f}", f"[{lo:.3f}, {hi:.3f}]")
-                     for r, c, v, fa, u, f, lo, hi in zip(result.r, result.collapsed, cols["verified_collapsed"],
-                                                          cols["verified_false_alarms"], cols["verified_undecided"],
-                                                          cols["verified_fraction"], cols["verified_ci95_low"],
-                                                          cols["verified_ci95_high"])]
-            session.table("verified in extended precision (verified fraction = verified / decided runs: a lower "
-                          "bound; the criterion's fraction above is an upper one)",
-                          vrows, header=("r", "criterion", "verified", "false alarm", "undecided",
-                                         "verified fraction", "95% interval"))
+        if verified:
+            crows = [(f"{r:g}", int(c), f"{f:.3f}", f"[{lo:.3f}, {hi:.3f}]", int(fa), int(u))
+                     for r, c, f, lo, hi, fa, u in zip(result.r, cols["criterion_collapsed"],
+                                                       cols["criterion_fraction"], cols["criterion_ci95_low"],
+                                                       cols["criterion_ci95_high"], cols["passed_false_alarms"],
+                                                       cols["passed_undecided"])]
+            session.table("the criterion beside it (float64 separation test, not verified), and the triggers the "
+                          "runs went on past", crows, header=("r", "criterion confirmed", "criterion fraction",
+                                                              "95% interval", "verified false alarms",
+                                                              "undecided triggers"))
         session.info(result.message)
 
     def figures(result):

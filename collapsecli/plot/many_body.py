@@ -188,24 +188,18 @@ def energy_figure(energy: dict, reference: dict, *, title: str = ""):
 
 
 def ensemble_figure(result, *, title: str = ""):
-    """Fraction of runs ending in a confirmed collapse against r, with 95% Wilson intervals, and (if the runs were
-    verified) the verified fraction beside it."""
+    """Fraction of runs that collapse within the cap against r, with 95% Wilson intervals: the verified fraction
+    (or, without the verification, the criterion's) and, beside it, the criterion's, labelled as such."""
     fig, ax = new_figure(6.0, 4.2)
+    verified = getattr(result, "outcome", "criterion") == "verified"
     # The Wilson bounds bracket the fraction; clip round-off anyway. r values without a decided run are left out.
     ok = np.isfinite(result.fraction)
-    frac = np.asarray(result.fraction)[ok]
-    yerr = np.vstack([np.maximum(frac - np.asarray(result.ci_low)[ok], 0.0),
-                      np.maximum(np.asarray(result.ci_high)[ok] - frac, 0.0)])
-    ax.errorbar(np.asarray(result.r)[ok], frac, yerr=yerr, fmt="o-", capsize=3,
-                label="confirmed collapses within the collision cap (95% Wilson)")
-    verified = getattr(result, "verified_fraction", None)
-    if verified is not None and np.isfinite(verified).any():
-        good = np.isfinite(verified)
-        vf = np.asarray(verified)[good]
-        verr = np.vstack([np.maximum(vf - np.asarray(result.verified_ci_low)[good], 0.0),
-                          np.maximum(np.asarray(result.verified_ci_high)[good] - vf, 0.0)])
-        ax.errorbar(np.asarray(result.r)[good], vf, yerr=verr, fmt="s--", capsize=3,
-                    label="verified collapses (extended precision; a lower bound)")
+    _fraction_bars(ax, result.r, result.fraction, result.ci_low, result.ci_high, "o-",
+                   "verified collapses within the cap (extended precision; 95% Wilson)" if verified else
+                   "confirmed collapses within the cap (float64 criterion; 95% Wilson)")
+    if verified and result.criterion_fraction is not None:
+        _fraction_bars(ax, result.r, result.criterion_fraction, result.criterion_ci_low, result.criterion_ci_high,
+                       "s--", "criterion: a trigger confirmed in float64 (not verified)", alpha=0.6)
     if not ok.any():
         ax.text(0.5, 0.5, "no decided run", transform=ax.transAxes, ha="center", va="center")
     ax.legend(fontsize=8)
@@ -215,3 +209,13 @@ def ensemble_figure(result, *, title: str = ""):
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
     return fig
+
+
+def _fraction_bars(ax, r, fraction, low, high, fmt: str, label: str, alpha: float = 1.0) -> None:
+    """Fractions with their (clipped) interval bars at the finite entries."""
+    good = np.isfinite(np.asarray(fraction, dtype=float))
+    if not good.any():
+        return
+    f = np.asarray(fraction, dtype=float)[good]
+    err = np.vstack([np.maximum(f - np.asarray(low)[good], 0.0), np.maximum(np.asarray(high)[good] - f, 0.0)])
+    ax.errorbar(np.asarray(r)[good], f, yerr=err, fmt=fmt, capsize=3, label=label, alpha=alpha)

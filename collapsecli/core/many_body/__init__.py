@@ -34,7 +34,8 @@ Units: lengths in disk radii R, masses in m, time in R / v0 where the initial tr
 
 from collapsecli.core.many_body.analysis import (CASCADE_GAP, CONFIRM_WINDOW, LAST_COLLISIONS, CollapseLine,
                                                  Confirmation, collapse_line, confirm_trigger)
-from collapsecli.core.many_body.driver import (CHUNK_SECONDS, DEFAULT_THRESHOLD, MAX_COLLISIONS_CAP,
+from collapsecli.core.many_body.driver import (CONFIRMED_COLLAPSE, CRITERION_FALSE_ALARM, MAX_VERIFICATIONS,
+                                               NO_COLLAPSE, PASSED_KEEP, UNDECIDED, VERIFIED_COLLAPSE, CHUNK_SECONDS, DEFAULT_THRESHOLD, MAX_COLLISIONS_CAP,
                                                MAX_KEEP_EVENTS, MIN_THRESHOLD, WOULD_BE_KEEP, ManyBodyResult,
                                                RunSettings, check_snapshots, resume, simulate, tc_share_series)
 from collapsecli.core.many_body.engine import (CHECKPOINT_INTERVAL, CHECKPOINT_NAME, CHECKPOINT_VERSION,
@@ -56,13 +57,15 @@ from collapsecli.core.many_body.structure import CLUSTER_GAP, Snapshot
 from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TC_TANGENTIAL, TCModel
 from collapsecli.core.many_body.twin import brute_force_run, engine_run
 from collapsecli.core.many_body.verify import (DEFAULT_VERIFY_GAP, MIN_VERIFY_GAP, VERDICT_WORDS, Cluster,
-                                               ClusterVerification, IsolatedRun, SnapshotKeeper, cascade_disks,
+                                               ClusterVerification, IsolatedRun, SnapshotKeeper,
+                                               VerificationStopped, cascade_disks,
                                                run_isolated, take_cluster, verify_cluster, verify_trigger)
 from collapsecli.core.run import Progress
 from collapsecli.core.stats import wilson_interval
 
 __all__ = [
-    "Cluster", "ClusterVerification", "DEFAULT_VERIFY_GAP", "IsolatedRun", "MIN_VERIFY_GAP", "SnapshotKeeper",
+    "CONFIRMED_COLLAPSE", "CRITERION_FALSE_ALARM", "MAX_VERIFICATIONS", "NO_COLLAPSE", "PASSED_KEEP", "UNDECIDED",
+    "VERIFIED_COLLAPSE", "VerificationStopped", "Cluster", "ClusterVerification", "DEFAULT_VERIFY_GAP", "IsolatedRun", "MIN_VERIFY_GAP", "SnapshotKeeper",
     "VERDICT_WORDS", "cascade_disks", "run_isolated", "take_cluster", "verify_cluster", "verify_trigger",
     "BYTES_PER_CELL", "BYTES_PER_DISK", "CAPPED_STATUS", "CASCADE_GAP", "CELL_MARGIN", "CHECKPOINT_INTERVAL",
     "CHECKPOINT_NAME", "CHECKPOINT_VERSION", "CHUNK_SECONDS", "CLUSTER_GAP", "CONFIRM_WINDOW", "Checkpoint",

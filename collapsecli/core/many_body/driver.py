@@ -30,8 +30,8 @@ from collapsecli.core.many_body.scene import ManyBodyState
 from collapsecli.core.many_body.structure import CLUSTER_GAP, measure, snapshot_tables, snapshots_from_tables
 from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TCModel
 from collapsecli.core.many_body.verify import (DEFAULT_VERIFY_GAP, PASSED_VERIFY_MAX, TC_VERIFY_MAX,
-                                               ClusterVerification, SnapshotKeeper, check_verify_gap,
-                                               verify_trigger)
+                                               ClusterVerification, SnapshotKeeper, VerificationStopped,
+                                               check_verify_gap, verify_trigger)
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams, check_range
 from collapsecli.core.precision import FLOAT64_THRESHOLD
@@ -68,6 +68,16 @@ SAMPLE_GROWTH = 1.01
 #: confirmation) in the result and the checkpoint; later ones are only counted (a run through clusters can have
 #: very many).
 WOULD_BE_KEEP = 100
+#: Triggers a run goes on past (criterion false alarms, verified false alarms, undecided ones): the first
+#: PASSED_KEEP are kept in full (trigger, criterion, verdict), later ones only counted by verdict.
+PASSED_KEEP = 100
+#: Verifications of one run at most (every confirmed trigger and the first PASSED_VERIFY_MAX unconfirmed ones are
+#: verified until then); later triggers are recorded 'unverified' and counted. A work cap, like the others.
+MAX_VERIFICATIONS = 50
+#: Run verdicts (``ManyBodyResult.verdict``): with the verification the verified outcome, without it the
+#: criterion's.
+VERIFIED_COLLAPSE, NO_COLLAPSE, UNDECIDED = "verified collapse", "no collapse", "undecided"
+CONFIRMED_COLLAPSE, CRITERION_FALSE_ALARM = "confirmed collapse", "false alarm"
 
 
 #: Above this many disks the final state is written as ``state.npz`` (float64 arrays x, y, vx, vy, omega, read by
@@ -93,7 +103,8 @@ class RunSettings:
                         crossings (a cluster drifting as a block);
     keep_events:        collisions kept in the ring buffer (events.csv), 200 <= keep_events <= 10^7;
     rescale:            rescale velocities of a cooling system by powers of two (exact; recorded);
-    stop_on_false_alarm: stop at an unconfirmed trigger too (default: record it and go on);
+    stop_on_false_alarm: criterion only (``verify`` off): stop at an unconfirmed trigger too (default: record it
+                        and go on);
     tc:                 the TC model's contact duration t_c >= 0 (physical time in run units; 0: the plain model,
                         bit for bit), :mod:`collapsecli.core.many_body.tc`. With it no trigger stops the run: a
                         confirmed one is a would-be collapse, recorded, and the run goes on to its caps (the TC
@@ -104,15 +115,15 @@ class RunSettings:
                         :mod:`collapsecli.core.many_body.structure`), each > 0 and within the run's cap
                         (:func:`check_snapshots`); chunks end there, so they sit at exact collision counts;
     cluster_gap:        surface gap below which two disks belong to one cluster (units of R), > 0;
-    verify:             verify raw triggers in extended precision (:mod:`collapsecli.core.many_body.verify`): the
-                        one that stops the run, the first PASSED_VERIFY_MAX passed over unconfirmed and, with the
-                        TC model, the first TC_VERIFY_MAX would-be collapses (under the plain rule). The engine is
-                        copied at chunk starts for it (at most 1% of the wall time);
-    verify_gap:         the depth a verified collapse must reach (units of R), MIN_VERIFY_GAP <= verify_gap < gap;
-    pass_verified_false_alarms: with ``verify``, a stopping trigger verified a false alarm (isolated: it counts)
-                        does not stop the run: it is recorded with the passed-over triggers (its verdict in its
-                        record) and the run goes on, as past an unconfirmed trigger. Off by default (the run stops
-                        at the first confirmed trigger, whatever its verdict).
+    verify:             verify raw triggers in extended precision (:mod:`collapsecli.core.many_body.verify`):
+                        every confirmed trigger and the first PASSED_VERIFY_MAX unconfirmed ones (at most
+                        MAX_VERIFICATIONS per run) and, with the TC model, the first TC_VERIFY_MAX would-be
+                        collapses (under the plain rule). The run stops at a verified collapse ('real'); a
+                        verified false alarm or an undecided trigger is recorded and the run goes on. The engine
+                        is copied at fixed collision counts for it (:func:`~collapsecli.core.many_body.verify.
+                        snapshot_interval`, < 1% of the run). Off: the criterion alone stops the run (confirmed
+                        triggers), as before;
+    verify_gap:         the depth a verified collapse must reach (units of R), MIN_VERIFY_GAP <= verify_gap < gap.
 
     Error messages name the CLI options: threshold, max_collisions, max_cpp, max_wall, events.
     """
@@ -132,7 +143,6 @@ class RunSettings:
     cluster_gap: float = CLUSTER_GAP
     verify: bool = True
     verify_gap: float = DEFAULT_VERIFY_GAP
-    pass_verified_false_alarms: bool = False
     threshold: InitVar[Optional[float]] = None
 
     def __post_init__(self, threshold):
@@ -157,9 +167,9 @@ class RunSettings:
         object.__setattr__(self, "snapshots", tuple(values))
         check_range("cluster_gap", self.cluster_gap, 0.0, lo_open=True)
         object.__setattr__(self, "verify", bool(self.verify))
-        object.__setattr__(self, "pass_verified_false_alarms", bool(self.pass_verified_false_alarms))
-        if self.pass_verified_false_alarms and not self.verify:
-            raise ParameterError("pass_verified_false_alarms", True, "needs the verification (--verify)")
+        if self.stop_on_false_alarm and self.verify:
+            raise ParameterError("stop_on_false_alarm", True, "a criterion-only option: add --no-verify (with the "
+                                 "verification a run stops only at a verified collapse)")
         object.__setattr__(self, "verify_gap", float(check_verify_gap(self.verify_gap, self.gap_threshold)))
         if self.tc_model.active and self.stop_on_false_alarm:
             raise ParameterError("stop_on_false_alarm", True, "not together with --tc (with the TC model no "
@@ -198,15 +208,23 @@ def check_snapshots(settings: RunSettings, n: int) -> None:
 class ManyBodyResult:
     """Outcome of :func:`simulate`.
 
-    status/message: final :class:`~collapsecli.core.run.Status` and sentence. ``collapsed`` means a confirmed
-    collapse; an unconfirmed trigger that stopped the run (``stop_on_false_alarm``) has status ``collapsed`` too
-    but ``verdict = 'false alarm'`` - read ``verdict``.
-    verdict:   'confirmed collapse', 'false alarm' (raw trigger, not confirmed) or 'no collapse'.
-    trigger:   raw trigger of the final stop (dict: collision, i, j, gap, time) or None; confirmation: its verdict;
+    status/message: final :class:`~collapsecli.core.run.Status` and sentence. With the verification (default)
+    ``collapsed`` means a verified collapse; without it (``verify`` off) a confirmed trigger of the criterion (an
+    unconfirmed one that stopped the run, ``stop_on_false_alarm``, has ``verdict = 'false alarm'``).
+    verdict:   the outcome, verified first: 'verified collapse', 'no collapse' (the run reached a cap with no
+               trigger left undecided) or 'undecided' (a passed trigger was left undecided by a work cap, or the
+               wall-time cap stopped a verification); with ``verify`` off the criterion's 'confirmed collapse',
+               'false alarm' or 'no collapse'. ``criterion_verdict``: the criterion's word on the stopping trigger.
+    trigger:   raw trigger of the final stop (dict: collision, i, j, gap, time) or None; confirmation: the
+               criterion's judgement of it;
     verification: the extended-precision verdict on that trigger (:class:`ClusterVerification`; None without a
                trigger or with ``verify`` off), ``verified_verdict`` its word.
-    false_alarms: unconfirmed raw triggers passed over (list of dicts; the first PASSED_VERIFY_MAX with their
-               verification's verdict ``verification`` and ``verification_reason``).
+    false_alarms: the triggers passed over (list of dicts, the first PASSED_KEEP in full: the trigger, the
+               criterion's ``reason`` and ``confirmed``, and when verified ``verification`` (the verdict),
+               ``verification_reason`` and ``verify_*`` figures); ``passed_counts``: how many of all passed
+               triggers ended how ('false_alarm', 'undecided', 'unverified', 'criterion': unconfirmed and not
+               verified); ``verifications``: the :class:`ClusterVerification` of the first PASSED_KEEP verified
+               passed triggers, ``(collision, verification)``.
     state:     final state; events: recorded collisions (columns); energy: time series columns;
     line:      the last 200 collisions' disks and line measures; counts: engine counters; timings in s
                (``collisions_per_second`` leaves out ``verify_seconds``, the time spent verifying triggers).
@@ -243,6 +261,21 @@ class ManyBodyResult:
     snapshots: tuple = ()
     verification: Optional[ClusterVerification] = None
     verify_seconds: float = 0.0
+    passed_counts: dict = None
+    verifications: tuple = ()
+
+    @property
+    def passed_count(self) -> int:
+        """All triggers the run went on past (kept in full or only counted)."""
+        return int(sum((self.passed_counts or {}).values())) or len(self.false_alarms)
+
+    @property
+    def criterion_verdict(self) -> str:
+        """The criterion's word on the trigger that stopped the run: 'confirmed collapse', 'false alarm' or 'no
+        collapse' (no trigger stopped it)."""
+        if self.confirmation is None:
+            return NO_COLLAPSE
+        return CONFIRMED_COLLAPSE if self.confirmation.confirmed else CRITERION_FALSE_ALARM
 
     @property
     def verified_verdict(self) -> str:
@@ -307,7 +340,9 @@ class ManyBodyResult:
             "time": self.time, "distinct_disks_last_200": int(line.disks.size),
             "cluster_disks": int(line.cluster.size), "line_disks": int(line.chain.size),
             "line_straightness": line.straightness, "line_transverse_rms_diameters": line.transverse_rms,
-            "line_mean_bend_deg": line.mean_bend_deg, "false_alarms": len(self.false_alarms),
+            "line_mean_bend_deg": line.mean_bend_deg, "criterion_verdict": self.criterion_verdict,
+            "false_alarms": len(self.false_alarms), "passed_triggers": self.passed_count,
+            **{f"passed_{k}": v for k, v in sorted((self.passed_counts or {}).items())},
             "wall_time_s": self.wall_time, "collisions_per_second": self.collisions_per_second,
             "worst_contact_gap": self.worst_contact_gap, **{f"count_{k}": v for k, v in self.counts.items()},
         }
@@ -373,6 +408,8 @@ class _Run:
         saved = {} if restored is None or restored.extra is None else restored.extra.get("meta", {})
         self.would_be = list(saved.get("would_be", []))
         self.would_be_count = int(saved.get("would_be_count", 0))
+        self.passed_counts = {k: int(v) for k, v in saved.get("passed_counts", {}).items()}
+        self.verifications: list = []
         self.snapshots = [] if restored is None else _restored_snapshots(restored)
         taken = {s.collisions for s in self.snapshots}
         self.snapshot_plan = [due for due in settings.snapshot_collisions(self.n)
@@ -383,7 +420,12 @@ class _Run:
         # Verification: engine copies at chunk starts (SnapshotKeeper), and counts of the optional verifications.
         self.keeper = SnapshotKeeper(engine.n) if settings.verify else None
         self.verify_seconds = 0.0
-        self.passed_verified = sum(1 for f in self.false_alarms if "verification" in f)
+        # --max-wall bounds the whole run, verification included: a verification past it is abandoned (the trigger
+        # stays undecided, the run ends at its wall-time cap).
+        self.deadline = None if settings.max_wall_time is None else self.started + settings.max_wall_time
+        self.stopped_verifying = None
+        self.passed_verified = sum(1 for f in self.false_alarms if "verification" in f and not f.get("confirmed"))
+        self.verified_count = sum(1 for f in self.false_alarms if f.get("verification") not in (None, "unverified"))
         self.tc_verified = sum(1 for w in self.would_be if "verification" in w)
         # Runaway guard: at most max_events events per window of `window` collisions of the run, counted by the
         # kernel across calls (the windows of earlier versions' fixed chunks), so the stop does not depend on chunks.
@@ -426,7 +468,8 @@ class _Run:
         """The driver's state beyond the engine and the energy series, for the checkpoint."""
         arrays = {f"{name[:-len('.csv')]}__{col}": np.asarray(v) for name, table in
                   snapshot_tables(self.snapshots).items() for col, v in table.items()}
-        return {"meta": {"would_be": self.would_be, "would_be_count": self.would_be_count}, "arrays": arrays}
+        return {"meta": {"would_be": self.would_be, "would_be_count": self.would_be_count,
+                         "passed_counts": self.passed_counts}, "arrays": arrays}
 
     def take_snapshot(self) -> None:
         """Measure the structure if the next planned snapshot is due (exactly at its collision count)."""
@@ -442,15 +485,19 @@ class _Run:
         started = _time.perf_counter()
         try:
             return verify_trigger(self.keeper.source(), events, trigger, self.engine.params,
-                                  gap_threshold=self.settings.gap_threshold, verify_gap=self.settings.verify_gap)
+                                  gap_threshold=self.settings.gap_threshold, verify_gap=self.settings.verify_gap,
+                                  deadline=self.deadline)
         finally:
             self.verify_seconds += _time.perf_counter() - started
 
     def _judge_trigger(self) -> Status:
-        """A raw trigger: confirmed (or ``stop_on_false_alarm``) stops the run, else it is recorded and passed.
-        With the TC model a confirmed trigger is a would-be collapse: recorded, and the run goes on. With
-        ``verify`` the stopping trigger is verified, and so are the first PASSED_VERIFY_MAX passed over and the
-        first TC_VERIFY_MAX would-be collapses (their verdicts go into their records)."""
+        """A raw trigger. Without the verification: confirmed (or ``stop_on_false_alarm``) stops the run, else it
+        is recorded and passed. With it: the trigger is verified (every confirmed one and the first
+        PASSED_VERIFY_MAX unconfirmed ones, at most MAX_VERIFICATIONS per run); a verified collapse stops the run,
+        anything else - a verified false alarm, an undecided verdict, an unverified trigger - is recorded and the
+        run goes on (from the float64 state: the false alarm's cascade is then followed on in float64). With the TC
+        model a confirmed trigger is a would-be collapse: recorded, and the run goes on; the first TC_VERIFY_MAX
+        are verified."""
         trigger = self.engine.trigger()
         events = self.engine.events()
         confirmation = confirm_trigger(events, trigger["i"], trigger["j"])
@@ -460,30 +507,47 @@ class _Run:
             if len(self.would_be) < WOULD_BE_KEEP:
                 check = verify and self.tc_verified < TC_VERIFY_MAX
                 self.tc_verified += check
-                self.would_be.append(self._passed_record(trigger, events, confirmation, check))
+                entry = {**trigger, "reason": confirmation.reason}
+                if check:
+                    entry.update(_verification_fields(self._verify(trigger, events)))
+                self.would_be.append(entry)
             return Status.RUNNING
-        if confirmation.confirmed or self.settings.stop_on_false_alarm:
-            verification = self._verify(trigger, events) if verify else None
-            if (self.settings.pass_verified_false_alarms and verification is not None
-                    and verification.verdict == "false_alarm"):
-                self.false_alarms.append({**trigger, "reason": confirmation.reason,
-                                          "verification": verification.verdict,
-                                          "verification_reason": verification.reason})
-                return Status.RUNNING
+        if not verify:
+            if confirmation.confirmed or self.settings.stop_on_false_alarm:
+                self.trigger, self.confirmation = trigger, confirmation
+                return Status.COLLAPSED
+            self._pass(trigger, confirmation, None)
+            return Status.RUNNING
+        within = self.verified_count < MAX_VERIFICATIONS
+        check = within and (confirmation.confirmed or self.passed_verified < PASSED_VERIFY_MAX)
+        if not check:
+            self._pass(trigger, confirmation, None, "unverified" if confirmation.confirmed or not within
+                       else "criterion")
+            return Status.RUNNING
+        self.verified_count += 1
+        self.passed_verified += not confirmation.confirmed
+        verification = self._verify(trigger, events)
+        if verification.verdict == "real" and not self.engine.tc.active:  # with TC no trigger stops the run
             self.trigger, self.confirmation, self.verification = trigger, confirmation, verification
             return Status.COLLAPSED
-        check = verify and self.passed_verified < PASSED_VERIFY_MAX
-        self.passed_verified += check
-        self.false_alarms.append(self._passed_record(trigger, events, confirmation, check))
+        self._pass(trigger, confirmation, verification)
         return Status.RUNNING
 
-    def _passed_record(self, trigger: dict, events: dict, confirmation, verify: bool) -> dict:
-        """The record of a trigger the run goes on past, with its verified verdict when ``verify``."""
-        entry = {**trigger, "reason": confirmation.reason}
-        if verify:
-            v = self._verify(trigger, events)
-            entry.update({"verification": v.verdict, "verification_reason": v.reason})
-        return entry
+    def _pass(self, trigger: dict, confirmation, verification: Optional[ClusterVerification],
+              word: Optional[str] = None) -> None:
+        """Record a trigger the run goes on past: in full among the first PASSED_KEEP, always in the counts
+        (``word``: the verdict, or 'unverified' / 'criterion' for one not verified)."""
+        word = verification.verdict if verification is not None else (word or "criterion")
+        self.passed_counts[word] = self.passed_counts.get(word, 0) + 1
+        if len(self.false_alarms) >= PASSED_KEEP:
+            return
+        entry = {**trigger, "reason": confirmation.reason, "confirmed": bool(confirmation.confirmed)}
+        if verification is not None:
+            entry.update(_verification_fields(verification))
+            self.verifications.append((int(trigger["collision"]), verification))
+        elif word == "unverified":
+            entry["verification"] = "unverified"
+        self.false_alarms.append(entry)
 
     def step(self, budget: int) -> tuple[Status, int]:
         """One kernel call of at most ``budget`` collisions, ending at the next planned sample."""
@@ -491,15 +555,20 @@ class _Run:
         todo = min(int(budget), self._sample_due() - before)
         if self.snapshot_plan:
             todo = min(todo, self.snapshot_plan[0] - before)
-        todo = max(1, todo)
         if self.keeper is not None:
-            self.keeper.offer(self.engine)
+            self.keeper.offer(self.engine)  # copies at fixed collision counts: chunks end at the next one
+            todo = min(todo, self.keeper.next_due - before)
+        todo = max(1, todo)
         code = self.engine.run_chunk(todo, self.max_events, self.settings.gap_threshold, self.window)
         status = Status.from_code(code)
         self.sample()
         self.take_snapshot()
         if status is Status.COLLAPSED:
-            status = self._judge_trigger()
+            try:
+                status = self._judge_trigger()
+            except VerificationStopped:  # --max-wall passed while verifying: undecided, the run stops at its cap
+                self.stopped_verifying = self.engine.trigger()
+                status = Status.WALL_TIME
         if status is Status.RUNNING and self.should_stop is not None and self.should_stop():
             status = Status.INTERRUPTED
         if self.checkpoint is not None and _time.perf_counter() - self.last_saved > CHECKPOINT_INTERVAL:
@@ -518,6 +587,9 @@ class _Run:
     def _detail(self, status: Status) -> str:
         """The part of the message that says where and why the run stopped."""
         e = self.engine
+        if status is Status.WALL_TIME and self.stopped_verifying is not None:
+            return (f" while verifying the trigger at collision {self.stopped_verifying['collision']:,} (left "
+                    f"undecided)")
         if status is Status.MAX_COLLISIONS:
             return f" ({e.collisions} collisions, {2.0 * e.collisions / self.n:.6g} per disk)"
         if status is Status.PRECISION_LOST:
@@ -533,15 +605,24 @@ class _Run:
         e, wall = self.engine, _time.perf_counter() - self.started
         final, events = e.state(), e.events()
         line = collapse_line(final, events, anchor=None if self.trigger is None else self.trigger["j"])
-        verdict = "no collapse"
+        verdict = NO_COLLAPSE
         message = status.message + self._detail(status)
-        if status is Status.COLLAPSED:
-            verdict = "confirmed collapse" if self.confirmation.confirmed else "false alarm"
+        verified = self.keeper is not None
+        if status is Status.COLLAPSED and verified:
+            verdict = VERIFIED_COLLAPSE
+            message = (f"verified collapse: {self.verification.reason}; the criterion (float64 separation test) "
+                       f"fired at collision {self.trigger['collision']:,}: {self.confirmation.reason}")
+        elif status is Status.COLLAPSED:
+            verdict = CONFIRMED_COLLAPSE if self.confirmation.confirmed else CRITERION_FALSE_ALARM
             message += f"; {self.confirmation.reason}"
-            if self.verification is not None:
-                message += f"; verification: {self.verification.word} ({self.verification.reason})"
-        if self.false_alarms:
-            message += f"; {len(self.false_alarms)} unconfirmed trigger(s) passed over"
+        elif verified and (self.passed_counts.get("undecided") or self.stopped_verifying is not None):
+            verdict = UNDECIDED
+        if self.passed_counts or self.false_alarms:
+            counts = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in sorted(self.passed_counts.items()))
+            message += (f"; {sum(self.passed_counts.values()) or len(self.false_alarms)} trigger(s) passed over"
+                        + (f" ({counts})" if counts else ""))
+            if verified and self.passed_counts.get("false_alarm"):
+                message += ("; after each verified false alarm the run went on from its float64 state")
         if e.tc.active:
             share = e.tc_elastic / e.collisions if e.collisions else 0.0
             message += (f"; the TC model (t_c = {e.tc.contact_time:g}, {e.tc.tangential}) made {e.tc_elastic} "
@@ -557,7 +638,15 @@ class _Run:
             collisions_per_second=e.collisions / max(wall - self.verify_seconds, 1e-9), tc=e.tc,
             tc_elastic=e.tc_elastic,
             would_be=tuple(self.would_be), would_be_count=self.would_be_count, snapshots=tuple(self.snapshots),
-            verification=self.verification, verify_seconds=self.verify_seconds)
+            verification=self.verification, verify_seconds=self.verify_seconds,
+            passed_counts=dict(self.passed_counts), verifications=tuple(self.verifications))
+
+
+def _verification_fields(v: ClusterVerification) -> dict:
+    """The figures of a verification kept in a trigger's record (JSON-safe scalars)."""
+    return {"verification": v.verdict, "verification_reason": v.reason, "verify_status": v.status,
+            "verify_collisions": int(v.collisions), "verify_min_gap": float(v.min_gap), "verify_disks": int(v.disks),
+            "verify_work": int(v.work)}
 
 
 def _restored_snapshots(restored: Checkpoint) -> list:

@@ -5,17 +5,16 @@ A run that reaches its collision cap without collapsing has answered "no" and is
 for other reasons (runaway events, lost precision, interruption, wall time) decided nothing and are counted apart
 (``undecided``; DESIGN.md section 4).
 
-Verified columns (with ``settings.verify``): the trigger that stopped each collapsed run is verified in extended
-precision (:mod:`collapsecli.core.many_body.verify`). ``verified_collapsed`` counts the runs whose collapse was
-verified ('real'), ``verified_false_alarms`` and ``verified_undecided`` the others that stopped at a trigger.
-A verdict whose cluster could not be isolated through its horizon (:func:`~collapsecli.core.many_body.verify.
-verify_state`: status 'not_isolated', ``verify_isolated`` False in ``ensemble_runs.csv``, with the isolated run's
-word in ``verify_isolated_verdict``) is 'undecided': it counts in ``verified_undecided``, never as real or false.
-``verified_fraction = verified_collapsed / runs`` (the decided runs, as ``fraction``) with its Wilson interval:
-the runs that verifiably collapsed within the cap. It is a lower bound of the collapse fraction - a run stopped
-at a false alarm was cut short and might still have collapsed later within its cap - as ``fraction`` (the
-criterion's) is an upper one: every run that collapses passes the float64 trigger, but not every trigger is a
-collapse.
+The outcome is the verified one first (with ``settings.verify``, the default): every run goes on past its verified
+false alarms and undecided triggers and stops at a verified collapse or at its caps
+(:func:`~collapsecli.core.many_body.driver.simulate`), so ``collapsed`` counts the runs with a verified collapse
+within the cap and ``fraction`` is their share of the decided runs - no bracket. A run whose verdict is
+'undecided' (a passed trigger left undecided by a work cap, or the wall-time cap during a verification) decided
+nothing and is counted in ``undecided`` with the runs cut short. The criterion's figures stay beside, labelled as
+such: ``criterion_collapsed`` counts the decided runs in which the float64 criterion confirmed a trigger (what a
+``--no-verify`` run stops at), ``criterion_fraction`` with its Wilson interval. ``passed_false_alarms`` and
+``passed_undecided`` count the verified false alarms and undecided triggers the runs went on past. Without the
+verification ``collapsed`` is the criterion's (``outcome`` = 'criterion').
 """
 
 from __future__ import annotations
@@ -80,29 +79,33 @@ def run_member(spec: EnsembleSpec) -> dict:
         # Ctrl-C in this process (serial back-end): stop the whole ensemble, not just this member.
         raise KeyboardInterrupt
     v = res.verification
+    counts = res.passed_counts or {}
+    confirmed = (res.confirmation is not None and res.confirmation.confirmed) or any(
+        f.get("confirmed") for f in res.false_alarms)
     return {"r": spec.r, "member": spec.member, "status": status.value, "verdict": res.verdict,
+            "criterion_verdict": "confirmed collapse" if confirmed else "no confirmed trigger",
             "verification": "off" if not spec.settings.verify else ("" if v is None else v.verdict),
             "collisions_per_particle": res.collisions_per_particle, "time": res.time,
             "distinct_disks": int(res.line.disks.size), "straightness": res.line.straightness,
-            "false_alarms": len(res.false_alarms), "wall_time": res.wall_time,
+            "false_alarms": len(res.false_alarms), "passed_false_alarms": int(counts.get("false_alarm", 0)),
+            "passed_undecided": int(counts.get("undecided", 0)), "wall_time": res.wall_time,
+            "verify_wall_time": res.verify_seconds,  # all verifications of the run (seconds; reported only)
             "verify_min_gap": math.nan if v is None else v.min_gap,
             "verify_disks": 0 if v is None else v.disks,
             "verify_collisions": 0 if v is None else v.collisions,
             "verify_isolation_margin": math.nan if v is None else v.isolation_margin,
             "verify_reproduced": 0 if v is None else v.reproduced,
             "verify_to_trigger": 0 if v is None else v.to_trigger,
-            "verify_wall_time": 0.0 if v is None else v.seconds,
             "verify_isolated": "" if v is None else bool(v.isolated),
-            "verify_isolated_verdict": "" if v is None else v.isolated_verdict,
-            "verify_horizon": math.nan if v is None else v.horizon,
-            "verify_reach_time": math.nan if v is None else v.reach_time,
             "verify_rounds": 0 if v is None else v.rounds,
-            "verify_admitted": 0 if v is None else v.admitted}
+            "verify_work": 0 if v is None else v.work}
 
 
 @dataclass(frozen=True, eq=False)
 class EnsembleResult:
-    """Fraction of runs that end in a confirmed collapse, per r (arrays over ``r``), and every member's summary.
+    """Fraction of runs that collapse within the cap, per r (arrays over ``r``; verified collapses with the
+    verification, ``outcome`` 'verified', else the criterion's), the criterion's figures beside, and every member's
+    summary.
 
     The question an ensemble answers is Sec. V's: does a run collapse within its length (the collision caps
     ``--max-collisions`` / ``--max-cpp``)? A run that reaches the cap without collapsing has answered "no" and is
@@ -125,28 +128,31 @@ class EnsembleResult:
     members: list
     undecided: np.ndarray = None
     capped: np.ndarray = None
-    verified: np.ndarray = None
-    verified_false: np.ndarray = None
-    verified_undecided: np.ndarray = None
-    verified_fraction: np.ndarray = None
-    verified_ci_low: np.ndarray = None
-    verified_ci_high: np.ndarray = None
+    outcome: str = "criterion"
+    criterion_collapsed: np.ndarray = None
+    criterion_fraction: np.ndarray = None
+    criterion_ci_low: np.ndarray = None
+    criterion_ci_high: np.ndarray = None
+    passed_false_alarms: np.ndarray = None
+    passed_undecided: np.ndarray = None
 
     def columns(self) -> dict:
-        """The columns of ``ensemble.csv``, one row per r."""
+        """The columns of ``ensemble.csv``, one row per r: the outcome (verified with the verification) first,
+        the criterion's figures after it, labelled ``criterion_*``."""
         undecided = np.zeros_like(self.runs) if self.undecided is None else self.undecided
         capped = np.zeros_like(self.runs) if self.capped is None else self.capped
         nan = np.full(self.runs.shape, np.nan)
         zero = np.zeros_like(self.runs)
         pick = lambda a, empty: empty if a is None else a  # noqa: E731
-        return {"r": self.r, "runs": self.runs, "collapsed": self.collapsed, "capped": capped,
-                "undecided": undecided, "fraction": self.fraction, "stderr": self.stderr, "ci95_low": self.ci_low,
-                "ci95_high": self.ci_high, "verified_collapsed": pick(self.verified, zero),
-                "verified_false_alarms": pick(self.verified_false, zero),
-                "verified_undecided": pick(self.verified_undecided, zero),
-                "verified_fraction": pick(self.verified_fraction, nan),
-                "verified_ci95_low": pick(self.verified_ci_low, nan),
-                "verified_ci95_high": pick(self.verified_ci_high, nan)}
+        return {"r": self.r, "outcome": np.full(self.runs.shape, self.outcome), "runs": self.runs,
+                "collapsed": self.collapsed, "capped": capped, "undecided": undecided, "fraction": self.fraction,
+                "stderr": self.stderr, "ci95_low": self.ci_low, "ci95_high": self.ci_high,
+                "criterion_collapsed": pick(self.criterion_collapsed, zero),
+                "criterion_fraction": pick(self.criterion_fraction, nan),
+                "criterion_ci95_low": pick(self.criterion_ci_low, nan),
+                "criterion_ci95_high": pick(self.criterion_ci_high, nan),
+                "passed_false_alarms": pick(self.passed_false_alarms, zero),
+                "passed_undecided": pick(self.passed_undecided, zero)}
 
     def tables(self) -> dict:
         """``ensemble.csv`` and, once a member has finished, ``ensemble_runs.csv`` (one row per member)."""
@@ -163,8 +169,9 @@ class EnsembleResult:
 
 
 def member_decided(member: dict) -> bool:
-    """True if an ensemble member's run decided the question: it collapsed, or reached its collision cap without."""
-    return member["status"] not in UNDECIDED_STATUSES
+    """True if an ensemble member's run decided the question: it collapsed (verified, or by the criterion without
+    the verification), or reached its collision cap without; not a run cut short or left 'undecided'."""
+    return member["status"] not in UNDECIDED_STATUSES and member.get("verdict") != "undecided"
 
 
 def check_ensemble(r_values, eta: float, inertia: float, n: int, nu: float, *, seeds: int, workers=None,
@@ -186,51 +193,59 @@ def check_ensemble(r_values, eta: float, inertia: float, n: int, nu: float, *, s
     return r_list
 
 
-def _tally(results: list, seeds: int, count: int) -> tuple:
-    """``(runs, collapsed, undecided, capped, verified, verified_false, verified_undecided)`` per r from the
-    members' summaries (None: not finished)."""
-    runs, coll, undecided, capped, real, false, open_ = (np.zeros(count, dtype=np.int64) for _ in range(7))
+#: Member verdicts that count as a collapse: verified, or the criterion's when the verification is off.
+COLLAPSE_VERDICTS = ("verified collapse", "confirmed collapse")
+
+
+def _tally(results: list, seeds: int, count: int) -> dict:
+    """Counts per r from the members' summaries (None: not finished): runs (decided), collapsed, undecided,
+    capped, criterion (decided runs whose criterion confirmed a trigger), passed false alarms and undecided."""
+    names = ("runs", "collapsed", "undecided", "capped", "criterion", "passed_false", "passed_undecided")
+    t = {k: np.zeros(count, dtype=np.int64) for k in names}
     for idx, res in enumerate(results):
         if res is None:
             continue
         ir = idx // seeds
         if not member_decided(res):
-            undecided[ir] += 1
+            t["undecided"][ir] += 1
             continue
-        runs[ir] += 1
-        coll[ir] += res["verdict"] == "confirmed collapse"
-        capped[ir] += res["status"] == CAPPED_STATUS
-        word = res.get("verification", "")
-        real[ir] += word == "real"
-        false[ir] += word == "false_alarm"
-        open_[ir] += word == "undecided"
-    return runs, coll, undecided, capped, real, false, open_
+        t["runs"][ir] += 1
+        t["collapsed"][ir] += res["verdict"] in COLLAPSE_VERDICTS
+        t["capped"][ir] += res["status"] == CAPPED_STATUS
+        t["criterion"][ir] += res.get("criterion_verdict") == "confirmed collapse"
+        t["passed_false"][ir] += res.get("passed_false_alarms", 0)
+        t["passed_undecided"][ir] += res.get("passed_undecided", 0)
+    return t
 
 
 def _summarize(status: Status, message: str, r_values, results: list, seeds: int,
                verify: bool = False) -> EnsembleResult:
-    runs, coll, undecided, capped, real, false, open_ = _tally(results, seeds, len(r_values))
+    t = _tally(results, seeds, len(r_values))
+    runs, coll, undecided, capped = t["runs"], t["collapsed"], t["undecided"], t["capped"]
     frac = np.where(runs > 0, coll / np.maximum(runs, 1), np.nan)
     err = np.where(runs > 0, np.sqrt(frac * (1 - frac) / np.maximum(runs, 1)), np.nan)
     low, high = wilson_interval(coll, runs)
+    what = "verified collapses (extended precision)" if verify else "confirmed collapses (float64 criterion)"
+    message += f"; the fraction counts {what} within the collision cap"
     if undecided.sum():
-        message += (f"; {int(undecided.sum())} run(s) undecided (cut short: {', '.join(UNDECIDED_STATUSES)}) are "
-                    "counted apart; the fractions and intervals are over the decided runs only")
+        message += (f"; {int(undecided.sum())} run(s) undecided (cut short: {', '.join(UNDECIDED_STATUSES)}, or a "
+                    "trigger left undecided by a work cap) are counted apart; the fractions and intervals are over "
+                    "the decided runs only")
     if capped.sum():
         message += (f"; {int(capped.sum())} run(s) reached the collision cap without collapsing and count as "
                     "'no collapse within the run length'")
-    verified = {}
+    extra = {}
     if verify:
-        verified = {"verified": real, "verified_false": false, "verified_undecided": open_,
-                    "verified_fraction": np.where(runs > 0, real / np.maximum(runs, 1), np.nan)}
-        verified["verified_ci_low"], verified["verified_ci_high"] = wilson_interval(real, runs)
-        apart = sum(1 for m in results if m is not None and m.get("verify_isolated") is False)
-        message += (f"; verified in extended precision: {int(real.sum())} collapse(s), {int(false.sum())} false "
-                    f"alarm(s), {int(open_.sum())} undecided ({apart} of them not isolated) (verified_fraction = "
-                    "verified / decided runs, a lower bound of the collapse fraction; the criterion's fraction is an "
-                    "upper one)")
+        crit = t["criterion"]
+        extra = {"outcome": "verified", "criterion_collapsed": crit,
+                 "criterion_fraction": np.where(runs > 0, crit / np.maximum(runs, 1), np.nan),
+                 "passed_false_alarms": t["passed_false"], "passed_undecided": t["passed_undecided"]}
+        extra["criterion_ci_low"], extra["criterion_ci_high"] = wilson_interval(crit, runs)
+        message += (f"; the criterion (float64) confirmed a trigger in {int(crit.sum())} decided run(s) "
+                    f"(criterion_fraction); the runs went on past {int(t['passed_false'].sum())} verified false "
+                    f"alarm(s) and {int(t['passed_undecided'].sum())} undecided trigger(s)")
     return EnsembleResult(status, message, np.asarray(r_values), runs, coll, frac, err, low, high,
-                          [m for m in results if m is not None], undecided, capped, **verified)
+                          [m for m in results if m is not None], undecided, capped, **extra)
 
 
 def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_NU, *, seeds: int = 8, seed: int = 0,
@@ -239,7 +254,8 @@ def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_N
              ) -> EnsembleResult:
     """``seeds`` independent runs at each r on the shared back-end (:mod:`collapsecli.core.backend`).
 
-    Returns the fraction of confirmed collapses per r with its binomial standard error and Wilson interval.
+    Returns the fraction of collapses per r (verified ones with ``settings.verify``, else the criterion's) with its
+    binomial standard error and Wilson interval.
     ``observer(done, total, member_summary)`` is called in this process as runs finish.
     """
     from collapsecli.core.backend import open_backend

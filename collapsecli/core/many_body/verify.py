@@ -5,7 +5,7 @@ few digits; the confirmation window (:func:`~collapsecli.core.many_body.analysis
 The verification decides what the cascade does next (issue 13 item 5, DESIGN.md section 4):
 
 1. **Where to start.** The driver keeps copies of the engine taken at chunk starts (:class:`SnapshotKeeper`;
-   their cost is held below SNAPSHOT_OVERHEAD of the run). At a trigger the older of the two kept copies - at
+   taken at fixed collision counts, :func:`snapshot_interval`). At a trigger the older of the two kept copies - at
    least a whole snapshot interval before the trigger's chunk, so before the cascade's few dozen collisions from
    1e-8 to 1e-12 - is replayed in the same float64 engine, bit for bit the same collisions (the run's own
    criterion and stops; how the calls are cut does not matter), to LOOKBACK collisions before the trigger. A
@@ -39,7 +39,7 @@ The verification decides what the cascade does next (issue 13 item 5, DESIGN.md 
    for the discreteness of a collision pattern); if not settled at ``verify_gap`` the run goes on, at most
    EXTRA_DECADES deeper, and settles or ends ``undecided``. ``false_alarm``: the cluster separates - no pair
    of it approaches any more, which for isolated ballistic disks is final (given at the depth reached,
-   ``min_gap``). ``undecided``: a cap (collisions, wall seconds, the digits' depth) is hit or precision is lost
+   ``min_gap``). ``undecided``: a work cap (collisions, disk-collisions, the digits' depth) is hit or precision is lost
    first; never counted as either.
 
 Why isolation is sound, and for how long it must hold. A collapsing cascade's collision times shrink
@@ -133,7 +133,7 @@ FIRST_CLUSTER = 64
 #: Largest cluster after growth (module doc, *Growth*), chosen from the double-double kernel's wall time per
 #: collision against the cluster size (benchmarks/bench_many_body_verify.py, size_cost, loaded 2-core machine):
 #: 19 us at 16-32 disks, 0.28 ms at 64, 0.56 ms at 128, 1.3 ms at 256, 3.8 ms at 512. At 256 disks the
-#: 20,000-collision cap costs ~26 s, a fifth of the wall-time cap DEFAULT_VERIFY_MAX_SECONDS; at 512 most of it.
+#: 20,000-collision cap costs ~26 s (5e6 disk-collisions, the work cap DEFAULT_VERIFY_MAX_WORK).
 MAX_CLUSTER = 256
 #: Growth: admit every outside disk that could arrive within this many horizons (the horizon of the grown
 #: cluster's re-run is not known in advance and may lengthen); at most MAX_ROUNDS isolated runs per trigger.
@@ -160,17 +160,28 @@ EXTRA_DECADES = 10
 #: Digits beyond :func:`digits_for_threshold` (which assumes coordinates ~3 R): coordinates of a cluster reach
 #: ~100 R from its centre.
 COORDINATE_DIGITS = 2
-#: Caps of one isolated run: collisions and wall seconds (a cascade from 1e-8 to 1e-35 takes tens to a few
-#: thousand collisions at ~1-3 ms each for a cluster of ~20 disks in mpmath).
+#: Work caps of one trigger's verification (never wall seconds: the same seed gives the same verdict on any machine
+#: and under any load, issue 22 item 3). DEFAULT_VERIFY_MAX_COLLISIONS caps the collisions of one isolated run (a
+#: cascade from 1e-8 to 1e-35 takes tens to a few thousand collisions); DEFAULT_VERIFY_MAX_WORK caps the
+#: disk-collisions (collisions x cluster disks, the cost unit of the O(n)-per-collision engines) summed over every
+#: run of one trigger - growth rounds and the climb. 5e6 disk-collisions are the old 20,000-collision cap at 256
+#: disks (~26 s of the double-double kernel at the measured 5 us per disk-collision, loaded 2-core machine).
 DEFAULT_VERIFY_MAX_COLLISIONS = 20_000
-DEFAULT_VERIFY_MAX_SECONDS = 120.0
+DEFAULT_VERIFY_MAX_WORK = 5_000_000
+#: Collisions per call of the float64 re-run between checks of the run's wall-time deadline (the cut does not
+#: change the replayed collisions).
+REPLAY_CHUNK = 50_000
 #: Contact tolerance of the isolated run in units of the arithmetic's round-off times the cluster's extent: a
 #: predicted contact further off than this means lost precision (a gap of the input state, float64-rounded, is
 #: allowed INPUT_CONTACT_TOL at a pair's first contact).
 CONTACT_ULPS = 1e4
 INPUT_CONTACT_TOL = 1e-11
-#: Snapshots: at most this share of the run's wall time goes into copying the engine at chunk starts.
-SNAPSHOT_OVERHEAD = 0.01
+#: Snapshots: the engine is copied at fixed collision counts, every SNAPSHOT_PER_DISK collisions per disk (at
+#: least MIN_SNAPSHOT_INTERVAL collisions apart), so that where a verification starts - and so its verdict - does
+#: not depend on the wall time. A copy costs ~190 bytes per disk against ~8 N collisions between copies (<1% of
+#: the run); the replay from the older copy is at most two intervals of float64 collisions.
+SNAPSHOT_PER_DISK = 16.0
+MIN_SNAPSHOT_INTERVAL = 4096
 #: Above this many disks only the newest engine copy is kept (memory: BYTES_PER_DISK = 512 of the budget is the
 #: engine's, a copy ~190 bytes per disk); a trigger's cascade then has to start after the last chunk start.
 TWO_COPIES_MAX_N = 2_000_000
@@ -205,33 +216,49 @@ def engine_copy(engine: Engine) -> Checkpoint:
     return Checkpoint(engine.params, arrays, engine.box, {}, 0.0, [], 0.0, engine.tc, None)
 
 
-class SnapshotKeeper:
-    """The two newest engine copies taken at chunk starts, at most SNAPSHOT_OVERHEAD of the wall time apart (one
-    above TWO_COPIES_MAX_N disks: a copy is ~190 bytes per disk, over a third of the engine's memory budget per disk).
+def snapshot_interval(n: int) -> int:
+    """Collisions between two engine copies of an ``n``-disk run: SNAPSHOT_PER_DISK collisions per disk, at least
+    MIN_SNAPSHOT_INTERVAL."""
+    return max(MIN_SNAPSHOT_INTERVAL, int(math.ceil(SNAPSHOT_PER_DISK * n / 2.0)))
 
-    :meth:`offer` before each chunk: a copy is taken if the wall time since the last one is at least the last
-    copy's cost / SNAPSHOT_OVERHEAD (the first offer is always taken). :meth:`source` is the older copy (the
-    newer one only while there is no older): at least one whole snapshot interval before the chunk in which a
-    trigger fires, so before its cascade went below EXTRACT_GAP.
+
+class SnapshotKeeper:
+    """The two newest engine copies, taken at the collision counts ``k * interval`` (one copy above
+    TWO_COPIES_MAX_N disks: a copy is ~190 bytes per disk, over a third of the engine's memory budget per disk).
+
+    The driver ends its chunks at :attr:`next_due` and calls :meth:`offer` before each chunk: a copy is taken when
+    the engine's collision count has reached :attr:`next_due` (the first offer is always taken). Copies therefore
+    sit at the same collisions whatever the machine's speed or load. :meth:`source` is the older copy (the newer
+    one only while there is no older): at least one whole interval before the chunk in which a trigger fires, so
+    before its cascade went below EXTRACT_GAP.
     """
 
-    def __init__(self, n: int = 0):
+    def __init__(self, n: int = 0, interval: Optional[int] = None):
         self.keep = 2 if n <= TWO_COPIES_MAX_N else 1
+        self.interval = int(snapshot_interval(n) if interval is None else interval)
         self.copies: list = []
-        self.cost = 0.0
-        self.taken_at = -math.inf
+        self.next_due = 0
 
     def offer(self, engine: Engine) -> None:
-        now = _time.perf_counter()
-        if self.copies and now - self.taken_at < self.cost / SNAPSHOT_OVERHEAD:
+        c = engine.collisions
+        if self.copies and c < self.next_due:
             return
-        started = _time.perf_counter()
         self.copies = (self.copies + [engine_copy(engine)])[-self.keep:]
-        self.cost = _time.perf_counter() - started
-        self.taken_at = _time.perf_counter()
+        self.next_due = (c // self.interval + 1) * self.interval
 
     def source(self) -> Optional[Checkpoint]:
         return self.copies[0] if self.copies else None
+
+
+class VerificationStopped(Exception):
+    """The run's wall-time deadline passed during a verification: the trigger stays undecided and the run stops
+    at its wall-time cap (never a verdict of its own)."""
+
+
+def check_deadline(deadline: Optional[float]) -> None:
+    """:class:`VerificationStopped` if the wall-clock ``deadline`` (``time.perf_counter()`` seconds) has passed."""
+    if deadline is not None and _time.perf_counter() > deadline:
+        raise VerificationStopped("the run's --max-wall passed during a verification")
 
 
 # ================================================================================================== cluster ===
@@ -392,7 +419,7 @@ class IsolatedRun:
     """Outcome of :func:`run_isolated` (in the run's own units: unit largest relative speed).
 
     status: 'flew_apart' (no pair approaches), 'settled' (the depth was reached with a settled tail), 'deep'
-    (the deepest gap was reached unsettled), 'max_collisions', 'wall_time' or 'precision_lost'.
+    (the deepest gap was reached unsettled), 'max_collisions' (the work cap) or 'precision_lost'.
     gaps: the criterion gap of every collision (float); pairs: (k, l) cluster indices; times: the time of every
     collision (float, from the start); time: elapsed run time (in the run's arithmetic);
     x, y, vx, vy, w: the final state in the run's arithmetic; worst_contact: largest |gap| at a contact;
@@ -478,15 +505,16 @@ def deep_pending(x, y, vx, vy, resolve_gap: float = RESOLVED_GAP) -> bool:
 
 
 def run_isolated(x, y, vx, vy, w, params: CollisionParams, *, verify_gap: float, deep_gap: float,
-                 max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS,
-                 max_seconds: float = DEFAULT_VERIFY_MAX_SECONDS, number=float) -> IsolatedRun:
+                 max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS, deadline: Optional[float] = None,
+                 number=float) -> IsolatedRun:
     """Follow isolated disks (no box) event by event in the arithmetic ``number`` (``float``, or ``mpmath.mpf``
     inside ``mpmath.workdps``); the inputs are lists of ``number`` (changed in place, returned in the result).
 
     Each event: the earliest valid pair prediction (a heap; an entry is stale once either disk collided again),
     every disk moved to it, :func:`collide_twin` with the normal from k to l, the 2 (n - 1) predictions of k and
     l renewed. The run stops when no pair approaches ('flew_apart'), when the criterion gap reached ``verify_gap``
-    with a settled tail (:func:`settled_rate`; 'settled'), or at ``deep_gap`` unsettled ('deep'), or at a cap.
+    with a settled tail (:func:`settled_rate`; 'settled'), or at ``deep_gap`` unsettled ('deep'), or at the
+    collision cap; the run's wall-time ``deadline`` raises :class:`VerificationStopped`.
     Like the kernel it keeps the largest speed and the resolution time (:class:`IsolatedRun`), checked before
     every event while unresolved (:func:`deep_pending`).
     """
@@ -523,7 +551,6 @@ def run_isolated(x, y, vx, vy, w, params: CollisionParams, *, verify_gap: float,
     worst = 0.0
     resolved, deepest = math.nan, math.inf
     speed2 = max(float(vx[m] * vx[m] + vy[m] * vy[m]) for m in range(n))
-    started = _time.perf_counter()
     status = "max_collisions"
 
     def ended(status):
@@ -585,9 +612,7 @@ def run_isolated(x, y, vx, vy, w, params: CollisionParams, *, verify_gap: float,
         if depth == "deep":
             status = "deep"
             break
-        if _time.perf_counter() - started > max_seconds:
-            status = "wall_time"
-            break
+        check_deadline(deadline)
     return ended(status)
 
 
@@ -613,7 +638,8 @@ class ClusterVerification:
     (1 + the growths + a climb); admitted: disks added to the first cluster by the growths; isolated: T_reach >=
     T_horizon; isolated_verdict: what the isolated run said - equal to ``verdict`` when isolated, else the
     verdict is 'undecided' with status 'not_isolated' (the cluster reached MAX_CLUSTER disks or MAX_ROUNDS runs
-    with an outside disk still able to arrive within the horizon).
+    with an outside disk still able to arrive within the horizon); work: disk-collisions done (collisions x
+    cluster disks, summed over the runs; capped by ``max_work``). ``seconds`` is reported, never used.
     """
 
     verdict: str
@@ -640,6 +666,7 @@ class ClusterVerification:
     admitted: int = 0
     isolated: bool = True
     isolated_verdict: str = ""
+    work: int = 0
 
     @property
     def word(self) -> str:
@@ -684,10 +711,11 @@ def _mpf_start(start: list) -> tuple:
 
 def run_isolated_dd(x, x_lo, v, v_lo, w, w_lo, params: CollisionParams, *, verify_gap: float, deep_gap: float,
                     max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS,
-                    max_seconds: float = DEFAULT_VERIFY_MAX_SECONDS) -> IsolatedRun:
+                    deadline: Optional[float] = None) -> IsolatedRun:
     """:func:`run_isolated` compiled, in double-double (:func:`collapsecli.kernels.cluster_dd.advance_cluster`):
     the same events, the same depth test (:class:`DepthWatch`) on the recorded criterion gaps, checked after each
-    call of DD_CHUNK collisions (a settled tail truncates the record where it settled). Arrays (n, 2), (n, 2),
+    call of DD_CHUNK collisions (a settled tail truncates the record where it settled), and the wall-time
+    ``deadline`` (:class:`VerificationStopped`). Arrays (n, 2), (n, 2),
     (n,) of high and low words, changed in place; the result's state is ``x, y = x, x_lo`` etc. as arrays."""
     n = x.shape[0]
     coefficients = cdd.coefficients_dd(params)
@@ -703,7 +731,6 @@ def run_isolated_dd(x, x_lo, v, v_lo, w, w_lo, params: CollisionParams, *, verif
     gaps, pairs, times = [], [], []
     worst = 0.0
     tracked = np.array([float(np.max(np.sum((v + v_lo) ** 2, axis=1))) if n else 0.0, math.nan, math.inf])
-    started = _time.perf_counter()
     status = "max_collisions"
 
     def ended(status):
@@ -738,9 +765,7 @@ def run_isolated_dd(x, x_lo, v, v_lo, w, w_lo, params: CollisionParams, *, verif
         if code == codes.COLLAPSED:  # past deep_gap without the test calling it (a gap on the decade's edge)
             status = "deep"
             break
-        if _time.perf_counter() - started > max_seconds:
-            status = "wall_time"
-            break
+        check_deadline(deadline)
     return ended(status)
 
 
@@ -779,52 +804,50 @@ def horizon_time(run: IsolatedRun, verdict: str) -> float:
 
 
 def _ladder(cluster: Cluster, params: CollisionParams, *, verify_gap: float, max_collisions: int,
-            max_seconds: float, digits: int, engine: str, climb: bool) -> tuple:
-    """The isolated run of ``cluster``: double-double, then (if ``climb`` and needed) mpmath at ``digits`` from the
-    same initial condition. Returns ``(run, rungs, scale, climb_needed)``."""
-    started = _time.perf_counter()
+            deadline: Optional[float], digits: int, engine: str, climb: bool) -> tuple:
+    """The isolated run of ``cluster``: double-double (to at most DD_GAP_LIMIT: a ``verify_gap`` below it ends the
+    compiled rung 'deep' there), then (if ``climb`` and needed) mpmath at ``digits`` from the same initial
+    condition. Returns ``(run, rungs, scale, climb_needed)``; ``run`` is never None."""
     deep_gap = verify_gap * 10.0 ** -EXTRA_DECADES
     start, scale = cluster_start(cluster, digits)
     rungs = []
     run = None
-    if engine == "dd" and verify_gap >= DD_GAP_LIMIT:
+    if engine == "dd":
         arrays = [a.copy() for a in start]
         run = run_isolated_dd(*arrays, params, verify_gap=verify_gap, deep_gap=max(deep_gap, DD_GAP_LIMIT),
-                              max_collisions=max_collisions, max_seconds=max_seconds)
+                              max_collisions=max_collisions, deadline=deadline)
         rungs.append(DD)
     needed = run is None or run.status == "precision_lost" or (run.status == "deep" and deep_gap < DD_GAP_LIMIT)
-    if needed and climb:
+    if needed and (climb or run is None):
         # the climb: mpmath from the same initial condition (the double-double pairs, exact in mpf)
-        spent = _time.perf_counter() - started
         with mpmath.workdps(digits):
             x, y, vx, vy, w = _mpf_start(start)
             run = run_isolated(x, y, vx, vy, w, params, verify_gap=verify_gap, deep_gap=deep_gap,
-                               max_collisions=max_collisions, max_seconds=max(max_seconds - spent, 0.0),
-                               number=mpmath.mpf)
+                               max_collisions=max_collisions, deadline=deadline, number=mpmath.mpf)
         rungs.append(str(digits))
         needed = False
     return run, rungs, scale, needed
 
 
 def verify_cluster(cluster: Cluster, params: CollisionParams, *, verify_gap: float = DEFAULT_VERIFY_GAP,
-                   max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS,
-                   max_seconds: float = DEFAULT_VERIFY_MAX_SECONDS, digits: Optional[int] = None,
-                   start_gap: float = math.nan, rerun_collisions: int = 0,
+                   max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS, deadline: Optional[float] = None,
+                   digits: Optional[int] = None, start_gap: float = math.nan, rerun_collisions: int = 0,
                    recorded: Optional[dict] = None, engine: str = "dd", climb: bool = True) -> ClusterVerification:
     """Continue ``cluster`` isolated on the ladder and judge it, without growing it: compiled double-double first
     (:func:`run_isolated_dd`, to at most DD_GAP_LIMIT), climbing to mpmath at ``digits`` (default
     :func:`verify_digits`; :func:`run_isolated`) from the same initial condition only if the tail has not settled
     where double-double gives out, or precision was lost (``climb=False``: no climb; the verdict is then
-    'undecided'); ``engine='mpmath'`` skips the compiled rung. The horizon, reach time and margin are measured
-    against the cluster's outside disks (:attr:`Cluster.outside_gap`, :attr:`Cluster.outside_speed`); a margin
-    below 1 is reported (``isolated`` False), not acted on - :func:`verify_state` grows the cluster.
-    ``recorded``: the run's recorded collisions up to the trigger (columns of :meth:`Engine.events`), to count how
-    many the isolated run reproduced."""
+    'undecided'); ``engine='mpmath'`` skips the compiled rung. ``max_collisions`` caps the isolated run (a work
+    cap: the verdict never depends on the machine's speed); ``deadline`` (the run's --max-wall) raises
+    :class:`VerificationStopped`. The horizon, reach time and margin are measured against the cluster's outside
+    disks (:attr:`Cluster.outside_gap`, :attr:`Cluster.outside_speed`); a margin below 1 is reported (``isolated``
+    False), not acted on - :func:`verify_state` grows the cluster. ``recorded``: the run's recorded collisions up
+    to the trigger (columns of :meth:`Engine.events`), to count how many the isolated run reproduced."""
     started = _time.perf_counter()
     digits = verify_digits(verify_gap) if digits is None else int(digits)
     deep_gap = verify_gap * 10.0 ** -EXTRA_DECADES
     run, rungs, scale, _ = _ladder(cluster, params, verify_gap=verify_gap, max_collisions=max_collisions,
-                                   max_seconds=max_seconds, digits=digits, engine=engine, climb=climb)
+                                   deadline=deadline, digits=digits, engine=engine, climb=climb)
     # the deepest criterion gap from the extraction on (its own collision's included; a pair touching at the start
     # has gap ~0 and is left out)
     finite = [g for g in run.gaps + [start_gap] if 0.0 < g < math.inf]
@@ -839,9 +862,9 @@ def verify_cluster(cluster: Cluster, params: CollisionParams, *, verify_gap: flo
         reason = f"the cluster separated after {k} collisions in isolation, at a deepest gap of {min_gap:.3g}"
     else:
         verdict = "undecided"
-        why = {"deep": f"reached {deep_gap:.0e} without a settled rate",
-               "max_collisions": f"hit the cap of {max_collisions} collisions",
-               "wall_time": f"hit the cap of {max_seconds:g} s",
+        why = {"deep": f"reached {max(deep_gap, DD_GAP_LIMIT) if rungs == [DD] else deep_gap:.0e} without a "
+                       f"settled rate",
+               "max_collisions": f"hit the work cap of {max_collisions} collisions",
                "precision_lost": f"lost precision ({'+'.join(rungs)}; contact off by {run.worst_contact:.3g})"}
         reason = f"the isolated cluster {why.get(run.status, run.status)}; deepest gap {min_gap:.3g}"
     arithmetic = " then ".join("double-double" if r == DD else f"{r} digits" for r in rungs)
@@ -857,14 +880,15 @@ def verify_cluster(cluster: Cluster, params: CollisionParams, *, verify_gap: flo
                                float(min_gap), float(start_gap), cluster.collision, int(rerun_collisions),
                                float(run.per_decade), digits, float(margin), _time.perf_counter() - started,
                                to_trigger, reproduced, "+".join(rungs), float(horizon), float(reach),
-                               float(closing), 1, 0, bool(margin >= 1.0), verdict)
+                               float(closing), 1, 0, bool(margin >= 1.0), verdict, int(k * len(cluster.disks)))
 
 
 def verify_state(state, cascade: list, anchor: int, collision: int, params: CollisionParams, *,
                  verify_gap: float = DEFAULT_VERIFY_GAP, max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS,
-                 max_seconds: float = DEFAULT_VERIFY_MAX_SECONDS, start_gap: float = math.nan,
-                 rerun_collisions: int = 0, recorded: Optional[dict] = None, max_disks: int = MAX_CLUSTER,
-                 max_rounds: int = MAX_ROUNDS, neighbour_gap: float = NEIGHBOUR_GAP) -> ClusterVerification:
+                 max_work: int = DEFAULT_VERIFY_MAX_WORK, deadline: Optional[float] = None,
+                 start_gap: float = math.nan, rerun_collisions: int = 0, recorded: Optional[dict] = None,
+                 max_disks: int = MAX_CLUSTER, max_rounds: int = MAX_ROUNDS,
+                 neighbour_gap: float = NEIGHBOUR_GAP) -> ClusterVerification:
     """Verify the cascade ``cascade`` of the :class:`ManyBodyState` ``state`` (taken at ``collision``) with a
     cluster grown until it is isolated through its horizon (module doc, *Growth*).
 
@@ -874,23 +898,30 @@ def verify_state(state, cascade: list, anchor: int, collision: int, params: Coll
     the horizon (surface gap below ADMIT_FACTOR * closing speed * horizon) is admitted, nearest first, up to
     ``max_disks``, then those that could so reach an admitted one, and so on (the closure, with the same speeds
     and horizon), and the run is repeated; it stops once no outside disk can arrive within the horizon, at
-    ``max_disks``, after ``max_rounds`` runs or once the runs have used ``max_seconds`` (one wall-time budget for
-    all of them). The last cluster then climbs the ladder if its tail needs it (in what is left of the budget). A
-    verdict still not isolated is 'undecided' (status 'not_isolated'; the isolated verdict is kept in
-    ``isolated_verdict``)."""
+    ``max_disks``, after ``max_rounds`` runs or once the runs have done ``max_work`` disk-collisions (one work
+    budget for all of them; each run also at most ``max_collisions``). The last cluster then climbs the ladder if
+    its tail needs it (in what is left of the budget). A verdict still not isolated is 'undecided' (status
+    'not_isolated'; the isolated verdict is kept in ``isolated_verdict``). No wall time enters: ``deadline`` only
+    aborts (:class:`VerificationStopped`)."""
     box = _Box(state, anchor, params)
     disks = _first_disks(box, cascade, neighbour_gap, min(FIRST_CLUSTER, max_disks))
     first = len(disks)
     rounds = 0
+    work = 0
     seconds = 0.0
-    common = dict(verify_gap=verify_gap, max_collisions=max_collisions, max_seconds=max_seconds,
-                  start_gap=start_gap, rerun_collisions=rerun_collisions, recorded=recorded)
+    common = dict(verify_gap=verify_gap, deadline=deadline, start_gap=start_gap, rerun_collisions=rerun_collisions,
+                  recorded=recorded)
+
+    def budget(n_disks: int) -> int:
+        return max(0, min(int(max_collisions), (int(max_work) - work) // max(n_disks, 1)))
+
     while True:
         cluster = box.cluster(disks, len(cascade), collision)
-        v = verify_cluster(cluster, params, climb=False, **{**common, "max_seconds": max(max_seconds - seconds, 0.0)})
+        v = verify_cluster(cluster, params, climb=False, max_collisions=budget(len(disks)), **common)
         rounds += 1
+        work += v.work
         seconds += v.seconds
-        if v.isolated or len(disks) >= max_disks or rounds >= max_rounds or seconds >= max_seconds:
+        if v.isolated or len(disks) >= max_disks or rounds >= max_rounds or budget(len(disks)) == 0:
             break
         reach = ADMIT_FACTOR * v.closing_speed * v.horizon
         before = len(disks)
@@ -903,13 +934,17 @@ def verify_state(state, cascade: list, anchor: int, collision: int, params: Coll
             disks = disks + [int(k) for k in arriving[:max_disks - len(disks)]]
         if len(disks) == before:
             break
-    if v.rungs == DD and v.status in ("precision_lost", "deep") and seconds < max_seconds:
-        again = verify_cluster(cluster, params, climb=True, **{**common, "max_seconds": max_seconds - seconds})
+    if v.rungs == DD and v.status in ("precision_lost", "deep") and budget(len(disks)) > 0:
+        again = verify_cluster(cluster, params, climb=True, max_collisions=budget(len(disks)), **common)
         if again.rungs != v.rungs:  # it did climb
             v = again
             rounds += 1
+            work += v.work
             seconds += v.seconds
-    fields = {**v.as_dict(), "rounds": rounds, "admitted": len(disks) - first, "seconds": seconds}
+    fields = {**v.as_dict(), "rounds": rounds, "admitted": len(disks) - first, "seconds": seconds, "work": work}
+    if v.status == "max_collisions" and budget(len(disks)) == 0:
+        fields["reason"] = (f"{v.reason}; the verification's work cap of {int(max_work):,} disk-collisions is "
+                            f"used up ({work:,})")
     if not v.isolated:
         where = (f"the cluster is at the cap of {max_disks} disks" if len(disks) >= max_disks
                  else f"after {rounds} runs")
@@ -940,19 +975,21 @@ def _reproduced(cluster: Cluster, run: IsolatedRun, recorded: Optional[dict]) ->
     return len(mine), reproduced
 
 
-def _replay(engine: Engine, end: int, gap_threshold: float) -> int:
+def _replay(engine: Engine, end: int, gap_threshold: float, deadline: Optional[float] = None) -> int:
     """Advance ``engine`` to ``end`` collisions exactly as the run did: its own criterion ``gap_threshold`` (the
-    kernel's stops at it, which the run made too, are continued from) and budget cuts, which the kernel's event
-    sequence does not depend on. Returns the last kernel code."""
+    kernel's stops at it, which the run made too, are continued from) and budget cuts of REPLAY_CHUNK collisions
+    (between them the ``deadline`` is checked), which the kernel's event sequence does not depend on. Returns the
+    last kernel code."""
     code = codes.RUNNING
     while engine.collisions < end:
-        code = engine.run_chunk(end - engine.collisions, _NO_EVENT_CAP, gap_threshold, 0)
+        check_deadline(deadline)
+        code = engine.run_chunk(min(end - engine.collisions, REPLAY_CHUNK), _NO_EVENT_CAP, gap_threshold, 0)
         if code not in (codes.RUNNING, codes.COLLAPSED):
             break
     return code
 
 
-def _find_extraction(engine: Engine, end: int, cascade: list) -> Optional[int]:
+def _find_extraction(engine: Engine, end: int, cascade: list, deadline: Optional[float] = None) -> Optional[int]:
     """On a scratch copy: the collision (number) at which to take the cascade, or None if no stop involves it.
 
     The copy runs with the criterion at EXTRACT_GAP and stops at every collision of a cascade disk below it; the
@@ -963,7 +1000,8 @@ def _find_extraction(engine: Engine, end: int, cascade: list) -> Optional[int]:
     members = set(cascade)
     earliest = latest = None
     while engine.collisions < end:
-        code = engine.run_chunk(end - engine.collisions, _NO_EVENT_CAP, EXTRACT_GAP, 0)
+        check_deadline(deadline)
+        code = engine.run_chunk(min(end - engine.collisions, REPLAY_CHUNK), _NO_EVENT_CAP, EXTRACT_GAP, 0)
         if code == codes.COLLAPSED:
             stop = engine.trigger()
             if stop["i"] in members or stop["j"] in members:
@@ -977,9 +1015,8 @@ def _find_extraction(engine: Engine, end: int, cascade: list) -> Optional[int]:
 
 def verify_trigger(source: Checkpoint, events: dict, trigger: dict, params: CollisionParams, *,
                    gap_threshold: float = FLOAT64_THRESHOLD, verify_gap: float = DEFAULT_VERIFY_GAP,
-                   max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS,
-                   max_seconds: float = DEFAULT_VERIFY_MAX_SECONDS, lookback: int = LOOKBACK,
-                   **growth) -> ClusterVerification:
+                   max_collisions: int = DEFAULT_VERIFY_MAX_COLLISIONS, max_work: int = DEFAULT_VERIFY_MAX_WORK,
+                   deadline: Optional[float] = None, lookback: int = LOOKBACK, **growth) -> ClusterVerification:
     """Verify the trigger ``trigger`` (``{collision, i, j, ...}``) of a run with separation criterion
     ``gap_threshold`` whose recorded collisions at the trigger are ``events``, from the engine copy ``source``
     taken before it (see the module doc).
@@ -988,22 +1025,23 @@ def verify_trigger(source: Checkpoint, events: dict, trigger: dict, params: Coll
     trigger; a scratch copy from there chooses the extraction collision (:func:`_find_extraction`); the exact
     replay goes on to it, and the cluster is taken from its state. ``params`` is the collision rule of the
     isolated run (the plain rule; with the TC model the run's own rule applies only to the float64 re-run, which
-    repeats the run's collisions). ``growth``: ``max_disks``, ``max_rounds``, ``neighbour_gap`` of
-    :func:`verify_state`.
+    repeats the run's collisions). Work caps ``max_collisions``, ``max_work`` (:func:`verify_state`); the
+    run's wall-time ``deadline`` raises :class:`VerificationStopped`. ``growth``: ``max_disks``, ``max_rounds``,
+    ``neighbour_gap`` of :func:`verify_state`.
     """
     started = _time.perf_counter()
     cascade = cascade_disks(events, trigger["i"], trigger["j"])
     engine = Engine.restore(source)
     first = engine.collisions
     end = int(trigger["collision"]) + 1  # collisions done once the trigger has been carried out
-    _replay(engine, max(first, end - int(lookback)), gap_threshold)
-    chosen = _find_extraction(Engine.restore(engine_copy(engine)), end, cascade)
+    _replay(engine, max(first, end - int(lookback)), gap_threshold, deadline)
+    chosen = _find_extraction(Engine.restore(engine_copy(engine)), end, cascade, deadline)
     stop = end if chosen is None else int(chosen) + 1
-    _replay(engine, max(stop, engine.collisions), gap_threshold)
+    _replay(engine, max(stop, engine.collisions), gap_threshold, deadline)
     recorded = engine.events()
     start_gap = float(recorded["gap_after_previous"][-1]) if chosen is not None else math.nan
     result = verify_state(engine.state(), cascade, int(trigger["j"]), engine.collisions - 1, params,
-                          verify_gap=verify_gap, max_collisions=max_collisions, max_seconds=max_seconds,
-                          start_gap=start_gap, rerun_collisions=engine.collisions - first, recorded=events,
-                          **growth)
+                          verify_gap=verify_gap, max_collisions=max_collisions, max_work=max_work,
+                          deadline=deadline, start_gap=start_gap, rerun_collisions=engine.collisions - first,
+                          recorded=events, **growth)
     return ClusterVerification(**{**result.as_dict(), "seconds": _time.perf_counter() - started})
