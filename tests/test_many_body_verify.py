@@ -237,7 +237,7 @@ def test_eigenmode_collapse_in_a_gas_is_verified(rng):
     assert res.status == "collapsed" and res.trigger["i"] < 3 and res.trigger["j"] < 3
     assert v.verdict == "real" and res.verified_verdict == "verified collapse", v.reason
     assert res.verdict == "verified collapse" and res.criterion_verdict == "false alarm"  # the headline: verified
-    assert v.cascade_disks == 3 and v.disks == 3 and v.rungs == "dd"
+    assert v.cascade_disks == 3 and v.disks == 43 and v.rungs == "box-dd"  # the whole box in double-double
     assert v.min_gap <= mv.DEFAULT_VERIFY_GAP and v.to_trigger > 0 and v.reproduced == v.to_trigger
     assert v.isolation_margin > 1.0
     assert v.per_decade == pytest.approx(-1.0 / math.log10(FIG2.r / 0.50253604), rel=0.1)  # r / lambda per coll.
@@ -257,9 +257,12 @@ def test_unrelated_near_simultaneous_collisions_are_a_false_alarm():
     first = res.false_alarms[0]
     assert res.status != "collapsed" and res.verdict == "no collapse" and not first["confirmed"]  # it went on
     assert {first["i"], first["j"]} == {2, 3} and first["gap"] < 1e-12 and first["verification"] == "false_alarm"
-    assert v.verdict == "false_alarm" and v.cascade_disks == 2 and v.collisions == 0, v.reason
+    assert v.verdict == "false_alarm" and v.cascade_disks == 2 and v.rungs == "box-dd", v.reason
     assert v.isolated and v.isolation_margin >= 1.0
-    assert v.min_gap == pytest.approx(delay, rel=1e-2)  # 13 + 3e-13 is a float64 of ulp 1.8e-15
+    assert v.start_gap == pytest.approx(delay, rel=1e-2)  # 13 + 3e-13 is a float64 of ulp 1.8e-15
+    # the lanes meet again through the periodic box (as near-simultaneously): deep collisions the whole box
+    # follows before it calls the cascade resolved
+    assert v.min_gap <= v.start_gap and v.collisions >= 0
 
 
 def test_shallow_collapse_is_a_false_alarm_at_its_depth(rng):
@@ -310,13 +313,13 @@ def test_intruder_inside_the_horizon_is_admitted():
     verdict of the whole 5-disk system continued in double-double (the oracle). The intruder does take part: it
     traps disk 0 against disk 2 in a new collapse (measured), so the deepest gap differs from the triple's."""
     state = _intruder_scene()
-    res = mb.simulate(FIG2, state, _settings())
-    v = res.verification
+    res = mb.simulate(FIG2, state, mb.RunSettings(max_collisions=20_000, verify=False, stop_on_false_alarm=True))
     assert res.status == "collapsed" and res.trigger["time"] < INTRUDER_ARRIVAL
     assert {res.trigger["i"], res.trigger["j"]} <= {0, 1, 2}
     source = mv.engine_copy(mb.Engine(state, FIG2, ring=res.settings.keep_events))
-    first = mv.verify_trigger(source, res.events, res.trigger, FIG2, max_rounds=1)
-    oracle = mv.verify_trigger(source, res.events, res.trigger, FIG2, neighbour_gap=math.inf)
+    first = mv.verify_trigger(source, res.events, res.trigger, FIG2, engine="cluster", max_rounds=1)
+    oracle = mv.verify_trigger(source, res.events, res.trigger, FIG2, engine="cluster", neighbour_gap=math.inf)
+    v = mv.verify_trigger(source, res.events, res.trigger, FIG2, engine="cluster")
     assert first.disks == 3 and first.isolated_verdict == "real" and not first.isolated
     assert first.isolation_margin < 1.0 and first.verdict == "undecided" and first.status == "not_isolated"
     assert oracle.disks == 5 and oracle.isolated and oracle.isolation_margin == math.inf
@@ -324,6 +327,24 @@ def test_intruder_inside_the_horizon_is_admitted():
     assert v.verdict == oracle.verdict == v.isolated_verdict, (v.reason, oracle.reason)
     assert v.collisions == oracle.collisions and v.min_gap == pytest.approx(oracle.min_gap, rel=1e-6, abs=0.0)
     assert abs(v.min_gap - first.min_gap) > 0.1 * first.min_gap
+    # the whole box (the default) needs no isolation: it decides 'real' with the intruder in it, as the oracle
+    box = mv.verify_trigger(source, res.events, res.trigger, FIG2)
+    assert box.rungs == "box-dd" and box.verdict == oracle.verdict == "real", box.reason
+    assert box.min_gap == pytest.approx(oracle.min_gap, rel=1e-3)
+
+
+def test_a_collapse_isolation_cannot_decide_is_real_in_the_whole_box():
+    """(d') The same collapse when the cluster may not grow past the cascade (max_disks = 3, as a dense cluster
+    at the MAX_CLUSTER cap): the isolated cluster cannot be isolated ('undecided', 'not_isolated'); the whole box,
+    which cuts nothing out, verifies it 'real' and the run stops there."""
+    state = _intruder_scene()
+    plain = mb.simulate(FIG2, state, mb.RunSettings(max_collisions=20_000, verify=False, stop_on_false_alarm=True))
+    source = mv.engine_copy(mb.Engine(state, FIG2, ring=plain.settings.keep_events))
+    capped = mv.verify_trigger(source, plain.events, plain.trigger, FIG2, engine="cluster", max_disks=3)
+    assert capped.verdict == "undecided" and capped.status == "not_isolated", capped.reason
+    res = mb.simulate(FIG2, state, mb.RunSettings(max_collisions=20_000))
+    assert res.status == "collapsed" and res.verdict == "verified collapse"
+    assert res.verification.rungs == "box-dd" and res.verification.isolation_margin == math.inf
 
 
 def _two_pairs_state(delay: float = 3e-13) -> mb.ManyBodyState:
@@ -350,7 +371,7 @@ def test_a_verified_false_alarm_does_not_stop_the_run():
     verified = min(total, mv.PASSED_VERIFY_MAX)  # unconfirmed triggers: the first PASSED_VERIFY_MAX are verified
     assert went_on.passed_counts == {"false_alarm": verified, **({"criterion": total - verified} if total > verified
                                                                   else {})}
-    assert "went on from its float64 state" in went_on.message
+    assert "spliced" in went_on.message and went_on.splices == verified  # each went on from the whole box's state
     with pytest.raises(ParameterError):
         mb.RunSettings(stop_on_false_alarm=True)  # criterion only: needs verify=False
 
@@ -513,11 +534,15 @@ def test_work_cap_decides_undecided_never_the_clock(rng):
     state = _embed(scene.x, scene.v, 40, rng)
     res = mb.simulate(FIG2, state, _settings())
     source = mv.engine_copy(mb.Engine(state, FIG2, ring=res.settings.keep_events))
-    small = [mv.verify_trigger(source, res.events, res.trigger, FIG2, max_work=30) for _ in range(2)]
+    small = [mv.verify_trigger(source, res.events, res.trigger, FIG2, engine="cluster", max_work=30)
+             for _ in range(2)]
     assert small[0].verdict == "undecided" and small[0].status == "max_collisions"
     assert "work cap" in small[0].reason and small[0].work <= 30
     assert {k: v for k, v in small[0].as_dict().items() if k != "seconds"} == \
         {k: v for k, v in small[1].as_dict().items() if k != "seconds"}
+    box = mv.verify_trigger(source, res.events, res.trigger, FIG2, max_box_collisions=5)
+    assert box.verdict == "undecided" and box.status == "max_collisions" and box.collisions == 5
+    assert "work cap of 5 collisions of the box" in box.reason
 
 
 def test_a_passed_deadline_stops_the_verification_not_the_verdict():
@@ -556,3 +581,23 @@ def test_deepest_allowed_verify_gap_works():
     v = mv.verify_cluster(cluster, FIG2, verify_gap=mv.MIN_VERIFY_GAP)
     assert v.verdict == "real" and v.min_gap <= mv.MIN_VERIFY_GAP, v.reason
     assert v.rungs == f"dd+{mv.verify_digits(mv.MIN_VERIFY_GAP)}"
+
+
+# ------------------------------------------------------------------------------------------------ the splice --
+@pytest.mark.parametrize("eta", [1.0, -1.0], ids=["smooth", "perfectly-rough"])
+def test_the_spliced_continuation_conserves_energy_at_r_1(eta):
+    """Elastic disks (r = 1, eta = +-1 conserve energy exactly): scene (b)'s lanes trip the criterion again and
+    again; each trigger verified a false alarm by the whole box is spliced (the run goes on from the double-double
+    state rounded to float64), and the energy at the end equals the start's to round-off: ~1 float64 rounding
+    (2^-53) of each velocity per collision and per splice, over all of them, times a factor 10 for the sums."""
+    params = CollisionParams(1.0, eta, 1.5)
+    state = _two_pairs_state()
+    if eta < 1.0:
+        state = mb.ManyBodyState(x=state.x, y=state.y, vx=state.vx, vy=state.vy, omega=np.array([0.3, -0.1, 0.2,
+                                 0.05, 0.0]), box=state.box, time=0.0)
+    res = mb.simulate(params, state, mb.RunSettings(max_collisions=30))
+    assert res.splices >= 2 and "spliced" in res.message
+    energy = lambda s: 0.5 * float(np.sum(s.vx ** 2 + s.vy ** 2) + params.I * np.sum(s.omega ** 2))  # noqa: E731
+    steps = res.collisions + res.splices
+    assert abs(energy(res.state) - energy(state)) <= 10.0 * steps * 2.0 ** -53 * energy(state)
+    mb.check_state(res.state)  # no overlap after the splices

@@ -152,6 +152,27 @@ def deep_pending(x, x_lo, v, v_lo, resolve_gap):
 
 
 @kernel
+def collide_at_contact(v, v_lo, w, w_lo, k, l, dxh, dxl, dyh, dyl, ch, cl, coefficients, rotating):
+    """The collision of disks k and l in contact (relative position l - k and its contact excess as
+    double-doubles): the unit normal from k to l, then :func:`collide` (or ``collide_smooth`` when not
+    ``rotating``) on their velocities and spins, in place. Shared by this kernel and
+    :mod:`collapsecli.kernels.many_body_dd`."""
+    qh, ql = dd_add_fp(ch, cl, 4.0)
+    rh, rl = dd_sqrt(qh, ql)
+    nxh, nxl = dd_div(dxh, dxl, rh, rl)
+    nyh, nyl = dd_div(dyh, dyl, rh, rl)
+    if rotating:
+        (v[k, 0], v_lo[k, 0], v[k, 1], v_lo[k, 1], w[k], w_lo[k],
+         v[l, 0], v_lo[l, 0], v[l, 1], v_lo[l, 1], w[l], w_lo[l]) = collide(
+            v[k, 0], v_lo[k, 0], v[k, 1], v_lo[k, 1], w[k], w_lo[k],
+            v[l, 0], v_lo[l, 0], v[l, 1], v_lo[l, 1], w[l], w_lo[l], nxh, nxl, nyh, nyl, coefficients)
+    else:
+        (v[k, 0], v_lo[k, 0], v[k, 1], v_lo[k, 1], v[l, 0], v_lo[l, 0], v[l, 1], v_lo[l, 1]) = collide_smooth(
+            v[k, 0], v_lo[k, 0], v[k, 1], v_lo[k, 1], v[l, 0], v_lo[l, 0], v[l, 1], v_lo[l, 1],
+            nxh, nxl, nyh, nyl, coefficients[0, 0], coefficients[0, 1])
+
+
+@kernel
 def advance_cluster(x, x_lo, v, v_lo, w, w_lo, clock, T, T_lo, best, best_lo, partner, touching, coefficients,
                     rotating, input_tol, stop_gap, max_collisions, rec_gap, rec_i, rec_j, rec_time, resolve_gap,
                     watch):
@@ -198,19 +219,7 @@ def advance_cluster(x, x_lo, v, v_lo, w, w_lo, clock, T, T_lo, best, best_lo, pa
         touching[k, l] = 0
         if off > allowed:
             return st.PRECISION_LOST, done, worst  # the positions no longer represent the contact
-        qh, ql = dd_add_fp(ch, cl, 4.0)
-        rh, rl = dd_sqrt(qh, ql)
-        nxh, nxl = dd_div(dxh, dxl, rh, rl)
-        nyh, nyl = dd_div(dyh, dyl, rh, rl)
-        if rotating:
-            (v[k, 0], v_lo[k, 0], v[k, 1], v_lo[k, 1], w[k], w_lo[k],
-             v[l, 0], v_lo[l, 0], v[l, 1], v_lo[l, 1], w[l], w_lo[l]) = collide(
-                v[k, 0], v_lo[k, 0], v[k, 1], v_lo[k, 1], w[k], w_lo[k],
-                v[l, 0], v_lo[l, 0], v[l, 1], v_lo[l, 1], w[l], w_lo[l], nxh, nxl, nyh, nyl, coefficients)
-        else:
-            (v[k, 0], v_lo[k, 0], v[k, 1], v_lo[k, 1], v[l, 0], v_lo[l, 0], v[l, 1], v_lo[l, 1]) = collide_smooth(
-                v[k, 0], v_lo[k, 0], v[k, 1], v_lo[k, 1], v[l, 0], v_lo[l, 0], v[l, 1], v_lo[l, 1],
-                nxh, nxl, nyh, nyl, coefficients[0, 0], coefficients[0, 1])
+        collide_at_contact(v, v_lo, w, w_lo, k, l, dxh, dxl, dyh, dyl, ch, cl, coefficients, rotating)
         rec_gap[done] = criterion
         rec_i[done] = k
         rec_j[done] = l

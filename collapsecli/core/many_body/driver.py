@@ -31,7 +31,8 @@ from collapsecli.core.many_body.structure import CLUSTER_GAP, measure, snapshot_
 from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TCModel
 from collapsecli.core.many_body.verify import (DEFAULT_VERIFY_GAP, PASSED_VERIFY_MAX, TC_VERIFY_MAX,
                                                ClusterVerification, SnapshotKeeper, VerificationStopped,
-                                               check_verify_gap, verify_trigger)
+                                               check_verify_gap, verify_trigger_spliced)
+from collapsecli.kernels import many_body as mbk
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams, check_range
 from collapsecli.core.precision import FLOAT64_THRESHOLD
@@ -224,7 +225,8 @@ class ManyBodyResult:
                ``verification_reason`` and ``verify_*`` figures); ``passed_counts``: how many of all passed
                triggers ended how ('false_alarm', 'undecided', 'unverified', 'criterion': unconfirmed and not
                verified); ``verifications``: the :class:`ClusterVerification` of the first PASSED_KEEP verified
-               passed triggers, ``(collision, verification)``.
+               passed triggers, ``(collision, verification)``; ``splices``: verified false alarms after which the
+               run went on from the whole box's resolved double-double state.
     state:     final state; events: recorded collisions (columns); energy: time series columns;
     line:      the last 200 collisions' disks and line measures; counts: engine counters; timings in s
                (``collisions_per_second`` leaves out ``verify_seconds``, the time spent verifying triggers).
@@ -263,6 +265,7 @@ class ManyBodyResult:
     verify_seconds: float = 0.0
     passed_counts: dict = None
     verifications: tuple = ()
+    splices: int = 0
 
     @property
     def passed_count(self) -> int:
@@ -341,7 +344,7 @@ class ManyBodyResult:
             "cluster_disks": int(line.cluster.size), "line_disks": int(line.chain.size),
             "line_straightness": line.straightness, "line_transverse_rms_diameters": line.transverse_rms,
             "line_mean_bend_deg": line.mean_bend_deg, "criterion_verdict": self.criterion_verdict,
-            "false_alarms": len(self.false_alarms), "passed_triggers": self.passed_count,
+            "false_alarms": len(self.false_alarms), "passed_triggers": self.passed_count, "splices": self.splices,
             **{f"passed_{k}": v for k, v in sorted((self.passed_counts or {}).items())},
             "wall_time_s": self.wall_time, "collisions_per_second": self.collisions_per_second,
             "worst_contact_gap": self.worst_contact_gap, **{f"count_{k}": v for k, v in self.counts.items()},
@@ -424,6 +427,7 @@ class _Run:
         # stays undecided, the run ends at its wall-time cap).
         self.deadline = None if settings.max_wall_time is None else self.started + settings.max_wall_time
         self.stopped_verifying = None
+        self.splices = 0
         self.passed_verified = sum(1 for f in self.false_alarms if "verification" in f and not f.get("confirmed"))
         self.verified_count = sum(1 for f in self.false_alarms if f.get("verification") not in (None, "unverified"))
         self.tc_verified = sum(1 for w in self.would_be if "verification" in w)
@@ -480,15 +484,38 @@ class _Run:
         self.snapshots.append(measure(len(self.snapshots), e.collisions, self.n, e.time, e.temperatures(),
                                       e.tc_elastic, e.state(), self.settings.cluster_gap))
 
-    def _verify(self, trigger: dict, events: dict) -> ClusterVerification:
-        """The extended-precision verdict on ``trigger`` (plain rule), from the older kept engine copy."""
+    def _verify(self, trigger: dict, events: dict, splice: bool = False) -> ClusterVerification:
+        """The extended-precision verdict on ``trigger`` (plain rule), from the older kept engine copy: the whole
+        box in double-double (the isolated cluster with the TC model, whose runs are never spliced). With
+        ``splice``, a false alarm of the whole box replaces the engine by one from the resolved double-double
+        state (:meth:`_splice`)."""
         started = _time.perf_counter()
         try:
-            return verify_trigger(self.keeper.source(), events, trigger, self.engine.params,
-                                  gap_threshold=self.settings.gap_threshold, verify_gap=self.settings.verify_gap,
-                                  deadline=self.deadline)
+            verification, state = verify_trigger_spliced(
+                self.keeper.source(), events, trigger, self.engine.params, gap_threshold=self.settings.gap_threshold,
+                verify_gap=self.settings.verify_gap, deadline=self.deadline,
+                engine="cluster" if self.engine.tc.active else "box")
         finally:
             self.verify_seconds += _time.perf_counter() - started
+        if splice and state is not None:
+            self._splice(state, verification)
+        return verification
+
+    def _splice(self, state: ManyBodyState, verification: ClusterVerification) -> None:
+        """Continue the run from the whole box's resolved double-double state rounded to float64: a new engine
+        from it (fresh predictions, clock origin at its time), carrying the run's counters; its collision count
+        is the extraction's plus the double-double collisions. The engine copies start again from it."""
+        old = self.engine
+        new = Engine(state, old.params, ring=self.settings.keep_events, rescale=self.settings.rescale,
+                     tc=old.tc)
+        for c in (mbk.C_EVENTS, mbk.C_CROSSINGS, mbk.C_INVALID, mbk.C_REORIGINS, mbk.C_RESCALES):
+            new.counters[c] = old.counters[c]
+        new.counters[mbk.C_COLLISIONS] = verification.start_collision + 1 + verification.collisions
+        new.counters[mbk.C_WINDOW_START] = new.counters[mbk.C_EVENTS]
+        new.clock[mbk.F_WORST_CONTACT] = old.clock[mbk.F_WORST_CONTACT]
+        self.engine = new
+        self.splices += 1
+        self.keeper.copies = []  # the next chunk starts from a copy of the spliced engine
 
     def _judge_trigger(self) -> Status:
         """A raw trigger. Without the verification: confirmed (or ``stop_on_false_alarm``) stops the run, else it
@@ -526,7 +553,7 @@ class _Run:
             return Status.RUNNING
         self.verified_count += 1
         self.passed_verified += not confirmation.confirmed
-        verification = self._verify(trigger, events)
+        verification = self._verify(trigger, events, splice=not self.engine.tc.active)
         if verification.verdict == "real" and not self.engine.tc.active:  # with TC no trigger stops the run
             self.trigger, self.confirmation, self.verification = trigger, confirmation, verification
             return Status.COLLAPSED
@@ -622,7 +649,11 @@ class _Run:
             message += (f"; {sum(self.passed_counts.values()) or len(self.false_alarms)} trigger(s) passed over"
                         + (f" ({counts})" if counts else ""))
             if verified and self.passed_counts.get("false_alarm"):
-                message += ("; after each verified false alarm the run went on from its float64 state")
+                message += (f"; {self.splices} verified false alarm(s) spliced: the run went on from the whole box's "
+                            f"double-double state, rounded to float64 once the cascade was resolved again")
+                if self.passed_counts["false_alarm"] > self.splices:
+                    message += (f"; after {self.passed_counts['false_alarm'] - self.splices} decided on the isolated "
+                                f"cluster the run went on from its float64 state")
         if e.tc.active:
             share = e.tc_elastic / e.collisions if e.collisions else 0.0
             message += (f"; the TC model (t_c = {e.tc.contact_time:g}, {e.tc.tangential}) made {e.tc_elastic} "
@@ -639,7 +670,7 @@ class _Run:
             tc_elastic=e.tc_elastic,
             would_be=tuple(self.would_be), would_be_count=self.would_be_count, snapshots=tuple(self.snapshots),
             verification=self.verification, verify_seconds=self.verify_seconds,
-            passed_counts=dict(self.passed_counts), verifications=tuple(self.verifications))
+            passed_counts=dict(self.passed_counts), verifications=tuple(self.verifications), splices=self.splices)
 
 
 def _verification_fields(v: ClusterVerification) -> dict:

@@ -1,0 +1,255 @@
+"""The whole box continued in double-double from the last collision float64 resolves (issue 22 items 1, 2): the
+verification's default engine (:mod:`collapsecli.kernels.many_body_dd`), and the splice back to float64.
+
+A trigger's cascade is taken where :func:`~collapsecli.core.many_body.verify.verify_trigger` takes it (an exact
+float64 replay to the extraction, where the cascade's approaching pairs are still RESOLVED_GAP apart), and then
+**every disk** is continued in double-double: positions and times in double-double, cells and per-disk event
+predictions, the periodic box (minimum image), the collision rule of the run. No disk is ever cut out of its gas,
+so no verdict rests on an isolation assumption.
+
+- Coordinates: the box ``[-L/2, L/2)^2`` centred on the trigger's disk (its disks' coordinates are then small and
+  their round-off that of an isolated cluster), each coordinate the double-double nearest to ``x - x_anchor``
+  (formed in mpmath), wrapped once; velocities and spins divided by a power of two ``scale`` (exact: the rescaling,
+  so that a cold gas has unit speeds; times are multiplied by it), and converted back at the end.
+- The verdict: ``real`` when the criterion gap of the cascade's collisions (those with a criterion gap below
+  CASCADE_GAP: the ordinary collisions of the gas elsewhere are not the cascade's) reaches ``verify_gap`` with a
+  settled tail (:class:`~collapsecli.core.many_body.verify.DepthWatch`, as the isolated runs); ``false_alarm``
+  once the cascade is **resolved again**: past the float64 trigger's time, no pair of a *watched* disk (the cascade
+  and every disk that made a deep collision, criterion gap below RESOLVED_GAP) and a neighbour is closer than
+  RESOLVED_GAP on a colliding course (checked by the kernel before every event); ``undecided`` only from an
+  explicit cap:
+  the collisions of the whole box (``max_collisions``), the double-double floor reached unsettled ('deep': then the
+  isolated cluster climbs to mpmath, counted only if isolated, margin >= 1), or lost precision.
+- The splice: after a false alarm the run continues from this resolved double-double state rounded once to
+  float64 (:attr:`BoxRun.state`), not from the float64 trajectory that could not resolve the cascade.
+- Cost (stated, not asserted): per collision a scan of the n per-disk predictions (O(n), ~1 ns per disk) and
+  ~2 x 9 x (disks per cell) double-double pair predictions; measured in ``benchmarks/bench_many_body_verify.py``.
+
+TC runs are not continued here (their would-be collapses are verified under the plain rule on the isolated
+cluster, :mod:`collapsecli.core.many_body.verify`); the driver says so.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import mpmath
+import numpy as np
+
+from collapsecli.core import double_double as cdd
+from collapsecli.core.many_body.analysis import CASCADE_GAP
+from collapsecli.core.many_body.scene import ManyBodyState
+from collapsecli.core.params import CollisionParams
+from collapsecli.core.precision import DD_GAP_LIMIT
+from collapsecli.kernels import many_body_dd as kbox
+from collapsecli.kernels import status as codes
+
+#: Collisions per kernel call between the depth, resolution and deadline checks; a call also ends after
+#: EVENTS_PER_CHUNK events (crossings of a dilute gas), and a run after EVENTS_PER_COLLISION events per allowed
+#: collision (the work cap on the events: status 'max_events').
+BOX_CHUNK = 64
+EVENTS_PER_CHUNK = 4096
+EVENTS_PER_COLLISION = 1000
+#: Default cap on the whole box's collisions per trigger (a work cap; the verdict never depends on the clock).
+DEFAULT_BOX_MAX_COLLISIONS = 200_000
+#: Digits at which the start is formed before rounding to double-double.
+START_DIGITS = 40
+#: The smallest number of cells per side of the whole-box engine (minimum images of neighbouring cells are then
+#: unambiguous); smaller boxes are refused (``BoxTooSmall``).
+MIN_BOX_CELLS = 4
+
+
+class BoxTooSmall(ValueError):
+    """The box has fewer than MIN_BOX_CELLS cells of side >= 2 per side: the whole-box engine does not apply."""
+
+
+@dataclass
+class BoxRun:
+    """Outcome of :func:`run_box`.
+
+    status: 'settled' (real), 'resolved' (false alarm), 'deep' (the double-double floor reached unsettled),
+    'max_collisions', 'max_events' (the work caps), 'precision_lost' or 'flew_apart' (no disk has an event: a
+    frozen box);
+    gaps, pairs, times: every collision's criterion gap, pair (i < j, box indices) and physical time since the
+    start; cascade_gaps: the criterion gaps fed to the depth test (below CASCADE_GAP); min_gap: their smallest;
+    state: the final state (physical units, float64-rounded: the splice); worst_contact: largest |contact excess|;
+    counts: events, crossings, stale predictions; watched: how many disks were watched.
+    """
+
+    status: str
+    gaps: list
+    pairs: list
+    times: list
+    state: ManyBodyState
+    min_gap: float
+    worst_contact: float
+    settled_at: float = math.nan
+    per_decade: float = math.nan
+    counts: dict = field(default_factory=dict)
+    watched: int = 0
+
+
+def _power_of_two(value: float) -> float:
+    """The power of two nearest above ``value`` (1 for 0)."""
+    return 2.0 ** math.ceil(math.log2(value)) if value > 0.0 else 1.0
+
+
+class _Box:
+    """The double-double arrays of the whole box and the kernel calls on them."""
+
+    def __init__(self, state: ManyBodyState, anchor: int, params: CollisionParams):
+        n = state.n
+        box = float(state.box)
+        m = int(box // 2.0)
+        if m < MIN_BOX_CELLS:
+            raise BoxTooSmall(f"a box of side {box:g} has {m} cells of side >= 2 per side, fewer than "
+                              f"{MIN_BOX_CELLS}")
+        self.n, self.box, self.m, self.params = n, box, m, params
+        self.geometry = np.array([box, box / m, float(m)])
+        self.centre = (float(state.x[anchor]), float(state.y[anchor]))
+        speeds = np.hypot(state.vx, state.vy) + np.abs(state.omega)
+        self.scale = _power_of_two(float(np.max(speeds)) if n else 1.0)
+        self.x, self.x_lo, self.v, self.v_lo = (np.zeros((n, 2)) for _ in range(4))
+        self.w, self.w_lo = np.zeros(n), np.zeros(n)
+        with mpmath.workdps(START_DIGITS):
+            f = mpmath.mpf
+            half = f(box) / 2
+            for k in range(n):
+                for d, (coord, c) in enumerate(((state.x[k], self.centre[0]), (state.y[k], self.centre[1]))):
+                    u = f(float(coord)) - f(c)
+                    u -= f(box) * mpmath.floor((u + half) / f(box))  # into [-L/2, L/2)
+                    self.x[k, d], self.x_lo[k, d] = cdd.from_mpf(u)
+        # division by a power of two is exact: the double-double velocities are the float64 ones
+        self.v[:, 0], self.v[:, 1] = np.asarray(state.vx) / self.scale, np.asarray(state.vy) / self.scale
+        self.w[:] = np.asarray(state.omega) / self.scale
+        self.time0 = float(state.time)
+        self.tk, self.tk_lo = np.zeros(n), np.zeros(n)
+        s = box / m
+        self.cell = np.clip(np.floor((self.x + self.x_lo + 0.5 * box) / s).astype(np.int64), 0, m - 1)
+        self.head = -np.ones(m * m, dtype=np.int64)
+        self.nxt, self.prv = -np.ones(n, dtype=np.int64), -np.ones(n, dtype=np.int64)
+        for k in range(n):
+            kbox.link(self.head, self.nxt, self.prv, self.cell, m, k)
+        self.ev_t, self.ev_lo = np.full(n, np.inf), np.zeros(n)
+        self.ev_kind, self.ev_other, self.ev_count = (np.zeros(n, dtype=np.int64) for _ in range(3))
+        self.ncoll, self.lastp = np.zeros(n, dtype=np.int64), -np.ones(n, dtype=np.int64)
+        self.clock = np.array([0.0, 0.0, math.nan, 0.0])  # now (hi, lo), last collision (hi, lo; nan: none)
+        self.coefficients = cdd.coefficients_dd(params)
+        self.counts = np.zeros(3, dtype=np.int64)
+        for k in range(n):
+            self._predict(k)
+
+    def _predict(self, k: int) -> None:
+        kbox.predict(self.geometry, self.x, self.x_lo, self.tk, self.tk_lo, self.v, self.v_lo, self.cell,
+                     self.head, self.nxt, self.ev_t, self.ev_lo, self.ev_kind, self.ev_other, self.ev_count,
+                     self.ncoll, self.lastp, k, self.clock[0], self.clock[1])
+
+    def advance(self, stop_gap: float, budget: int, rec: tuple, max_events: int = EVENTS_PER_CHUNK,
+                watched: Optional[np.ndarray] = None, resolve_after: float = math.inf,
+                resolve_gap: float = 0.0) -> tuple:
+        """One kernel call; with ``resolve_gap`` > 0 it returns RESOLVED once the watched disks' cascade is
+        resolved at or after the engine time ``resolve_after``."""
+        watched = np.zeros(self.n, dtype=np.int64) if watched is None else watched
+        return kbox.advance_box(self.geometry, self.x, self.x_lo, self.tk, self.tk_lo, self.v, self.v_lo, self.w,
+                                self.w_lo, self.cell, self.head, self.nxt, self.prv, self.ev_t, self.ev_lo,
+                                self.ev_kind, self.ev_other, self.ev_count, self.ncoll, self.lastp, self.clock,
+                                self.coefficients, bool(self.params.rotating), stop_gap, budget, max_events, *rec,
+                                self.counts, watched, resolve_after, resolve_gap)
+
+    def deep_pending(self, watched: np.ndarray, resolve_gap: float) -> bool:
+        return bool(kbox.deep_pending(self.geometry, self.x, self.x_lo, self.tk, self.tk_lo, self.v, self.v_lo,
+                                      self.cell, self.head, self.nxt, watched, self.clock[0], self.clock[1],
+                                      resolve_gap))
+
+    def physical_time(self) -> float:
+        """Physical time since the start of the run (the clock times the scale's inverse)."""
+        return (self.clock[0] + self.clock[1]) / self.scale
+
+    def state(self) -> ManyBodyState:
+        """Every disk at the clock, rounded once to float64, in the box's own frame (``[0, L)``, physical units)."""
+        out, out_lo = np.empty((self.n, 2)), np.empty((self.n, 2))
+        kbox.positions_at(self.x, self.x_lo, self.tk, self.tk_lo, self.v, self.v_lo, self.clock[0], self.clock[1],
+                          out, out_lo)
+        xy = []
+        for d in range(2):
+            coord = np.mod(out[:, d] + out_lo[:, d] + self.centre[d], self.box)
+            coord[coord >= self.box] = 0.0
+            xy.append(coord)
+        sc = self.scale
+        return ManyBodyState(x=xy[0], y=xy[1], vx=(self.v[:, 0] + self.v_lo[:, 0]) * sc,
+                             vy=(self.v[:, 1] + self.v_lo[:, 1]) * sc, omega=(self.w + self.w_lo) * sc,
+                             box=self.box, time=self.time0 + self.physical_time())
+
+
+def run_box(state: ManyBodyState, anchor: int, params: CollisionParams, *, cascade: list, verify_gap: float,
+            trigger_time: float, watch_factory, resolve_gap: float, max_collisions: int = DEFAULT_BOX_MAX_COLLISIONS,
+            deadline: Optional[float] = None, check_deadline=None) -> BoxRun:
+    """Continue the whole box ``state`` (physical units) in double-double and judge the cascade ``cascade``
+    (module doc). ``trigger_time``: physical time from the start to the float64 trigger (a false alarm is
+    called only past it); ``watch_factory(verify_gap, deep_gap)``: the depth test
+    (:class:`~collapsecli.core.many_body.verify.DepthWatch`); ``resolve_gap``: the depth float64 resolves
+    (RESOLVED_GAP); caps: ``max_collisions``; ``check_deadline(deadline)`` raises at the run's wall-time deadline.
+    """
+    box = _Box(state, anchor, params)
+    watched = np.zeros(state.n, dtype=np.int64)
+    watched[np.asarray(cascade, dtype=np.int64)] = 1
+    deep_gap = max(verify_gap * 1e-10, DD_GAP_LIMIT)
+    watch = watch_factory(verify_gap, deep_gap)
+    rec = (np.empty(BOX_CHUNK), np.empty(BOX_CHUNK, dtype=np.int64), np.empty(BOX_CHUNK, dtype=np.int64),
+           np.empty(BOX_CHUNK))
+    gaps, pairs, times, fed = [], [], [], []
+    worst = 0.0
+    status = "max_collisions"
+
+    def ended(status, **kw):
+        finite = [g for g in fed if 0.0 < g < math.inf]
+        c = box.counts
+        return BoxRun(status, gaps, pairs, times, box.state(), min(finite) if finite else math.inf, worst,
+                      counts={"events": int(c[0]), "crossings": int(c[1]), "stale": int(c[2])},
+                      watched=int(watched.sum()), **kw)
+
+    while len(gaps) < max_collisions:
+        if box.counts[0] >= EVENTS_PER_COLLISION * max_collisions:
+            return ended("max_events")
+        if check_deadline is not None:
+            check_deadline(deadline)
+        budget = min(BOX_CHUNK, max_collisions - len(gaps))
+        code, done, off = box.advance(deep_gap, budget, rec, watched=watched,
+                                      resolve_after=trigger_time * box.scale, resolve_gap=resolve_gap)
+        worst = max(worst, off)
+        for k in range(int(done)):
+            g, i, j = float(rec[0][k]), int(rec[1][k]), int(rec[2][k])
+            gaps.append(g)
+            pairs.append((i, j))
+            times.append(float(rec[3][k]) / box.scale)
+            if g < CASCADE_GAP:
+                fed.append(g)
+                depth = watch.feed(g, len(fed) - 1)
+                if depth == "settled":
+                    return ended("settled", settled_at=g, per_decade=watch.rate)
+                if depth == "deep":
+                    return ended("deep")
+        if code == codes.PRECISION_LOST:
+            return ended("precision_lost")
+        if code == codes.FLEW_APART:
+            return ended("flew_apart")
+        if code == codes.COLLAPSED:
+            return ended("deep")
+        if code == kbox.RESOLVED:
+            return ended("resolved")
+    return ended(status)
+
+
+def box_collisions(state: ManyBodyState, params: CollisionParams, collisions: int, anchor: int = 0) -> list:
+    """The first ``collisions`` collisions of the whole-box double-double engine from ``state``, in the form of
+    :func:`~collapsecli.core.many_body.twin.brute_force_run`: ``[(time, i, j, gap_after_previous), ...]`` (the
+    mpmath twin is its oracle in the tests)."""
+    box = _Box(state, anchor, params)
+    rec = (np.empty(collisions), np.empty(collisions, dtype=np.int64), np.empty(collisions, dtype=np.int64),
+           np.empty(collisions))
+    code, done, _ = box.advance(0.0, collisions, rec, EVENTS_PER_COLLISION * collisions)
+    if code not in (codes.RUNNING, codes.FLEW_APART):
+        raise RuntimeError(f"the whole-box engine stopped with code {code}")
+    return [(float(rec[3][k]) / box.scale, int(rec[1][k]), int(rec[2][k]), float(rec[0][k])) for k in range(done)]
