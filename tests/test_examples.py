@@ -166,7 +166,7 @@ def check_critical_r(out: Path, stdout: str):
         # smoke: r = 0.5, 0.8 with 2 runs each; every run has a row and a verdict
         assert sorted(set(runs["r"])) == sorted(summary["r"]) == [0.5, 0.8]
         assert len(runs["r"]) == 4
-        assert set(runs["verdict"]) <= {"confirmed collapse", "false alarm", "no collapse"}
+        assert set(runs["verdict"]) <= {"verified collapse", "no collapse", "undecided"}  # verified first
         _png(out / run / "ensemble.png")
         assert f"{run}: runs collapsing within the cap, per r: 0.5:" in stdout
         assert f"{run}: largest r with a collapse" in stdout
