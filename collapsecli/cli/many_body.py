@@ -360,7 +360,7 @@ def _passed_text(result) -> str:
     if not counts:
         return str(len(result.false_alarms))
     words = {"false_alarm": "verified false alarm", "undecided": "undecided", "unverified": "not verified (cap)",
-             "criterion": "unconfirmed, not verified"}
+             "criterion": "unconfirmed, not verified", "same_cascade": "in an unspliced false alarm's cascade"}
     return f"{sum(counts.values())} (" + ", ".join(f"{v} {words.get(k, k)}" for k, v in sorted(counts.items())) + ")"
 
 

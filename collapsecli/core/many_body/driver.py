@@ -30,8 +30,9 @@ from collapsecli.core.many_body.scene import ManyBodyState
 from collapsecli.core.many_body.structure import CLUSTER_GAP, measure, snapshot_tables, snapshots_from_tables
 from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TCModel
 from collapsecli.core.many_body.verify import (DEFAULT_VERIFY_GAP, PASSED_VERIFY_MAX, TC_VERIFY_MAX,
-                                               ClusterVerification, SnapshotKeeper, VerificationStopped,
-                                               check_verify_gap, verify_trigger_spliced)
+                                               LOOKBACK, ClusterVerification, SnapshotKeeper,
+                                               VerificationStopped, cascade_disks, check_verify_gap,
+                                               verify_trigger_spliced)
 from collapsecli.kernels import many_body as mbk
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.params import CollisionParams, check_range
@@ -428,6 +429,7 @@ class _Run:
         self.deadline = None if settings.max_wall_time is None else self.started + settings.max_wall_time
         self.stopped_verifying = None
         self.splices = 0
+        self.unspliced = None
         self.passed_verified = sum(1 for f in self.false_alarms if "verification" in f and not f.get("confirmed"))
         self.verified_count = sum(1 for f in self.false_alarms if f.get("verification") not in (None, "unverified"))
         self.tc_verified = sum(1 for w in self.would_be if "verification" in w)
@@ -499,7 +501,19 @@ class _Run:
             self.verify_seconds += _time.perf_counter() - started
         if splice and state is not None:
             self._splice(state, verification)
+        elif splice and verification.verdict == "false_alarm":
+            self.unspliced = (set(cascade_disks(events, trigger["i"], trigger["j"])), int(trigger["collision"]))
         return verification
+
+    def _same_cascade(self, trigger: dict, events: dict) -> bool:
+        """True if ``trigger`` belongs to the last false alarm that could not be spliced: its cascade shares a disk
+        with that one's and it comes within LOOKBACK collisions of it."""
+        if self.unspliced is None:
+            return False
+        disks, at = self.unspliced
+        if int(trigger["collision"]) - at > LOOKBACK:
+            return False
+        return bool(disks & set(cascade_disks(events, trigger["i"], trigger["j"])))
 
     def _splice(self, state: ManyBodyState, verification: ClusterVerification) -> None:
         """Continue the run from the whole box's resolved double-double state rounded to float64: a new engine
@@ -544,6 +558,12 @@ class _Run:
                 self.trigger, self.confirmation = trigger, confirmation
                 return Status.COLLAPSED
             self._pass(trigger, confirmation, None)
+            return Status.RUNNING
+        if self._same_cascade(trigger, events):
+            # a float64 trigger inside a cascade already verified a false alarm but not spliced (decided on the
+            # isolated cluster below the double-double floor): the same extraction again would give the same
+            # verdict, so it is only counted
+            self._pass(trigger, confirmation, None, "same_cascade")
             return Status.RUNNING
         within = self.verified_count < MAX_VERIFICATIONS
         check = within and (confirmation.confirmed or self.passed_verified < PASSED_VERIFY_MAX)
