@@ -607,8 +607,13 @@ def _one_by_one(state, threshold, cap=200):
 
 #: The triple's trigger at the default threshold, recorded before the guard judged own flights (d87dd3e, where it
 #: judged the step between consecutive collisions of the box): collision 14, disks 0 and 1, this gap. Neither rule
-#: re-origins this cascade above 1e-12, so both follow the same arithmetic, bit for bit.
+#: re-origins this cascade above 1e-12, so both follow the same arithmetic.
 CASCADE_TRIGGER = {0.0: 7.778150488908695e-13, 8.0: 7.777648353786208e-13}
+#: How far a recorded trigger gap may move with the start's last ulps (another CPU's libm or LAPACK, or the
+#: eigenmode's own rounding): the scene's positions near the box centre are rounded to ulp(CASCADE_BOX / 2)
+#: = 3.6e-15 and the gap of the colliding pair inherits a few of those; 8 of them bound it (at 1e-13 float64 holds
+#: only ~2 digits of a gap here, so a recorded float says nothing finer).
+TRIGGER_GAP_TOL = 8 * math.ulp(CASCADE_BOX / 2)
 
 
 @pytest.mark.parametrize("delay", [0.0, 8.0])
@@ -630,7 +635,8 @@ def test_a_collapse_cascade_keeps_its_flights_resolved(delay):
     assert reorigins >= (2 if delay > 0 else 1)
     rows, code, reorigins, eng = _one_by_one(_cascade_scene(delay), mb.DEFAULT_THRESHOLD)
     assert code == codes.COLLAPSED and eng.collisions - 1 == 14 and reorigins == 0
-    assert eng.trigger()["i"] == 0 and eng.trigger()["j"] == 1 and eng.trigger_gap == CASCADE_TRIGGER[delay]
+    assert eng.trigger()["i"] == 0 and eng.trigger()["j"] == 1
+    assert abs(eng.trigger_gap - CASCADE_TRIGGER[delay]) <= TRIGGER_GAP_TOL, eng.trigger_gap
 
 
 @pytest.mark.jit

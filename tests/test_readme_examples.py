@@ -7,7 +7,10 @@ examples are shown at (``COLUMNS`` = :data:`WIDTH`) and every excerpt line must 
 its stdout, in order within each stream. Rich table rows are compared cell by cell (column padding follows the
 widest cell and may change); only the parts that legitimately vary between runs are masked: wall-clock
 durations and rates, and the number of local workers (the machine's cores). Every simulated number (counts,
-gaps, eigenvalues, collision numbers) must match exactly: the runs are seeded.
+gaps, eigenvalues, collision numbers) must match: the runs are seeded. Numbers the tool rounds for people (table
+cells, ``4.95e-13``) are compared as printed: the tool prints only digits its method resolves. Numbers written in
+full (17 significant digits in CSV/JSON, for machines) are compared to :data:`FULL_PRECISION_RTOL`: their last
+ulps come from the CPU's and the BLAS build's rounding (DESIGN.md section 6), not from the physics.
 """
 
 from __future__ import annotations
@@ -33,6 +36,14 @@ VARYING = (
     (re.compile(r"\b\d[\d,]*(?:\.\d+)? (trials|collisions)/s\b"), r"<rate> \1/s"),
     (re.compile(r"\b\d+ worker\(s\)"), "<n> worker(s)"),               # local workers: one per core
 )
+#: A number shown with at least this many significant digits is a full-precision float64 (CSV/JSON writes 17).
+FULL_PRECISION_DIGITS = 15
+#: Relative tolerance of such numbers: a LAPACK eigenvalue of the 4x4 map (backward stable: error ~ n eps ||M||
+#: times the eigenvalue's condition number, which stays below ~10 on the README's points) and the libm angles it
+#: is built from agree between CPUs to a few ulps (0.662919590357497 vs 0.6629195903574963: 5 ulps); 2^-52 x 256
+#: = 5.7e-14 bounds n eps ||M|| cond with n = 4, ||M|| <= 4, cond <= 16.
+FULL_PRECISION_RTOL = 256 * 2.0 ** -52
+_NUMBER = re.compile(r"^[+-]?(\d+\.\d*|\.\d+)([eE][+-]?\d+)?$")
 #: Summary-table rows whose value is a wall-clock figure.
 VARYING_ROWS = {"time (s)", "collisions / s"}
 #: Commands whose kernels make them slow without numba's JIT (deselected in the NUMBA_DISABLE_JIT=1 pass).
@@ -40,6 +51,33 @@ NEEDS_JIT = ("collapse region", "collapse three-body", "collapse probability", "
 #: Examples at the paper's scale (1e7 Monte Carlo trials, ~50 s on 2 cores) are long validation runs: `-m slow`.
 #: A small probability example (1e5 trials) keeps the command's console output in the default suite.
 PAPER_SCALE = re.compile(r"--trials 1e[7-9]\b")
+
+
+def _significant_digits(token: str) -> int:
+    mantissa = re.split(r"[eE]", token.lstrip("+-"))[0].replace(".", "").lstrip("0")
+    return len(mantissa)
+
+
+def _token(token: str):
+    """A word as compared: a full-precision float as a :class:`FullFloat`, anything else as its text."""
+    bare = token.strip(",;()")
+    if _NUMBER.match(bare) and _significant_digits(bare) >= FULL_PRECISION_DIGITS:
+        return FullFloat(float(bare))
+    return token
+
+
+class FullFloat(float):
+    """A full-precision float64 that equals another within :data:`FULL_PRECISION_RTOL`."""
+
+    def __eq__(self, other):
+        return isinstance(other, FullFloat) and abs(self - other) <= FULL_PRECISION_RTOL * max(abs(self), abs(other))
+
+    __hash__ = float.__hash__
+
+
+def _words(text: str) -> tuple:
+    """The words of a line or cell; CSV fields count as words."""
+    return tuple(_token(w) for w in re.split(r"[\s,]+", text.strip()) if w)
 
 
 def _normal(line: str):
@@ -51,8 +89,8 @@ def _normal(line: str):
         cells = tuple(" ".join(c.split()) for c in re.split(r"[│┃]", line)[1:-1])
         if cells and cells[0] in VARYING_ROWS:
             cells = (cells[0], *("<varies>" for _ in cells[1:]))
-        return "row", cells
-    return "text", " ".join(line.split())
+        return "row", tuple(_words(c) for c in cells)
+    return "text", _words(line)
 
 
 def examples():
@@ -137,3 +175,13 @@ def test_masks_only_what_varies():
                     "9,000,000 trials in 3.79 s (2,640,045 trials/s, 2 worker(s), local)"):
         assert _match([drifted], {"stderr": printed}) == [drifted]
     assert _match(list(reversed(same[:2])), {"stderr": printed}) != []  # order counts
+
+
+def test_full_precision_floats_compare_to_a_tolerance():
+    """A CSV float differing in its last ulps matches (another CPU); one differing beyond the tolerance, or a
+    rounded number differing in its last digit, does not."""
+    printed = ["120.0,cube_condition,0.662919590357497", "│ d_i │ 0.1990 │ 0.1990 │"]
+    assert _match(["120.0,cube_condition,0.6629195903574963"], {"stdout": printed}) == []
+    for drifted in ("120.0,cube_condition,0.6629195903584963", "120.0,cube_condition,0.6629195903574963,x",
+                    "│ d_i │ 0.1991 │ 0.1990 │"):
+        assert _match([drifted], {"stdout": printed}) == [drifted]

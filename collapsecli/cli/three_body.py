@@ -186,6 +186,30 @@ def _g(x, digits: int = 6) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}g}"
 
 
+#: Decimal places shown for a fitted ratio: down to ten times its resolution bound (the last digit shown is then
+#: resolved), between these bounds.
+FIT_PLACES = (2, 10)
+
+
+def _fit_row(fit, name: str, measured: float, theory: float) -> tuple:
+    """One row of the tail table: the measured ratio to the places its resolution allows, the theory to as many."""
+    if math.isnan(measured):
+        return name, "-", "-" if math.isnan(theory) else f"{theory:.{FIT_PLACES[1]}f}", "-", "-"
+    resolved = fit.resolved(name)
+    places = FIT_PLACES[1]
+    if math.isfinite(resolved) and resolved > 0:
+        places = min(max(FIT_PLACES[0], math.floor(-math.log10(10 * resolved))), FIT_PLACES[1])
+    return (name, f"{measured:.{places}f}", "-" if math.isnan(theory) else f"{theory:.{places}f}",
+            _deviation(measured - theory, resolved), f"±{resolved:.1e}" if math.isfinite(resolved) else "-")
+
+
+def _deviation(deviation: float, resolved: float) -> str:
+    """``measured - theory`` as shown: the number, or that the arithmetic does not resolve it."""
+    if math.isnan(deviation):
+        return "-"
+    return "below resolution" if abs(deviation) <= resolved else f"{deviation:+.2e}"
+
+
 def _report(session: Session, result: tb.ThreeBodyResult, summary: dict) -> None:
     p = result.params
     rows = [("status", result.status), ("message", result.message), ("collisions", f"{result.n_collisions:,}"),
@@ -199,13 +223,11 @@ def _report(session: Session, result: tb.ThreeBodyResult, summary: dict) -> None
     session.table(f"three-body run: r = {p.r:g}, eta = {p.eta:g}, I = {p.I:g}", rows)
     fit = result.fit
     if fit is not None:
-        places = 7 if result.settings.digits is None else 10
-        fit_rows = [(q, "-" if math.isnan(m) else f"{m:.{places}f}", "-" if math.isnan(t) else f"{t:.{places}f}",
-                     "-" if math.isnan(t) else f"{m - t:+.2e}") for q, m, t in fit.rows()]
+        fit_rows = [_fit_row(fit, q, m, t) for q, m, t in fit.rows()]
         note = "" if math.isfinite(fit.tangential_theory) else " (|u x n| at eta = 1: decoupled modes +-1)"
         session.table(f"tail ratios per collision, i = {fit.first}..{fit.last} around disk {fit.central}, "
                       f"theory at theta = {fit.theta_deg:.4f} deg ({fit.theory.verdict}){note}", fit_rows,
-                      ("quantity", "measured", "theory", "measured - theory"))
+                      ("quantity", "measured", "theory", "measured - theory", "resolved to"))
     else:
         session.info("no collapse tail to fit (fewer than "
                      f"{2 * tb.MIN_FIT_POINTS} collisions alternating around one disk)")

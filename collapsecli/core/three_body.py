@@ -33,12 +33,13 @@ import dataclasses
 import math
 import time as _time
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Callable, Optional
 
 import mpmath
 import numpy as np
 
 from collapsecli.core.collision import collide_twin, collision_time_twin, contact_excess_twin, sqrt
+from collapsecli.core.eigenmode import FLOAT64_DPS, GUARD_DIGITS, eigenmode_state
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.linear_recursion import analyse
 from collapsecli.core.params import CollisionParams, check_range
@@ -158,6 +159,9 @@ class Scene:
     w: np.ndarray
     kind: str = "custom"
     info: dict = field(default_factory=dict)
+    #: ``exact(dps) -> (x, v, w)`` in mpmath at ``dps`` digits, for a scene defined beyond float64 (the eigenmode):
+    #: an extended-precision run starts from it instead of the float64 rounding (DESIGN.md section 6).
+    exact: Optional[Callable] = field(default=None, repr=False)
 
     def __post_init__(self):
         x, v = np.asarray(self.x, dtype=float), np.asarray(self.v, dtype=float)
@@ -173,17 +177,19 @@ class Scene:
         """The same scene in the centre-of-mass frame (unit masses: mean position and velocity zero)."""
         return Scene(self.x - self.x.mean(axis=0), self.v - self.v.mean(axis=0), self.w, self.kind, dict(self.info))
 
+    def in_arithmetic(self, number) -> tuple:
+        """``(x, v, w)`` as nested lists of ``number`` (float or mpmath.mpf at the working precision): from
+        :attr:`exact` when the scene has it and the arithmetic is mpmath, else the float64 arrays converted exactly."""
+        if self.exact is not None and number is not float:
+            x, v, w = self.exact(mpmath.mp.dps)
+            return [list(row) for row in x], [list(row) for row in v], list(w)
+        return ([[number(float(a)) for a in row] for row in self.x], [[number(float(a)) for a in row] for row in self.v],
+                [number(float(a)) for a in self.w])
+
     def as_columns(self) -> dict:
         """``{x, y, vx, vy, w}`` columns (3 rows): the CSV scene format of :func:`collapsecli.io.scenes.load_scene`."""
         return {"disk": [0, 1, 2], "x": self.x[:, 0], "y": self.x[:, 1], "vx": self.v[:, 0], "vy": self.v[:, 1],
                 "w": self.w}
-
-
-def _off_mode_direction(e: np.ndarray) -> np.ndarray:
-    """A fixed unit vector orthogonal to ``e``: the basis vector least aligned with it, Gram-Schmidt'ed."""
-    basis = np.eye(4)[int(np.argmin(np.abs(e)))]
-    q = basis - (basis @ e) * e / (e @ e)
-    return q / np.linalg.norm(q)
 
 
 def eigenmode_scene(params: CollisionParams, theta_deg: float, gap: float = EIGENMODE_GAP,
@@ -197,7 +203,8 @@ def eigenmode_scene(params: CollisionParams, theta_deg: float, gap: float = EIGE
     The relative contact velocities follow from their projections on the two normals (``U`` = projection on the
     OTHER normal): ``u^c.n^c = V^c``, ``u^c.n^s = U^c``, ``u^s.n^s = V^s``, ``u^s.n^c = U^s``; they are carried by
     ``v_1 = u^c``, ``v_2 = u^s`` with ``v_0 = 0`` and all spins zero (a common velocity drops out; the driver moves
-    to the centre-of-mass frame).
+    to the centre-of-mass frame). Computed in mpmath (:mod:`collapsecli.core.eigenmode`): the float64 scene is the
+    correctly rounded start on every CPU, and an mpmath run recomputes it at its own digits (``Scene.exact``).
     """
     theta_deg = check_range("theta", theta_deg, 0.0, THETA_MAX, hi_open=True)
     gap = check_range("spectator_gap", gap, 0.0, 1.0, lo_open=True)
@@ -207,28 +214,23 @@ def eigenmode_scene(params: CollisionParams, theta_deg: float, gap: float = EIGE
         raise ParameterError("theta", theta_deg, "an angle where the dominant eigenvalue is real",
                              f"at these parameters it is complex ({theory.dominant:.4g}); there is no real "
                              "eigenmode to start on (use --scene or --seed)")
-    e = np.asarray(theory.eigenvector, dtype=float)
-    if e[0] > 0:
-        e = -e
-    state = e + off_mode * _off_mode_direction(e)
-    th = math.radians(theta_deg)
-    n_c = np.array([-1.0, 0.0])
-    n_s = np.array([math.cos(th), math.sin(th)])
-    # At theta = 0 the normals are parallel and the projections fix only the normal parts: least squares then gives
-    # the solution without tangential parts (the collinear modes are normal anyway).
-    u_c = np.linalg.lstsq(np.array([n_c, n_s]), state[[0, 1]], rcond=None)[0]
-    u_s = np.linalg.lstsq(np.array([n_s, n_c]), state[[2, 3]], rcond=None)[0]
-    residual = max(abs(u_c @ n_c - state[0]), abs(u_c @ n_s - state[1]), abs(u_s @ n_s - state[2]),
-                   abs(u_s @ n_c - state[3]))
-    if residual > 1e-9 * np.linalg.norm(state):
+    lam = theory.dominant.real
+
+    def exact(dps: int):
+        x, v, _, _ = eigenmode_state(params, theta_deg, gap, off_mode, dps + GUARD_DIGITS, lam)
+        with mpmath.workdps(dps):  # rounded to the run's precision
+            return [[+a for a in row] for row in x], [[+a for a in row] for row in v], [mpmath.mpf(0)] * 3
+
+    xm, vm, e, residual = eigenmode_state(params, theta_deg, gap, off_mode, FLOAT64_DPS, lam)
+    if residual > 1e-9 * (1 + off_mode):
         raise ParameterError("theta", theta_deg, "an angle > 0 for this mode",
                              "at theta = 0 the normals are parallel and this eigenmode (U != -V) has tangential "
                              "parts the projections cannot carry; use a small angle such as 0.01")
-    x = np.array([[0.0, 0.0], 2.0 * n_c, (2.0 + gap) * n_s])
-    v = np.array([[0.0, 0.0], u_c, u_s])
+    x = np.array([[float(a) for a in row] for row in xm])
+    v = np.array([[float(a) for a in row] for row in vm])
     info = {"theta_deg": theta_deg, "gap": gap, "off_mode": off_mode, "lambda": theory.lam,
             "eigenvector": [float(a) for a in e]}
-    return Scene(x, v, np.zeros(3), "eigenmode", info)
+    return Scene(x, v, np.zeros(3), "eigenmode", info, exact=exact)
 
 
 def seeded_scene(seed: int, params: CollisionParams, trial: int = 0, *, nu: float | None = None,
@@ -615,9 +617,7 @@ class _TwinPath(_KernelPath):
 
     def __init__(self, params: CollisionParams, scene: Scene, settings: RunSettings):
         self.number = number = float if settings.digits is None else mpmath.mpf
-        self.x = [[number(float(a)) for a in row] for row in scene.x]
-        self.v = [[number(float(a)) for a in row] for row in scene.v]
-        self.w = [number(float(a)) for a in scene.w]
+        self.x, self.v, self.w = scene.in_arithmetic(number)
         given_v = [list(row) for row in self.v]
         for q in (self.x, self.v):
             mean = [sum(q[k][d] for k in range(3)) / 3 for d in range(2)]
@@ -645,6 +645,13 @@ class _TwinPath(_KernelPath):
     def final_state(self) -> tuple:
         return (np.array([[float(a) for a in row] for row in self.x]),
                 np.array([[float(a) for a in row] for row in self.v]), np.array([float(a) for a in self.w]))
+
+
+def unit_of(digits) -> float:
+    """Unit round-off of a run's arithmetic: float64 2^-53, double-double 2^-104, mpmath at N digits 10^-N."""
+    if digits is None:
+        return 2.0 ** -53
+    return 2.0 ** -104 if digits == DD else 10.0 ** -int(digits)
 
 
 def _last_next_gap(pieces) -> float:
@@ -732,5 +739,7 @@ def _result(params, scene, settings, path, outcome: LoopOutcome, energies, elaps
         n_collisions=outcome.done, time=float(path.clock), sequence=sequence, last_pair=int(path.last_pair),
         next_pair=int(path.next_pair), central=central, theta_deg=theta, x=_frozen(xf), v=_frozen(vf),
         w=_frozen(wf), energy_initial=energies[0], energy_final=energies[1], elapsed_s=elapsed,
-        fit=fit_tail(params, sequence), frame=path.frame,
+        fit=fit_tail(params, sequence, unit=unit_of(settings.digits), position_scale=float(np.abs(scene.x).max()) + 2,
+                     speed_scale=float(np.abs(scene.v).max()) + float(np.abs(scene.w).max()) or 1.0),
+        frame=path.frame,
     )

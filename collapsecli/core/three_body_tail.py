@@ -18,6 +18,8 @@ from collapsecli.kernels.three_body import COL_CENTRAL, COL_DT, COL_PAIR, COL_SP
 
 #: Fewest collisions the ratio fit accepts (two periods of the alternation).
 MIN_FIT_POINTS = 4
+#: Unit round-off of float64 (2^-53), the default arithmetic of :func:`fit_tail`.
+FLOAT64_UNIT = 2.0 ** -53
 
 
 def fig2_series(sequence: np.ndarray) -> dict:
@@ -47,6 +49,8 @@ class TailFit:
     dt_ratio: float
     gap_ratio: float
     theory: LinearAnalysis
+    #: Bound on each ratio's relative error from the arithmetic (:func:`ratio_resolution`), by quantity name.
+    resolution: dict = None
 
     @property
     def n_points(self) -> int:
@@ -86,7 +90,13 @@ class TailFit:
         return {"first_collision": self.first, "last_collision": self.last, "central_disk": self.central,
                 "theta_deg": self.theta_deg, "theory_verdict": self.theory.verdict, "lambda": self.theory.lam,
                 "ratios": [{"quantity": q, "measured": m, "theory": t,
-                            "deviation": (m - t) if math.isfinite(t) else math.nan} for q, m, t in self.rows()]}
+                            "deviation": (m - t) if math.isfinite(t) else math.nan,
+                            "resolution": self.resolved(q)} for q, m, t in self.rows()]}
+
+    def resolved(self, name: str) -> float:
+        """Absolute resolution of the fitted ratio ``name`` (NaN if unknown)."""
+        ratio = dict((q, m) for q, m, _ in self.rows())[name]
+        return ratio * (self.resolution or {}).get(name, math.nan)
 
     def max_deviation(self) -> float:
         """Largest |measured - theory| of the ratios that have a theory value."""
@@ -123,11 +133,25 @@ def _ratio(values: np.ndarray) -> float:
     return float(math.exp(slope))
 
 
-def fit_tail(params: CollisionParams, sequence: np.ndarray, min_points: int = MIN_FIT_POINTS) -> TailFit | None:
+def ratio_resolution(relative_errors: np.ndarray) -> float:
+    """First-order bound on the relative error of a fitted ratio ``exp(slope)`` when ``log q_i`` carry errors of at
+    most ``relative_errors[i]``: the least-squares slope is ``sum w_i log q_i`` with
+    ``w_i = (i - mean) / sum (i - mean)^2``, so its error is at most ``sum |w_i| * relative_errors[i]``."""
+    index = np.arange(relative_errors.size, dtype=float)
+    centred = index - index.mean()
+    weights = centred / float(np.sum(centred * centred))
+    return float(np.sum(np.abs(weights) * relative_errors))
+
+
+def fit_tail(params: CollisionParams, sequence: np.ndarray, min_points: int = MIN_FIT_POINTS, *,
+             unit: float = FLOAT64_UNIT, position_scale: float = 4.0, speed_scale: float = 1.0) -> TailFit | None:
     """Fit the per-collision ratios of |V^c|, |u x n|, t_i, d_i on the collapse tail (see :class:`TailFit`).
 
     Uses the second half of the final alternating run (the first half lets the state settle on the eigenmode);
-    None if that half has fewer than ``min_points`` collisions.
+    None if that half has fewer than ``min_points`` collisions. ``unit`` is the run's unit round-off,
+    ``position_scale`` the largest coordinate and ``speed_scale`` the largest speed of the run: a gap (and the flight
+    time it sets) is known to ``unit * position_scale`` absolutely, a velocity to ``unit * speed_scale``; the
+    resolution of each ratio (:attr:`TailFit.resolution`) follows by :func:`ratio_resolution`.
     """
     start, stop, central = alternating_tail(sequence)
     length = stop - start
@@ -137,6 +161,11 @@ def fit_tail(params: CollisionParams, sequence: np.ndarray, min_points: int = MI
     tail = sequence[first:stop]
     theta = float(np.mean(tail[:, COL_THETA]))
     theory = analyse(params, min(theta, 180.0))
-    return TailFit(first=first, last=stop - 1, central=central, theta_deg=theta,
+    gap_error = unit * position_scale / np.abs(tail[:, COL_SPECTATOR_GAP])
+    velocity_error = {name: unit * speed_scale / np.abs(tail[:, column])
+                      for name, column in (("|V^c|", COL_VN), ("|u x n|", COL_UT))}
+    resolution = {**{name: ratio_resolution(err) for name, err in velocity_error.items()},
+                  "t_i": ratio_resolution(gap_error), "d_i": ratio_resolution(gap_error)}
+    return TailFit(resolution=resolution, first=first, last=stop - 1, central=central, theta_deg=theta,
                    V_ratio=_ratio(np.abs(tail[:, COL_VN])), ut_ratio=_ratio(np.abs(tail[:, COL_UT])),
                    dt_ratio=_ratio(tail[:, COL_DT]), gap_ratio=_ratio(tail[:, COL_SPECTATOR_GAP]), theory=theory)
