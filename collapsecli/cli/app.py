@@ -216,6 +216,16 @@ def _exit_now(code: int) -> None:
     os._exit(code)
 
 
+def _end_of_file(exc: BaseException):
+    """The EOFError behind a click Abort (typer raises Abort from it), or None for a real Abort or Ctrl-C."""
+    seen = exc
+    while seen is not None:
+        if isinstance(seen, EOFError):
+            return seen
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
 def _main(argv):
     command = typer.main.get_command(app)
     try:
@@ -232,7 +242,14 @@ def _main(argv):
         _fail(exc.format_message().replace("\n", " ") + where, 2)
     except _CLICK as exc:
         _fail(exc.format_message().replace("\n", " "), exc.exit_code or 1)
-    except _ABORT:
+    except _ABORT as exc:
+        end_of_file = _end_of_file(exc)
+        if end_of_file is not None and not signals.received:
+            # typer turns any EOFError into click's Abort, which reads as Ctrl-C: an EOFError is no interruption.
+            # Input files are read in full and checked (a short one is bad input, exit 2), so one here is a bug.
+            if os.environ.get("COLLAPSE_DEBUG"):
+                raise end_of_file from None
+            _fail(f"internal error: EOFError: {end_of_file} (set COLLAPSE_DEBUG=1 for the traceback)", 1)
         _interrupted()
     except ParameterError as exc:
         text = f"invalid value for {_option_name(exc.name)}: {_shown(exc.value)} (allowed: {exc.allowed})"

@@ -212,6 +212,24 @@ class HumanStream:
         return getattr(self._stream, "encoding", "utf-8") or "utf-8"
 
 
+def write_stdout(text: str) -> bool:
+    """Write data to stdout; False if its reader has gone (``| head -1``, ``| true``).
+
+    A closed pipe is not an error of the run (README, guarantees): what the reader did not take is dropped, stdout
+    is pointed at /dev/null so that no later flush (at exit) fails again, and the command goes on to exit as its
+    run deserves, with no error line."""
+    try:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return True
+    except BrokenPipeError:
+        import os
+
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return False
+
+
 def _human_console() -> Console:
     return Console(file=HumanStream(), stderr=True)
 
@@ -235,6 +253,8 @@ class Session:
     writes: tuple = ()
     _created: bool = field(default=False, init=False, repr=False)
     _earlier: list = field(default_factory=list, init=False, repr=False)
+    #: stdout text held back while the outputs are written (:func:`run_command`): files first, then stdout.
+    _held_stdout: Optional[list] = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
         if self.out is not None:  # checked now (exit 2 before any work), created on the first write
@@ -341,21 +361,35 @@ class Session:
     def emit(self, columns: dict) -> None:
         """Write equal-length columns to stdout as CSV or JSON records, per ``--format``."""
         if self.fmt is OutputFormat.csv:
-            sys.stdout.write(io.csv_text(columns))
+            self._stdout(io.csv_text(columns))
         elif self.fmt is OutputFormat.json:
             names = list(columns)
             records = [dict(zip(names, row)) for row in zip(*(list(columns[n]) for n in names))]
-            sys.stdout.write(io.to_json(records) + "\n")
-        sys.stdout.flush()
+            self._stdout(io.to_json(records) + "\n")
 
     def emit_object(self, obj) -> None:
         """Write one object to stdout as JSON (``--format json``) or as two-column CSV (``--format csv``)."""
         if self.fmt is OutputFormat.json:
-            sys.stdout.write(io.to_json(obj) + "\n")
+            self._stdout(io.to_json(obj) + "\n")
         elif self.fmt is OutputFormat.csv:
             flat = obj if isinstance(obj, dict) else io._jsonable(obj)
-            sys.stdout.write(io.csv_text({"quantity": list(flat), "value": list(flat.values())}))
-        sys.stdout.flush()
+            self._stdout(io.csv_text({"quantity": list(flat), "value": list(flat.values())}))
+
+    def _stdout(self, text: str) -> None:
+        if self._held_stdout is not None:
+            self._held_stdout.append(text)
+        else:
+            write_stdout(text)
+
+    def hold_stdout(self) -> None:
+        """Hold stdout text back until :meth:`release_stdout` (the files are written first)."""
+        self._held_stdout = []
+
+    def release_stdout(self) -> None:
+        """Write the held stdout text (a reader that has gone is no error: :func:`write_stdout`)."""
+        held, self._held_stdout = self._held_stdout or [], None
+        if held:
+            write_stdout("".join(held))
 
     # -- files (--out) ---------------------------------------------------------------------------------
     def path(self, name: str) -> Optional[Path]:
@@ -415,6 +449,7 @@ def run_command(session: Session, run, *, parameters: dict, report=None, figures
 def _run_and_write(session: Session, run, *, parameters, report, figures, stdout, seed, extra_metadata, timings):
     result = run()
     with signals.holding():
+        session.hold_stdout()  # files first, metadata.json last among them, then stdout
         status = Status.parse(result.status)
         # the tables only when a file or stdout takes them (region.csv's long table, verification.csv's replay
         # commands: 0.1-0.3 s that a plain run would spend for nothing)
@@ -441,6 +476,7 @@ def _run_and_write(session: Session, run, *, parameters, report, figures, stdout
         session.write_metadata(parameters, seed=seed, status=status.value, message=message,
                                extra={"summary": result.summary(),
                                       **(extra_metadata(result) if extra_metadata else {})})
+        session.release_stdout()
     if status.exit_code == 1:  # a run that could not do its job: its message is the one error line (exit 1)
         raise RunError(message)
     if status.exit_code:
