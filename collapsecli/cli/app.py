@@ -96,6 +96,25 @@ class _LazyCommands(MutableMapping):
         return name in COMMANDS
 
 
+class UnexpectedEOF(RuntimeError):
+    """An EOFError raised inside a command: a bug (input files are read whole and checked), not an interruption."""
+
+
+def _no_bare_eof(callback):
+    """``callback`` with any EOFError re-raised as :class:`UnexpectedEOF`: typer turns an EOFError into click's
+    Abort (and prints a blank line), which would read as Ctrl-C, exit 130."""
+    import functools
+
+    @functools.wraps(callback)
+    def command(*args, **kwargs):
+        try:
+            return callback(*args, **kwargs)
+        except EOFError as exc:
+            raise UnexpectedEOF(f"EOFError: {exc}") from exc
+
+    return command
+
+
 class _LazyGroup(TyperGroup):
     """typer's group with :data:`COMMANDS` loaded on demand (see :class:`_LazyCommands`)."""
 
@@ -105,7 +124,7 @@ class _LazyGroup(TyperGroup):
 
     def _build(self, name: str):
         module, function = COMMANDS[name]
-        callback = getattr(importlib.import_module(module), function)
+        callback = _no_bare_eof(getattr(importlib.import_module(module), function))
         return typer.main.get_command_from_info(typer.models.CommandInfo(name=name, callback=callback),
                                                 pretty_exceptions_short=False, rich_markup_mode=self.rich_markup_mode)
 
@@ -262,6 +281,12 @@ def _main(argv):
         if signals.received:  # e.g. a local worker killed by the same Ctrl-C
             _interrupted()
         _fail(str(exc), 1)
+    except UnexpectedEOF as exc:
+        if os.environ.get("COLLAPSE_DEBUG"):
+            raise
+        if signals.received:
+            _interrupted()
+        _fail(f"internal error: {exc} (set COLLAPSE_DEBUG=1 for the traceback)", 1)
     except BrokenPipeError:
         # stdout closed by the reader of a pipeline (e.g. `| head`): not an error of ours.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -238,7 +238,8 @@ def many_body_command(n: NOption = "1024", r: ROption = "0.7", eta: EtaOption = 
     job = _job(n, r, eta, inertia, nu, seed, settings, placement, state, resume, seeds, workers, scheduler, out)
     if resume:  # the physics and the scene come from the checkpoint: a typed value would be ignored
         refuse_typed({"n": ("n", n), "r": ("r", r), "eta": ("eta", eta), "inertia": ("I", inertia), "nu": ("nu", nu),
-                      "seed": ("seed", seed), "placement": ("placement", placement)},
+                      "seed": ("seed", seed), "placement": ("placement", placement), "tc": ("tc", tc),
+                      "tc_tangential": ("tc-tangential", tc_tangential)},
                      "not with --resume: the run continues with the value in its checkpoint")
     if job.is_ensemble:
         _ensemble(session, job)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -362,8 +363,18 @@ def load_checkpoint(path) -> Checkpoint:
                 raise KeyError(missing[0])
     except InputFileError:
         raise
-    except (OSError, KeyError, ValueError, TypeError) as exc:
-        raise InputFileError(path, f"not a readable checkpoint ({type(exc).__name__})") from None
+    except (OSError, KeyError, ValueError, TypeError, AttributeError, EOFError, zipfile.BadZipFile) as exc:
+        # an empty file is an EOFError, a truncated one a BadZipFile: bad input (exit 2), never an interruption
+        raise InputFileError(path, f"not a readable checkpoint ({type(exc).__name__}: empty, truncated or not "
+                                   "written by collapse)") from None
+    try:
+        return _checkpoint_from(path, meta, version, arrays, series, extra_meta, extra_arrays)
+    except (KeyError, ValueError, TypeError, AttributeError, IndexError) as exc:
+        raise InputFileError(path, f"not a readable checkpoint ({type(exc).__name__} in its records)") from None
+
+
+def _checkpoint_from(path, meta, version, arrays, series, extra_meta, extra_arrays) -> Checkpoint:
+    """The :class:`Checkpoint` of the arrays and records read by :func:`load_checkpoint`, checked to fit."""
     if arrays["counters"].shape == (mbk.N_COUNTERS - 2,):  # saved before the runaway window was persistent:
         arrays["counters"] = np.append(arrays["counters"], arrays["counters"][mbk.C_EVENTS])  # a fresh window
     if version == 1 and arrays["counters"].shape == (mbk.N_COUNTERS - 1,):
