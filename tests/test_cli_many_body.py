@@ -29,7 +29,8 @@ def test_single_run_writes_everything(tmp_path, capsys):
                  "metadata.json"):
         assert (out / name).is_file(), name
     state = io.read_csv(out / "state.csv")
-    assert list(state) == ["x", "y", "vx", "vy", "omega"] and state["x"].size == 64
+    assert list(state) == ["x", "y", "vx", "vy", "omega", "box"] and state["x"].size == 64
+    assert np.all(state["box"] == state["box"][0]) and state["box"][0] > 0  # the box side, recorded in the file
     energy = io.read_csv(out / "energy.csv")
     assert {"time", "collisions_per_particle", "t_tr", "t_rot", "t_tr_homogeneous"} <= set(energy)
     events = io.read_csv(out / "events.csv")

@@ -22,12 +22,12 @@ import typer
 from collapsecli import io
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, SeedOption, Session,
                                     OptionConflict, VerboseOption, count_value, parse_values, refuse_typed,
-                                    run_command, seed_value)
+                                    run_command, seed_value, typed_options)
 from collapsecli.core import many_body as mb
 from collapsecli.core.errors import ParameterError, RunError
 from collapsecli.core.params import CollisionParams, inertia_coefficient
 from collapsecli.core.run import Progress
-from collapsecli.io.scenes import read_state
+from collapsecli.io.scenes import BOX_FROM_NU, read_state_and_box_source
 
 #: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
 OUTPUT_FILES = ("state.csv", "events.csv", "energy.csv", "summary.json", "fig6.png", "cooling.png", "ensemble.csv",
@@ -261,7 +261,8 @@ def _start(job: ManyBodyJob, out) -> tuple:
         return p, None, saved, parameters
     params = CollisionParams(job.r_values[0], job.eta, job.inertia)
     if job.state is not None:
-        scene = read_state(job.state, nu=job.nu)
+        scene, box_from = read_state_and_box_source(job.state, nu=job.nu)
+        parameters["box_from"] = box_from
     else:
         scene = mb.initial_state(job.n, job.nu, seed=job.seed, inertia=job.inertia, rotating=params.rotating,
                                  placement=job.placement)
@@ -276,6 +277,9 @@ def _progress_text(p: Progress) -> str:
 
 def _single(session: Session, job: ManyBodyJob) -> None:
     params, scene, saved, parameters = _start(job, session.out)
+    if parameters.get("box_from") == BOX_FROM_NU and "nu" not in typed_options(["nu"]):
+        session.warn(f"{job.state} records no box side (no 'box' column, no metadata.json beside it): it runs in the "
+                     f"box of --nu {job.nu:g}, side {scene.box:.6g}; give --nu if that is not its box")
     checkpoint = session.path(mb.CHECKPOINT_NAME)
 
     def run():

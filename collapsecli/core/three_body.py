@@ -187,9 +187,10 @@ class Scene:
                 [number(float(a)) for a in self.w])
 
     def as_columns(self) -> dict:
-        """``{x, y, vx, vy, w}`` columns (3 rows): the CSV scene format of :func:`collapsecli.io.scenes.load_scene`."""
+        """``{disk, x, y, vx, vy, omega}`` columns (3 rows): the CSV scene format of
+        :func:`collapsecli.io.scenes.load_scene` (the spin named as in state files)."""
         return {"disk": [0, 1, 2], "x": self.x[:, 0], "y": self.x[:, 1], "vx": self.v[:, 0], "vy": self.v[:, 1],
-                "w": self.w}
+                "omega": self.w}
 
 
 def eigenmode_scene(params: CollisionParams, theta_deg: float, gap: float = EIGENMODE_GAP,
@@ -444,8 +445,13 @@ class RunSettings:
 
 
 def run_parameters(params: CollisionParams, scene: Scene, settings: RunSettings) -> dict:
-    """The parameters of a run as recorded in ``metadata.json``: r, eta, I, the scene, digits, threshold, cap."""
-    return {"r": params.r, "eta": params.eta, "I": params.I, "scene": {"kind": scene.kind, **scene.info},
+    """The parameters of a run as recorded in ``metadata.json``: r, eta, I, the scene, digits, threshold, cap.
+
+    The scene is recorded with its initial condition itself (float64, written to round-trip), not only its source
+    (a scene file's path says nothing once the file changes): ``scene.initial_condition`` as a scene file's JSON."""
+    initial = {"x": scene.x.tolist(), "v": scene.v.tolist(), "omega": scene.w.tolist()}
+    return {"r": params.r, "eta": params.eta, "I": params.I,
+            "scene": {"kind": scene.kind, **scene.info, "initial_condition": initial},
             "digits": settings.digits, "gap_threshold": settings.gap_threshold,
             "max_collisions": settings.max_collisions, "climb": settings.climb}
 

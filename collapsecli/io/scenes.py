@@ -14,6 +14,7 @@ is accepted; duplicated columns, ragged rows and JSON nested absurdly deep are r
 
 from __future__ import annotations
 
+import io as _io
 import json
 import zipfile
 from pathlib import Path
@@ -25,94 +26,124 @@ from collapsecli.core.errors import InputFileError
 from collapsecli.core.many_body import DEFAULT_NU, ManyBodyState, box_side, check_state
 from collapsecli.core.params import check_range
 from collapsecli.core.three_body import Scene, magnitude_problem, scene_problem
-from collapsecli.io.tables import read_user_csv, read_user_json, write_table
+from collapsecli.io.tables import read_input_bytes, read_user_csv, read_user_json, write_table
 
 # ---------------------------------------------------------------------------------------------------------------
 # three-body scene files
 # ---------------------------------------------------------------------------------------------------------------
 
-#: Columns every three-body scene row needs (the spin ``w`` is optional, default 0).
+#: Columns every three-body scene row needs (the spin is optional, default 0).
 SCENE_COLUMNS = ("x", "y", "vx", "vy")
+#: The spin's name (as in state files, DESIGN.md: the spin omega) and the alias earlier scene files used.
+SPIN_NAMES = ("omega", "w")
+#: Further columns a scene file may have without meaning physics: the disk number (:meth:`Scene.as_columns`).
+IGNORED_SCENE_COLUMNS = ("disk",)
+
+
+def _spin_name(names, path) -> str | None:
+    """The spin column (or key) among ``names``: ``omega`` or its alias ``w``, not both; None if absent."""
+    present = [name for name in SPIN_NAMES if name in names]
+    if len(present) > 1:
+        raise InputFileError(path, "has both 'omega' and 'w': give the spin once (omega; w is its alias)")
+    return present[0] if present else None
+
+
+def _refuse_unknown(names, path, where: str) -> None:
+    """A column or key a scene does not know would be dropped silently (a spin misnamed becomes 0): refuse it."""
+    known = {*SCENE_COLUMNS, *SPIN_NAMES, *IGNORED_SCENE_COLUMNS}
+    unknown = [name for name in names if name not in known]
+    if unknown:
+        raise InputFileError(path, f"{where}unknown {'column' if where == '' else 'key'}(s) {', '.join(map(repr, unknown))}"
+                                   f" (a scene has x, y, vx, vy and the spin omega (alias w); disk is allowed)")
 
 
 def _disk_rows(disks, path) -> np.ndarray:
-    """(n, 5) rows x, y, vx, vy, w of a JSON list of disk objects."""
+    """(n, 5) rows x, y, vx, vy, omega of a JSON list of disk objects."""
     rows = []
     for k, disk in enumerate(disks):
         if not isinstance(disk, dict):
-            raise InputFileError(path, f"disk {k} must be an object with x, y, vx, vy (and optionally w)")
+            raise InputFileError(path, f"disk {k} must be an object with x, y, vx, vy (and optionally omega)")
+        _refuse_unknown(list(disk), path, f"disk {k}: ")
+        spin = _spin_name(disk, path)
         try:
-            rows.append([float(disk[c]) for c in SCENE_COLUMNS] + [float(disk.get("w", 0.0))])
+            rows.append([float(disk[c]) for c in SCENE_COLUMNS] + [float(disk[spin]) if spin else 0.0])
         except KeyError as exc:
             raise InputFileError(path, f"disk {k} has no {exc.args[0]!r}") from None
         except (TypeError, ValueError):
-            raise InputFileError(path, f"disk {k}: x, y, vx, vy, w must be numbers") from None
+            raise InputFileError(path, f"disk {k}: x, y, vx, vy, omega must be numbers") from None
     return np.array(rows, dtype=float).reshape(-1, 5)
 
 
 def _scene_from_mapping(data, path) -> tuple:
-    """``(x, v, w)`` of parsed JSON: ``{x, v, w}``, ``{disks: [...]}`` or a list of disks."""
+    """``(x, v, omega)`` of parsed JSON: ``{x, v, omega}``, ``{disks: [...]}`` or a list of disks."""
     if isinstance(data, dict) and "disks" in data:
         data = data["disks"]
     if isinstance(data, dict):
+        unknown = [key for key in data if key not in ("x", "v", *SPIN_NAMES)]
+        if unknown:
+            raise InputFileError(path, f"unknown key(s) {', '.join(map(repr, unknown))} (need 'x', 'v' and "
+                                       "optionally the spins 'omega' (alias 'w'))")
+        spin = _spin_name(data, path)
         try:
             x, v = np.array(data["x"], dtype=float), np.array(data["v"], dtype=float)
-            w = np.array(data.get("w", [0.0, 0.0, 0.0]), dtype=float)
+            w = np.array(data[spin] if spin else [0.0, 0.0, 0.0], dtype=float)
         except KeyError as exc:
-            raise InputFileError(path, f"missing key {exc.args[0]!r} (need 'x', 'v' and optionally 'w', or "
-                                       "'disks': [{x, y, vx, vy, w}, ...])") from None
+            raise InputFileError(path, f"missing key {exc.args[0]!r} (need 'x', 'v' and optionally 'omega', or "
+                                       "'disks': [{x, y, vx, vy, omega}, ...])") from None
         except (TypeError, ValueError):
-            raise InputFileError(path, "'x', 'v', 'w' must be lists of numbers ([[x, y], ...] and [w, ...])") from None
+            raise InputFileError(path, "'x', 'v', 'omega' must be lists of numbers ([[x, y], ...] and "
+                                       "[omega, ...])") from None
         return x, v, w
     if isinstance(data, list):
         table = _disk_rows(data, path)
         return table[:, 0:2], table[:, 2:4], table[:, 4]
-    raise InputFileError(path, "expected an object {x, v, w} or {disks: [...]} or a list of disks")
+    raise InputFileError(path, "expected an object {x, v, omega} or {disks: [...]} or a list of disks")
 
 
-def _scene_from_csv(path: Path) -> tuple:
-    """``(x, v, w)`` of a CSV with a header naming x, y, vx, vy (and optionally w); other columns ignored."""
-    header, body = read_user_csv(path)
+def _scene_from_csv(path: Path, raw: bytes) -> tuple:
+    """``(x, v, omega)`` of a CSV with a header naming x, y, vx, vy (and optionally omega, alias w; and disk)."""
+    header, body = read_user_csv(path, raw)
     names = [h.lower() for h in header]
     missing = [c for c in SCENE_COLUMNS if c not in names]
     if missing:
-        raise InputFileError(path, f"CSV needs the columns x, y, vx, vy (and optionally w); missing {missing}")
+        raise InputFileError(path, f"CSV needs the columns x, y, vx, vy (and optionally omega); missing {missing}")
+    _refuse_unknown(names, path, "")
+    spin = _spin_name(names, path)
     index = {name: k for k, name in enumerate(names)}
     rows = []
-    for line, raw in enumerate(body, start=2):
+    for line, row in enumerate(body, start=2):
         try:
-            rows.append([float(raw[index[c]]) for c in SCENE_COLUMNS]
-                        + [float(raw[index["w"]] or 0.0) if "w" in index else 0.0])
+            rows.append([float(row[index[c]]) for c in SCENE_COLUMNS]
+                        + [float(row[index[spin]] or 0.0) if spin else 0.0])
         except (TypeError, ValueError):
-            raise InputFileError(path, f"line {line}: x, y, vx, vy, w must be numbers") from None
+            raise InputFileError(path, f"line {line}: x, y, vx, vy, omega must be numbers") from None
     table = np.array(rows, dtype=float).reshape(-1, 5)
     return table[:, 0:2], table[:, 2:4], table[:, 4]
 
 
-def _starts_like_json(path: Path) -> bool:
-    """True if the file's first non-blank character opens a JSON object or list (a JSON scene without .json)."""
-    try:
-        with open(path, "rb") as handle:
-            head = handle.read(4096).decode("utf-8-sig", errors="replace").lstrip()
-    except OSError:
-        return False  # read_user_csv reports the problem with the file
-    return head.startswith(("{", "["))
+def _starts_like_json(raw: bytes) -> bool:
+    """True if the first non-blank character opens a JSON object or list (a JSON scene without .json)."""
+    return raw[:4096].decode("utf-8-sig", errors="replace").lstrip().startswith(("{", "["))
 
 
 def load_scene(path) -> Scene:
     """Read a three-body scene from JSON or CSV; raises :class:`InputFileError` naming the file and the problem.
 
-    JSON: ``{"x": [[x, y] x3], "v": [[vx, vy] x3], "w": [w x3]}`` or ``{"disks": [{"x":, "y":, "vx":, "vy":, "w":}
-    x3]}`` (or that list alone). CSV: a header with ``x, y, vx, vy`` and optionally ``w`` (other columns ignored),
-    three rows. ``w`` defaults to 0. Units R = m = 1 (the CSV format of :meth:`Scene.as_columns`).
+    JSON: ``{"x": [[x, y] x3], "v": [[vx, vy] x3], "omega": [omega x3]}`` or ``{"disks": [{"x":, "y":, "vx":,
+    "vy":, "omega":} x3]}`` (or that list alone). CSV: a header with ``x, y, vx, vy`` and optionally ``omega`` (and
+    ``disk``), three rows. The spin ``omega`` (alias ``w``) defaults to 0; any other column or key is refused (it
+    would be dropped silently). Units R = m = 1 (the CSV format of :meth:`Scene.as_columns`). ``path`` may be
+    ``-`` (standard input) or a pipe: the file is read once, and its format told from its first characters.
+    The scene records the file's content (``info['initial_condition']``), so a run's metadata holds what it ran.
     """
     path = Path(path)
-    if path.suffix.lower() == ".json" or _starts_like_json(path):
-        x, v, w = _scene_from_mapping(read_user_json(path), path)
+    raw = read_input_bytes(path)
+    if path.suffix.lower() == ".json" or _starts_like_json(raw):
+        x, v, w = _scene_from_mapping(read_user_json(path, raw=raw), path)
     else:
-        x, v, w = _scene_from_csv(path)
+        x, v, w = _scene_from_csv(path, raw)
     if x.ndim != 2 or x.shape[0] != 3 or v.shape != x.shape or np.shape(w) != (3,):
-        raise InputFileError(path, f"need exactly 3 disks with x, y, vx, vy (and optionally w); got {len(x)}")
+        raise InputFileError(path, f"need exactly 3 disks with x, y, vx, vy (and optionally omega); got {len(x)}")
     problem = scene_problem(x, v, np.asarray(w))
     if problem:
         raise InputFileError(path, problem)
@@ -124,9 +155,9 @@ def load_scene(path) -> Scene:
 STATE_COLUMNS = ("x", "y", "vx", "vy", "omega")
 
 
-def _read_columns(path: Path) -> dict:
+def _read_columns(path: Path, raw: bytes) -> dict:
     """Columns of a CSV file with a header row: numeric ones as float arrays, others as lists of text."""
-    header, body = read_user_csv(path)
+    header, body = read_user_csv(path, raw)
     cols: dict = {}
     for k, name in enumerate(header):
         text = [row[k] for row in body]
@@ -164,11 +195,11 @@ def _box_from_metadata(path: Path, n: int) -> Optional[float]:
     return box
 
 
-def _read_npz_columns(path: Path) -> dict:
+def _read_npz_columns(path: Path, raw: bytes) -> dict:
     """The arrays of a state ``.npz`` (no pickled objects): 1-D numeric ones as float64, others as lists (refused
     by the column check, like text columns of a CSV)."""
     try:
-        data = np.load(path, allow_pickle=False)
+        data = np.load(_io.BytesIO(raw), allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise InputFileError(path, f"not a readable .npz state file ({type(exc).__name__})") from None
     if not isinstance(data, np.lib.npyio.NpzFile):
@@ -186,21 +217,56 @@ def _read_npz_columns(path: Path) -> dict:
         data.close()
 
 
+#: Where the box side of a state file came from (:func:`read_state_and_box_source`).
+BOX_FROM_FILE, BOX_FROM_ARGUMENT, BOX_FROM_METADATA, BOX_FROM_NU = "file", "argument", "metadata.json", "nu"
+#: The column of a state file that records its box side (the same value on every row).
+BOX_COLUMN = "box"
+#: A zip archive (``.npz``) starts so; a state file's format is told from its content, since a pipe has no suffix.
+ZIP_MAGIC = b"PK\x03\x04"
+
+
+def _recorded_box(cols: dict, path: Path) -> Optional[float]:
+    """The box side a state file records in its own ``box`` column (one value), or None."""
+    if BOX_COLUMN not in cols:
+        return None
+    values = cols[BOX_COLUMN]
+    if isinstance(values, list) or values.size == 0 or not np.all(values == values[0]) or \
+            not (np.isfinite(values[0]) and values[0] > 0):
+        raise InputFileError(path, f"column {BOX_COLUMN!r} must hold the box side, one positive number on every row")
+    return float(values[0])
+
+
 def read_state(path, nu: Optional[float] = None, box: Optional[float] = None) -> ManyBodyState:
+    """:func:`read_state_and_box_source` without the source."""
+    return read_state_and_box_source(path, nu, box)[0]
+
+
+def read_state_and_box_source(path, nu: Optional[float] = None, box: Optional[float] = None) -> tuple:
     """Read a state file written by a previous run: ``state.csv`` (columns x, y, vx, vy, omega) or ``state.npz``
     (arrays of those names; a file ending in ``.npz``).
 
-    The box side comes from ``box``, else from ``metadata.json`` next to the file (key ``box_side``; its disk count
-    must match the file's rows), else from ``nu`` (``sqrt(N pi / nu)``). The state is checked (finite, inside the
+    The box side comes from the file itself (its ``box`` column, written by :func:`write_state`), else from
+    ``box``, else from ``metadata.json`` next to the file (key ``box_side``; its disk count must match the file's
+    rows), else from ``nu`` (``sqrt(N pi / nu)``); a file read out of its folder then runs in the box ``nu`` gives,
+    so the source is returned too: ``(state, source)`` with source one of ``BOX_FROM_*``. A box given beside a file
+    that records another is refused. ``path`` may be ``-`` (standard input) or a pipe (read once). The state is checked (finite, inside the
     box, no overlaps). This starts a *new* run from a configuration; to continue an interrupted run bit for bit
     use :func:`collapsecli.core.many_body.resume` with the run's checkpoint.
     """
     path = Path(path)
     if path.is_dir():
         raise InputFileError(path, "is a folder, not a state file")
-    if not path.exists():
+    if str(path) != "-" and not path.exists():
         raise InputFileError(path, "no such file")
-    cols = _read_npz_columns(path) if path.suffix.lower() == ".npz" else _read_columns(path)
+    raw = read_input_bytes(path)
+    npz = path.suffix.lower() == ".npz" or raw.startswith(ZIP_MAGIC)
+    cols = _read_npz_columns(path, raw) if npz else _read_columns(path, raw)
+    if "omega" not in cols and "w" in cols:  # the three-body scene files' alias of the spin
+        cols["omega"] = cols.pop("w")
+    unknown = [name for name in cols if name not in (*STATE_COLUMNS, BOX_COLUMN)]
+    if unknown:  # dropped silently, a misnamed column would change the physics
+        raise InputFileError(path, f"unknown column(s) {', '.join(map(repr, unknown))} (a state file has x, y, vx, "
+                                   f"vy, omega and the box side {BOX_COLUMN!r})")
     missing = [c for c in STATE_COLUMNS if c not in cols or isinstance(cols[c], list)]
     if missing:
         raise InputFileError(path, f"missing or non-numeric columns: {', '.join(missing)}")
@@ -212,16 +278,25 @@ def read_state(path, nu: Optional[float] = None, box: Optional[float] = None) ->
     too_large = magnitude_problem(np.zeros(0), np.concatenate([cols["vx"], cols["vy"]]), cols["omega"])
     if too_large:  # the same float64 bound as three-body scenes (the positions are bounded by the box)
         raise InputFileError(path, too_large)
+    recorded = _recorded_box(cols, path)
+    if recorded is not None and box is not None and float(box) != recorded:
+        raise InputFileError(path, f"records box side {recorded!r}, not the {float(box)!r} given")
+    source = BOX_FROM_FILE if recorded is not None else BOX_FROM_ARGUMENT
+    box = recorded if recorded is not None else box
+    beside = _box_from_metadata(path, n) if str(path) != "-" else None  # checks its disk count against the file's
+    if recorded is not None and beside is not None and beside != recorded:
+        raise InputFileError(path, f"records box side {recorded!r} but the metadata.json beside it says {beside!r}")
     if box is None:
-        box = _box_from_metadata(path, n)
+        box, source = beside, BOX_FROM_METADATA
     if box is None:
         box = box_side(n, DEFAULT_NU if nu is None else check_range("nu", nu, 0.0, 1.0, lo_open=True))
+        source = BOX_FROM_NU
     state = ManyBodyState(**{c: cols[c] for c in STATE_COLUMNS}, box=float(box))
     check_state(state, path)
-    return state
+    return state, source
 
 
 def write_state(path, state: ManyBodyState) -> Path:
-    """Write ``state`` atomically: ``.npz`` (binary arrays x, y, vx, vy, omega) if ``path`` ends so, else CSV
-    (those columns, round-trip number text). Either reads back bit for bit with :func:`read_state`."""
+    """Write ``state`` atomically: ``.npz`` (binary arrays x, y, vx, vy, omega, box) if ``path`` ends so, else CSV
+    (those columns, round-trip number text). Either reads back bit for bit with :func:`read_state`, box included."""
     return write_table(path, state.columns())

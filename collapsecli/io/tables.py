@@ -10,6 +10,7 @@ import csv
 import io as _io
 import json
 import math
+import sys
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
 
@@ -141,28 +142,43 @@ def read_json(path):
 MAX_JSON_DEPTH = 32
 
 
-def _text_of(path: Path) -> str:
+#: The file name that means standard input.
+STDIN = "-"
+
+
+def read_input_bytes(path) -> bytes:
+    """The whole content of an input file, read once: ``-`` is standard input; a pipe (``/dev/stdin``,
+    ``<(...)``) works like a file, since nothing is read twice (a format is sniffed from these bytes, never by
+    reopening the stream). :class:`InputFileError` if it cannot be read."""
+    path = Path(path)
     try:
-        raw = path.read_bytes()
+        if str(path) == STDIN:
+            return sys.stdin.buffer.read()
+        return path.read_bytes()
     except IsADirectoryError as exc:
         raise InputFileError(path, f"cannot read: {exc.strerror} (a folder, not a file)") from None
     except OSError as exc:
         raise InputFileError(path, f"cannot read: {exc.strerror or exc}") from None
+
+
+def _text_of(path: Path, raw: bytes | None = None) -> str:
+    raw = read_input_bytes(path) if raw is None else raw
     try:
         return raw.decode("utf-8-sig")  # a leading byte-order mark (as spreadsheets write it) is dropped
     except UnicodeDecodeError:
         raise InputFileError(path, "not a UTF-8 text file") from None
 
 
-def read_user_csv(path) -> tuple[list[str], list[list[str]]]:
+def read_user_csv(path, raw: bytes | None = None) -> tuple[list[str], list[list[str]]]:
     """Header and rows (as text) of a CSV file a user wrote; :class:`InputFileError` for what cannot be meant.
 
     A UTF-8 byte-order mark is accepted; header names are stripped (case is kept). Refused, naming the line: an
     empty file, an empty or duplicated column name (which copy would count?), a row with more or fewer values than
-    the header (values would be dropped or invented). Blank lines are skipped.
+    the header (values would be dropped or invented). Blank lines are skipped. ``raw``: the file's bytes, if they
+    were read already (:func:`read_input_bytes`).
     """
     path = Path(path)
-    text = _text_of(path)
+    text = _text_of(path, raw)
     rows = [(number, row) for number, row in enumerate(csv.reader(_io.StringIO(text)), start=1) if row]
     if not rows:
         raise InputFileError(path, "empty file: the header row is missing")
@@ -195,10 +211,11 @@ def _depth(obj, limit: int) -> int:
     return deepest
 
 
-def read_user_json(path, max_depth: int = MAX_JSON_DEPTH):
-    """A JSON file a user wrote; :class:`InputFileError` for invalid JSON or nesting deeper than ``max_depth``."""
+def read_user_json(path, max_depth: int = MAX_JSON_DEPTH, raw: bytes | None = None):
+    """A JSON file a user wrote; :class:`InputFileError` for invalid JSON or nesting deeper than ``max_depth``.
+    ``raw``: the file's bytes, if they were read already (:func:`read_input_bytes`)."""
     path = Path(path)
-    text = _text_of(path)
+    text = _text_of(path, raw)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

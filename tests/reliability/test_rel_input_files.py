@@ -85,18 +85,22 @@ def _state_rows(folder):
 
 def _bad_states(folder):
     header, rows = _state_rows(folder)
-    no_omega = "\n".join([header.replace(",omega", "")] + [",".join(r.split(",")[:4]) for r in rows])
+    names = header.split(",")
+    spin = names.index("omega")
+    no_omega = "\n".join(",".join(v for k, v in enumerate(line.split(",")) if k != spin) for line in [header, *rows])
+    # the columns after x, y, vx, vy, omega (the recorded box side) as the run wrote them
+    tail = "".join("," + v for v in rows[0].split(",")[5:])
     return {  # name -> (text, beside the run's metadata.json?, needles)
         "missing omega": (no_omega, False, ["missing", "omega"]),
         "one disk": ("\n".join([header, rows[0]]), False, ["at least 2 disks"]),
         "header only": (header, False, ["at least 2 disks"]),
         "empty": ("", False, ["empty"]),
         "overlap": ("\n".join([header, rows[0], rows[0]] + rows[2:]), True, ["overlap"]),
-        "nan": ("\n".join([header, "nan,1,0,0,0"] + rows[1:]), True, ["non-finite"]),
+        "nan": ("\n".join([header, "nan,1,0,0,0" + tail] + rows[1:]), True, ["non-finite"]),
         "inf velocity": ("\n".join([header, rows[0].split(",", 2)[0] + "," + rows[0].split(",", 2)[1]
-                                    + ",inf,0,0"] + rows[1:]), True, ["non-finite"]),
-        "outside the box": ("\n".join([header, "1e9,1,0,0,0"] + rows[1:]), True, ["box"]),
-        "text": ("\n".join([header, "a,b,c,d,e"] + rows[1:]), True, ["non-numeric"]),
+                                    + ",inf,0,0" + tail] + rows[1:]), True, ["non-finite"]),
+        "outside the box": ("\n".join([header, "1e9,1,0,0,0" + tail] + rows[1:]), True, ["box"]),
+        "text": ("\n".join([header, "a,b,c,d,e" + tail] + rows[1:]), True, ["non-numeric"]),
     }
 
 

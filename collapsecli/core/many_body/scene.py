@@ -118,8 +118,10 @@ class ManyBodyState:
         return self.n * math.pi / self.box ** 2
 
     def columns(self) -> dict:
-        """``{x, y, vx, vy, omega}`` for ``state.csv``."""
-        return {"x": self.x, "y": self.y, "vx": self.vx, "vy": self.vy, "omega": self.omega}
+        """``{x, y, vx, vy, omega, box}`` for ``state.csv``: the box side on every row, so that the file read out of
+        its folder still runs in its own box (:func:`collapsecli.io.scenes.read_state`)."""
+        return {"x": self.x, "y": self.y, "vx": self.vx, "vy": self.vy, "omega": self.omega,
+                "box": np.full(self.x.shape, float(self.box))}
 
 
 def check_state(state: ManyBodyState, source="state") -> None:
