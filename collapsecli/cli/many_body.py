@@ -190,7 +190,7 @@ def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, stat
                                  "memory budget", "the cell grid of the box grows as N / nu")
         mb.check_disk_count(n, nu)
     s = settings
-    parameters = {"n": n, "r": list(r_values), "eta": eta, "I": inertia, "nu": nu, "threshold": s.gap_threshold,
+    parameters = {"n": n, "r": list(r_values), "eta": eta, "I": inertia, "nu": nu, "gap_threshold": s.gap_threshold,
                   "max_collisions": s.max_collisions, "max_cpp": s.max_collisions_per_particle or 0.0,
                   "max_wall": s.max_wall_time, "events": s.keep_events, "placement": placement,
                   "rescale": s.rescale, "stop_on_false_alarm": s.stop_on_false_alarm,
@@ -362,7 +362,7 @@ def _report_single(session: Session, result) -> None:
                   _summary_rows(result))
     session.info(result.message)
     if session.out is not None:
-        io.write_json(session.path("summary.json"), {**result.summary(), "false_alarm_list": result.false_alarms})
+        io.write_json(session.path("summary.json"), {**result.summary(), "passed_over_trigger_list": result.false_alarms})
         session.files.append("summary.json")
 
 

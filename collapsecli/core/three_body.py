@@ -229,7 +229,7 @@ def eigenmode_scene(params: CollisionParams, theta_deg: float, gap: float = EIGE
                              "parts the projections cannot carry; use a small angle such as 0.01")
     x = np.array([[float(a) for a in row] for row in xm])
     v = np.array([[float(a) for a in row] for row in vm])
-    info = {"theta_deg": theta_deg, "gap": gap, "off_mode": off_mode, "lambda": theory.lam,
+    info = {"theta_deg": theta_deg, "spectator_gap": gap, "off_mode": off_mode, "lambda": theory.lam,
             "eigenvector": [float(a) for a in e]}
     return Scene(x, v, np.zeros(3), "eigenmode", info, exact=exact)
 

@@ -104,3 +104,73 @@ def test_a_state_file_whose_box_disagrees_with_its_metadata_is_refused(tmp_path,
     io.write_csv(tmp_path / "state.csv", state)
     code, _, err = cli(["many-body", "--state", str(tmp_path / "state.csv"), "--max-collisions", "20", "--no-verify"])
     assert_one_line_error(code, err, 2, "state.csv", "box")
+
+
+def _commands_with(option: str) -> list[str]:
+    import typer
+
+    from collapsecli.cli import app as cli_app
+    from conftest import COMMANDS
+
+    group = typer.main.get_command(cli_app.app)
+    return [name for name in COMMANDS if any(option in p.opts for p in group.commands[name].params)]
+
+
+def _keys(record, prefix=""):
+    if isinstance(record, dict):
+        for key, value in record.items():
+            yield prefix + key, value
+            yield from _keys(value, prefix + key + ".")
+    elif isinstance(record, list):
+        for value in record:
+            yield from _keys(value, prefix)
+
+
+@pytest.mark.parametrize("command", _commands_with("--gap"))
+def test_the_separation_threshold_has_one_name_in_every_file(command, cli, tmp_path):
+    """``--gap`` is recorded as ``gap_threshold`` (DESIGN.md section 5), never as ``gap`` or ``threshold``."""
+    from conftest import COMMANDS
+
+    out = tmp_path / "out"
+    code, _, err = cli([command, *COMMANDS[command]["cheap"], "--gap", "3e-12", "--no-verify", "-q", "--out", str(out)]
+                       if command != "three-body" else
+                       [command, *COMMANDS[command]["cheap"], "--gap", "3e-12", "-q", "--out", str(out)])
+    assert code == 0, err
+    meta = io.read_json(out / "metadata.json")
+    assert meta["parameters"]["gap_threshold"] == 3e-12
+    for name in meta["files"]:
+        if name.endswith(".json"):
+            record = io.read_json(out / name)
+            assert [k for k, _ in _keys(record) if k.split(".")[-1] in ("gap", "threshold")] == [], name
+        elif name.endswith(".csv"):
+            header = (out / name).read_text().splitlines()[0].split(",")
+            assert not {"gap", "threshold"} & set(header), (name, header)
+    assert [k for k, _ in _keys(meta) if k.split(".")[-1] in ("gap", "threshold")] == []
+
+
+def test_a_checkpoint_of_the_earlier_key_names_resumes(cli, tmp_path):
+    """Files read back keep reading their earlier keys: a probability checkpoint whose signature says ``gap``."""
+    argv = ["probability", "--trials", "200", "--chunk-size", "100", "--workers", "1", "--no-verify", "-q",
+            "--format", "json", "--out", str(tmp_path / "out")]
+    code, first, err = cli(argv)
+    assert code == 0, err
+    path = tmp_path / "out" / "checkpoint.jsonl"
+    lines = path.read_text().splitlines()
+    header = json.loads(lines[0])
+    header["signature"]["gap"] = header["signature"].pop("gap_threshold")
+    path.write_text("\n".join([json.dumps(header), *lines[1:]]) + "\n")
+    code, again, err = cli([*argv, "--resume"])
+    assert code == 0, err
+    assert json.loads(again) == json.loads(first) or \
+        [{k: v for k, v in r.items() if "second" not in k and "wall" not in k} for r in json.loads(again)] == \
+        [{k: v for k, v in r.items() if "second" not in k and "wall" not in k} for r in json.loads(first)]
+
+
+def test_a_many_body_summary_names_passed_over_triggers_apart_from_verified_false_alarms(cli, tmp_path):
+    """``false_alarms`` means separated verified candidates (probability); the many-body triggers that the
+    confirmation window passed over are ``passed_over_triggers``."""
+    out = tmp_path / "out"
+    code, _, err = cli(["many-body", "--n", "16", "--max-collisions", "100", "--no-verify", "-q", "--out", str(out)])
+    assert code == 0, err
+    summary = io.read_json(out / "summary.json")
+    assert "passed_over_triggers" in summary and "false_alarms" not in summary

@@ -307,7 +307,7 @@ class ManyBodyResult:
             "time": self.time, "distinct_disks_last_200": int(line.disks.size),
             "cluster_disks": int(line.cluster.size), "line_disks": int(line.chain.size),
             "line_straightness": line.straightness, "line_transverse_rms_diameters": line.transverse_rms,
-            "line_mean_bend_deg": line.mean_bend_deg, "false_alarms": len(self.false_alarms),
+            "line_mean_bend_deg": line.mean_bend_deg, "passed_over_triggers": len(self.false_alarms),
             "wall_time_s": self.wall_time, "collisions_per_second": self.collisions_per_second,
             "worst_contact_gap": self.worst_contact_gap, **{f"count_{k}": v for k, v in self.counts.items()},
         }
@@ -513,7 +513,8 @@ class _Run:
         c = e.collisions
         return Progress("collisions", c, None, "coll", elapsed, {
             "collisions": c, "collisions_per_particle": 2.0 * c / self.n, "time": e.time, "t_tr": t_tr,
-            "t_rot": t_rot, "collisions_per_second": c / max(elapsed, 1e-9), "false_alarms": len(self.false_alarms)})
+            "t_rot": t_rot, "collisions_per_second": c / max(elapsed, 1e-9),
+            "passed_over_triggers": len(self.false_alarms)})
 
     def _detail(self, status: Status) -> str:
         """The part of the message that says where and why the run stopped."""

@@ -84,7 +84,7 @@ def run_member(spec: EnsembleSpec) -> dict:
             "verification": "off" if not spec.settings.verify else ("" if v is None else v.verdict),
             "collisions_per_particle": res.collisions_per_particle, "time": res.time,
             "distinct_disks": int(res.line.disks.size), "straightness": res.line.straightness,
-            "false_alarms": len(res.false_alarms), "wall_time": res.wall_time,
+            "passed_over_triggers": len(res.false_alarms), "wall_time": res.wall_time,
             "verify_min_gap": math.nan if v is None else v.min_gap,
             "verify_disks": 0 if v is None else v.disks,
             "verify_collisions": 0 if v is None else v.collisions,

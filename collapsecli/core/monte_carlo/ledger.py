@@ -113,6 +113,21 @@ def _is_real(x) -> bool:
     return (isinstance(x, (int, float)) and not isinstance(x, bool)) and math.isfinite(x)
 
 
+#: Keys a checkpoint's signature had under earlier names (read back under the current ones): the separation
+#: threshold is ``gap_threshold`` in every file (DESIGN.md section 5), it was ``gap`` before 0.3.
+SIGNATURE_RENAMED = {"gap": "gap_threshold"}
+
+
+def _current_names(signature):
+    """A checkpoint's signature with its keys (and those of its ``verify`` part) under their current names."""
+    if not isinstance(signature, dict):
+        return signature
+    renamed = {SIGNATURE_RENAMED.get(k, k): v for k, v in signature.items()}
+    if isinstance(renamed.get("verify"), dict):
+        renamed["verify"] = {SIGNATURE_RENAMED.get(k, k): v for k, v in renamed["verify"].items()}
+    return renamed
+
+
 def _without_timing(record: dict) -> dict:
     return {k: v for k, v in record.items() if k not in _OPTIONAL_RECORD_KEYS}
 
@@ -318,15 +333,15 @@ class Checkpoint:
         if header.get("version") != CHECKPOINT_VERSION:
             raise InputFileError(self.path, f"line 1: checkpoint version {header.get('version')!r}, this program "
                                  f"reads version {CHECKPOINT_VERSION}")
-        if header.get("signature") != self.signature:
-            theirs = header.get("signature")
+        if _current_names(header.get("signature")) != self.signature:
+            theirs = _current_names(header.get("signature"))
             theirs = theirs if isinstance(theirs, dict) else {}
             diff = ", ".join(f"{k}: checkpoint {theirs.get(k)!r} vs now {v!r}" for k, v in self.signature.items()
                              if theirs.get(k) != v)
             raise InputFileError(self.path, f"was written with different settings ({diff}); resume with the "
                                  "same --seed, --chunk-size, --I, --nu, --gap, --max-collisions and the same verification "
-                                 "options (--verify/--no-verify, --verify-max, --verify-gap, --verify-digits, "
-                                 "--verify-max-collisions)")
+                                 "options (--verify/--no-verify, --verify-max, --verify-gap, --verify-digits), or "
+                                 "start the new run in another --out folder (this checkpoint stays good)")
 
     def _load(self) -> list[str]:
         raw = self._read_lines()

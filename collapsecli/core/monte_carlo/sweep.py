@@ -147,16 +147,17 @@ class ProbabilityRun:
         """What a checkpoint must agree on to be reused: everything that changes a chunk's record."""
         plan = self.plan()
         return {"seed": self.seed, "chunk_size": self.chunk_size, "I": self.I, "nu": self.recipe.nu,
-                "gap": self.recipe.gap_threshold, "max_collisions": self.recipe.max_collisions,
+                "gap_threshold": self.recipe.gap_threshold, "max_collisions": self.recipe.max_collisions,
                 "candidates_per_chunk": "all" if self.verify_max is None else self.verify_max,
-                "verify": ({"gap": plan.gap_threshold, "rungs": [[str(a), g] for a, g in plan.rungs()],
+                "verify": ({"gap_threshold": plan.gap_threshold, "rungs": [[str(a), g] for a, g in plan.rungs()],
                             "max_collisions": plan.max_collisions} if self.verify else None)}
 
     def parameters(self) -> dict:
         """The run's parameters as recorded in metadata.json."""
         return {
             "r": sorted({p.r for p in self.points}), "eta": sorted({p.eta for p in self.points}), "I": self.I,
-            "trials": self.trials, "nu": self.recipe.nu, "side_L": self.recipe.side, "gap": self.recipe.gap_threshold,
+            "trials": self.trials, "nu": self.recipe.nu, "side_L": self.recipe.side,
+            "gap_threshold": self.recipe.gap_threshold,
             "max_collisions": self.recipe.max_collisions, "chunk_size": self.chunk_size, "verify": self.verify,
             "verify_max": "all" if self.verify_max is None else self.verify_max, "verify_gap": self.verify_gap,
             "verify_rungs": [str(a) for a, _ in self.plan().rungs()] if self.verify else [],
