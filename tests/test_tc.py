@@ -42,8 +42,12 @@ DECISION_MARGIN = 1e-6
 
 
 def _digests(result, tmp_path) -> dict:
+    """The digests of the run's CSV files as recorded; state.csv without the box column it gained later (0.3:
+    the box side on every row, a constant of the run, not of the dynamics)."""
     out = {}
     for name, columns in result.tables().items():
+        if name == "state.csv":
+            columns = {k: v for k, v in columns.items() if k != "box"}
         io.write_csv(tmp_path / name, columns)
         out[name] = hashlib.sha256((tmp_path / name).read_bytes()).hexdigest()[:16]
     return out
