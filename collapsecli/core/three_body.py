@@ -745,7 +745,6 @@ def _result(params, scene, settings, path, outcome: LoopOutcome, energies, elaps
         n_collisions=outcome.done, time=float(path.clock), sequence=sequence, last_pair=int(path.last_pair),
         next_pair=int(path.next_pair), central=central, theta_deg=theta, x=_frozen(xf), v=_frozen(vf),
         w=_frozen(wf), energy_initial=energies[0], energy_final=energies[1], elapsed_s=elapsed,
-        fit=fit_tail(params, sequence, unit=unit_of(settings.digits), position_scale=float(np.abs(scene.x).max()) + 2,
-                     speed_scale=float(np.abs(scene.v).max()) + float(np.abs(scene.w).max()) or 1.0),
+        fit=fit_tail(params, sequence, unit=unit_of(settings.digits), position_scale=float(np.abs(scene.x).max()) + 2),
         frame=path.frame,
     )

@@ -144,14 +144,14 @@ def ratio_resolution(relative_errors: np.ndarray) -> float:
 
 
 def fit_tail(params: CollisionParams, sequence: np.ndarray, min_points: int = MIN_FIT_POINTS, *,
-             unit: float = FLOAT64_UNIT, position_scale: float = 4.0, speed_scale: float = 1.0) -> TailFit | None:
+             unit: float = FLOAT64_UNIT, position_scale: float = 4.0) -> TailFit | None:
     """Fit the per-collision ratios of |V^c|, |u x n|, t_i, d_i on the collapse tail (see :class:`TailFit`).
 
     Uses the second half of the final alternating run (the first half lets the state settle on the eigenmode);
-    None if that half has fewer than ``min_points`` collisions. ``unit`` is the run's unit round-off,
-    ``position_scale`` the largest coordinate and ``speed_scale`` the largest speed of the run: a gap (and the flight
-    time it sets) is known to ``unit * position_scale`` absolutely, a velocity to ``unit * speed_scale``; the
-    resolution of each ratio (:attr:`TailFit.resolution`) follows by :func:`ratio_resolution`.
+    None if that half has fewer than ``min_points`` collisions. ``unit`` is the run's unit round-off and
+    ``position_scale`` the largest coordinate of the run: a gap (and the flight time it sets) is known to
+    ``unit * position_scale`` absolutely; the resolution of each ratio (:attr:`TailFit.resolution`) follows by
+    :func:`ratio_resolution`.
     """
     start, stop, central = alternating_tail(sequence)
     length = stop - start
@@ -161,11 +161,12 @@ def fit_tail(params: CollisionParams, sequence: np.ndarray, min_points: int = MI
     tail = sequence[first:stop]
     theta = float(np.mean(tail[:, COL_THETA]))
     theory = analyse(params, min(theta, 180.0))
+    # Positions are known to unit * position_scale absolutely, so the gap d_i that sets a flight (and so t_i, d_i
+    # and the collision's geometry) to that over d_i relatively; this error grows along the tail as d_i shrinks and
+    # drives the velocities' errors too (measured against a 50-digit run, they stay below it by >= 1e3). One bound
+    # for all four, conservative for |V^c| and |u x n|.
     gap_error = unit * position_scale / np.abs(tail[:, COL_SPECTATOR_GAP])
-    velocity_error = {name: unit * speed_scale / np.abs(tail[:, column])
-                      for name, column in (("|V^c|", COL_VN), ("|u x n|", COL_UT))}
-    resolution = {**{name: ratio_resolution(err) for name, err in velocity_error.items()},
-                  "t_i": ratio_resolution(gap_error), "d_i": ratio_resolution(gap_error)}
+    resolution = {name: ratio_resolution(gap_error) for name in ("|V^c|", "|u x n|", "t_i", "d_i")}
     return TailFit(resolution=resolution, first=first, last=stop - 1, central=central, theta_deg=theta,
                    V_ratio=_ratio(np.abs(tail[:, COL_VN])), ut_ratio=_ratio(np.abs(tail[:, COL_UT])),
                    dt_ratio=_ratio(tail[:, COL_DT]), gap_ratio=_ratio(tail[:, COL_SPECTATOR_GAP]), theory=theory)
