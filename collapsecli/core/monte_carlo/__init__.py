@@ -30,7 +30,7 @@ from collapsecli.core.monte_carlo.ledger import CHECKPOINT_NAME, Checkpoint
 from collapsecli.core.monte_carlo.results import (PointResult, PointTally, ProbabilityResult, collision_columns,
                                                   point_result, probability_columns, theta_columns,
                                                   verification_columns)
-from collapsecli.core.monte_carlo.sweep import ProbabilityRun, estimate_probabilities
+from collapsecli.core.monte_carlo.sweep import ProbabilityRun, default_climb_digits, estimate_probabilities
 from collapsecli.core.monte_carlo.verify import (DEFAULT_CLIMB_GAP, DEFAULT_VERIFY_DIGITS, DEFAULT_VERIFY_GAP,
                                                  DEFAULT_VERIFY_MAX, DEFAULT_VERIFY_MAX_COLLISIONS, MIN_VERIFY_GAP,
                                                  VERDICTS, VERIFY_DIGITS_RANGE, VERIFY_MAX_COLLISIONS_RANGE,
@@ -49,6 +49,7 @@ COMPLETED = Status.COMPLETED
 INTERRUPTED = Status.INTERRUPTED
 
 __all__ = [
+    "default_climb_digits",
     "CHECKPOINT_NAME", "CHUNK_SIZE_RANGE", "COLLISION_BINS", "COLLISION_HIGH", "COLLISION_LOW", "COMPLETED",
     "DEFAULT_CHUNK_SIZE", "DEFAULT_GAP", "DEFAULT_MAX_COLLISIONS", "DEFAULT_NU", "DEFAULT_VERIFY_DIGITS",
     "DEFAULT_VERIFY_GAP", "DEFAULT_VERIFY_MAX", "DEFAULT_VERIFY_MAX_COLLISIONS", "INTERRUPTED",

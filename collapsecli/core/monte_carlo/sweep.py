@@ -32,8 +32,6 @@ from collapsecli.core.trials import (CHUNK_SIZE_RANGE, DEFAULT_CHUNK_SIZE, SEED_
 #: How the initial condition is drawn, in words (recorded in metadata.json).
 RECIPE_TEXT = ("centres uniform in a square of side sqrt(3 pi/nu), redrawn on overlap; v ~ N(0,1) per component; "
                "spins ~ N(0, 1/I) (none for eta = 1); centre-of-mass frame")
-#: The arithmetic must resolve the verification threshold: verify_gap >= 10^(GAP_DIGITS_MARGIN - digits).
-GAP_DIGITS_MARGIN = 5
 
 
 def _points(points) -> tuple:
@@ -48,6 +46,14 @@ def _points(points) -> tuple:
     if len(set(points)) != len(points):
         raise ParameterError("r", [(p.r, p.eta) for p in points], "each (r, eta) point once")
     return points
+
+
+def default_climb_digits() -> int:
+    """The fewest ``--verify-digits`` that can work: what the default climb's depth needs (1e-60; a deeper
+    ``--verify-gap`` climbs deeper and needs more), :func:`~collapsecli.core.precision.digits_for_threshold`."""
+    from collapsecli.core.monte_carlo.verify import VerifyPlan
+
+    return digits_for_threshold(VerifyPlan().deep_gap)
 
 
 @dataclass(frozen=True)
@@ -89,7 +95,9 @@ class ProbabilityRun:
             fix("verify_max", None)
         if self.verify_digits is not None and not (isinstance(self.verify_digits, str)
                                                    and self.verify_digits.strip() == "auto"):
-            fix("verify_digits", parse_count("verify-digits", self.verify_digits, *VERIFY_DIGITS_RANGE))
+            # the climb always reaches 1e-60 or deeper (VerifyPlan.deep_gap): fewer digits than that needs never work
+            fix("verify_digits", parse_count("verify-digits", self.verify_digits, default_climb_digits(),
+                                             VERIFY_DIGITS_RANGE[1]))
         else:
             fix("verify_digits", None)
         gap = check_range("verify-gap", self.verify_gap, MIN_VERIFY_GAP, self.recipe.gap_threshold, hi_open=True)
@@ -97,9 +105,10 @@ class ProbabilityRun:
         fix("verify_max_collisions", parse_count("verify-max-collisions", self.verify_max_collisions,
                                                  *VERIFY_MAX_COLLISIONS_RANGE))
         deep = self.plan().deep_gap
-        if self.verify and self.verify_digits is not None and 10.0 ** (GAP_DIGITS_MARGIN - self.verify_digits) > deep:
-            raise ParameterError("verify-digits", self.verify_digits, f"verify-digits >= "
-                                 f"{digits_for_threshold(deep)} (the climb goes to gap {deep:g}; the arithmetic must "
+        needed = digits_for_threshold(deep)  # the ladder's one rule, also stated in --help
+        if self.verify and self.verify_digits is not None and self.verify_digits < needed:
+            raise ParameterError("verify-digits", self.verify_digits, f"{needed} <= verify-digits <= "
+                                 f"{VERIFY_DIGITS_RANGE[1]} (the climb goes to gap {deep:g}; the arithmetic must "
                                  "resolve it)")
 
     @classmethod
