@@ -90,8 +90,8 @@ VerifyMaxOption = Annotated[str, typer.Option("--verify-max", help="Candidates v
                                               f"or 0 <= verify-max <= 1e9.")]
 VerifyDigitsOption = Annotated[str, typer.Option("--verify-digits", help="Decimal digits of the mpmath climb: "
                                                  f"'auto' (enough for its depth) or {mc.default_climb_digits()} <= "
-                                                 f"verify-digits <= {mc.VERIFY_DIGITS_RANGE[1]} (the climb to 1e-60 "
-                                                 "needs 64; a deeper --verify-gap needs more).")]
+                                                 f"verify-digits <= {mc.VERIFY_DIGITS_RANGE[1]} (what the climb to "
+                                                 f"{mc.DEFAULT_CLIMB_GAP:g} needs; a deeper --verify-gap needs more).")]
 VerifyGapOption = Annotated[float, typer.Option("--verify-gap", help="Threshold of the first verification rung "
                                                 f"(double-double down to 1e-28, mpmath below), {mc.MIN_VERIFY_GAP:g} "
                                                 "<= verify-gap < --gap.")]

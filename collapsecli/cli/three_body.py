@@ -71,7 +71,7 @@ def three_body_command(
                                                    "degrees, 0 <= theta < 120 (default: 84.8 when no --scene or "
                                                    "--seed is given).")] = None,
     spectator_gap: Annotated[Optional[float], typer.Option("--spectator-gap", help="Eigenmode scene: initial gap "
-                                                           "of the spectator (units of R), 0 < gap <= 1 "
+                                                           "of the spectator (units of R), 0 < spectator-gap <= 1 "
                                                            f"(default {tb.EIGENMODE_GAP:g}).")] = None,
     off_mode: Annotated[Optional[float], typer.Option("--off-mode", help="Eigenmode scene: add this amount (0..10) of "
                                                       "a fixed unit direction orthogonal to the eigenmode, to watch "
