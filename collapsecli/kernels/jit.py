@@ -30,6 +30,8 @@ from pathlib import Path
 import numba
 from numba.core import event as numba_event
 
+from collapsecli._files import atomic_write_text
+
 _HERE = Path(__file__).resolve().parent
 
 
@@ -71,13 +73,11 @@ def guard_cache() -> None:
     with contextlib.suppress(OSError):
         if stamp.read_text() == digest:
             return
-    with contextlib.suppress(OSError):
+    with contextlib.suppress(OSError):  # FileWriteError is an OSError: a read-only install keeps its cache as is
         for cached in list(folder.glob("*.nbi")) + list(folder.glob("*.nbc")):
             cached.unlink(missing_ok=True)
         folder.mkdir(parents=True, exist_ok=True)
-        tmp = stamp.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(digest)
-        os.replace(tmp, stamp)
+        atomic_write_text(stamp, digest)  # the one atomic write of the project (collapsecli._files)
 
 
 guard_cache()
