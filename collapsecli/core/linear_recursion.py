@@ -169,8 +169,10 @@ def critical_cosine(inertia: float) -> float:
     """``(-3I + sqrt(9I^2 + 16))/2``: for eta -> 1 the positive eigenvalue dominates iff cos(theta) is below it.
 
     (Corrected eq. 11, DESIGN.md erratum 1: from ``lambda+ > -lambda-`` at first order, i.e. ``c^2 + 3Ic - 4 < 0``.)
-    Written as ``8 / (3I + sqrt(9I^2 + 16))`` to avoid cancellation at large I.
+    Written as ``8 / (3I + sqrt(9I^2 + 16))`` to avoid cancellation at large I. ``inertia`` > 0, else
+    :class:`ParameterError` (``I``).
     """
+    inertia = check_range("I", inertia, 0.0, None, lo_open=True)
     return 8.0 / (3.0 * inertia + math.sqrt(9.0 * inertia * inertia + 16.0))
 
 

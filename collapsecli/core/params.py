@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from collapsecli.core.errors import ParameterError
 
 #: Named values of the inertia coefficient I (moment about the centre / m R^2).
@@ -23,6 +25,8 @@ BODIES: dict[str, float] = {
 
 
 def _check_finite(name: str, value) -> float:
+    if isinstance(value, (bool, np.bool_)):  # True would pass as 1.0: a flag given where a number belongs
+        raise ParameterError(name, value, "a real number (not True or False)")
     try:
         x = float(value)
     except (TypeError, ValueError):

@@ -64,6 +64,27 @@ def member_seed(seed: int, member: int) -> int:
     return int(seq.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
 
 
+def replay_command(spec: EnsembleSpec) -> str:
+    """The ``collapse many-body`` command line that repeats member ``spec`` alone (a single run whose ``--seed`` is
+    the member's own initial-state seed, :func:`member_seed`, with the ensemble's physics and caps)."""
+    import shlex
+
+    s = spec.settings
+    argv = ["collapse", "many-body", "--n", str(spec.n), "--r", repr(spec.r), "--eta", repr(spec.eta),
+            "--I", repr(spec.inertia), "--nu", repr(spec.nu), "--seed", str(member_seed(spec.seed, spec.member)),
+            "--placement", spec.placement, "--gap", repr(s.gap_threshold)]
+    if s.max_collisions is not None:
+        argv += ["--max-collisions", str(s.max_collisions)]
+    if s.max_collisions_per_particle is not None:
+        argv += ["--max-cpp", repr(s.max_collisions_per_particle)]
+    if not s.rescale:
+        argv += ["--no-rescale"]
+    if s.tc:
+        argv += ["--tc", repr(s.tc), "--tc-tangential", s.tc_tangential]
+    argv += ["--verify-gap", repr(s.verify_gap)] if s.verify else ["--no-verify"]
+    return shlex.join(argv)
+
+
 def run_member(spec: EnsembleSpec) -> dict:
     """Run one ensemble member (module-level, for the back-end's workers); returns a small summary dict.
 
@@ -80,7 +101,8 @@ def run_member(spec: EnsembleSpec) -> dict:
         # Ctrl-C in this process (serial back-end): stop the whole ensemble, not just this member.
         raise KeyboardInterrupt
     v = res.verification
-    return {"r": spec.r, "member": spec.member, "status": status.value, "verdict": res.verdict,
+    return {"r": spec.r, "member": spec.member, "seed": member_seed(spec.seed, spec.member),
+            "replay": replay_command(spec), "status": status.value, "verdict": res.verdict,
             "verification": "off" if not spec.settings.verify else ("" if v is None else v.verdict),
             "collisions_per_particle": res.collisions_per_particle, "time": res.time,
             "distinct_disks": int(res.line.disks.size), "straightness": res.line.straightness,

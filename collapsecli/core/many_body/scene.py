@@ -199,6 +199,9 @@ def spatial_order(x: np.ndarray, y: np.ndarray, box: float) -> np.ndarray:
 
 
 def _check_scene_options(n, nu, placement, temperature) -> tuple[int, float, float]:
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer, float, np.floating)) or \
+            not math.isfinite(n) or n != int(n):  # 64.5 disks, True or "64" would be truncated or fail later
+        raise ParameterError("n", n, "a whole number of disks n >= 2")
     if int(n) < 2:
         raise ParameterError("n", n, "n >= 2")
     nu = check_area_fraction(nu)
@@ -225,6 +228,9 @@ def initial_state(n: int, nu: float = DEFAULT_NU, *, seed: int = 0, inertia: flo
     - Randomness: three independent streams (positions, velocities, spins) from ``SeedSequence(seed)``.
     """
     n, nu, temperature = _check_scene_options(n, nu, placement, temperature)
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
+        raise ParameterError("seed", seed, "a whole number 0 <= seed <= 2^63 - 1")
+    inertia = check_range("I", inertia, 0.0, None, lo_open=True)
     box = box_side(n, nu)
     cell_layout(box, n)
     s_pos, s_vel, s_spin = np.random.SeedSequence(int(seed)).spawn(3)

@@ -260,7 +260,7 @@ VERIFICATION_FIELDS = ("trial", "verdict", "status", "rungs", "collisions", "min
 
 
 def verification_columns(points: Sequence[PointResult], replay=None) -> dict:
-    """Columns of verification.csv: one row per verified candidate: its trigger (``trigger_theta_deg``,
+    """Columns of verification.csv, sorted by (point, trial): one row per verified candidate: its trigger (``trigger_theta_deg``,
     ``trigger_collisions`` of the float64 run), the Verification fields and, if ``replay(point, trial)`` is given,
     the command that replays the trial (``replay`` column)."""
     names = ("r", "eta", "trigger_theta_deg", "trigger_collisions", *VERIFICATION_FIELDS) + (
@@ -268,7 +268,9 @@ def verification_columns(points: Sequence[PointResult], replay=None) -> dict:
 
     def rows(p: PointResult):
         trigger = {c.trial: c for c in p.candidates}
-        for v in p.verifications:
+        # by trial: the verdicts arrive in chunk-completion order, which depends on the workers' timing; sorted,
+        # two identical runs write identical bytes (points keep the run's order)
+        for v in sorted(p.verifications, key=lambda v: v.trial):
             c = trigger.get(v.trial)
             yield (p.r, p.eta, c.theta_deg if c else math.nan, c.collisions if c else -1,
                    *(getattr(v, name) for name in VERIFICATION_FIELDS)) + (

@@ -522,7 +522,13 @@ def classify_candidate(params: CollisionParams, x, v, w, plan: VerifyPlan = Veri
                        trigger_theta: float = math.nan) -> Verification:
     """The ladder's verdict on the three-disk initial condition ``(x, v, w)`` (float64 (3, 2), (3, 2), (3,), as
     the float64 engine received it) at ``params`` (see the module docstring for the rule). ``trigger_theta``:
-    theta of the float64 trigger, for the region test's verdict ``trigger_theory`` (90 degrees if not given)."""
+    theta of the float64 trigger, for the region test's verdict ``trigger_theory`` (90 degrees if not given).
+    Validated like a scene (:class:`~collapsecli.core.three_body.Scene`: finite, three disks, no overlap): raises
+    :class:`~collapsecli.core.errors.ParameterError`."""
+    if not isinstance(params, CollisionParams):
+        raise tb.ParameterError("params", params, "a CollisionParams")
+    scene = tb.Scene(x, v, w, "candidate")  # the one check of a three-disk initial condition
+    x, v, w = scene.x, scene.v, scene.w
     theta = trigger_theta if math.isfinite(trigger_theta) else 90.0
     verdict = classify_rows(params, candidate_row(x, v, w, theta, trial), plan)[0]
     return verdict if math.isfinite(trigger_theta) else dataclasses.replace(verdict, trigger_theory="")
