@@ -20,6 +20,7 @@ from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, Quiet
 from collapsecli.core import monte_carlo as mc
 from collapsecli.core.backend import (DEFAULT_CONNECT_TIMEOUT, MAX_CONNECT_TIMEOUT, MAX_WORKERS,
                                       check_backend_options, open_backend)
+from collapsecli.core.precision import FLOAT64_GAP_LIMIT
 from collapsecli.core.run import Status
 
 #: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
@@ -121,6 +122,9 @@ def probability_command(
     workers = count_value(workers, "workers", 1, MAX_WORKERS)  # the shared count parser (1e0 notation too)
     check_backend_options(workers, scheduler, connect_timeout)
     session = Session("probability", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
+    if 0 < recipe.gap_threshold < FLOAT64_GAP_LIMIT:  # the validity table: float64 resolves gaps down to 1e-13
+        session.warn(f"--gap {recipe.gap_threshold:g} is below the {FLOAT64_GAP_LIMIT:g} that float64 resolves: "
+                     "trials that lose precision are undecided; p's interval counts them as 0 and as 1")
     checkpoint = session.path(mc.CHECKPOINT_NAME)
     if resume and not checkpoint.is_file():  # a script may always pass --resume: say that this run starts afresh
         session.warn(f"--resume: no checkpoint {mc.CHECKPOINT_NAME} in {out}; starting a new run")
@@ -181,6 +185,12 @@ def _report(session: Session, result: mc.ProbabilityResult) -> None:
         session.table("Every candidate verified on the precision ladder: real, deep transient, false alarm, "
                       "undecided (p_deep in probability.csv)", checks,
                       ("r", "eta", "real", "deep", "false", "undec", "p verified", "95% CI"))
+    for p in points:
+        if p.undecided_trials:
+            session.warn(f"r = {p.r:g}, eta = {p.eta:g}: {p.undecided_trials:,} of {p.trials:,} trials undecided "
+                         f"({p.precision_lost:,} precision_lost, {p.max_collisions:,} at --max-collisions): no "
+                         "evidence either way; the 95% CI counts them as non-collapses (low end) and as collapses "
+                         "(high end); probability.csv: undecided_trials")
     rate = result.trials_per_second
     session.info(f"{result.trials_computed:,} trials in {result.seconds:.2f} s"
                  + (f" ({rate:,.0f} trials/s" if math.isfinite(rate) else " (")

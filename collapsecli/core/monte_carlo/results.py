@@ -1,7 +1,11 @@
 """Results of a Monte Carlo sweep: running tallies per point, the published point results, and the tables.
 
 Statistics: ``p = collapses / trials`` with the Wilson score interval (:func:`collapsecli.core.stats.
-wilson_interval`, 95 %); for zero collapses the interval is ``[0, z^2 / (n + z^2)]``, the upper bound.
+wilson_interval`, 95 %); for zero collapses the interval is ``[0, z^2 / (n + z^2)]``, the upper bound. Trials the
+float64 engine could not decide (``precision_lost``, and ``max_collisions``: capped) are no evidence either way:
+the interval spans counting them as non-collapses (``p_low``) and as collapses (``p_high``); ``undecided_trials``
+counts them (:func:`spanning_interval`). The same holds for ``p_verified``, whose upper end also counts the
+undecided candidates.
 With verification (the default), every candidate is re-run on the precision ladder and classified
 (:mod:`collapsecli.core.monte_carlo.verify`): ``p_verified`` counts the real collapses, ``p_deep`` the deep
 transients (past the verification threshold, but not on a collapsing attractor), each with its Wilson interval;
@@ -74,7 +78,8 @@ class PointTally:
 class PointResult:
     """Collapse probability at one parameter point ``params`` (``r``, ``eta``, ``I`` read through).
 
-    ``p`` = collapses / trials by the separation criterion, ``p_low``/``p_high`` its Wilson 95 % interval.
+    ``p`` = collapses / trials by the separation criterion, ``p_low``/``p_high`` its Wilson 95 % interval, spanning
+    the ``undecided_trials`` (``precision_lost`` + ``max_collisions``) counted as non-collapses and as collapses.
     With verification: ``checked`` candidates were re-run on the precision ladder, ``real`` / ``deep_transients`` /
     ``false_alarms`` / ``undecided`` of them; ``verified_collapses`` = real count (exact when every candidate was
     checked, else the collapses scaled by real/checked) and ``p_verified`` with its interval (scaled likewise when
@@ -116,6 +121,7 @@ class PointResult:
     theta_hist_real: np.ndarray | None = None
     theta_hist_false: np.ndarray | None = None
     complete: bool = True  # every chunk of this point finished
+    undecided_trials: int = 0  # precision_lost + max_collisions: neither collapse nor not (p_high counts them)
 
     @property
     def r(self) -> float:
@@ -139,6 +145,15 @@ class PointResult:
         return {name: self.collision_hist[code] for name, code in OUTCOMES}
 
 
+def spanning_interval(k: int, undecided: int, n: int) -> tuple:
+    """``(low, high)``: the Wilson 95 % interval of ``k`` events in ``n`` trials when ``undecided`` further trials
+    could be either: low end with them counted as non-events, high end with them counted as events."""
+    low, high = wilson_interval(k, n)
+    if undecided:
+        high = wilson_interval(k + undecided, n)[1]
+    return low, high
+
+
 def _scaled(count: int, checked: int, k: int, n: int, low: float, high: float) -> tuple:
     """``(events, p, p_low, p_high)`` of ``count`` verdicts among ``checked`` of the ``k`` collapses in ``n`` trials:
     exact (Wilson) when every candidate was checked, else scaled by count/checked (both intervals combined)."""
@@ -157,8 +172,10 @@ def _theta_by_verdict(candidates, verifications, verdict: str) -> np.ndarray:
     return counts.astype(np.int64)
 
 
-def _verified_fields(k: int, n: int, low: float, high: float, candidates, verifications: Sequence[Verification]) -> dict:
-    """The verification fields of a point with ``k`` of ``n`` trials collapsed (interval ``low..high``)."""
+def _verified_fields(k: int, n: int, low: float, high: float, candidates, verifications: Sequence[Verification],
+                     undecided_trials: int = 0) -> dict:
+    """The verification fields of a point with ``k`` of ``n`` trials collapsed (interval ``low..high``); the upper
+    end of ``p_verified`` also counts the undecided candidates and the ``undecided_trials`` as collapses."""
     checked = len(verifications)
     tally = {name: sum(v.verdict == name for v in verifications)
              for name in ("real", "deep_transient", "false_alarm", "undecided")}
@@ -173,6 +190,13 @@ def _verified_fields(k: int, n: int, low: float, high: float, candidates, verifi
     if checked:
         (out["verified_collapses"], out["p_verified"], out["p_verified_low"],
          out["p_verified_high"]) = _scaled(tally["real"], checked, k, n, low, high)
+        open_ = tally["undecided"] + undecided_trials
+        if open_ and checked == k:  # every candidate checked: the exact spanning interval
+            out["p_verified_high"] = spanning_interval(tally["real"], open_, n)[1]
+        elif open_:  # sampled: the scaled upper end, plus that of the undecided (a sum of upper ends, conservative)
+            extra = _scaled(tally["undecided"], checked, k, n, low, high)[3] if tally["undecided"] else 0.0
+            trials_high = wilson_interval(undecided_trials, n)[1] if undecided_trials else 0.0
+            out["p_verified_high"] = min(1.0, out["p_verified_high"] + extra + trials_high)
         _, out["p_deep"], out["p_deep_low"], out["p_deep_high"] = _scaled(tally["deep_transient"], checked, k, n,
                                                                           low, high)
     return out
@@ -182,8 +206,9 @@ def point_result(tally: PointTally, run, verifications: Sequence[Verification] =
     """Turn the running tallies of a point of ``run`` (and verification verdicts) into a :class:`PointResult`."""
     n = tally.trials
     k = tally.outcome("collapsed")
-    low, high = wilson_interval(k, n) if n else (math.nan, math.nan)
-    fields = dict(
+    undecided = tally.outcome("precision_lost") + tally.outcome("max_collisions")
+    low, high = spanning_interval(k, undecided, n) if n else (math.nan, math.nan)
+    fields = dict(undecided_trials=undecided,
         params=tally.params, trials=n, **{name: tally.outcome(name) for name, _ in OUTCOMES},
         p=k / n if n else math.nan, p_low=low, p_high=high,
         mean_collisions=tally.total_collisions / n if n else math.nan,
@@ -191,7 +216,7 @@ def point_result(tally: PointTally, run, verifications: Sequence[Verification] =
         candidates=tuple(tally.candidates), complete=tally.chunks_done == run.n_chunks,
     )
     if verifications:
-        fields.update(_verified_fields(k, n, low, high, tally.candidates, verifications))
+        fields.update(_verified_fields(k, n, low, high, tally.candidates, verifications, undecided))
     elif run.verify and k == 0 and n:
         zeros = np.zeros(THETA_BINS, dtype=np.int64)
         fields.update(verified_collapses=0.0, p_verified=0.0, p_verified_low=0.0, p_verified_high=high, p_deep=0.0,
@@ -207,7 +232,8 @@ def point_result(tally: PointTally, run, verifications: Sequence[Verification] =
 PROBABILITY_COLUMNS = (
     ("r", "r"), ("eta", "eta"), ("I", "I"), ("trials", "trials"), ("collapses", "collapsed"), ("p", "p"),
     ("p_low", "p_low"), ("p_high", "p_high"), ("flew_apart", "flew_apart"), ("max_collisions", "max_collisions"),
-    ("precision_lost", "precision_lost"), ("mean_collisions", "mean_collisions"), ("checked", "checked"),
+    ("precision_lost", "precision_lost"), ("undecided_trials", "undecided_trials"),
+    ("mean_collisions", "mean_collisions"), ("checked", "checked"),
     ("real", "real"), ("deep_transients", "deep_transients"), ("false_alarms", "false_alarms"),
     ("undecided", "undecided"), ("verified_collapses", "verified_collapses"), ("p_verified", "p_verified"),
     ("p_verified_low", "p_verified_low"), ("p_verified_high", "p_verified_high"), ("p_deep", "p_deep"),
