@@ -492,7 +492,8 @@ def test_the_result_builds_every_table():
     assert set(tables) == {"probability.csv", "theta_hist.csv", "collisions_hist.csv"}  # no verification asked
     prob = tables["probability.csv"]
     assert list(prob) == ["r", "eta", "I", "trials", "collapses", "p", "p_low", "p_high", "flew_apart",
-                          "max_collisions", "precision_lost", "undecided_trials", "mean_collisions", "checked", "real", "deep_transients",
+                          "max_collisions", "precision_lost", "undecided_trials", "mean_collisions", "checked", "real",
+                          "deep_transients",
                           "false_alarms", "undecided", "verified_collapses", "p_verified", "p_verified_low",
                           "p_verified_high", "p_deep", "p_deep_low", "p_deep_high", "region_agreement", "complete"]
     assert prob["collapses"] == [p.collapsed for p in result.points] and prob["r"] == [0.02, 0.05]
