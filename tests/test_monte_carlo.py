@@ -363,12 +363,13 @@ def test_a_checkpoint_of_another_version_is_refused_in_one_line(tmp_path):
     path = tmp_path / mc.CHECKPOINT_NAME
     mc.estimate_probabilities(_small_run(), checkpoint=path)
     lines = path.read_text().splitlines()
-    # version 1 (before the verdicts travelled with the chunks) and a future version 3
-    for version in (1, 3):
-        path.write_text("\n".join([lines[0].replace('"version":2', f'"version":{version}'), *lines[1:]]) + "\n")
+    # version 1 (before the verdicts travelled with the chunks) and a future version 4 (3 adds line digests;
+    # 2, without them, is still read)
+    for version in (1, 4):
+        path.write_text("\n".join([lines[0].replace('"version":3', f'"version":{version}'), *lines[1:]]) + "\n")
         with pytest.raises(InputFileError) as info:
             mc.estimate_probabilities(_small_run(), checkpoint=path, resume=True)
-        assert f"line 1: checkpoint version {version}, this program reads version 2" in str(info.value)
+        assert f"line 1: checkpoint version {version}, this program reads versions 2, 3" in str(info.value)
     assert "\n" not in str(info.value)
 
 

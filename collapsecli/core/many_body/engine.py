@@ -8,6 +8,7 @@ nothing.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import zipfile
@@ -331,9 +332,20 @@ def save_checkpoint(path, engine: Engine, series: dict, next_sample: float, fals
     payload = {name: np.ascontiguousarray(getattr(engine, name)) for name in ENGINE_ARRAYS}
     payload.update({f"series_{name}": np.asarray(series[name][:k], dtype=float) for name in SERIES})
     payload.update({f"extra_{name}": np.asarray(v) for name, v in extra["arrays"].items()})
-    payload["meta"] = np.array(json.dumps(meta))
     payload["extra_meta"] = np.array(json.dumps(extra["meta"]))
+    meta["digest"] = checkpoint_digest(payload)  # an edit of any saved result is then refused on resume
+    payload["meta"] = np.array(json.dumps(meta))
     atomic_write(Path(path), lambda handle: np.savez(handle, **payload), binary=True)
+
+
+def checkpoint_digest(payload: dict) -> str:
+    """sha256 (first 32 hex digits) of a checkpoint's arrays (name, dtype, shape, bytes), ``meta`` left out."""
+    digest = hashlib.sha256()
+    for name in sorted(k for k in payload if k != "meta"):
+        a = np.ascontiguousarray(payload[name])
+        digest.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
+        digest.update(a.tobytes())
+    return digest.hexdigest()[:32]
 
 
 def load_checkpoint(path) -> Checkpoint:
@@ -345,6 +357,9 @@ def load_checkpoint(path) -> Checkpoint:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
             version = meta.get("version")
+            if "digest" in meta and meta["digest"] != checkpoint_digest({k: data[k] for k in data.files}):
+                raise InputFileError(path, "its saved results do not match the checkpoint's digest (edited); "
+                                           "resume only an unedited checkpoint")
             if version not in READABLE_VERSIONS:
                 raise InputFileError(path, f"checkpoint version {version!r}, this version reads "
                                            f"{', '.join(map(str, READABLE_VERSIONS))}")

@@ -19,6 +19,7 @@ number and its ``n_trials``.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -34,12 +35,18 @@ from collapsecli.core.params import CollisionParams
 
 CHECKPOINT_NAME = "checkpoint.jsonl"
 CHECKPOINT_KIND = "collapse-probability-checkpoint"
-CHECKPOINT_VERSION = 2
+CHECKPOINT_VERSION = 3
+#: Versions this program reads: 2 (lines without a digest, before 0.3) and 3 (each line carries its digest).
+READABLE_VERSIONS = (2, 3)
+#: Key of a chunk line's digest (version 3): an edit of any recorded result (a count, a verdict, an angle) no
+#: longer matches it and the checkpoint is refused.
+DIGEST_KEY = "digest"
 
 #: Keys of a chunk record: all required except the timings.
 _RECORD_KEYS = frozenset({"r", "eta", "chunk", "n_trials", "counts", "collision_hist", "theta_hist",
                           "total_collisions", "position_draws", "candidates", "verifications"})
-_OPTIONAL_RECORD_KEYS = frozenset({"seconds", "verify_seconds"})
+_TIMING_KEYS = frozenset({"seconds", "verify_seconds"})
+_OPTIONAL_RECORD_KEYS = _TIMING_KEYS | {DIGEST_KEY}
 #: Fields of a verification entry, in order, with their JSON kind ('int', 'real' (finite or null = NaN), 'str').
 VERIFICATION_KEYS = (("trial", "int"), ("verdict", "str"), ("status", "str"), ("rungs", "str"),
                      ("collisions", "int"), ("min_gap", "real"), ("theta_deg", "real"), ("lam", "real"),
@@ -62,7 +69,24 @@ def chunk_to_json(spec: ChunkSpec, result: ChunkResult) -> str:
               "candidates": [[c.trial, c.theta_deg, c.collisions] for c in result.candidates],
               "verifications": [_verification_to_json(v) for v in result.verifications],
               "seconds": result.seconds, "verify_seconds": result.verify_seconds}
+    record[DIGEST_KEY] = record_digest(record)
     return json.dumps(record, separators=(",", ":"), allow_nan=False)
+
+
+def _with_digest(line: str) -> str:
+    """A checked chunk line as version 3 writes it: with its digest (a version-2 line gains one on rewrite)."""
+    record = json.loads(line)
+    if DIGEST_KEY in record:
+        return line
+    record[DIGEST_KEY] = record_digest(record)
+    return json.dumps(record, separators=(",", ":"), allow_nan=False)
+
+
+def record_digest(record: dict) -> str:
+    """sha256 (first 32 hex digits) of a chunk record's canonical JSON, its digest left out."""
+    body = {k: v for k, v in record.items() if k != DIGEST_KEY}
+    text = json.dumps(body, separators=(",", ":"), sort_keys=True, allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
 def _verification_to_json(v: Verification) -> list:
@@ -279,7 +303,7 @@ def record_problem(record, run) -> str:
                or _candidates_problem(record, run, collapses) or _verifications_problem(record, run))
     if problem:
         return problem
-    for key in _OPTIONAL_RECORD_KEYS:
+    for key in _TIMING_KEYS:
         seconds = record.get(key, 0.0)
         if not _is_real(seconds) or seconds < 0:
             return f"{key} {seconds!r} is not a finite duration >= 0"
@@ -330,9 +354,10 @@ class Checkpoint:
             raise InputFileError(self.path, "not a collapse probability checkpoint (bad header line)") from None
         if not isinstance(header, dict) or header.get("kind") != CHECKPOINT_KIND:
             raise InputFileError(self.path, "not a collapse probability checkpoint")
-        if header.get("version") != CHECKPOINT_VERSION:
+        if header.get("version") not in READABLE_VERSIONS:
             raise InputFileError(self.path, f"line 1: checkpoint version {header.get('version')!r}, this program "
-                                 f"reads version {CHECKPOINT_VERSION}")
+                                 f"reads versions {', '.join(map(str, READABLE_VERSIONS))}")
+        self._needs_digest = header.get("version") >= 3
         if _current_names(header.get("signature")) != self.signature:
             theirs = _current_names(header.get("signature"))
             theirs = theirs if isinstance(theirs, dict) else {}
@@ -350,7 +375,7 @@ class Checkpoint:
         last = len(raw) - 1  # raw[last] is '' when the file ends with a newline, else an unterminated line
         for number, line in enumerate(raw[1:], start=2):
             if line.strip() and self._take(number, line, torn_ok=number - 1 == last):
-                kept.append(line)
+                kept.append(_with_digest(line))
         return kept
 
     def _take(self, number: int, line: str, torn_ok: bool) -> bool:
@@ -362,7 +387,10 @@ class Checkpoint:
                 return False
             raise InputFileError(self.path, f"line {number}: not a JSON chunk record; the checkpoint is "
                                  "damaged (remove it to start afresh)") from None
-        problem = record_problem(record, self.run)
+        problem = record_problem(record, self.run) if isinstance(record, dict) else "not a JSON object"
+        if not problem and (DIGEST_KEY in record or self._needs_digest) and \
+                record.get(DIGEST_KEY) != record_digest(record):
+            problem = "its recorded results do not match the line's digest (edited)"
         if problem:
             raise InputFileError(self.path, f"line {number}: {problem}; the checkpoint is damaged or was "
                                  "edited (remove it to start afresh)")
