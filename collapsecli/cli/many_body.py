@@ -361,8 +361,13 @@ def _report_single(session: Session, result) -> None:
     session.table(f"many-body: N={result.n}, r={p.r:g}, eta={p.eta:g}, I={p.I:g}, nu={result.nu:.4g}",
                   _summary_rows(result))
     session.info(result.message)
+    if result.snapshots_missed:
+        asked = ", ".join(f"{2.0 * c / result.n:g}" for c in result.snapshots_missed)
+        session.warn(f"--snapshots {asked} (collisions per disk) not taken: the run ended at "
+                     f"{result.collisions_per_particle:.6g} collisions per disk")
     if session.out is not None:
-        io.write_json(session.path("summary.json"), {**result.summary(), "passed_over_trigger_list": result.false_alarms})
+        io.write_json(session.path("summary.json"), {**result.summary(),
+                                                     "passed_over_trigger_list": result.false_alarms})
         session.files.append("summary.json")
 
 

@@ -182,7 +182,9 @@ def _report(session: Session, result: mc.ProbabilityResult) -> None:
                   f"gap < {run.recipe.gap_threshold:g}, seed {run.seed})", rows,
                   ("r", "eta", "collapses", "p", "95% CI"))
     if verified:
-        session.table("Every candidate verified on the precision ladder: real, deep transient, false alarm, "
+        which = ("Every candidate" if run.verify_max is None else
+                 f"The first {run.verify_max:,} candidates of each chunk (p verified scaled by their real share)")
+        session.table(f"{which} verified on the precision ladder: real, deep transient, false alarm, "
                       "undecided (p_deep in probability.csv)", checks,
                       ("r", "eta", "real", "deep", "false", "undec", "p verified", "95% CI"))
     for p in points:

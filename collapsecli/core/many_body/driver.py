@@ -243,6 +243,8 @@ class ManyBodyResult:
     snapshots: tuple = ()
     verification: Optional[ClusterVerification] = None
     verify_seconds: float = 0.0
+    #: Snapshots asked for (collision counts) that the run ended before reaching.
+    snapshots_missed: tuple = ()
 
     @property
     def verified_verdict(self) -> str:
@@ -378,6 +380,7 @@ class _Run:
         self.snapshot_plan = [due for due in settings.snapshot_collisions(self.n)
                               if due > engine.collisions or (due == engine.collisions and due not in taken)]
         self.wall_before = 0.0 if restored is None else restored.wall_time
+        self.collisions_before = engine.collisions  # a resumed run's rates count this segment's collisions only
         self.started = self.last_saved = _time.perf_counter()
         self.trigger, self.confirmation, self.verification = None, None, None
         # Verification: engine copies at chunk starts (SnapshotKeeper), and counts of the optional verifications.
@@ -513,7 +516,7 @@ class _Run:
         c = e.collisions
         return Progress("collisions", c, None, "coll", elapsed, {
             "collisions": c, "collisions_per_particle": 2.0 * c / self.n, "time": e.time, "t_tr": t_tr,
-            "t_rot": t_rot, "collisions_per_second": c / max(elapsed, 1e-9),
+            "t_rot": t_rot, "collisions_per_second": (c - self.collisions_before) / max(elapsed, 1e-9),
             "passed_over_triggers": len(self.false_alarms)})
 
     def _detail(self, status: Status) -> str:
@@ -543,6 +546,10 @@ class _Run:
                 message += f"; verification: {self.verification.word} ({self.verification.reason})"
         if self.false_alarms:
             message += f"; {len(self.false_alarms)} unconfirmed trigger(s) passed over"
+        missed = [c for c in self.snapshot_plan if c > e.collisions]
+        if missed:
+            message += (f"; {len(missed)} snapshot(s) asked for were not reached (the run ended at "
+                        f"{2.0 * e.collisions / self.n:.6g} collisions per disk)")
         if e.tc.active:
             share = e.tc_elastic / e.collisions if e.collisions else 0.0
             message += (f"; the TC model (t_c = {e.tc.contact_time:g}, {e.tc.tangential}) made {e.tc_elastic} "
@@ -555,7 +562,8 @@ class _Run:
             state=final, events=events, energy={k: np.asarray(v) for k, v in self.series.items()
                                                 if e.tc.active or k != "tc_elastic"}, line=line,
             counts=e.counts(), worst_contact_gap=e.worst_contact_gap, wall_time=wall,
-            collisions_per_second=e.collisions / max(wall - self.verify_seconds, 1e-9), tc=e.tc,
+            collisions_per_second=(e.collisions - self.collisions_before) / max(wall - self.verify_seconds, 1e-9),
+            tc=e.tc, snapshots_missed=tuple(int(c) for c in self.snapshot_plan if c > e.collisions),
             tc_elastic=e.tc_elastic,
             would_be=tuple(self.would_be), would_be_count=self.would_be_count, snapshots=tuple(self.snapshots),
             verification=self.verification, verify_seconds=self.verify_seconds)
