@@ -723,6 +723,28 @@ def _run_rung(params: CollisionParams, scene: Scene, settings: RunSettings, obse
                    _time.perf_counter() - started)
 
 
+def _physics_message(params: CollisionParams, scene: Scene, status: Status, final_theta: float) -> str:
+    """The status's message, with what it does not show: a trigger at r = 1 is no inelastic collapse; an eigenmode
+    start that flies apart where the linear theory says collapse left the flat-surface regime (its normals
+    turned)."""
+    if status is Status.COLLAPSED and params.r == 1.0:
+        return ("the separation criterion fired (the gap of the next colliding pair fell below the threshold), "
+                "but at r = 1 no energy is lost in the normal direction and the linear theory forbids collapse "
+                "(lambda^3 > r cannot hold): a near-contact of three disks, not an inelastic collapse")
+    return status.message + _flat_surface_note(params, scene, status, final_theta)
+
+
+def _flat_surface_note(params: CollisionParams, scene: Scene, status: Status, final_theta: float) -> str:
+    if status is Status.FLEW_APART and scene.kind == "eigenmode":
+        start = float(scene.info.get("theta_deg", math.nan))
+        if analyse(params, start).collapse_possible:
+            return (f"; the linear theory says collapse at theta = {start:g} deg, but the start left the "
+                    f"flat-surface regime: the normals turned (theta {start:g} -> {final_theta:.4g} deg) before the "
+                    "cascade settled on the mode; a smaller "
+                    "--spectator-gap (e.g. 1e-5) keeps the geometry flat for longer")
+    return ""
+
+
 def _result(params, scene, settings, path, outcome: LoopOutcome, energies, elapsed) -> ThreeBodyResult:
     """The :class:`ThreeBodyResult` of a finished loop: sequence, final geometry, fit, message."""
     status = outcome.status
@@ -735,7 +757,7 @@ def _result(params, scene, settings, path, outcome: LoopOutcome, energies, elaps
         central, theta = int(sequence[-1, COL_CENTRAL]), float(sequence[-1, COL_THETA])
     else:
         central, theta = -1, math.nan
-    message = status.message
+    message = _physics_message(params, scene, status, theta)
     if status is Status.PRECISION_LOST:
         message += f" ({arithmetic_name(settings.digits)}; use more --digits to follow the collapse deeper)"
     if path.frame != CENTRE_OF_MASS:
