@@ -1,7 +1,7 @@
-"""The README's console examples show what the tool prints: each command is run and the lines shown below it
-must appear in its output, in order.
+"""The console examples of README.md and docs/*.md show what the tool prints: each command is run and the lines
+shown below it must appear in its output, in order.
 
-A console block in README.md (```console) holds ``$ collapse ...`` lines, each followed by an excerpt of what
+A console block (```console) in README.md or a page of docs/ holds ``$ collapse ...`` lines, each followed by an excerpt of what
 that command prints (``...`` marks left-out lines). Each command with an excerpt is run here at the width the
 examples are shown at (``COLUMNS`` = :data:`WIDTH`) and every excerpt line must match a line of its stderr or
 its stdout, in order within each stream. Rich table rows are compared cell by cell (column padding follows the
@@ -25,9 +25,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+#: Every page whose console blocks are checked: the front page and the documentation.
+PAGES = (README, *sorted((ROOT / "docs").glob("*.md")))
 #: Terminal width the README examples are shown at (rich wraps table cells and titles to it).
 WIDTH = 120
-#: The comment that precedes each checked console block in README.md.
+#: The comment that precedes each checked console block.
 MARKER = "<!-- console output checked by tests/test_readme_examples.py -->"
 
 #: What varies between two runs of the same command, and how it is masked (applied to both sides).
@@ -94,23 +96,25 @@ def _normal(line: str):
 
 
 def examples():
-    """(line number, command, [excerpt lines]) for every README console command with an excerpt."""
-    lines = README.read_text().splitlines()
+    """(page:line, command, [excerpt lines]) for every console command with an excerpt in :data:`PAGES`."""
     found = []
-    inside = False
-    for number, line in enumerate(lines, 1):
-        if line.startswith("```"):
-            inside = line.strip() == "```console"
-            if inside:
-                assert lines[number - 2].strip() == MARKER, f"README.md:{number}: console block without {MARKER}"
-            continue
-        if not inside:
-            continue
-        if line.startswith("$ "):
-            found.append((number, line[2:].strip(), []))
-        elif line.strip() and line.strip() != "..." and found:
-            found[-1][2].append(line)
-    return [(n, cmd, shown) for n, cmd, shown in found if shown]
+    for page in PAGES:
+        lines = page.read_text().splitlines()
+        name = str(page.relative_to(ROOT))
+        inside = False
+        for number, line in enumerate(lines, 1):
+            if line.startswith("```"):
+                inside = line.strip() == "```console"
+                if inside:
+                    assert lines[number - 2].strip() == MARKER, f"{name}:{number}: console block without {MARKER}"
+                continue
+            if not inside:
+                continue
+            if line.startswith("$ "):
+                found.append((f"{name}:{number}", line[2:].strip(), []))
+            elif line.strip() and line.strip() != "..." and found:
+                found[-1][2].append(line)
+    return [(where, cmd, shown) for where, cmd, shown in found if shown]
 
 
 EXAMPLES = examples()
@@ -119,16 +123,22 @@ EXAMPLES = examples()
 def test_the_readme_has_examples_to_check():
     commands = [cmd for _, cmd, _ in EXAMPLES]
     assert len(commands) >= 8, commands
+    front = [cmd for where, cmd, _ in EXAMPLES if where.startswith("README.md:")]
     for name in ("eigen", "region", "three-body", "probability", "many-body"):
-        assert any(cmd.startswith(f"collapse {name} ") for cmd in commands), name
+        assert any(cmd.startswith(f"collapse {name} ") for cmd in front), name  # one per command on the front page
+
+
+def test_the_front_page_stays_short():
+    """The README is a front page a newcomer reads in five minutes (issue 26): at most ~150 lines."""
+    assert len(README.read_text().splitlines()) <= 150
 
 
 def _params():
-    for number, cmd, shown in EXAMPLES:
+    for where, cmd, shown in EXAMPLES:
         marks = [pytest.mark.jit] if cmd.startswith(NEEDS_JIT) else []
         if PAPER_SCALE.search(cmd):
             marks.append(pytest.mark.slow)
-        yield pytest.param(cmd, shown, id=f"README.md:{number}", marks=marks)
+        yield pytest.param(cmd, shown, id=where, marks=marks)
 
 
 def _match(shown: list[str], streams: dict[str, list[str]]) -> list[str]:
@@ -157,7 +167,7 @@ def test_readme_example_matches_the_tool(command, shown, tmp_path):
                          env=env)
     assert run.returncode == 0, run.stderr[-2000:]
     missing = _match(shown, {"stderr": run.stderr.splitlines(), "stdout": run.stdout.splitlines()})
-    assert not missing, ("README lines the tool no longer prints:\n" + "\n".join(missing)
+    assert not missing, ("example lines the tool no longer prints:\n" + "\n".join(missing)
                          + "\n--- the tool printed (stderr):\n" + run.stderr + "\n--- (stdout):\n" + run.stdout[:3000])
 
 
