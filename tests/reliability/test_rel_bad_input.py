@@ -101,7 +101,7 @@ def _cases():
         add("probability", ["--connect-timeout", v], "--connect-timeout", "> 0")
     add("probability", ["--resume"], "--resume", "--out")
     add("probability", ["--verify-max", "-1"], "--verify-max")
-    add("probability", ["--verify-digits", "5"], "--verify-digits", "20 <= verify-digits")
+    add("probability", ["--verify-digits", "5"], "--verify-digits", "64 <= verify-digits")
     for v in ("-1", "1", NAN):
         add("probability", ["--verify-gap", v], "--verify-gap")
 

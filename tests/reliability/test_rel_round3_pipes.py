@@ -13,7 +13,7 @@ import subprocess
 import pytest
 
 from conftest import COLLAPSE, COMMANDS, ERROR_PREFIX, subprocess_env
-from round2_helpers import unlisted_files
+from round2_helpers import representatives, unlisted_files
 
 #: Commands with data on stdout, and the format each is asked for.
 STDOUT_COMMANDS = [(name, fmt) for name, spec in COMMANDS.items() if spec.get("format", True)
@@ -29,8 +29,14 @@ def _pipeline(argv: list[str], reader: str, tmp_path) -> tuple[int, str]:
     return run.returncode, (tmp_path / "err").read_text()
 
 
-@pytest.mark.parametrize("reader", READERS)
-@pytest.mark.parametrize("command, fmt", STDOUT_COMMANDS)
+#: Every command with every format and reader under ``-m slow``; by default each command once (the mechanism lives
+#: in one place, ``run_command``; each command's own stdout code path is still run once).
+CASES = representatives([(c, f, r) for c, f in STDOUT_COMMANDS for r in READERS],
+                        keep=[(c, f, r) for k, (c, f) in enumerate(STDOUT_COMMANDS) if f == "csv"
+                              for r in [READERS[k // 2 % 2]]] + [("three-body", "json", "true")])
+
+
+@pytest.mark.parametrize("command, fmt, reader", CASES)
 def test_a_reader_that_leaves_early_loses_no_file(command, fmt, reader, tmp_path):
     out = tmp_path / "out"
     argv = [command, *COMMANDS[command]["cheap"], "--format", fmt]
