@@ -265,7 +265,7 @@ def test_version_1_checkpoint_resumes_as_a_run_without_tc(tmp_path):
                                                                          "extra_meta")}
     meta = json.loads(str(payload["meta"]))
     meta["version"] = 1
-    del meta["tc"], meta["tc_tangential"]
+    del meta["tc"], meta["tc_tangential"], meta["digest"]  # none of these existed in version 1
     payload["meta"] = np.array(json.dumps(meta))
     payload["counters"] = payload["counters"][:mbk.N_COUNTERS - 1]
     old = tmp_path / "old.npz"
