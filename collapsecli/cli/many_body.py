@@ -68,8 +68,9 @@ EventsOption = Annotated[str, typer.Option("--events", metavar="INTEGER", help="
 StateOption = Annotated[Optional[Path], typer.Option(
     "--state", help="Start a NEW run from a configuration state.csv (x, y, vx, vy, omega) or state.npz (the same "
     "arrays; what a run of more than 100,000 disks writes): fresh predictions, "
-    "clock and counters, so it does not repeat the run that wrote it; the box side comes from metadata.json "
-    "beside it (its n must match), else from --nu. To continue a run, use --resume.")]
+    "clock and counters, so it does not repeat the run that wrote it; the box side comes from the file's box "
+    "column, else from metadata.json beside it (its n must match), else from --nu (with a warning). '-' reads "
+    "standard input. To continue a run, use --resume.")]
 ResumeOption = Annotated[bool, typer.Option(
     "--resume", help="Continue the run saved in --out DIR (checkpoint.npz: every engine array, clock, velocity "
     "scale, time origin, counters, event queue; written every 30 s, at the end and on Ctrl-C / SIGTERM) bit for "

@@ -36,7 +36,7 @@ or precision_lost (the arithmetic no longer resolves the gaps: use more --digits
 Scenes (one of): --theta DEG (default 84.8): disks 1 and 2 next to disk 0 at angle theta, velocities on the
 dominant eigenmode of the linear recursion (--off-mode starts off it, --spectator-gap sets the
 spectator's initial gap);
---scene FILE: a JSON or CSV file with x, y, vx, vy (and w) for three disks; --seed S (with --trial N): one
+--scene FILE: a JSON or CSV file with x, y, vx, vy (and the spin omega, alias w) for three disks; --seed S (with --trial N): one
 random initial condition drawn exactly as `collapse probability --seed S` draws trial N. A replay takes
 every option that changes that run's random stream under the same name: --chunk-size and --nu (and --I, --eta:
 spins are drawn only for eta < 1); verification.csv of `collapse probability --verify` gives the full line.
@@ -77,7 +77,8 @@ def three_body_command(
                                                       "a fixed unit direction orthogonal to the eigenmode, to watch "
                                                       "the approach to it (default 0).")] = None,
     scene_file: Annotated[Optional[Path], typer.Option("--scene", help="Scene file (JSON or CSV) with x, y, vx, vy "
-                                                       "and optionally w of three disks.")] = None,
+                                                       "and optionally the spin omega (alias w) of three disks; '-' "
+                                                       "reads standard input.")] = None,
     seed: Annotated[Optional[str], typer.Option("--seed", metavar="INTEGER", help="Scene of a Monte Carlo trial: "
                                                 "the root seed of `collapse probability`, 0 <= seed <= 2^63 - 1.")]
     = None,

@@ -123,7 +123,7 @@ def scene_problem(x: np.ndarray, v: np.ndarray, w: np.ndarray) -> str | None:
     down to ``-CONTACT_ULPS eps S``, the kernel's own allowance).
     """
     if x.shape != (3, 2) or v.shape != (3, 2) or w.shape != (3,):
-        return f"need exactly 3 disks with x, y, vx, vy (and optionally w); got positions of shape {x.shape}"
+        return f"need exactly 3 disks with x, y, vx, vy (and optionally omega); got positions of shape {x.shape}"
     for name, a in (("position", x), ("velocity", v), ("spin", w)):
         if not np.all(np.isfinite(a)):
             return f"a {name} is not a finite number"

@@ -1,6 +1,6 @@
 """User scene and state files: what a run starts from, read from and written to disk.
 
-- three-body scene files (:func:`load_scene`): JSON or CSV with x, y, vx, vy (and w) for three disks;
+- three-body scene files (:func:`load_scene`): JSON or CSV with x, y, vx, vy (and the spin omega, alias w) for three disks;
 - many-body state files: ``state.csv`` with the columns ``x, y, vx, vy, omega``, or ``state.npz`` with the same
   arrays (what a run above ``STATE_CSV_MAX_N`` disks writes) (:func:`read_state`, :func:`write_state`), the box
   side from the ``metadata.json`` beside the file.
