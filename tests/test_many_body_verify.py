@@ -10,6 +10,7 @@ float64 trigger and separates two decades deeper -> 'false_alarm' at the depth t
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -60,10 +61,15 @@ def test_isolated_twin_repeats_the_three_body_twin():
     """3 disks, Fig. 2's eigenmode: the generic cluster engine in mpmath gives the three-body twin's collisions
     (pairs, times) and, shifted by one, its next-collision gaps (ours: the pair's gap right after the previous
     collision), within the round-off allowance, down to 1e-28."""
-    scene = tb.eigenmode_scene(FIG2, FIG2_THETA, 1e-3).centre_of_mass()
+    # the float64 start, centred in mpmath as the three-body twin centres it (a float64 centring rounds the
+    # contact distance 2 of the colliding pair, which the 41-digit twin then sees as an overlap)
+    scene = dataclasses.replace(tb.eigenmode_scene(FIG2, FIG2_THETA, 1e-3), exact=None)
     ref = tb.run_three_body(FIG2, scene, tb.RunSettings(gap_threshold=1e-300, digits=DIGITS, max_collisions=38))
     with mpmath.workdps(DIGITS):
         x, y, vx, vy, w = _mp_lists(scene.x, scene.v, scene.w)
+        for q in (x, y, vx, vy):
+            mean = sum(q) / 3
+            q[:] = [a - mean for a in q]
         run = mv.run_isolated(x, y, vx, vy, w, FIG2, verify_gap=1e-300, deep_gap=1e-300, max_collisions=38,
                               number=mpmath.mpf)
     seq = ref.sequence
