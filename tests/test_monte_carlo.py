@@ -374,6 +374,8 @@ def test_a_checkpoint_of_another_version_is_refused_in_one_line(tmp_path):
 
 
 def test_a_chunk_recorded_twice_must_agree_with_itself(tmp_path):
+    from collapsecli.core.monte_carlo.ledger import record_digest
+
     run = _small_run()
     reference = _tallies(mc.estimate_probabilities(run))
     path = tmp_path / mc.CHECKPOINT_NAME
@@ -381,10 +383,12 @@ def test_a_chunk_recorded_twice_must_agree_with_itself(tmp_path):
     lines = path.read_text().splitlines()
     again = json.loads(lines[1])
     again["seconds"] = 123.0  # a re-run of the same chunk differs only in its timing: accepted
+    again["digest"] = record_digest(again)  # as the re-run writes it (an edit would not match its digest)
     path.write_text("\n".join([*lines, json.dumps(again)]) + "\n")
     assert _tallies(mc.estimate_probabilities(run, checkpoint=path, resume=True)) == reference
     lines = path.read_text().splitlines()
     again["position_draws"] += 1  # a consistent record on its own, but not the same chunk's tallies
+    again["digest"] = record_digest(again)
     path.write_text("\n".join([*lines, json.dumps(again)]) + "\n")
     with pytest.raises(InputFileError, match=r"line \d+: chunk 0 .* recorded twice with different tallies"):
         mc.estimate_probabilities(run, checkpoint=path, resume=True)
