@@ -363,16 +363,19 @@ def test_a_checkpoint_of_another_version_is_refused_in_one_line(tmp_path):
     path = tmp_path / mc.CHECKPOINT_NAME
     mc.estimate_probabilities(_small_run(), checkpoint=path)
     lines = path.read_text().splitlines()
-    # version 1 (before the verdicts travelled with the chunks) and a future version 3
-    for version in (1, 3):
-        path.write_text("\n".join([lines[0].replace('"version":2', f'"version":{version}'), *lines[1:]]) + "\n")
+    # version 1 (before the verdicts travelled with the chunks) and a future version 4 (3 adds line digests;
+    # 2, without them, is still read)
+    for version in (1, 4):
+        path.write_text("\n".join([lines[0].replace('"version":3', f'"version":{version}'), *lines[1:]]) + "\n")
         with pytest.raises(InputFileError) as info:
             mc.estimate_probabilities(_small_run(), checkpoint=path, resume=True)
-        assert f"line 1: checkpoint version {version}, this program reads version 2" in str(info.value)
+        assert f"line 1: checkpoint version {version}, this program reads versions 2, 3" in str(info.value)
     assert "\n" not in str(info.value)
 
 
 def test_a_chunk_recorded_twice_must_agree_with_itself(tmp_path):
+    from collapsecli.core.monte_carlo.ledger import record_digest
+
     run = _small_run()
     reference = _tallies(mc.estimate_probabilities(run))
     path = tmp_path / mc.CHECKPOINT_NAME
@@ -380,10 +383,12 @@ def test_a_chunk_recorded_twice_must_agree_with_itself(tmp_path):
     lines = path.read_text().splitlines()
     again = json.loads(lines[1])
     again["seconds"] = 123.0  # a re-run of the same chunk differs only in its timing: accepted
+    again["digest"] = record_digest(again)  # as the re-run writes it (an edit would not match its digest)
     path.write_text("\n".join([*lines, json.dumps(again)]) + "\n")
     assert _tallies(mc.estimate_probabilities(run, checkpoint=path, resume=True)) == reference
     lines = path.read_text().splitlines()
     again["position_draws"] += 1  # a consistent record on its own, but not the same chunk's tallies
+    again["digest"] = record_digest(again)
     path.write_text("\n".join([*lines, json.dumps(again)]) + "\n")
     with pytest.raises(InputFileError, match=r"line \d+: chunk 0 .* recorded twice with different tallies"):
         mc.estimate_probabilities(run, checkpoint=path, resume=True)
@@ -492,7 +497,8 @@ def test_the_result_builds_every_table():
     assert set(tables) == {"probability.csv", "theta_hist.csv", "collisions_hist.csv"}  # no verification asked
     prob = tables["probability.csv"]
     assert list(prob) == ["r", "eta", "I", "trials", "collapses", "p", "p_low", "p_high", "flew_apart",
-                          "max_collisions", "precision_lost", "mean_collisions", "checked", "real", "deep_transients",
+                          "max_collisions", "precision_lost", "undecided_trials", "mean_collisions", "checked", "real",
+                          "deep_transients",
                           "false_alarms", "undecided", "verified_collapses", "p_verified", "p_verified_low",
                           "p_verified_high", "p_deep", "p_deep_low", "p_deep_high", "region_agreement", "complete"]
     assert prob["collapses"] == [p.collapsed for p in result.points] and prob["r"] == [0.02, 0.05]

@@ -47,8 +47,12 @@ DECISION_MARGIN = 1e-6
 
 
 def _digests(result, tmp_path) -> dict:
+    """The digests of the run's CSV files as recorded; state.csv without the box column it gained later (0.3:
+    the box side on every row, a constant of the run, not of the dynamics)."""
     out = {}
     for name, columns in result.tables().items():
+        if name == "state.csv":
+            columns = {k: v for k, v in columns.items() if k != "box"}
         io.write_csv(tmp_path / name, columns)
         out[name] = hashlib.sha256((tmp_path / name).read_bytes()).hexdigest()[:16]
     return out
@@ -266,7 +270,7 @@ def test_version_1_checkpoint_resumes_as_a_run_without_tc(tmp_path):
                                                                          "extra_meta")}
     meta = json.loads(str(payload["meta"]))
     meta["version"] = 1
-    del meta["tc"], meta["tc_tangential"]
+    del meta["tc"], meta["tc_tangential"], meta["digest"]  # none of these existed in version 1
     payload["meta"] = np.array(json.dumps(meta))
     payload["counters"] = payload["counters"][:mbk.N_COUNTERS - 1]
     old = tmp_path / "old.npz"

@@ -22,12 +22,12 @@ import typer
 from collapsecli import io
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, SeedOption, Session,
                                     OptionConflict, VerboseOption, count_value, parse_values, refuse_typed,
-                                    run_command, seed_value)
+                                    run_command, seed_value, typed_options)
 from collapsecli.core import many_body as mb
 from collapsecli.core.errors import ParameterError, RunError
 from collapsecli.core.params import CollisionParams, inertia_coefficient
 from collapsecli.core.run import Progress
-from collapsecli.io.scenes import read_state
+from collapsecli.io.scenes import BOX_FROM_NU, read_state_and_box_source
 
 #: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
 OUTPUT_FILES = ("state.csv", "events.csv", "energy.csv", "summary.json", "fig6.png", "cooling.png", "ensemble.csv",
@@ -68,8 +68,9 @@ EventsOption = Annotated[str, typer.Option("--events", metavar="INTEGER", help="
 StateOption = Annotated[Optional[Path], typer.Option(
     "--state", help="Start a NEW run from a configuration state.csv (x, y, vx, vy, omega) or state.npz (the same "
     "arrays; what a run of more than 100,000 disks writes): fresh predictions, "
-    "clock and counters, so it does not repeat the run that wrote it; the box side comes from metadata.json "
-    "beside it (its n must match), else from --nu. To continue a run, use --resume.")]
+    "clock and counters, so it does not repeat the run that wrote it; the box side comes from the file's box "
+    "column, else from metadata.json beside it (its n must match), else from --nu (with a warning). '-' reads "
+    "standard input. To continue a run, use --resume.")]
 ResumeOption = Annotated[bool, typer.Option(
     "--resume", help="Continue the run saved in --out DIR (checkpoint.npz: every engine array, clock, velocity "
     "scale, time origin, counters, event queue; written every 30 s, at the end and on Ctrl-C / SIGTERM) bit for "
@@ -191,7 +192,7 @@ def _job(n, r, eta, inertia, nu, seed, settings: mb.RunSettings, placement, stat
                                  "memory budget", "the cell grid of the box grows as N / nu")
         mb.check_disk_count(n, nu)
     s = settings
-    parameters = {"n": n, "r": list(r_values), "eta": eta, "I": inertia, "nu": nu, "threshold": s.gap_threshold,
+    parameters = {"n": n, "r": list(r_values), "eta": eta, "I": inertia, "nu": nu, "gap_threshold": s.gap_threshold,
                   "max_collisions": s.max_collisions, "max_cpp": s.max_collisions_per_particle or 0.0,
                   "max_wall": s.max_wall_time, "events": s.keep_events, "placement": placement,
                   "rescale": s.rescale, "stop_on_false_alarm": s.stop_on_false_alarm,
@@ -239,7 +240,8 @@ def many_body_command(n: NOption = "1024", r: ROption = "0.7", eta: EtaOption = 
     job = _job(n, r, eta, inertia, nu, seed, settings, placement, state, resume, seeds, workers, scheduler, out)
     if resume:  # the physics and the scene come from the checkpoint: a typed value would be ignored
         refuse_typed({"n": ("n", n), "r": ("r", r), "eta": ("eta", eta), "inertia": ("I", inertia), "nu": ("nu", nu),
-                      "seed": ("seed", seed), "placement": ("placement", placement)},
+                      "seed": ("seed", seed), "placement": ("placement", placement), "tc": ("tc", tc),
+                      "tc_tangential": ("tc-tangential", tc_tangential)},
                      "not with --resume: the run continues with the value in its checkpoint")
     if job.is_ensemble:
         _ensemble(session, job)
@@ -261,7 +263,8 @@ def _start(job: ManyBodyJob, out) -> tuple:
         return p, None, saved, parameters
     params = CollisionParams(job.r_values[0], job.eta, job.inertia)
     if job.state is not None:
-        scene = read_state(job.state, nu=job.nu)
+        scene, box_from = read_state_and_box_source(job.state, nu=job.nu)
+        parameters["box_from"] = box_from
     else:
         scene = mb.initial_state(job.n, job.nu, seed=job.seed, inertia=job.inertia, rotating=params.rotating,
                                  placement=job.placement)
@@ -276,6 +279,9 @@ def _progress_text(p: Progress) -> str:
 
 def _single(session: Session, job: ManyBodyJob) -> None:
     params, scene, saved, parameters = _start(job, session.out)
+    if parameters.get("box_from") == BOX_FROM_NU and "nu" not in typed_options(["nu"]):
+        session.warn(f"{job.state} records no box side (no 'box' column, no metadata.json beside it): it runs in the "
+                     f"box of --nu {job.nu:g}, side {scene.box:.6g}; give --nu if that is not its box")
     checkpoint = session.path(mb.CHECKPOINT_NAME)
 
     def run():
@@ -370,8 +376,13 @@ def _report_single(session: Session, result) -> None:
     session.table(f"many-body: N={result.n}, r={p.r:g}, eta={p.eta:g}, I={p.I:g}, nu={result.nu:.4g}",
                   _summary_rows(result))
     session.info(result.message)
+    if result.snapshots_missed:
+        asked = ", ".join(f"{2.0 * c / result.n:g}" for c in result.snapshots_missed)
+        session.warn(f"--snapshots {asked} (collisions per disk) not taken: the run ended at "
+                     f"{result.collisions_per_particle:.6g} collisions per disk")
     if session.out is not None:
-        io.write_json(session.path("summary.json"), {**result.summary(), "false_alarm_list": result.false_alarms})
+        io.write_json(session.path("summary.json"), {**result.summary(),
+                                                     "passed_over_trigger_list": result.false_alarms})
         session.files.append("summary.json")
 
 

@@ -37,7 +37,7 @@ or precision_lost (the arithmetic no longer resolves the gaps: use more --digits
 Scenes (one of): --theta DEG (default 84.8): disks 1 and 2 next to disk 0 at angle theta, velocities on the
 dominant eigenmode of the linear recursion (--off-mode starts off it, --spectator-gap sets the
 spectator's initial gap);
---scene FILE: a JSON or CSV file with x, y, vx, vy (and w) for three disks; --seed S (with --trial N): one
+--scene FILE: a JSON or CSV file with x, y, vx, vy (and the spin omega, alias w) for three disks; --seed S (with --trial N): one
 random initial condition drawn exactly as `collapse probability --seed S` draws trial N. A replay takes
 every option that changes that run's random stream under the same name: --chunk-size and --nu (and --I, --eta:
 spins are drawn only for eta < 1); verification.csv of `collapse probability --verify` gives the full line.
@@ -80,7 +80,7 @@ def three_body_command(
                                                    "degrees, 0 <= theta < 120 (default: 84.8 when no --scene or "
                                                    "--seed is given).")] = None,
     spectator_gap: Annotated[Optional[float], typer.Option("--spectator-gap", help="Eigenmode scene: initial gap "
-                                                           "of the spectator (units of R), 0 < gap <= 1 "
+                                                           "of the spectator (units of R), 0 < spectator-gap <= 1 "
                                                            f"(default {tb.EIGENMODE_GAP:g}).")] = None,
     off_mode: Annotated[Optional[float], typer.Option("--off-mode", help="Eigenmode scene: add this amount (0..10) of "
                                                       "a fixed unit direction orthogonal to the eigenmode, to watch "
@@ -90,7 +90,8 @@ def three_body_command(
                                                           f"0..{tb3.OUT_OF_PLANE_MAX:g} (default "
                                                           f"{tb3.DEFAULT_OUT_OF_PLANE:g}).")] = None,
     scene_file: Annotated[Optional[Path], typer.Option("--scene", help="Scene file (JSON or CSV) with x, y, vx, vy "
-                                                       "and optionally w of three disks.")] = None,
+                                                       "and optionally the spin omega (alias w) of three disks; '-' "
+                                                       "reads standard input.")] = None,
     seed: Annotated[Optional[str], typer.Option("--seed", metavar="INTEGER", help="Scene of a Monte Carlo trial: "
                                                 "the root seed of `collapse probability`, 0 <= seed <= 2^63 - 1.")]
     = None,
@@ -243,6 +244,30 @@ def _g(x, digits: int = 6) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}g}"
 
 
+#: Decimal places shown for a fitted ratio: down to ten times its resolution bound (the last digit shown is then
+#: resolved), between these bounds.
+FIT_PLACES = (2, 10)
+
+
+def _fit_row(fit, name: str, measured: float, theory: float) -> tuple:
+    """One row of the tail table: the measured ratio to the places its resolution allows, the theory to as many."""
+    if math.isnan(measured):
+        return name, "-", "-" if math.isnan(theory) else f"{theory:.{FIT_PLACES[1]}f}", "-", "-"
+    resolved = fit.resolved(name)
+    places = FIT_PLACES[1]
+    if math.isfinite(resolved) and resolved > 0:
+        places = min(max(FIT_PLACES[0], math.floor(-math.log10(10 * resolved))), FIT_PLACES[1])
+    return (name, f"{measured:.{places}f}", "-" if math.isnan(theory) else f"{theory:.{places}f}",
+            _deviation(measured - theory, resolved), f"±{resolved:.1e}" if math.isfinite(resolved) else "-")
+
+
+def _deviation(deviation: float, resolved: float) -> str:
+    """``measured - theory`` as shown: the number, or that the arithmetic does not resolve it."""
+    if math.isnan(deviation):
+        return "-"
+    return "below resolution" if abs(deviation) <= resolved else f"{deviation:+.2e}"
+
+
 def _report(session: Session, result: tb.ThreeBodyResult, summary: dict) -> None:
     p = result.params
     rows = [("status", result.status), ("message", result.message), ("collisions", f"{result.n_collisions:,}"),
@@ -260,14 +285,12 @@ def _report(session: Session, result: tb.ThreeBodyResult, summary: dict) -> None
     session.table(f"three-body run{dim}: r = {p.r:g}, eta = {p.eta:g}, I = {p.I:g}", rows)
     fit = result.fit
     if fit is not None:
-        places = 7 if result.settings.digits is None else 10
-        fit_rows = [(q, "-" if math.isnan(m) else f"{m:.{places}f}", "-" if math.isnan(t) else f"{t:.{places}f}",
-                     "-" if math.isnan(t) else f"{m - t:+.2e}") for q, m, t in fit.rows()]
+        fit_rows = [_fit_row(fit, q, m, t) for q, m, t in fit.rows()]
         note = "" if math.isfinite(fit.tangential_theory) else " (|u x n| at eta = 1: decoupled modes +-1)"
         body = "sphere" if dim else "disk"
         session.table(f"tail ratios per collision, i = {fit.first}..{fit.last} around {body} {fit.central}, "
                       f"theory at theta = {fit.theta_deg:.4f} deg ({fit.theory.verdict}){note}", fit_rows,
-                      ("quantity", "measured", "theory", "measured - theory"))
+                      ("quantity", "measured", "theory", "measured - theory", "resolved to"))
     else:
         session.info("no collapse tail to fit (fewer than "
                      f"{2 * tb.MIN_FIT_POINTS} collisions alternating around one disk)")

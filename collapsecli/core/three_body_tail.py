@@ -18,6 +18,8 @@ from collapsecli.kernels.three_body import COL_CENTRAL, COL_DT, COL_PAIR, COL_SP
 
 #: Fewest collisions the ratio fit accepts (two periods of the alternation).
 MIN_FIT_POINTS = 4
+#: Unit round-off of float64 (2^-53), the default arithmetic of :func:`fit_tail`.
+FLOAT64_UNIT = 2.0 ** -53
 
 
 def fig2_series(sequence: np.ndarray) -> dict:
@@ -47,6 +49,8 @@ class TailFit:
     dt_ratio: float
     gap_ratio: float
     theory: LinearAnalysis
+    #: Bound on each ratio's relative error from the arithmetic (:func:`ratio_resolution`), by quantity name.
+    resolution: dict = None
 
     @staticmethod
     def series(sequence: np.ndarray) -> dict:
@@ -91,7 +95,13 @@ class TailFit:
         return {"first_collision": self.first, "last_collision": self.last, "central_disk": self.central,
                 "theta_deg": self.theta_deg, "theory_verdict": self.theory.verdict, "lambda": self.theory.lam,
                 "ratios": [{"quantity": q, "measured": m, "theory": t,
-                            "deviation": (m - t) if math.isfinite(t) else math.nan} for q, m, t in self.rows()]}
+                            "deviation": (m - t) if math.isfinite(t) else math.nan,
+                            "resolution": self.resolved(q)} for q, m, t in self.rows()]}
+
+    def resolved(self, name: str) -> float:
+        """Absolute resolution of the fitted ratio ``name`` (NaN if unknown)."""
+        ratio = dict((q, m) for q, m, _ in self.rows())[name]
+        return ratio * (self.resolution or {}).get(name, math.nan)
 
     def max_deviation(self) -> float:
         """Largest |measured - theory| of the ratios that have a theory value."""
@@ -128,11 +138,25 @@ def _ratio(values: np.ndarray) -> float:
     return float(math.exp(slope))
 
 
-def fit_tail(params: CollisionParams, sequence: np.ndarray, min_points: int = MIN_FIT_POINTS) -> TailFit | None:
+def ratio_resolution(relative_errors: np.ndarray) -> float:
+    """First-order bound on the relative error of a fitted ratio ``exp(slope)`` when ``log q_i`` carry errors of at
+    most ``relative_errors[i]``: the least-squares slope is ``sum w_i log q_i`` with
+    ``w_i = (i - mean) / sum (i - mean)^2``, so its error is at most ``sum |w_i| * relative_errors[i]``."""
+    index = np.arange(relative_errors.size, dtype=float)
+    centred = index - index.mean()
+    weights = centred / float(np.sum(centred * centred))
+    return float(np.sum(np.abs(weights) * relative_errors))
+
+
+def fit_tail(params: CollisionParams, sequence: np.ndarray, min_points: int = MIN_FIT_POINTS, *,
+             unit: float = FLOAT64_UNIT, position_scale: float = 4.0) -> TailFit | None:
     """Fit the per-collision ratios of |V^c|, |u x n|, t_i, d_i on the collapse tail (see :class:`TailFit`).
 
     Uses the second half of the final alternating run (the first half lets the state settle on the eigenmode);
-    None if that half has fewer than ``min_points`` collisions.
+    None if that half has fewer than ``min_points`` collisions. ``unit`` is the run's unit round-off and
+    ``position_scale`` the largest coordinate of the run: a gap (and the flight time it sets) is known to
+    ``unit * position_scale`` absolutely; the resolution of each ratio (:attr:`TailFit.resolution`) follows by
+    :func:`ratio_resolution`.
     """
     start, stop, central = alternating_tail(sequence)
     length = stop - start
@@ -142,6 +166,12 @@ def fit_tail(params: CollisionParams, sequence: np.ndarray, min_points: int = MI
     tail = sequence[first:stop]
     theta = float(np.mean(tail[:, COL_THETA]))
     theory = analyse(params, min(theta, 180.0))
-    return TailFit(first=first, last=stop - 1, central=central, theta_deg=theta,
+    # Positions are known to unit * position_scale absolutely, so the gap d_i that sets a flight (and so t_i, d_i
+    # and the collision's geometry) to that over d_i relatively; this error grows along the tail as d_i shrinks and
+    # drives the velocities' errors too (measured against a 50-digit run, they stay below it by >= 1e3). One bound
+    # for all four, conservative for |V^c| and |u x n|.
+    gap_error = unit * position_scale / np.abs(tail[:, COL_SPECTATOR_GAP])
+    resolution = {name: ratio_resolution(gap_error) for name in ("|V^c|", "|u x n|", "t_i", "d_i")}
+    return TailFit(resolution=resolution, first=first, last=stop - 1, central=central, theta_deg=theta,
                    V_ratio=_ratio(np.abs(tail[:, COL_VN])), ut_ratio=_ratio(np.abs(tail[:, COL_UT])),
                    dt_ratio=_ratio(tail[:, COL_DT]), gap_ratio=_ratio(tail[:, COL_SPECTATOR_GAP]), theory=theory)

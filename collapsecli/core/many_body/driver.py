@@ -280,6 +280,8 @@ class ManyBodyResult:
         if self.confirmation is None:
             return NO_COLLAPSE
         return CONFIRMED_COLLAPSE if self.confirmation.confirmed else CRITERION_FALSE_ALARM
+    #: Snapshots asked for (collision counts) that the run ended before reaching.
+    snapshots_missed: tuple = ()
 
     @property
     def verified_verdict(self) -> str:
@@ -345,7 +347,7 @@ class ManyBodyResult:
             "cluster_disks": int(line.cluster.size), "line_disks": int(line.chain.size),
             "line_straightness": line.straightness, "line_transverse_rms_diameters": line.transverse_rms,
             "line_mean_bend_deg": line.mean_bend_deg, "criterion_verdict": self.criterion_verdict,
-            "false_alarms": len(self.false_alarms), "passed_triggers": self.passed_count, "splices": self.splices,
+            "passed_over_triggers": self.passed_count, "splices": self.splices,
             **{f"passed_{k}": v for k, v in sorted((self.passed_counts or {}).items())},
             "wall_time_s": self.wall_time, "collisions_per_second": self.collisions_per_second,
             "worst_contact_gap": self.worst_contact_gap, **{f"count_{k}": v for k, v in self.counts.items()},
@@ -419,6 +421,7 @@ class _Run:
         self.snapshot_plan = [due for due in settings.snapshot_collisions(self.n)
                               if due > engine.collisions or (due == engine.collisions and due not in taken)]
         self.wall_before = 0.0 if restored is None else restored.wall_time
+        self.collisions_before = engine.collisions  # a resumed run's rates count this segment's collisions only
         self.started = self.last_saved = _time.perf_counter()
         self.trigger, self.confirmation, self.verification = None, None, None
         # Verification: engine copies at chunk starts (SnapshotKeeper), and counts of the optional verifications.
@@ -629,7 +632,8 @@ class _Run:
         c = e.collisions
         return Progress("collisions", c, None, "coll", elapsed, {
             "collisions": c, "collisions_per_particle": 2.0 * c / self.n, "time": e.time, "t_tr": t_tr,
-            "t_rot": t_rot, "collisions_per_second": c / max(elapsed, 1e-9), "false_alarms": len(self.false_alarms)})
+            "t_rot": t_rot, "collisions_per_second": (c - self.collisions_before) / max(elapsed, 1e-9),
+            "passed_over_triggers": len(self.false_alarms)})
 
     def _detail(self, status: Status) -> str:
         """The part of the message that says where and why the run stopped."""
@@ -674,6 +678,10 @@ class _Run:
                 if self.passed_counts["false_alarm"] > self.splices:
                     message += (f"; after {self.passed_counts['false_alarm'] - self.splices} decided on the isolated "
                                 f"cluster the run went on from its float64 state")
+        missed = [c for c in self.snapshot_plan if c > e.collisions]
+        if missed:
+            message += (f"; {len(missed)} snapshot(s) asked for were not reached (the run ended at "
+                        f"{2.0 * e.collisions / self.n:.6g} collisions per disk)")
         if e.tc.active:
             share = e.tc_elastic / e.collisions if e.collisions else 0.0
             message += (f"; the TC model (t_c = {e.tc.contact_time:g}, {e.tc.tangential}) made {e.tc_elastic} "
@@ -686,7 +694,8 @@ class _Run:
             state=final, events=events, energy={k: np.asarray(v) for k, v in self.series.items()
                                                 if e.tc.active or k != "tc_elastic"}, line=line,
             counts=e.counts(), worst_contact_gap=e.worst_contact_gap, wall_time=wall,
-            collisions_per_second=e.collisions / max(wall - self.verify_seconds, 1e-9), tc=e.tc,
+            collisions_per_second=(e.collisions - self.collisions_before) / max(wall - self.verify_seconds, 1e-9),
+            tc=e.tc, snapshots_missed=tuple(int(c) for c in self.snapshot_plan if c > e.collisions),
             tc_elastic=e.tc_elastic,
             would_be=tuple(self.would_be), would_be_count=self.would_be_count, snapshots=tuple(self.snapshots),
             verification=self.verification, verify_seconds=self.verify_seconds,
