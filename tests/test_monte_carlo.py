@@ -104,6 +104,38 @@ def test_trial_initial_condition_reproduces_the_chunk_stream():
     assert not ws.any()
 
 
+# --- the engine's screen of certain misses (most pairs of a fresh trial) -------------------------------------------
+
+def _near_grazes(rng, n):
+    """Pairs (dx, dy, dvx, dvy) that pass at impact parameter 2 (1 +- 10^-k), k = 4 .. 16, from centre distances
+    2 + 1e-14 .. 8, approaching: where a cheap screen would go wrong if it were not exact."""
+    out = np.empty((n, 4))
+    for m in range(n):
+        distance = 2.0 + 10.0 ** rng.uniform(-14, math.log10(6.0))
+        impact = min(2.0 * (1.0 + rng.choice([-1, 1]) * 10.0 ** -rng.integers(4, 17)), distance)
+        phi, speed = rng.uniform(0, 2 * math.pi), 10.0 ** rng.uniform(-3, 1)
+        along = math.sqrt(max(distance * distance - impact * impact, 0.0))
+        e = np.array([math.cos(phi), math.sin(phi)])  # direction of the relative velocity
+        dx = -along * e + impact * np.array([-e[1], e[0]])  # so that b = dx.dv = -along * speed < 0
+        out[m] = dx[0], dx[1], speed * e[0], speed * e[1]
+    return out
+
+
+def test_the_screen_gives_the_collision_time_of_every_pair(rng):
+    """The engine's _screened_time equals collision_time bit for bit (inf included) on random pairs and on near-grazes,
+    hits and misses by 1e-16 relative, where the screen's margin is tested hardest."""
+    from collapsecli.kernels.collision import collision_time
+    from collapsecli.kernels.three_body import _screened_time
+
+    pairs = np.concatenate([np.column_stack([rng.uniform(-8, 8, (20_000, 2)), rng.normal(size=(20_000, 2))]),
+                            _near_grazes(rng, 20_000)])
+    screened = np.array([_screened_time(*p) for p in pairs])
+    exact = np.array([collision_time(*p) for p in pairs])
+    np.testing.assert_array_equal(screened, exact)
+    hits = np.isfinite(exact[20_000:])
+    assert 0.2 < hits.mean() < 0.8  # the near-grazes cover both sides of the graze
+
+
 # --- statistics --------------------------------------------------------------------------------------------
 
 @given(n=hs.integers(1, 10**7), fraction=hs.floats(0, 1))

@@ -5,8 +5,10 @@ A chunk is ``n_trials`` consecutive trials drawn from one ``numpy.random.Generat
 
 1. samples the default initial condition (:func:`sample_initial_condition`; recipe in
    :mod:`collapsecli.core.trials`),
-2. runs the three-body engine :func:`collapsecli.kernels.three_body.advance` once, from clock 0 with no previous
-   collision, until the disks fly apart, collapse (separation criterion), lose precision or use up the
+2. looks for the first collision of the fresh state (the engine's own search; most trials have none and end
+   here as FLEW_APART with 0 collisions, exactly what the engine would return), else runs the three-body engine
+   :func:`collapsecli.kernels.three_body.advance` once (as :func:`~collapsecli.kernels.three_body.advance_from`,
+   from that first event), from clock 0 with no previous collision, until the disks fly apart, collapse (separation criterion), lose precision or use up the
    collision cap (the engine then returns RUNNING, counted here as MAX_COLLISIONS),
 3. adds its outcome, its number of collisions and, for a collapse, the angle theta at the central disk to the
    chunk's tallies, and notes the first ``candidates.shape[0]`` collapses (trial index, theta, collisions) so that
@@ -22,7 +24,7 @@ import numpy as np
 
 from collapsecli.kernels import status as st
 from collapsecli.kernels.jit import kernel
-from collapsecli.kernels.three_body import NCOL, advance, collapse_geometry
+from collapsecli.kernels.three_body import NCOL, _next_event, advance_from, collapse_geometry
 
 #: Collision-count histogram: counts 0 .. EXACT_BINS - 1 get one bin each; above, one bin per power of two
 #: [2^k, 2^(k+1)) for k = log2(EXACT_BINS) .. 62. Bin edges: :func:`collision_bin_edges`.
@@ -163,14 +165,19 @@ def run_trials(rng, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_thr
     draws = 0
     for trial in range(n_trials):
         draws += sample_initial_condition(rng, side, spin_scale, rotating, x, v, w)
+        p, dt = _next_event(x, v, -1)  # the engine's first search, done here to screen the trial
+        if p < 0:  # no pair on a collision course: the engine would return FLEW_APART after 0 collisions
+            counts[st.FLEW_APART] += 1
+            collision_hist[st.FLEW_APART, 0] += 1
+            continue
         for k in range(3):  # the initial condition, kept until we know whether this trial is a candidate
             start[CAND_X + 2 * k] = x[k, 0]
             start[CAND_X + 2 * k + 1] = x[k, 1]
             start[CAND_V + 2 * k] = v[k, 0]
             start[CAND_V + 2 * k + 1] = v[k, 1]
             start[CAND_W + k] = w[k]
-        status, n, _, last_pair, next_pair = advance(x, v, w, 0.0, -1, a_n, a_t, b_w, rotating, gap_threshold,
-                                                     max_collisions, record)
+        status, n, _, last_pair, next_pair = advance_from(x, v, w, 0.0, -1, p, dt, a_n, a_t, b_w, rotating,
+                                                          gap_threshold, max_collisions, record)
         if status == st.RUNNING:
             status = st.MAX_COLLISIONS
         counts[status] += 1

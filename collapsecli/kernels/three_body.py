@@ -176,6 +176,31 @@ def collapse_geometry(x, last_pair, next_pair):
     return central, angle_at(x, central)
 
 
+#: A pair whose discriminant, formed naively, is below ``-MISS_MARGIN * |dv|^2 (|c| + 8)`` certainly misses
+#: (see :func:`_screened_time`). The naive form's absolute error is a few ulps of that scale (|b| <= |dx| |dv| and
+#: |dx|^2 = c + 4), so 1e-12 leaves ~4500 ulps of room: no pair the engine would see hitting is ever filtered.
+MISS_MARGIN = 1e-12
+
+
+@kernel(inline="always")
+def _screened_time(dx, dy, dvx, dvy):
+    """The collision time of :func:`collapsecli.kernels.collision.collision_time`, or ``inf`` decided cheaply.
+
+    A receding pair (b >= 0) and a pair that misses by far more than round-off (the naive discriminant
+    b^2 - |dv|^2 (|dx|^2 - 4) below -MISS_MARGIN times its scale) get ``inf`` without the compensated forms;
+    every other pair gets exactly ``collision_time``, so the result equals ``collision_time`` in every case
+    (a screened-out pair has an exact discriminant < 0, which both of its computed forms resolve). About 60% of
+    the approaching pairs of a fresh Monte Carlo trial miss, most of them by far."""
+    b = dx * dvx + dy * dvy
+    if b >= 0.0:
+        return math.inf
+    speed2 = dvx * dvx + dvy * dvy
+    c = dx * dx + dy * dy - 4.0
+    if b * b - speed2 * c < -MISS_MARGIN * speed2 * (abs(c) + 8.0):
+        return math.inf
+    return collision_time(dx, dy, dvx, dvy)
+
+
 @kernel
 def _next_event(x, v, last_pair):
     """Earliest pair collision ``(pair, dt)`` excluding ``last_pair``; ``(-1, inf)`` if no pair is approaching."""
@@ -185,7 +210,7 @@ def _next_event(x, v, last_pair):
         if k == last_pair:
             continue
         i, j = pair_disks(k)
-        t = collision_time(x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], v[j, 0] - v[i, 0], v[j, 1] - v[i, 1])
+        t = _screened_time(x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], v[j, 0] - v[i, 0], v[j, 1] - v[i, 1])
         if t < best:
             best = t
             best_pair = k
@@ -235,10 +260,19 @@ def _record_row(record, n, x, p, i, j, time, dt, u_n, u_t):
 @kernel
 def advance(x, v, w, time, last_pair, a_n, a_t, b_w, rotating, gap_threshold, max_collisions, record):
     """Advance three disks event by event; see the module docstring for arguments, returns and record columns."""
+    p, dt = _next_event(x, v, last_pair)
+    return advance_from(x, v, w, time, last_pair, p, dt, a_n, a_t, b_w, rotating, gap_threshold, max_collisions,
+                        record)
+
+
+@kernel
+def advance_from(x, v, w, time, last_pair, p, dt, a_n, a_t, b_w, rotating, gap_threshold, max_collisions, record):
+    """:func:`advance` with its first search already done by the caller: ``(p, dt)`` must be what
+    ``_next_event(x, v, last_pair)`` returns for the state passed (the Monte Carlo loop finds it while screening
+    a fresh trial and does not search twice)."""
     n_rec = record.shape[0]
     n = 0
     while True:
-        p, dt = _next_event(x, v, last_pair)
         if p < 0:
             return st.FLEW_APART, n, time, last_pair, -1
         i, j = pair_disks(p)
@@ -275,6 +309,7 @@ def advance(x, v, w, time, last_pair, a_n, a_t, b_w, rotating, gap_threshold, ma
             _record_row(record, n, x, p, i, j, time, dt, u_n, u_t)
         last_pair = p
         n += 1
+        p, dt = _next_event(x, v, last_pair)
 
 
 def empty_record():
