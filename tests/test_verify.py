@@ -223,3 +223,18 @@ def test_the_double_double_tail_state_is_exact_to_double_double_at_depth():
     assert np.max(np.abs(state - reference)) <= 1e-20 * np.max(np.abs(reference))
     assert theta == pytest.approx(math.degrees(math.acos(float(cos_theta))), abs=1e-12)
     assert np.max(np.abs(reference)) < 1e-8  # the signal is small: the test is at depth
+
+
+def test_the_fast_verification_constructor_equals_the_dataclass():
+    """The rule's shortcut constructor gives the instance the frozen dataclass's constructor gives, and falls back
+    to it (so to its error) for a missing or unknown field."""
+    from collapsecli.core.monte_carlo.verify import Verification, _verification
+
+    fields = dict(trial=3, verdict="real", status="collapsed", rungs="dd", collisions=34, min_gap=2e-26,
+                  theta_deg=112.1, lam=0.53, theory="collapse_possible", residual=5e-7, trigger_theory="x")
+    assert _verification(**fields) == Verification(**fields) and _verification(**fields).tie_collisions == -1
+    assert hash(_verification(**fields)) == hash(Verification(**fields))
+    with pytest.raises(TypeError):
+        _verification(trial=3, verdict="real")
+    with pytest.raises(TypeError):
+        _verification(**fields, colour="red")

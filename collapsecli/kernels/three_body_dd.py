@@ -18,7 +18,7 @@ Main entry point (callable from Python or other numba code; no allocation per ca
 
     status, n_collisions, time, time_lo, last_pair, next_pair = advance_dd(
         x, x_lo, v, v_lo, w, w_lo, time, time_lo, last_pair, coefficients, rotating, gap_threshold,
-        max_collisions, record)
+        max_collisions, record, full_record=True)
 
 Arguments (double-doubles are stored as two float64 arrays of the same shape, high words and low words;
 a float64 input has low word 0; pairs must be normalized, |lo| <= ulp(hi)/2, as every kernel result is)
@@ -35,6 +35,7 @@ a float64 input has low word 0; pairs must be normalized, |lo| <= ulp(hi)/2, as 
     max_collisions : int   collision budget of this call (RUNNING when used up).
     record : float64 (K, NCOL)  as in ``advance`` (same columns ``COL_*`` of :mod:`collapsecli.kernels.three_body`);
                          the double-double values are written rounded to float64.
+    full_record : bool   False: only the columns the verification reads (see :func:`advance_dd`).
 
 Returns ``(status, n_collisions, time, time_lo, last_pair, next_pair)``: as ``advance``, with the clock as a pair.
 
@@ -262,8 +263,12 @@ def collide_smooth(vix, vixl, viy, viyl, vjx, vjxl, vjy, vjyl, nx, nxl, ny, nyl,
 
 @kernel
 def advance_dd(x, x_lo, v, v_lo, w, w_lo, time, time_lo, last_pair, coefficients, rotating, gap_threshold,
-               max_collisions, record):
-    """Advance three disks event by event in double-double; see the module docstring for the contract."""
+               max_collisions, record, full_record=True):
+    """Advance three disks event by event in double-double; see the module docstring for the contract.
+
+    ``full_record`` False fills only the record columns the verification reads (COL_PAIR, COL_I, COL_J,
+    COL_CENTRAL, COL_NEXT_GAP; the others stay as they were): the angle and the spectator gap in double-double cost
+    about a third of a collision."""
     n_rec = record.shape[0]
     n = 0
     while True:
@@ -322,17 +327,17 @@ def advance_dd(x, x_lo, v, v_lo, w, w_lo, time, time_lo, last_pair, coefficients
             g1h, g1l = pair_gap(x, x_lo, p, i)
             g2h, g2l = pair_gap(x, x_lo, p, j)
             central = i if not dd_lt(g2h, g2l, g1h, g1l) else j
-            sgh, sgl = pair_gap(x, x_lo, p, central)
-            record[n, COL_TIME] = time + time_lo
-            record[n, COL_DT] = dth + dtl
             record[n, COL_PAIR] = p
             record[n, COL_I] = i
             record[n, COL_J] = j
-            record[n, COL_VN] = unh + unl
-            record[n, COL_UT] = uth + utl
             record[n, COL_CENTRAL] = central
-            record[n, COL_SPECTATOR_GAP] = sgh + sgl
-            record[n, COL_THETA] = angle_at(x, x_lo, central)
             record[n, COL_NEXT_GAP] = math.nan
+            if full_record:
+                record[n, COL_TIME] = time + time_lo
+                record[n, COL_DT] = dth + dtl
+                record[n, COL_VN] = unh + unl
+                record[n, COL_UT] = uth + utl
+                record[n, COL_SPECTATOR_GAP] = (g1h + g1l) if central == i else (g2h + g2l)  # the central's gap
+                record[n, COL_THETA] = angle_at(x, x_lo, central)
         last_pair = p
         n += 1

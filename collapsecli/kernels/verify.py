@@ -265,7 +265,7 @@ def verify_rows(rows, coefficients, rotating, r, eta, inertia, tie_rtol, gap_a, 
                                         tie_rtol, wr, wi)
         out[c, OUT_TRIGGER_CODE] = trigger_code
         status, n_a, clock, clock_lo, last, nxt = advance_dd(x, x_lo, v, v_lo, w, w_lo, 0.0, 0.0, -1, coefficients,
-                                                             rotating, gap_a, max_collisions, record)
+                                                             rotating, gap_a, max_collisions, record, False)
         least = math.inf
         for i in range(n_a):
             least = min(least, record[i, COL_NEXT_GAP])
@@ -277,7 +277,7 @@ def verify_rows(rows, coefficients, rotating, r, eta, inertia, tie_rtol, gap_a, 
         tail_state_dd(x, x_lo, v, v_lo, w, w_lo, last, nxt, s_a)
         status, k_ab, clock, clock_lo, last, nxt = advance_dd(x, x_lo, v, v_lo, w, w_lo, clock, clock_lo, last,
                                                               coefficients, rotating, gap_b, max_collisions - n_a,
-                                                              record)
+                                                              record, False)
         for i in range(k_ab):
             least = min(least, record[i, COL_NEXT_GAP])
         out[c, OUT_STATUS] = status

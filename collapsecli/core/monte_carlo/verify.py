@@ -396,6 +396,23 @@ def _status_name(code: int) -> str:
     return (Status.MAX_COLLISIONS if code in CAP_STATUSES else Status.from_code(code)).value
 
 
+#: The fields of a Verification that have defaults, with them (see :func:`_verification`).
+_VERIFICATION_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Verification)
+                          if f.default is not dataclasses.MISSING}
+_REQUIRED = frozenset(f.name for f in dataclasses.fields(Verification)) - set(_VERIFICATION_DEFAULTS)
+
+
+def _verification(**fields) -> Verification:
+    """``Verification(**fields)`` without the frozen dataclass's one ``object.__setattr__`` per field (~6 us for
+    its 13 fields, paid once per candidate, ~2e3 per 1e6 trials): the defaults, then ``fields``, put straight into
+    the new instance's dict. Equal to the constructor's result (tests check it)."""
+    if not _REQUIRED <= fields.keys() or not fields.keys() <= _REQUIRED | _VERIFICATION_DEFAULTS.keys():
+        return Verification(**fields)  # let the constructor name what is missing or unknown
+    made = object.__new__(Verification)
+    made.__dict__.update(_VERIFICATION_DEFAULTS, **fields)
+    return made
+
+
 def _verdict_name(params: CollisionParams, code: int, theta_deg: float) -> tuple[int, str]:
     """Code and name of a linear verdict; a float64 modulus tie is decided at 50 digits (the ladder's next rung)."""
     if code == TIE and math.isfinite(theta_deg):
@@ -403,19 +420,19 @@ def _verdict_name(params: CollisionParams, code: int, theta_deg: float) -> tuple
     return code, LINEAR_VERDICTS.get(code, f"code_{code}")
 
 
-def _decide(params: CollisionParams, row: np.ndarray, trial: int, rungs: str, top: bool,
+def _decide(params: CollisionParams, row, trial: int, rungs: str, top: bool,
             trigger: str, state=None) -> Verification | None:
-    """The verdict of one rung's measurements ``row`` (``out`` columns), or None: climb to the next rung.
+    """The verdict of one rung's measurements ``row`` (``out`` columns; an array row or a list), or None: climb to the next rung.
     ``state``: ``(block, picked state at B)`` for the mode decomposition when the iteration reached its horizon."""
     status = int(row[kv.OUT_STATUS])
     base = dict(trial=trial, status=_status_name(status), rungs=rungs, collisions=int(row[kv.OUT_COLLISIONS]),
                 min_gap=float(row[kv.OUT_MIN_GAP]), trigger_theory=trigger)
     if status == codes.FLEW_APART:
-        return Verification(verdict="false_alarm", **base)
+        return _verification(verdict="false_alarm", **base)
     if status in CAP_STATUSES:
-        return Verification(verdict="undecided", **base)
+        return _verification(verdict="undecided", **base)
     if status != codes.COLLAPSED:  # precision lost: climb
-        return None if not top else Verification(verdict="undecided", **base)
+        return None if not top else _verification(verdict="undecided", **base)
     theta = float(row[kv.OUT_THETA])
     code, name = _verdict_name(params, int(row[kv.OUT_CODE]), theta)
     lam = float(row[kv.OUT_LAM_RE]) if row[kv.OUT_LAM_IM] == 0.0 else math.nan
@@ -427,12 +444,12 @@ def _decide(params: CollisionParams, row: np.ndarray, trial: int, rungs: str, to
                   residual=residual, tie_collisions=separation if separation >= 0 else -1)
     settled = residual <= SETTLE_RTOL
     if code != POSSIBLE:  # the theory at the frozen angle forbids collapse
-        return Verification(verdict="deep_transient", **base, **detail)
+        return _verification(verdict="deep_transient", **base, **detail)
     if settled and separation >= 0:  # the mode mix is predicted to separate
-        return Verification(verdict="deep_transient", **base, **detail)
+        return _verification(verdict="deep_transient", **base, **detail)
     if settled and separation == -1 and margin > residual:
-        return Verification(verdict="real", **base, **detail)
-    return None if not top else Verification(verdict="undecided", **base, **detail)
+        return _verification(verdict="real", **base, **detail)
+    return None if not top else _verification(verdict="undecided", **base, **detail)
 
 
 def classify_rows(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = VerifyPlan(), *,
@@ -458,11 +475,13 @@ def classify_rows(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = 
         out = np.array([measure_mp(params, *_start(row), int(first), gap, plan.max_collisions,
                                    float(row[mk.CAND_THETA])) for row in rows])
     verdicts = []
-    for row, measured in zip(rows, out):
+    # the rule reads each measurement as a Python float: element access of a list is ~10x that of an array row,
+    # which matters at ~2e3 candidates per 1e6 trials (the arrays stay for the rare mode decomposition)
+    for row, measured, values in zip(rows, out, out.tolist()):
         trial = first_trial + int(row[mk.CAND_TRIAL])
-        trigger = _verdict_name(params, int(measured[kv.OUT_TRIGGER_CODE]), float(row[mk.CAND_THETA]))[1]
+        trigger = _verdict_name(params, int(values[kv.OUT_TRIGGER_CODE]), float(row[mk.CAND_THETA]))[1]
         used = [str(first)]
-        verdict = _decide(params, measured, trial, used[0], not climbs, trigger, _modes_input(params, measured))
+        verdict = _decide(params, values, trial, used[0], not climbs, trigger, _modes_input(params, measured))
         for step, (digits, deeper) in enumerate(climbs):
             if verdict is not None:
                 break
