@@ -1,4 +1,4 @@
-"""The generic execution back-end (collapsecli.core.backend): serial and local worker processes.
+"""The generic execution back-end (collapsecli.core.backend): serial, local worker processes and local threads.
 
 Chunk functions here are stdlib functions (math.factorial, time.sleep): they pickle by reference and exist in
 every worker without importing the test module. The dask back-end is tested in test_dask.py.
@@ -18,9 +18,9 @@ from collapsecli.core import backend as be
 from collapsecli.core.errors import ParameterError, RunError
 
 
-@pytest.fixture(scope="module")
-def local():
-    with be.open_backend(workers=2) as backend:
+@pytest.fixture(scope="module", params=["processes", "threads"])
+def local(request):
+    with be.open_backend(workers=2, threads=request.param == "threads") as backend:
         yield backend
 
 
@@ -39,6 +39,10 @@ def test_open_backend_picks_the_engine():
     assert isinstance(be.open_backend(workers=1), be.SerialBackend)
     with be.open_backend(workers=2) as backend:
         assert isinstance(backend, be.LocalBackend) and backend.describe() == {"backend": "local", "workers": 2}
+    with be.open_backend(workers=2, threads=True) as backend:
+        assert isinstance(backend, be.ThreadBackend) and backend.describe() == {"backend": "local", "workers": 2,
+                                                                       "threads": True}
+    assert isinstance(be.open_backend(workers=1, threads=True), be.SerialBackend)
     assert be.default_workers() >= 1
 
 
@@ -92,7 +96,8 @@ def test_specs_are_consumed_lazily_with_bounded_work_in_flight(local):
     assert on_result.count == 40
 
 
-@pytest.mark.parametrize("make", [be.SerialBackend, lambda: be.open_backend(workers=2)], ids=["serial", "local"])
+@pytest.mark.parametrize("make", [be.SerialBackend, lambda: be.open_backend(workers=2),
+                                  lambda: be.open_backend(workers=2, threads=True)], ids=["serial", "local", "threads"])
 def test_a_failing_chunk_raises_run_error_naming_it(make):
     with make() as backend:
         with pytest.raises(RunError, match=r"chunk 2 failed: ValueError"):
@@ -112,6 +117,21 @@ def test_interrupt_stops_local_workers_without_waiting_for_running_chunks():
         backend.map(time.sleep, [0.0, 30.0, 30.0, 30.0], on_result)
     assert time.perf_counter() - started < 10.0
     backend.close()  # idempotent after an abort
+
+
+def test_interrupt_returns_from_local_threads_without_waiting_for_running_chunks():
+    """With threads the running chunks cannot be stopped, but the map still returns at once (queued chunks are
+    cancelled, running ones finish unreported)."""
+    backend = be.open_backend(workers=2, threads=True)
+    started = time.perf_counter()
+
+    def on_result(index, spec, result):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        backend.map(time.sleep, [0.0, 3.0, 3.0, 30.0], on_result)
+    assert time.perf_counter() - started < 2.5  # not after the 3-second chunks, nor the queued 30-second one
+    backend.close()
 
 
 @pytest.mark.parametrize("timeout", [-1, 0, float("nan"), float("inf"), "abc", None, be.MAX_CONNECT_TIMEOUT * 2])

@@ -224,9 +224,8 @@ def _interrupt(out, how, workers):
 def test_interrupted_run_resumes_to_the_same_counts(how, workers, reference, tmp_path):
     code, lines, err, helpers = _interrupt(tmp_path, how, workers)
     assert lines < 2 * LONG_TRIALS // LONG_CHUNK, "the run finished before the signal; make it longer"
-    if workers > 1:
-        assert len(helpers) >= 2  # forkserver + workers existed ...
-    deadline = time.monotonic() + 10  # ... and are gone soon after (a killed caller leaves no orphans)
+    assert helpers == []  # local workers are threads of the run's process: no helper process to orphan ...
+    deadline = time.monotonic() + 10  # ... (had there been any, they must be gone soon after)
     while any(Path(f"/proc/{pid}").exists() for pid in helpers) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not [pid for pid in helpers if Path(f"/proc/{pid}").exists()]

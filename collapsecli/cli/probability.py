@@ -73,9 +73,9 @@ SeedOption = Annotated[str, typer.Option("--seed", metavar="INTEGER",
 ChunkSizeOption = Annotated[str, typer.Option("--chunk-size", help="Trials per chunk (one random stream and one "
                                               "checkpoint line each), 1 <= chunk-size <= 1e9.")]
 WorkersOption = Annotated[Optional[str], typer.Option("--workers", metavar="INTEGER",
-                                                      help=f"Local worker processes, 1 <= workers <= "
-                                                      f"{MAX_WORKERS} (default: all cores; 1 runs in this "
-                                                      "process).")]
+                                                      help=f"Local workers (threads of this process), 1 <= "
+                                                      f"workers <= {MAX_WORKERS} (default: all cores; 1 runs "
+                                                      "serially).")]
 SchedulerOption = Annotated[Optional[str], typer.Option("--scheduler", help="Run the chunks on a dask.distributed "
                                                         "cluster at tcp://HOST:PORT instead of local workers.")]
 ConnectTimeoutOption = Annotated[float, typer.Option("--connect-timeout", help="Seconds to wait for the dask "
@@ -125,8 +125,10 @@ def probability_command(
         session.warn(f"--resume: no checkpoint {mc.CHECKPOINT_NAME} in {out}; starting a new run")
 
     def compute() -> mc.ProbabilityResult:
+        # local workers are threads: the trials and their verification run in nogil kernels, and a thread needs
+        # no process start, imports or kernel load of its own (issue 23: 2 processes gave 1.16x of one)
         with open_backend(workers=workers, scheduler=scheduler, connect_timeout=connect_timeout,
-                          preload=("collapsecli.core.monte_carlo",)) as backend:
+                          threads=True) as backend:
             session.detail(f"back-end: {backend.describe()}")
             with _progress_bars(session) as observer:
                 return mc.estimate_probabilities(run, backend, checkpoint=checkpoint, resume=resume,

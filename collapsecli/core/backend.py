@@ -27,6 +27,8 @@ API (generic; the Monte Carlo module is one client)::
 Back-ends:
 
 - :class:`SerialBackend` (``workers=1``): runs the chunks in this process, one after the other.
+- :class:`ThreadBackend` (``workers=N > 1, threads=True``): N threads of the calling process, for chunk functions
+  whose work is in ``nogil`` kernels (``collapse probability``): nothing to start, import, load or pickle.
 - :class:`LocalBackend` (``workers=N > 1``, the default with N = number of cores): a pool of worker processes
   started by a ``forkserver`` (safe with the threads of a progress bar), which preloads the modules named in
   ``preload`` once so each worker starts with the compiled kernels loaded. Workers ignore SIGINT (the calling
@@ -159,19 +161,18 @@ class SerialBackend(Backend):
             on_result(index, spec, value)
 
 
-class LocalBackend(Backend):
-    """A pool of ``workers`` local processes (forkserver start, SIGINT ignored in the workers)."""
+class _PoolBackend(Backend):
+    """A ``concurrent.futures`` executor of ``workers``: the bounded submit-and-collect loop shared by the local
+    processes and the local threads (subclasses set ``self._executor`` and may override :meth:`_submit`,
+    :meth:`_collect` and :meth:`_abort`)."""
 
-    name = "local"
+    _executor = None
 
-    def __init__(self, workers: int, preload: Sequence[str] = ()):
-        self.workers = int(workers)
-        context = multiprocessing.get_context("forkserver")
-        # The forkserver imports these once; every worker forked from it starts with them (and their numba
-        # kernels, loaded from the cache) already in memory.
-        context.set_forkserver_preload(["collapsecli.core.backend", *preload])
-        self._executor = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=context,
-                                                initializer=_init_worker, initargs=(os.getpid(),))
+    def _submit(self, function, spec):
+        return self._executor.submit(_run_chunk_safely, function, spec)
+
+    def _collect(self, future, index):
+        return future.result()
 
     def map(self, function, specs, on_result, *, max_in_flight=None):
         limit = max(1, int(max_in_flight or 2 * self.workers))
@@ -185,26 +186,75 @@ class LocalBackend(Backend):
                     if item is None:
                         exhausted = True
                         break
-                    # A submit may start a worker (the first ones: seconds, with the forkserver's preload): an
-                    # interrupt then waits for the worker to be registered, so _abort can stop it.
-                    with interrupts.deferred():
-                        future = self._executor.submit(_run_chunk_safely, function, item[1])
-                    pending[future] = item
+                    pending[self._submit(function, item[1])] = item
                 if not pending:
                     break
                 done, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
                 for future in done:
                     index, spec = pending.pop(future)
-                    try:
-                        ok, value = future.result()
-                    except cf.process.BrokenProcessPool as exc:
-                        raise RunError(f"a local worker process died while running chunk {index} ({exc})") from None
+                    ok, value = self._collect(future, index)
                     if not ok:
                         raise RunError(f"chunk {index} failed: {value}")
                     on_result(index, spec, value)
         except BaseException:
             self._abort()
             raise
+
+    def _abort(self) -> None:
+        """Cancel the queued chunks (running ones finish unreported)."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            self._executor = None
+
+    def close(self):
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+
+
+class ThreadBackend(_PoolBackend):
+    """``workers`` threads of the calling process, for chunk functions whose work is in ``nogil`` kernels (the
+    Monte Carlo trials and their compiled verification): no worker process to start, no module to import and no
+    kernel to load per worker, nothing to pickle. Python parts of a chunk (the verdict rule, a rare mpmath climb)
+    take turns on the GIL. On an interrupt the queued chunks are cancelled and map returns at once; a chunk
+    already running finishes in its thread, unreported (a thread cannot be stopped from outside)."""
+
+    name = "local"  # local workers, as LocalBackend's (the summary line and metadata say "local"); describe() adds
+    # that they are threads
+
+    def __init__(self, workers: int):
+        self.workers = int(workers)
+        self._executor = cf.ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="collapse-chunk")
+
+    def describe(self) -> dict:
+        return {**super().describe(), "threads": True}
+
+
+class LocalBackend(_PoolBackend):
+    """A pool of ``workers`` local processes (forkserver start, SIGINT ignored in the workers)."""
+
+    name = "local"
+
+    def __init__(self, workers: int, preload: Sequence[str] = ()):
+        self.workers = int(workers)
+        context = multiprocessing.get_context("forkserver")
+        # The forkserver imports these once; every worker forked from it starts with them (and their numba
+        # kernels, loaded from the cache) already in memory.
+        context.set_forkserver_preload(["collapsecli.core.backend", *preload])
+        self._executor = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=context,
+                                                initializer=_init_worker, initargs=(os.getpid(),))
+
+    def _submit(self, function, spec):
+        # A submit may start a worker (the first ones: seconds, with the forkserver's preload): an interrupt then
+        # waits for the worker to be registered, so _abort can stop it.
+        with interrupts.deferred():
+            return super()._submit(function, spec)
+
+    def _collect(self, future, index):
+        try:
+            return future.result()
+        except cf.process.BrokenProcessPool as exc:
+            raise RunError(f"a local worker process died while running chunk {index} ({exc})") from None
 
     def _abort(self) -> None:
         """Cancel queued chunks and stop the workers now (running chunks are lost; they were never reported)."""
@@ -223,11 +273,6 @@ class LocalBackend(Backend):
                     process.kill()
                     process.join(timeout=ABORT_JOIN_S)
         self._executor = None
-
-    def close(self):
-        if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=True)
-            self._executor = None
 
 
 class DaskBackend(Backend):
@@ -489,8 +534,9 @@ def _check_address(scheduler, text: str) -> None:
 
 
 def open_backend(workers: int | None = None, scheduler: str | None = None, *, preload: Sequence[str] = (),
-                 connect_timeout: float = DEFAULT_CONNECT_TIMEOUT) -> Backend:
-    """The back-end for a run: dask at ``scheduler`` if given, else ``workers`` local processes.
+                 connect_timeout: float = DEFAULT_CONNECT_TIMEOUT, threads: bool = False) -> Backend:
+    """The back-end for a run: dask at ``scheduler`` if given, else ``workers`` local processes (``threads``:
+    threads of this process, :class:`ThreadBackend`, for chunk functions that spend their time in nogil kernels).
 
     ``workers=None`` uses every core; ``workers=1`` runs in the calling process. ``preload``: modules the local
     worker processes import once at start (e.g. the module holding the chunk function's kernels).
@@ -500,4 +546,6 @@ def open_backend(workers: int | None = None, scheduler: str | None = None, *, pr
     if scheduler is not None:
         return DaskBackend(str(scheduler).strip(), connect_timeout=float(connect_timeout))
     workers = default_workers() if workers is None else int(workers)
-    return SerialBackend() if workers == 1 else LocalBackend(workers, preload=preload)
+    if workers == 1:
+        return SerialBackend()
+    return ThreadBackend(workers) if threads else LocalBackend(workers, preload=preload)
