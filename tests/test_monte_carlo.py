@@ -325,6 +325,28 @@ def test_checkpoint_refuses_other_settings_and_accidental_reuse(tmp_path):
         mc.estimate_probabilities(_small_run(), checkpoint=path, resume=True)
 
 
+def test_the_stream_is_recorded_and_a_checkpoint_of_another_stream_is_refused(tmp_path):
+    """The run's random stream (recipe name and version) is in its parameters and its checkpoint's signature. A
+    checkpoint of collapse <= 0.2.0 (no stream in its signature) drew the first stream and resumes to the same
+    counts; one of another stream is refused, naming the streams."""
+    from collapsecli.core.trials import STREAM
+
+    path = tmp_path / mc.CHECKPOINT_NAME
+    run = _small_run()
+    assert run.parameters()["stream"] == run.signature()["stream"] == STREAM == "disks2d/1"
+    whole = mc.estimate_probabilities(run, checkpoint=path)
+    lines = path.read_text().splitlines()
+    header = json.loads(lines[0])
+    del header["signature"]["stream"]  # as version 0.2.0 wrote it
+    path.write_text("\n".join([json.dumps(header), *lines[1:3]]) + "\n")
+    resumed = mc.estimate_probabilities(run, checkpoint=path, resume=True)
+    assert resumed.trials_resumed > 0 and [p.collapsed for p in resumed.points] == [p.collapsed for p in whole.points]
+    header["signature"]["stream"] = "disks2d/99"
+    path.write_text("\n".join([json.dumps(header), *lines[1:3]]) + "\n")
+    with pytest.raises(InputFileError, match="stream: checkpoint 'disks2d/99' vs now 'disks2d/1'"):
+        mc.estimate_probabilities(run, checkpoint=path, resume=True)
+
+
 def _edit_record(line_number, change):
     """An edit of one chunk record (1-based line ``line_number`` of the checkpoint) by ``change(record)``."""
     def edit(lines):

@@ -11,7 +11,7 @@ Recipe (the default random initial condition of ``collapse probability``; later 
     ``gap_threshold``, default 1e-12, right after a collision), lose float64 precision, or reach
     ``max_collisions``.
 
-Random streams
+Random streams (version :data:`STREAM`)
     Trials are grouped in chunks of ``chunk_size`` consecutive trials; chunk ``c`` draws from
     ``numpy.random.Generator(PCG64(SeedSequence(seed, spawn_key=(c,))))`` (:func:`chunk_generator`). Tallies
     therefore depend only on ``(seed, trials, chunk_size)`` and the parameters - not on the number of processes,
@@ -41,6 +41,12 @@ from collapsecli.core.params import CollisionParams, check_range
 from collapsecli.core.precision import FLOAT64_THRESHOLD
 from collapsecli.kernels import monte_carlo as mk
 
+#: The recipe's name and the version of its random stream, ``NAME/VERSION``: what a (seed, chunk, trial) draws.
+#: Recorded in metadata.json and in the checkpoint's signature. Any change that makes a seed draw other numbers
+#: (order or number of draws, the transform of a draw) must add a new version beside this one and keep this one
+#: replayable; a second recipe (e.g. three spheres in 3D) gets a name of its own. Checkpoints written before the
+#: stream was recorded (collapse <= 0.2.0) drew this stream.
+STREAM = "disks2d/1"
 #: Default area fraction of the placement square (paper: the probability is roughly proportional to it).
 DEFAULT_NU = 0.2
 #: Largest area fraction accepted. The centres are placed uniformly in the square and the whole configuration is
@@ -149,6 +155,11 @@ class TrialRecipe:
     def side(self) -> float:
         """Side of the placement square, ``sqrt(3 pi / nu)`` (units of R)."""
         return math.sqrt(3.0 * math.pi / self.nu)
+
+    @property
+    def stream(self) -> str:
+        """The recipe's name and stream version (:data:`STREAM`)."""
+        return STREAM
 
 
 def spin_scale(params: CollisionParams) -> float:

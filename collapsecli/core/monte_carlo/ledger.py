@@ -35,6 +35,9 @@ from collapsecli.core.params import CollisionParams
 CHECKPOINT_NAME = "checkpoint.jsonl"
 CHECKPOINT_KIND = "collapse-probability-checkpoint"
 CHECKPOINT_VERSION = 2
+#: The random stream of every checkpoint whose signature names none (written by collapse <= 0.2.0, before the
+#: stream was recorded): the recipe's first stream, which the present one still is or must keep replayable.
+LEGACY_STREAM = "disks2d/1"
 
 #: Keys of a chunk record: all required except the timings.
 _RECORD_KEYS = frozenset({"r", "eta", "chunk", "n_trials", "counts", "collision_hist", "theta_hist",
@@ -318,13 +321,15 @@ class Checkpoint:
         if header.get("version") != CHECKPOINT_VERSION:
             raise InputFileError(self.path, f"line 1: checkpoint version {header.get('version')!r}, this program "
                                  f"reads version {CHECKPOINT_VERSION}")
-        if header.get("signature") != self.signature:
-            theirs = header.get("signature")
+        theirs = header.get("signature")
+        if isinstance(theirs, dict) and "stream" not in theirs:  # written before the stream was recorded: its one
+            theirs = {"stream": LEGACY_STREAM, **theirs}       # stream then
+        if theirs != self.signature:
             theirs = theirs if isinstance(theirs, dict) else {}
             diff = ", ".join(f"{k}: checkpoint {theirs.get(k)!r} vs now {v!r}" for k, v in self.signature.items()
                              if theirs.get(k) != v)
             raise InputFileError(self.path, f"was written with different settings ({diff}); resume with the "
-                                 "same --seed, --chunk-size, --I, --nu, --gap, --max-collisions and the same verification "
+                                 "same random stream (collapse version), --seed, --chunk-size, --I, --nu, --gap, --max-collisions and the same verification "
                                  "options (--verify/--no-verify, --verify-max, --verify-gap, --verify-digits, "
                                  "--verify-max-collisions)")
 

@@ -146,7 +146,8 @@ class ProbabilityRun:
     def signature(self) -> dict:
         """What a checkpoint must agree on to be reused: everything that changes a chunk's record."""
         plan = self.plan()
-        return {"seed": self.seed, "chunk_size": self.chunk_size, "I": self.I, "nu": self.recipe.nu,
+        return {"stream": self.recipe.stream, "seed": self.seed, "chunk_size": self.chunk_size, "I": self.I,
+                "nu": self.recipe.nu,
                 "gap": self.recipe.gap_threshold, "max_collisions": self.recipe.max_collisions,
                 "candidates_per_chunk": "all" if self.verify_max is None else self.verify_max,
                 "verify": ({"gap": plan.gap_threshold, "rungs": [[str(a), g] for a, g in plan.rungs()],
@@ -161,7 +162,7 @@ class ProbabilityRun:
             "verify_max": "all" if self.verify_max is None else self.verify_max, "verify_gap": self.verify_gap,
             "verify_rungs": [str(a) for a, _ in self.plan().rungs()] if self.verify else [],
             "verify_climb_gap": self.plan().deep_gap, "verify_max_collisions": self.verify_max_collisions,
-            "recipe": RECIPE_TEXT,
+            "recipe": RECIPE_TEXT, "stream": self.recipe.stream,
         }
 
 
