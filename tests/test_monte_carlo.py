@@ -261,6 +261,23 @@ def test_tallies_depend_only_on_the_chunks_not_their_order():
     assert whole.points[0].collapsed > 0
 
 
+@pytest.mark.jit
+def test_threads_verify_as_one_process_does_mpmath_included():
+    """Local worker threads give the verdicts of a serial run, field by field, also when every candidate is
+    verified in mpmath: mpmath's working precision is global, and a thread switching it under another (to set up
+    the compiled rungs' coefficients, say) changed about one run in three before MPMATH_LOCK."""
+    from collapsecli.core.backend import SerialBackend, ThreadBackend
+
+    run = mc.ProbabilityRun(points=(PAPER,), trials=6_000, seed=3, chunk_size=500, verify_gap=1e-30,
+                            verify_digits=70)  # first rung: mpmath at 70 digits (and its climbs)
+    fields = lambda result: {v.trial: repr(v) for v in result.points[0].verifications}  # noqa: E731 (repr: nan == nan)
+    serial = mc.estimate_probabilities(run, SerialBackend())
+    assert len(serial.points[0].verifications) >= 5 and {v.rungs[:2] for v in serial.points[0].verifications} == {"70"}
+    for _ in range(2):
+        with ThreadBackend(2) as threads:
+            assert fields(mc.estimate_probabilities(run, threads)) == fields(serial)
+
+
 def test_seed_and_chunk_size_change_the_streams():
     a = _tallies(mc.estimate_probabilities(_small_run()))
     assert a != _tallies(mc.estimate_probabilities(_small_run(seed=10)))

@@ -234,6 +234,7 @@ def test_the_fast_verification_constructor_equals_the_dataclass():
                   theta_deg=112.1, lam=0.53, theory="collapse_possible", residual=5e-7, trigger_theory="x")
     assert _verification(**fields) == Verification(**fields) and _verification(**fields).tie_collisions == -1
     assert hash(_verification(**fields)) == hash(Verification(**fields))
+    assert list(vars(_verification(**fields))) == list(vars(Verification(**fields)))  # the same field order
     with pytest.raises(TypeError):
         _verification(trial=3, verdict="real")
     with pytest.raises(TypeError):

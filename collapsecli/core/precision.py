@@ -21,6 +21,7 @@ compiled rung, triple-double (floor 256 * 2^-156 * 3 = 8.4e-45, TD_GAP_LIMIT = 1
 from __future__ import annotations
 
 import math
+import threading
 
 from collapsecli.core.errors import ParameterError
 from collapsecli.kernels.double_double import DD_EPS
@@ -28,6 +29,11 @@ from collapsecli.kernels.three_body import GAP_FLOOR_ULPS
 from collapsecli.kernels.three_body_dd import GAP_FLOOR_ULPS as DD_GAP_FLOOR_ULPS
 from collapsecli.kernels.three_body_td import GAP_FLOOR_ULPS as TD_GAP_FLOOR_ULPS
 from collapsecli.kernels.triple_double import TD_EPS
+
+#: mpmath's working precision (``mpmath.mp.dps``, set by ``workdps``) is one global of the process: code that may
+#: run in several threads at once (the verification of Monte Carlo chunks on local worker threads) holds this lock
+#: around every use of mpmath, so that no thread changes the digits under another.
+MPMATH_LOCK = threading.RLock()
 
 #: Decimal digits equivalent to float64 (53 bits): 53 log10(2) = 15.95.
 FLOAT64_DIGITS = 53 * math.log10(2.0)

@@ -45,7 +45,8 @@ from collapsecli.core.linear_recursion import (POSSIBLE, TIE, TIE_RTOL, climbed_
 from collapsecli.core.linear_recursion import VERDICTS as LINEAR_VERDICTS
 from collapsecli.core.params import CollisionParams
 from collapsecli.core import triple_double as ctd
-from collapsecli.core.precision import DD, DD_GAP_LIMIT, MAX_DIGITS, TD, TD_GAP_LIMIT, digits_for_threshold
+from collapsecli.core.precision import (DD, DD_GAP_LIMIT, MAX_DIGITS, MPMATH_LOCK, TD, TD_GAP_LIMIT,
+                                        digits_for_threshold)
 from collapsecli.core.run import Status
 from collapsecli.core.trials import MAX_MAX_COLLISIONS
 from collapsecli.kernels import monte_carlo as mk
@@ -399,7 +400,8 @@ def _status_name(code: int) -> str:
 #: The fields of a Verification that have defaults, with them (see :func:`_verification`).
 _VERIFICATION_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Verification)
                           if f.default is not dataclasses.MISSING}
-_REQUIRED = frozenset(f.name for f in dataclasses.fields(Verification)) - set(_VERIFICATION_DEFAULTS)
+_FIELD_NAMES = tuple(f.name for f in dataclasses.fields(Verification))
+_REQUIRED = frozenset(_FIELD_NAMES) - set(_VERIFICATION_DEFAULTS)
 
 
 def _verification(**fields) -> Verification:
@@ -409,7 +411,8 @@ def _verification(**fields) -> Verification:
     if not _REQUIRED <= fields.keys() or not fields.keys() <= _REQUIRED | _VERIFICATION_DEFAULTS.keys():
         return Verification(**fields)  # let the constructor name what is missing or unknown
     made = object.__new__(Verification)
-    made.__dict__.update(_VERIFICATION_DEFAULTS, **fields)
+    made.__dict__.update((name, fields[name] if name in fields else _VERIFICATION_DEFAULTS[name])
+                         for name in _FIELD_NAMES)  # in the fields' order, as the constructor sets them
     return made
 
 
@@ -462,42 +465,48 @@ def classify_rows(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = 
     (first, gap), climbs = rungs[0], rungs[1:]
     if record is None or record.shape[0] < plan.max_collisions:
         record = np.empty((plan.max_collisions, NCOL))
-    if first == DD:
+    # the compiled rungs run outside the mpmath lock (MPMATH_LOCK: mpmath's digits are global; chunks verify in
+    # threads), everything that may touch mpmath inside it
+    if first in (DD, TD):
+        with MPMATH_LOCK:
+            coefficients = cdd.coefficients_dd(params) if first == DD else ctd.coefficients_td(params)
         out = np.empty((rows.shape[0], kv.OUT_COLUMNS))
-        kv.verify_rows(rows, cdd.coefficients_dd(params), params.rotating, params.r, params.eta, params.I, TIE_RTOL,
-                       gap * 10.0 ** SETTLE_DECADES, gap, plan.max_collisions, ITERATED_COLLISIONS, record, out)
-    elif first == TD:
-        out = np.empty((rows.shape[0], kv.OUT_COLUMNS))
-        kv.verify_rows_td(rows, ctd.coefficients_td(params), params.rotating, params.r, params.eta, params.I,
-                          TIE_RTOL, gap * 10.0 ** SETTLE_DECADES, gap, plan.max_collisions, ITERATED_COLLISIONS,
-                          record, out)
+        rung = kv.verify_rows if first == DD else kv.verify_rows_td
+        rung(rows, coefficients, params.rotating, params.r, params.eta, params.I, TIE_RTOL,
+             gap * 10.0 ** SETTLE_DECADES, gap, plan.max_collisions, ITERATED_COLLISIONS, record, out)
     else:
-        out = np.array([measure_mp(params, *_start(row), int(first), gap, plan.max_collisions,
-                                   float(row[mk.CAND_THETA])) for row in rows])
-    verdicts = []
-    # the rule reads each measurement as a Python float: element access of a list is ~10x that of an array row,
-    # which matters at ~2e3 candidates per 1e6 trials (the arrays stay for the rare mode decomposition)
-    for row, measured, values in zip(rows, out, out.tolist()):
-        trial = first_trial + int(row[mk.CAND_TRIAL])
-        trigger = _verdict_name(params, int(values[kv.OUT_TRIGGER_CODE]), float(row[mk.CAND_THETA]))[1]
-        used = [str(first)]
-        verdict = _decide(params, values, trial, used[0], not climbs, trigger, _modes_input(params, measured))
-        for step, (digits, deeper) in enumerate(climbs):
-            if verdict is not None:
-                break
-            used.append(str(digits))
-            if digits == TD:
-                climbed = measure_td(params, row, deeper, plan.max_collisions, record)
-                if int(climbed[kv.OUT_STATUS]) == codes.PRECISION_LOST:  # the last resort: mpmath, same depth
-                    used.append(str(digits_for_threshold(deeper)))
-                    climbed = measure_mp(params, *_start(row), digits_for_threshold(deeper), deeper,
-                                         plan.max_collisions)
-            else:
-                climbed = measure_mp(params, *_start(row), int(digits), deeper, plan.max_collisions)
-            verdict = _decide(params, climbed, trial, "+".join(used), step == len(climbs) - 1, trigger,
-                              _modes_input(params, climbed))
-        verdicts.append(verdict)
-    return verdicts
+        with MPMATH_LOCK:
+            out = np.array([measure_mp(params, *_start(row), int(first), gap, plan.max_collisions,
+                                       float(row[mk.CAND_THETA])) for row in rows])
+    with MPMATH_LOCK:  # ties are decided at 50 digits, climbs in triple-double (its inputs) or mpmath
+        return [_verdict_of(params, plan, row, measured, values, first, climbs, first_trial, record)
+                # the rule reads each measurement as a Python float: element access of a list is ~10x that of an
+                # array row, at ~2e3 candidates per 1e6 trials (the arrays stay for the rare mode decomposition)
+                for row, measured, values in zip(rows, out, out.tolist())]
+
+
+def _verdict_of(params, plan, row, measured, values, first, climbs, first_trial, record) -> Verification:
+    """The verdict of one candidate ``row`` from its first rung's measurements (``measured``, and ``values`` the
+    same as a list), climbing the rungs ``climbs`` while the rule leaves it open."""
+    trial = first_trial + int(row[mk.CAND_TRIAL])
+    trigger = _verdict_name(params, int(values[kv.OUT_TRIGGER_CODE]), float(row[mk.CAND_THETA]))[1]
+    used = [str(first)]
+    verdict = _decide(params, values, trial, used[0], not climbs, trigger, _modes_input(params, measured))
+    for step, (digits, deeper) in enumerate(climbs):
+        if verdict is not None:
+            break
+        used.append(str(digits))
+        if digits == TD:
+            climbed = measure_td(params, row, deeper, plan.max_collisions, record)
+            if int(climbed[kv.OUT_STATUS]) == codes.PRECISION_LOST:  # the last resort: mpmath, same depth
+                used.append(str(digits_for_threshold(deeper)))
+                climbed = measure_mp(params, *_start(row), digits_for_threshold(deeper), deeper,
+                                     plan.max_collisions)
+        else:
+            climbed = measure_mp(params, *_start(row), int(digits), deeper, plan.max_collisions)
+        verdict = _decide(params, climbed, trial, "+".join(used), step == len(climbs) - 1, trigger,
+                          _modes_input(params, climbed))
+    return verdict
 
 
 def measure_td(params: CollisionParams, row: np.ndarray, gap: float, max_collisions: int,

@@ -1,0 +1,166 @@
+"""Whole-process ``collapse probability`` of this tree against another checkout, interleaved (issue 23, item 2).
+
+Run:  .venv/bin/python benchmarks/bench_probability_ab.py --baseline /path/to/other/tree [--trials 2e7]
+      [--rounds 3] [--workers 1,2] [--modes verified,no-verify]
+      .venv/bin/python benchmarks/bench_probability_ab.py --baseline TREE --phases [--trials 4e6]
+
+Both trees run in this venv's Python; ``PYTHONPATH`` picks the tree and each tree gets its own ``NUMBA_CACHE_DIR``
+(under the system's temporary folder, kept between runs: a first untimed run of each tree fills it). Each round
+runs every (tree, workers, mode) once, in the same order, so both trees see the same machine load; the figures
+are medians over rounds of
+
+- wall: seconds of the whole process (interpreter start, imports, kernel load, trials, verification, outputs);
+- trials/s: trials / wall;
+- cpu: user + system seconds of the process (its threads and children), which other users of a loaded machine
+  distort less than the wall time;
+
+and the ratios this tree / baseline (of trials/s, median of per-round ratios), plus, for each tree, two workers
+against one. The command each run uses is printed once; on a quiet machine re-run this script as it is.
+
+``--phases``: where one serial verified run's time goes, each tree in a fresh process (interleaved, medians):
+the interpreter's start, the imports of the command, the kernels' load from the cache (a first small chunk with
+candidates), the trials (the chunks' kernels and their bookkeeping, verification excluded), the verification,
+and the result's tables; CPU seconds of the process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[1]
+POINT = ("--r", "0.1", "--eta", "0.05")
+
+
+def command(trials: str, workers: int, mode: str) -> list[str]:
+    extra = ["--no-verify"] if mode == "no-verify" else []
+    return [sys.executable, "-m", "collapsecli", "probability", *POINT, "--trials", trials, "--workers",
+            str(workers), "-q", "--format", "csv", *extra]
+
+
+def environment(tree: Path) -> dict:
+    tag = hashlib.sha256(str(tree.resolve()).encode()).hexdigest()[:12]  # stable across runs (hash() is salted)
+    cache = Path(tempfile.gettempdir()) / f"collapse-ab-numba-{tag}"
+    return {**os.environ, "PYTHONPATH": str(tree), "NUMBA_CACHE_DIR": str(cache), "COLLAPSE_COMPILE_NOTICE": "0"}
+
+
+def timed(argv: list[str], env: dict) -> tuple[float, float, str]:
+    """(wall s, cpu s, stdout) of one whole process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started = time.perf_counter()
+    run = subprocess.run(argv, env=env, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    wall = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if run.returncode != 0:
+        raise SystemExit(f"{' '.join(argv)} failed (exit {run.returncode}): {run.stderr.strip()[-400:]}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, run.stdout
+
+
+_PHASES = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import collapsecli.cli.probability  # the command's own imports (typer, rich, io) and the core's
+from collapsecli.core import monte_carlo as mc
+from collapsecli.core.params import CollisionParams
+t1 = time.perf_counter()
+point = CollisionParams(0.1, 0.05, 1.5)
+mc.run_chunk(mc.ChunkSpec(params=point, recipe=mc.TrialRecipe(), seed=0, chunk=0, chunk_size=3000, n_trials=3000,
+                          capacity=None, verify=mc.VerifyPlan()))  # ~5 candidates: loads the verification rung too
+t2 = time.perf_counter()
+result = mc.estimate_probabilities(mc.ProbabilityRun(points=(point,), trials=int(float(sys.argv[1])), seed=0))
+t3 = time.perf_counter()
+result.tables()
+t4 = time.perf_counter()
+print(json.dumps({"imports": t1 - t0, "kernel load": t2 - t1, "trials": result.seconds - result.verify_seconds,
+                  "verification": result.verify_seconds, "tables": t4 - t3, "cpu": time.process_time()}))
+"""
+
+
+def phases(trees: dict, trials: str, rounds: int) -> None:
+    """The ``--phases`` report (see the module docstring)."""
+    import json
+
+    found: dict = {}
+    for _ in range(rounds):
+        for name, tree in trees.items():
+            env = environment(tree)
+            found.setdefault((name, "interpreter"), []).append(timed([sys.executable, "-c", "pass"], env)[0])
+            for key, value in json.loads(timed([sys.executable, "-c", _PHASES, trials], env)[2]).items():
+                found.setdefault((name, key), []).append(value)
+    keys = ("interpreter", "imports", "kernel load", "trials", "verification", "tables", "cpu")
+    print(f"# phases of one serial verified run of {trials} trials at (0.1, 0.05), seconds, medians of {rounds}")
+    print(f"{'phase':14s}" + "".join(f"{name:>12s}" for name in trees) + f"{'ns/trial':>12s}" * len(trees))
+    for key in keys:
+        values = [statistics.median(found[(name, key)]) for name in trees]
+        print(f"{key:14s}" + "".join(f"{v:12.3f}" for v in values)
+              + "".join(f"{1e9 * v / float(trials):12.0f}" for v in values))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", required=True, type=Path, help="the other checkout (e.g. a v0.2.0 worktree)")
+    parser.add_argument("--trials", default="2e7")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--workers", default="1,2")
+    parser.add_argument("--modes", default="verified,no-verify")
+    parser.add_argument("--phases", action="store_true", help="the phases of one serial run instead")
+    args = parser.parse_args()
+    trees = {"this": HERE, "baseline": args.baseline.resolve()}
+    if args.phases:
+        for tree in trees.values():  # fill each tree's kernel cache, untimed
+            timed(command("1000", 1, "verified"), environment(tree))
+        phases(trees, args.trials, args.rounds)
+        return
+    workers = [int(w) for w in args.workers.split(",")]
+    modes = args.modes.split(",")
+    trials = float(args.trials)
+    print(f"# collapse probability {' '.join(POINT)} --trials {args.trials}, whole process; trees: "
+          f"this = {HERE}, baseline = {trees['baseline']}; cores {os.cpu_count()}, load {os.getloadavg()[0]:.2f}")
+    for w in workers:
+        for mode in modes:
+            print(f"#   PYTHONPATH=TREE NUMBA_CACHE_DIR=... {' '.join(command(args.trials, w, mode)[1:])}")
+    for name, tree in trees.items():  # fill each tree's kernel cache, untimed
+        timed(command("1000", 1, "verified"), environment(tree))
+    runs: dict = {}
+    outputs: dict = {}
+    for _ in range(args.rounds):
+        for w in workers:
+            for mode in modes:
+                for name, tree in trees.items():
+                    wall, cpu, out = timed(command(args.trials, w, mode), environment(tree))
+                    runs.setdefault((name, w, mode), []).append((wall, cpu))
+                    outputs.setdefault((name, mode), set()).add(out)
+    med = statistics.median
+    print(f"{'tree':9s} {'workers':>7s} {'mode':10s} {'wall s':>8s} {'trials/s':>10s} {'cpu s':>7s} "
+          f"{'this/baseline':>13s}")
+    for w in workers:
+        for mode in modes:
+            for name in trees:
+                rows = runs[(name, w, mode)]
+                ratio = ""
+                if name == "this":
+                    ratio = f"{med([b[0] / a[0] for a, b in zip(rows, runs[('baseline', w, mode)])]):.2f}x"
+                print(f"{name:9s} {w:7d} {mode:10s} {med(r[0] for r in rows):8.2f} "
+                      f"{trials / med(r[0] for r in rows):10.3g} {med(r[1] for r in rows):7.2f} {ratio:>13s}")
+    if len(workers) > 1:
+        for name in trees:
+            for mode in modes:
+                one, two = runs[(name, workers[0], mode)], runs[(name, workers[1], mode)]
+                print(f"{name:9s} {mode:10s} {workers[1]} workers / {workers[0]}: "
+                      f"{med([a[0] / b[0] for a, b in zip(one, two)]):.2f}x (wall)")
+    for mode in modes:  # the counts must not depend on the tree's speed work
+        same = outputs[("this", mode)] == outputs[("baseline", mode)] and len(outputs[("this", mode)]) == 1
+        print(f"# {mode}: probability.csv identical across trees, workers and rounds: {same}")
+
+
+if __name__ == "__main__":
+    main()
