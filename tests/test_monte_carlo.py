@@ -104,6 +104,38 @@ def test_trial_initial_condition_reproduces_the_chunk_stream():
     assert not ws.any()
 
 
+# --- the engine's screen of certain misses (most pairs of a fresh trial) -------------------------------------------
+
+def _near_grazes(rng, n):
+    """Pairs (dx, dy, dvx, dvy) that pass at impact parameter 2 (1 +- 10^-k), k = 4 .. 16, from centre distances
+    2 + 1e-14 .. 8, approaching: where a cheap screen would go wrong if it were not exact."""
+    out = np.empty((n, 4))
+    for m in range(n):
+        distance = 2.0 + 10.0 ** rng.uniform(-14, math.log10(6.0))
+        impact = min(2.0 * (1.0 + rng.choice([-1, 1]) * 10.0 ** -rng.integers(4, 17)), distance)
+        phi, speed = rng.uniform(0, 2 * math.pi), 10.0 ** rng.uniform(-3, 1)
+        along = math.sqrt(max(distance * distance - impact * impact, 0.0))
+        e = np.array([math.cos(phi), math.sin(phi)])  # direction of the relative velocity
+        dx = -along * e + impact * np.array([-e[1], e[0]])  # so that b = dx.dv = -along * speed < 0
+        out[m] = dx[0], dx[1], speed * e[0], speed * e[1]
+    return out
+
+
+def test_the_screen_gives_the_collision_time_of_every_pair(rng):
+    """The engine's _screened_time equals collision_time bit for bit (inf included) on random pairs and on near-grazes,
+    hits and misses by 1e-16 relative, where the screen's margin is tested hardest."""
+    from collapsecli.kernels.collision import collision_time
+    from collapsecli.kernels.three_body import _screened_time
+
+    pairs = np.concatenate([np.column_stack([rng.uniform(-8, 8, (20_000, 2)), rng.normal(size=(20_000, 2))]),
+                            _near_grazes(rng, 20_000)])
+    screened = np.array([_screened_time(*p) for p in pairs])
+    exact = np.array([collision_time(*p) for p in pairs])
+    np.testing.assert_array_equal(screened, exact)
+    hits = np.isfinite(exact[20_000:])
+    assert 0.2 < hits.mean() < 0.8  # the near-grazes cover both sides of the graze
+
+
 # --- statistics --------------------------------------------------------------------------------------------
 
 @given(n=hs.integers(1, 10**7), fraction=hs.floats(0, 1))
@@ -229,6 +261,23 @@ def test_tallies_depend_only_on_the_chunks_not_their_order():
     assert whole.points[0].collapsed > 0
 
 
+@pytest.mark.jit
+def test_threads_verify_as_one_process_does_mpmath_included():
+    """Local worker threads give the verdicts of a serial run, field by field, also when every candidate is
+    verified in mpmath: mpmath's working precision is global, and a thread switching it under another (to set up
+    the compiled rungs' coefficients, say) changed about one run in three before MPMATH_LOCK."""
+    from collapsecli.core.backend import SerialBackend, ThreadBackend
+
+    run = mc.ProbabilityRun(points=(PAPER,), trials=6_000, seed=3, chunk_size=500, verify_gap=1e-30,
+                            verify_digits=70)  # first rung: mpmath at 70 digits (and its climbs)
+    fields = lambda result: {v.trial: repr(v) for v in result.points[0].verifications}  # noqa: E731 (repr: nan == nan)
+    serial = mc.estimate_probabilities(run, SerialBackend())
+    assert len(serial.points[0].verifications) >= 5 and {v.rungs[:2] for v in serial.points[0].verifications} == {"70"}
+    for _ in range(2):
+        with ThreadBackend(2) as threads:
+            assert fields(mc.estimate_probabilities(run, threads)) == fields(serial)
+
+
 def test_seed_and_chunk_size_change_the_streams():
     a = _tallies(mc.estimate_probabilities(_small_run()))
     assert a != _tallies(mc.estimate_probabilities(_small_run(seed=10)))
@@ -291,6 +340,28 @@ def test_checkpoint_refuses_other_settings_and_accidental_reuse(tmp_path):
     path.write_text("not json\n")
     with pytest.raises(InputFileError, match="checkpoint"):
         mc.estimate_probabilities(_small_run(), checkpoint=path, resume=True)
+
+
+def test_the_stream_is_recorded_and_a_checkpoint_of_another_stream_is_refused(tmp_path):
+    """The run's random stream (recipe name and version) is in its parameters and its checkpoint's signature. A
+    checkpoint of collapse <= 0.2.0 (no stream in its signature) drew the first stream and resumes to the same
+    counts; one of another stream is refused, naming the streams."""
+    from collapsecli.core.trials import STREAM
+
+    path = tmp_path / mc.CHECKPOINT_NAME
+    run = _small_run()
+    assert run.parameters()["stream"] == run.signature()["stream"] == STREAM == "disks2d/1"
+    whole = mc.estimate_probabilities(run, checkpoint=path)
+    lines = path.read_text().splitlines()
+    header = json.loads(lines[0])
+    del header["signature"]["stream"]  # as version 0.2.0 wrote it
+    path.write_text("\n".join([json.dumps(header), *lines[1:3]]) + "\n")
+    resumed = mc.estimate_probabilities(run, checkpoint=path, resume=True)
+    assert resumed.trials_resumed > 0 and [p.collapsed for p in resumed.points] == [p.collapsed for p in whole.points]
+    header["signature"]["stream"] = "disks2d/99"
+    path.write_text("\n".join([json.dumps(header), *lines[1:3]]) + "\n")
+    with pytest.raises(InputFileError, match="stream: checkpoint 'disks2d/99' vs now 'disks2d/1'"):
+        mc.estimate_probabilities(run, checkpoint=path, resume=True)
 
 
 def _edit_record(line_number, change):

@@ -30,6 +30,8 @@ from collapsecli.kernels import monte_carlo3d as mk3
 
 #: The recipe's name (``--help``, ``metadata.json``) and its description.
 RECIPE3D_NAME = "three-spheres-cube"
+#: Its random stream, ``NAME/VERSION`` as the 2D :data:`~collapsecli.core.trials.STREAM` (metadata, checkpoints).
+STREAM3D = "three-spheres-cube/1"
 RECIPE3D_TEXT = ("three unit spheres, centres uniform in a cube of side (4 pi/nu)^(1/3), redrawn on any overlap; "
                  "v ~ N(0,1) per component; spins ~ N(0, 1/q) per component (none for eta = 1); centre-of-mass "
                  "frame; free space")
@@ -52,6 +54,11 @@ class TrialRecipe3D(TrialRecipe):
     def side(self) -> float:
         """Side of the placement cube, ``(4 pi / nu)^(1/3)`` (units of R)."""
         return (4.0 * math.pi / self.nu) ** (1.0 / 3.0)
+
+    @property
+    def stream(self) -> str:
+        """The 3D recipe's name and stream version (:data:`STREAM3D`)."""
+        return STREAM3D
 
 
 @dataclass(frozen=True)

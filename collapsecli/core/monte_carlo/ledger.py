@@ -41,6 +41,9 @@ READABLE_VERSIONS = (2, 3)
 #: Key of a chunk line's digest (version 3): an edit of any recorded result (a count, a verdict, an angle) no
 #: longer matches it and the checkpoint is refused.
 DIGEST_KEY = "digest"
+#: The random stream of every checkpoint whose signature names none (written by collapse <= 0.2.0, before the
+#: stream was recorded): the recipe's first stream, which the present one still is or must keep replayable.
+LEGACY_STREAM = "disks2d/1"
 
 #: Keys of a chunk record: all required except the timings.
 _RECORD_KEYS = frozenset({"r", "eta", "chunk", "n_trials", "counts", "collision_hist", "theta_hist",
@@ -358,15 +361,18 @@ class Checkpoint:
             raise InputFileError(self.path, f"line 1: checkpoint version {header.get('version')!r}, this program "
                                  f"reads versions {', '.join(map(str, READABLE_VERSIONS))}")
         self._needs_digest = header.get("version") >= 3
-        if _current_names(header.get("signature")) != self.signature:
-            theirs = _current_names(header.get("signature"))
+        theirs = _current_names(header.get("signature"))
+        if isinstance(theirs, dict) and "stream" not in theirs:  # written before the stream was recorded: its one
+            theirs = {"stream": LEGACY_STREAM, **theirs}       # stream then
+        if theirs != self.signature:
             theirs = theirs if isinstance(theirs, dict) else {}
             diff = ", ".join(f"{k}: checkpoint {theirs.get(k)!r} vs now {v!r}" for k, v in self.signature.items()
                              if theirs.get(k) != v)
             raise InputFileError(self.path, f"was written with different settings ({diff}); resume with the "
-                                 "same --seed, --chunk-size, --I, --nu, --gap, --max-collisions and the same verification "
-                                 "options (--verify/--no-verify, --verify-max, --verify-gap, --verify-digits), or "
-                                 "start the new run in another --out folder (this checkpoint stays good)")
+                                 "same random stream (collapse version), --seed, --chunk-size, --I, --nu, --gap, "
+                                 "--max-collisions and the same verification options (--verify/--no-verify, "
+                                 "--verify-max, --verify-gap, --verify-digits), or start the new run in another --out "
+                                 "folder (this checkpoint stays good)")
 
     def _load(self) -> list[str]:
         raw = self._read_lines()
