@@ -450,16 +450,25 @@ def test_unconfirmed_trigger_verified_real_stops_the_run(rng):
     assert plain.false_alarms and plain.false_alarms[0]["collision"] == res.trigger["collision"]
 
 
+#: A 64-disk scene at (r, eta) = (0.4, 0.3) whose first trigger is a confirmed, verified collapse (collision 1169,
+#: no trigger passed over before it), found by running seeds 0-9; seed 0 passes over a false alarm at 847 first.
+COLLAPSE_SEED = 2
+
+
 @pytest.mark.jit  # 23,000 many-body collisions: minutes without the JIT
 def test_tc_would_be_collapse_is_verified_under_the_plain_rule():
     """test_tc's collapse scene with t_c = 1e-8 (TC acts only after the trigger): the would-be collapse is verified
     from the TC run's own float64 re-run, under the plain rule - the same verdict as the plain run's trigger."""
     params = CollisionParams(0.4, 0.3, 1.5)
-    state = mb.initial_state(64, 0.22, seed=0, inertia=1.5)
+    state = mb.initial_state(64, 0.22, seed=COLLAPSE_SEED, inertia=1.5)
     plain = mb.simulate(params, state, mb.RunSettings(max_collisions=20000))
     res = mb.simulate(params, state, mb.RunSettings(max_collisions=3000, tc=1e-8, keep_events=3000))
-    assert res.would_be and res.would_be[0]["collision"] == plain.trigger["collision"]
-    assert res.would_be[0]["verification"] == plain.verification.verdict
+    # The plain run may pass over (and splice) false alarms before it stops; up to its first trigger both runs are
+    # the same trajectory, so the first would-be collapse is that trigger, with the same verdict.
+    first = plain.false_alarms[0] if plain.false_alarms else {**plain.trigger,
+                                                              "verification": plain.verification.verdict}
+    assert res.would_be and res.would_be[0]["collision"] == first["collision"]
+    assert res.would_be[0]["verification"] == first["verification"]
     assert sum("verification" in w for w in res.would_be) == min(len(res.would_be), mv.TC_VERIFY_MAX)
     summary = res.summary()
     assert summary["tc_would_be_verified"] == min(len(res.would_be), mv.TC_VERIFY_MAX)
@@ -469,7 +478,7 @@ def test_verdict_does_not_depend_on_the_snapshot():
     """The float64 re-run replays the run exactly (its own criterion; budget cuts do not matter), so the verdict
     and every number of it are the same from the run's kept engine copy and from the initial state."""
     params = CollisionParams(0.4, 0.3, 1.5)
-    state = mb.initial_state(64, 0.22, seed=0, inertia=1.5)
+    state = mb.initial_state(64, 0.22, seed=COLLAPSE_SEED, inertia=1.5)
     res = mb.simulate(params, state, mb.RunSettings(max_collisions=20000, chunk_collisions=333))
     again = mv.verify_trigger(mv.engine_copy(mb.Engine(state, params, ring=res.settings.keep_events)),
                               res.events, res.trigger, params)

@@ -95,6 +95,10 @@ def _normal(line: str):
     return "text", _words(line)
 
 
+#: The marker of a console block that another test file checks (e.g. docs/three_d.md's, with its own prose tests).
+OTHER_CHECKER = re.compile(r"<!-- console output checked by (tests/test_[a-z0-9_]+\.py) -->")
+
+
 def examples():
     """(page:line, command, [excerpt lines]) for every console command with an excerpt in :data:`PAGES`."""
     found = []
@@ -106,7 +110,11 @@ def examples():
             if line.startswith("```"):
                 inside = line.strip() == "```console"
                 if inside:
-                    assert lines[number - 2].strip() == MARKER, f"{name}:{number}: console block without {MARKER}"
+                    marker = lines[number - 2].strip()
+                    checker = OTHER_CHECKER.fullmatch(marker)
+                    assert marker == MARKER or (checker and (ROOT / checker.group(1)).is_file()), \
+                        f"{name}:{number}: console block without {MARKER} (or the marker of a test file that exists)"
+                    inside = marker == MARKER  # a block another test file checks is left to it
                 continue
             if not inside:
                 continue

@@ -26,7 +26,8 @@ from test_many_body import TWIN_COLLISIONS, TWIN_EARLY, TWIN_EARLY_RTOL, TWIN_TI
 #: changed). ``--tc 0`` must reproduce them byte for byte.
 #: (r, eta, I), N, seed, settings -> {file: digest}
 BEFORE_TC = [
-    ((0.4, 0.3, 1.5), 64, 0, {"max_collisions": 20000},  # a confirmed collapse at collision 848
+    # a confirmed collapse at collision 848 by the criterion alone (verified, it is a false alarm the run passes over)
+    ((0.4, 0.3, 1.5), 64, 0, {"max_collisions": 20000, "verify": False},
      {"state.csv": "1f0b4e05b0b5c04a", "events.csv": "3b97ea63ab658e85", "energy.csv": "8672eb6edd9cab30"}),
     ((0.3, 1.0, 1.5), 64, 5, {"max_collisions": 5000},  # smooth, several velocity rescalings
      {"state.csv": "ec8a4145dee73eec", "events.csv": "694a70161e19bedd", "energy.csv": "ba341e61a23c9d88"}),
@@ -209,14 +210,13 @@ def test_engine_matches_twin_with_tc(tangential):
 # --------------------------------------------------------------------------------------------- the runs ------
 @pytest.mark.jit  # 20,000 + 3000 collisions of 64 disks: ~160 s as plain Python
 def test_a_collapse_with_tc_is_no_stop():
-    """The collapse scene of BEFORE_TC[0] (a confirmed collapse at collision 857): with t_c = 1e-8 - short enough
-    that TC first acts inside the cascade, after the trigger - the run is the same up to its first TC-elastic
-    collision, records the confirmed trigger as a would-be collapse at the same collision and goes on to its cap.
-    (With t_c = 1e-4 TC acts earlier, at collision 808, where the cascade's steps are ~1e-5, and this collapse
-    never comes.)"""
+    """A 64-disk collapse scene (seed 2: a confirmed, verified collapse at collision 1169, nothing passed over
+    before it): with t_c = 1e-8 - short enough that TC first acts inside the cascade, after the trigger - the run
+    is the same up to its first TC-elastic collision, records the confirmed trigger as a would-be collapse at the
+    same collision and goes on to its cap."""
     params = CollisionParams(0.4, 0.3, 1.5)
-    state = mb.initial_state(64, 0.22, seed=0, inertia=1.5)
-    plain = mb.simulate(params, state, mb.RunSettings(max_collisions=20000))
+    state = mb.initial_state(64, 0.22, seed=2, inertia=1.5)
+    plain = mb.simulate(params, state, mb.RunSettings(max_collisions=20000, keep_events=3000))
     assert plain.verdict == "verified collapse" and plain.criterion_verdict == "confirmed collapse"
     res = mb.simulate(params, state, mb.RunSettings(max_collisions=3000, tc=1e-8, keep_events=3000))
     assert res.status == "max_collisions" and res.collisions == 3000 and res.verdict == "no collapse"
