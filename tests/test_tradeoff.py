@@ -159,12 +159,12 @@ def test_many_body_thresholds_below_the_engine_minimum_use_the_raw_engine():
 
     res = to.measure_many_body(thresholds=(1e-10, 1e-16), n=256, seeds=1, max_cpp=300.0, budget_s=60.0)
     assert res.status == to.COMPLETED
-    accepted = {p.threshold: p.accepted for p in res.points}
+    accepted = {p.gap_threshold: p.accepted for p in res.points}
     assert accepted == {1e-10: True, 1e-16: 1e-16 >= getattr(mb, "MIN_THRESHOLD", 0.0)}
     for r in res.runs:
         assert r.status in ("collapsed", "max_collisions", "precision_lost", "max_events")
         if math.isfinite(r.trigger_gap):
-            assert r.trigger_gap < r.threshold
+            assert r.trigger_gap < r.gap_threshold
     assert 1e-16 < res.resolution < 1e-14
 
 
@@ -217,7 +217,7 @@ def test_full_run_reproduces_the_validity_table():
             assert p.faithful_gap < 10.0 ** (2 - digits + 6 + 2), (case, digits, p.faithful_gap)
     finest = min(res.region.settings, key=lambda s: (s.tol, -s.scan))
     assert finest.missed == 0 and finest.max_error < 1e-14
-    crit = {c.gap: c for c in res.monte_carlo.criterion}
+    crit = {c.gap_threshold: c for c in res.monte_carlo.criterion}
     assert all(crit[g].precision_lost == 0 for g in (1e-8, 1e-10, 1e-12, 1e-13))
     assert crit[1e-14].precision_lost > 0
     below = [m for m in res.many_body.points if not m.accepted]

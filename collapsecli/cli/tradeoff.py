@@ -139,7 +139,7 @@ def _report(session: Session, result: to.TradeoffResult) -> None:
     if result.many_body is not None:
         mb = result.many_body
         session.table(f"many-body verdicts (N={mb.n}; float64 resolves gaps down to ~{mb.resolution:.0e})",
-                      [(f"{m.threshold:g}" + ("" if m.accepted else " (raw)"), m.runs, m.confirmed, m.raw_triggers,
+                      [(f"{m.gap_threshold:g}" + ("" if m.accepted else " (raw)"), m.runs, m.confirmed, m.raw_triggers,
                         m.false_alarms, m.unresolved_triggers, _g(m.median_cpp), m.statuses) for m in mb.points],
                       ("threshold", "runs", "confirmed", "raw triggers", "false alarms", "unresolved",
                        "median coll./disk", "statuses"))
@@ -155,7 +155,7 @@ def _report_monte_carlo(session: Session, mc) -> None:
                                           for t in mc.trials],
                   ("trials", "wall s", "collapsed", "p", "CI width"))
     session.table("Monte Carlo: criterion vs verified",
-                  [(f"{c.gap:g}", c.trials, c.collapsed, c.precision_lost, _g(c.p), f"{c.real}/{c.checked}",
+                  [(f"{c.gap_threshold:g}", c.trials, c.collapsed, c.precision_lost, _g(c.p), f"{c.real}/{c.checked}",
                     c.false_alarms, _g(c.p_verified), _g(c.verify_s)) for c in mc.criterion],
                   ("gap", "trials", "collapsed", "prec. lost", "p", "real/checked", "false", "p verified",
                    "verify s"))

@@ -116,7 +116,7 @@ def monte_carlo_figure(result):
     ax1.grid(True, which="major", alpha=0.3)
     cr = result.criterion
     if cr:
-        g = np.array([p.gap for p in cr])
+        g = np.array([p.gap_threshold for p in cr])
         p = np.array([p.p for p in cr])
         err = np.array([[q.p - q.p_low for q in cr], [q.p_high - q.p for q in cr]])
         ax2.errorbar(g, p, yerr=err, marker="o", capsize=3, color="tab:blue", label="separation criterion")
@@ -126,7 +126,7 @@ def monte_carlo_figure(result):
                      label=f"verified ({result.verify_digits} digits, gap {result.verify_gap:g})")
         for n, q in enumerate(cr):
             note = f"{q.false_alarms}/{q.checked} false\n{q.precision_lost} prec. lost"
-            ax2.annotate(note, (q.gap, q.p_high), textcoords="offset points", xytext=(0, 6 + 18 * (n % 2)),
+            ax2.annotate(note, (q.gap_threshold, q.p_high), textcoords="offset points", xytext=(0, 6 + 18 * (n % 2)),
                          fontsize=7, ha="center")
         ax2.set_xscale("log")
         ax2.invert_xaxis()
@@ -152,7 +152,7 @@ def many_body_figure(result):
 def _verdict_bars(ax1, result) -> None:
     """Bars per threshold: confirmed, raw triggers, no collapse, false alarms (and other stops stacked)."""
     pts = result.points
-    th = np.array([p.threshold for p in pts])
+    th = np.array([p.gap_threshold for p in pts])
     if pts:
         width = 0.2
         x = np.arange(len(pts))
@@ -182,10 +182,10 @@ def _verdict_bars(ax1, result) -> None:
 
 def _trigger_gaps(ax2, result) -> None:
     """The triggering pair's gap against the threshold, with gap = threshold and the float64 resolution."""
-    th = np.array([p.threshold for p in result.points])
+    th = np.array([p.gap_threshold for p in result.points])
     runs = [r for r in result.runs if math.isfinite(r.trigger_gap)]
     if runs:
-        t = np.array([r.threshold for r in runs])
+        t = np.array([r.gap_threshold for r in runs])
         g = np.array([r.trigger_gap for r in runs])
         pos = g > 0
         acc = np.array([r.accepted for r in runs])

@@ -73,7 +73,7 @@ def _raw_trigger_run(params, state, threshold: float, max_cpp: float) -> dict:
 class ManyBodyRun:
     """One many-body run at one threshold and seed: how it ended and the trigger that stopped it."""
 
-    threshold: float
+    gap_threshold: float
     seed: int
     status: str
     verdict: str
@@ -90,7 +90,7 @@ class ManyBodyRun:
 class ThresholdPoint:
     """All seeds at one threshold: counts of confirmed collapses, false alarms, unresolved triggers, statuses."""
 
-    threshold: float
+    gap_threshold: float
     runs: int
     accepted: bool  # False: below many_body.MIN_THRESHOLD, measured on the raw engine (no confirmation)
     confirmed: int
@@ -129,7 +129,7 @@ class ManyBodyTradeoff:
 
     def summary_rows(self) -> list[tuple]:
         """Rows ``(chart, point, cost_s, cost, quantity, value)`` of the study's summary table."""
-        return [("many-body", f"threshold {m.threshold:g}", m.median_wall_s, "median_s_per_run", q, v)
+        return [("many-body", f"threshold {m.gap_threshold:g}", m.median_wall_s, "median_s_per_run", q, v)
                 for m in self.points
                 for q, v in (("confirmed", m.confirmed), ("false_alarms", m.false_alarms),
                              ("unresolved_triggers", m.unresolved_triggers), ("median_cpp", m.median_cpp))]
@@ -139,7 +139,7 @@ class ManyBodyTradeoff:
         rows = []
         for m in self.points:
             ok = m.unresolved_triggers == 0
-            rows.append((f"many-body threshold {m.threshold:g}" + ("" if m.accepted else " (refused; raw engine)"),
+            rows.append((f"many-body threshold {m.gap_threshold:g}" + ("" if m.accepted else " (refused; raw engine)"),
                          "trigger gaps resolved" if ok else
                          f"{m.unresolved_triggers} of {m.runs} trigger gaps below the float64 resolution "
                          f"{self.resolution:.0e}",
@@ -158,7 +158,7 @@ def _run_at(params, state, threshold: float, seed: int, max_cpp: float, resoluti
                    "cpp": math.nan, "gap": math.nan, "worst": math.nan, "wall": 0.0}
         return ManyBodyRun(threshold, seed, raw["status"], raw["verdict"], raw["cpp"], 0, raw["gap"],
                            bool(raw["gap"] < resolution), raw["worst"], raw["wall"], False)
-    res = mb.simulate(params, state, mb.RunSettings(threshold=threshold, max_collisions_per_particle=max_cpp))
+    res = mb.simulate(params, state, mb.RunSettings(gap_threshold=threshold, max_collisions_per_particle=max_cpp))
     gap = float(res.trigger["gap"]) if res.trigger is not None else math.nan
     return ManyBodyRun(threshold, seed, str(res.status), res.verdict, res.collisions_per_particle,
                        len(res.false_alarms), gap, bool(gap < resolution), res.worst_contact_gap, res.wall_time,
@@ -168,7 +168,7 @@ def _run_at(params, state, threshold: float, seed: int, max_cpp: float, resoluti
 def _threshold_point(threshold: float, mine: list) -> ThresholdPoint:
     names = sorted({r.status for r in mine})
     return ThresholdPoint(
-        threshold=threshold, runs=len(mine), accepted=all(r.accepted for r in mine),
+        gap_threshold=threshold, runs=len(mine), accepted=all(r.accepted for r in mine),
         confirmed=sum(r.verdict == "confirmed collapse" for r in mine),
         raw_triggers=sum(r.verdict.startswith("raw trigger") for r in mine),
         false_alarms=sum(r.false_alarms for r in mine),
@@ -204,7 +204,7 @@ def measure_many_body(params: CollisionParams = MB_PARAMS, thresholds=MB_THRESHO
         status, message = stopped(budget_s, f"{len(runs)} runs")
     except KeyboardInterrupt:
         status, message = INTERRUPTED, f"interrupted after {len(runs)} runs"
-    points = [_threshold_point(th, [r for r in runs if r.threshold == th]) for th in thresholds
-              if any(r.threshold == th for r in runs)]
+    points = [_threshold_point(th, [r for r in runs if r.gap_threshold == th]) for th in thresholds
+              if any(r.gap_threshold == th for r in runs)]
     return ManyBodyTradeoff(status, message, params, int(n), float(nu), resolution, tuple(runs), tuple(points),
                             budget.elapsed())

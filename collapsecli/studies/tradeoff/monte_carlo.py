@@ -51,7 +51,7 @@ class CriterionPoint:
     precision_lost: trials that stopped because float64 no longer resolved the gaps.
     """
 
-    gap: float
+    gap_threshold: float
     trials: int
     collapsed: int
     precision_lost: int
@@ -102,7 +102,7 @@ class MonteCarloTradeoff:
         """Rows ``(chart, point, cost_s, cost, quantity, value)`` of the study's summary table."""
         rows = [("monte-carlo", f"{t.trials} trials", t.wall_s, "s", "ci_width", t.ci_width) for t in self.trials]
         for c in self.criterion:
-            name = f"gap {c.gap:g}"
+            name = f"gap {c.gap_threshold:g}"
             rows.append(("monte-carlo", name, c.wall_s, "s", "p_criterion", c.p))
             rows.append(("monte-carlo", name, c.wall_s + c.verify_s, "s_with_verification", "p_verified",
                          c.p_verified))
@@ -113,7 +113,7 @@ class MonteCarloTradeoff:
         rows = []
         for c in self.criterion:
             frac = c.false_alarms / c.checked if c.checked else math.nan
-            rows.append((f"Monte Carlo criterion gap {c.gap:g}",
+            rows.append((f"Monte Carlo criterion gap {c.gap_threshold:g}",
                          "resolved" if c.precision_lost == 0 else
                          f"below the float64 floor: {c.precision_lost} of {c.trials} trials precision_lost",
                          f"{c.false_alarms}/{c.checked} verified candidates were false alarms ({frac:.0%}); "
@@ -138,7 +138,7 @@ def _criterion_point(params: CollisionParams, gap: float, seed: int, verify_tria
     res = mc.estimate_probabilities(run, SerialBackend())
     pt = res.points[0]
     return CriterionPoint(
-        gap=float(gap), trials=pt.trials, collapsed=pt.collapsed, precision_lost=pt.precision_lost, p=pt.p,
+        gap_threshold=float(gap), trials=pt.trials, collapsed=pt.collapsed, precision_lost=pt.precision_lost, p=pt.p,
         p_low=pt.p_low, p_high=pt.p_high, checked=pt.checked, real=pt.real, false_alarms=pt.false_alarms,
         undecided=pt.undecided, p_verified=pt.p_verified, p_verified_low=pt.p_verified_low,
         p_verified_high=pt.p_verified_high, wall_s=res.seconds, verify_s=res.verify_seconds)
