@@ -284,13 +284,19 @@ def test_seed_and_chunk_size_change_the_streams():
     assert a != _tallies(mc.estimate_probabilities(_small_run(chunk_size=60)))
 
 
+#: A point where no trial collapses (so no candidate is kept).
+NO_CANDIDATES = CollisionParams(0.9, 0.05, 1.5)
+
+
 @pytest.mark.jit
 def test_memory_does_not_grow_with_trials():
     """Peak traced memory of a run with 4x the chunks stays put (tallies have fixed size, chunks are generated
     lazily). The first few hundred kernel calls fill bounded caches of numba/ctypes (~0.2 MB), so both runs
     are measured after a warm-up run and the larger one is allowed that cache's order of noise, not 4x."""
     def peak(trials):
-        run = mc.ProbabilityRun(points=(PAPER,), trials=trials, seed=2, chunk_size=500)
+        # r = 0.9: no trial collapses, so nothing is kept per candidate (candidates and their verdicts are results,
+        # they grow with the trials); what is measured is the machinery of trials and chunks alone.
+        run = mc.ProbabilityRun(points=(NO_CANDIDATES,), trials=trials, seed=2, chunk_size=500)
         mc.estimate_probabilities(run)  # warm-up (compilation, caches)
         tracemalloc.start()
         mc.estimate_probabilities(run)
@@ -299,6 +305,8 @@ def test_memory_does_not_grow_with_trials():
         return top
 
     small, large = peak(200_000), peak(800_000)  # 400 vs 1600 chunks
+    assert mc.estimate_probabilities(mc.ProbabilityRun(points=(NO_CANDIDATES,), trials=200_000, seed=2,
+                                                       chunk_size=500)).points[0].collapsed == 0
     assert large < 1.25 * small + 64_000, (small, large)
 
 

@@ -202,7 +202,8 @@ def ensemble_figure(result, *, title: str = ""):
                        "s--", "criterion: a trigger confirmed in float64 (not verified)", alpha=0.6)
     if not ok.any():
         ax.text(0.5, 0.5, "no decided run", transform=ax.transAxes, ha="center", va="center")
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:  # nothing drawn (no decided run): no legend, and no warning on stderr
+        ax.legend(fontsize=8)
     ax.set_xlabel("r")
     ax.set_ylabel("fraction of runs that collapse within the cap")
     ax.set_ylim(-0.05, 1.05)

@@ -167,37 +167,21 @@ def test_probability_sigterm_twice_and_two_resumes(reference, tmp_path):
     _assert_complete_files(tmp_path)
 
 
-def _children(pid) -> list[int]:
-    try:
-        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-    except OSError:
-        return []
-
-
-def _is_forkserver(pid) -> bool:
-    try:
-        return b"forkserver" in Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return False
-
-
-#: Seconds after the forkserver appears: inside its preload (1-3 s), while the caller waits for the first worker.
-IN_START_UP = 0.3
-
-
-@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads the process tree from /proc")
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads the process's threads from /proc")
 def test_probability_sigterm_while_the_workers_start(tmp_path):
-    """SIGTERM while the pool starts its first worker (the forkserver exists and has no child yet): one line, exit
-    130. Before the start was made uninterruptible (core.interrupts.deferred), the worker being started was left
-    unregistered and printed a multiprocessing traceback (FileNotFoundError) when it died; seen 3 of 3 tries."""
-    def starting(process):
-        servers = [c for c in _children(process.pid) if _is_forkserver(c)]
-        return bool(servers) and not _children(servers[0])
+    """SIGTERM as the local workers start (they are threads of the process since 0.3: SIGTERM comes the moment the
+    process has its worker threads, before or during their first chunks): one line, exit 130, the files complete.
+    (When the workers were processes, the worker being started by the forkserver was once left unregistered and
+    printed a multiprocessing traceback; core.interrupts.deferred still guards that path of LocalBackend.)"""
+    def threads(process) -> int:
+        try:
+            return len(list(Path(f"/proc/{process.pid}/task").iterdir()))
+        except OSError:
+            return 0
 
     with _started([*LONG, "--workers", "2", "--out", str(tmp_path)]) as process:
-        _wait_for(lambda: starting(process), process, poll=0.002)
-        assert process.poll() is None, "the run ended before its pool started"
-        time.sleep(IN_START_UP)
+        _wait_for(lambda: threads(process) >= 3, process, poll=0.002)  # the main thread and two workers
+        assert process.poll() is None, "the run ended before its workers started"
         process.send_signal(signal.SIGTERM)
         _, err = process.communicate(timeout=SIGNAL_TIMEOUT)
     assert_one_line_error(process.returncode, err, 130, "interrupted (SIGTERM)")
