@@ -26,7 +26,7 @@ from collapsecli.core.monte_carlo.verify import (ITERATED_COLLISIONS, MIN_SETTLE
                                                  Verification, VerifyPlan, _alternates, _decide, _modes_input,
                                                  _theory, _verdict_name, recursion_block)
 from collapsecli.core.params import CollisionParams
-from collapsecli.core.precision import TD, digits_for_threshold
+from collapsecli.core.precision import MPMATH_LOCK, TD, digits_for_threshold
 from collapsecli.kernels import monte_carlo3d as mk3
 from collapsecli.kernels import status as codes
 from collapsecli.kernels import verify as kv
@@ -164,13 +164,18 @@ def start3d(row: np.ndarray) -> tuple:
             row[mk3.CAND3_W:mk3.CAND3_W + 9].reshape(3, 3))
 
 
+
 def classify_rows3d(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = VerifyPlan(), *,
                     first_trial: int = 0) -> list[Verification]:
     """Verdicts ('real', 'deep_transient', 'false_alarm', 'undecided') of the 3D Monte Carlo kernel's candidate
     rows (K, CAND3_COLUMNS): each climbs the ladder only as far as its tail needs."""
     rows = np.atleast_2d(np.asarray(rows, dtype=float))
     rungs = rungs3d(plan)
-    coefficients = cdd.coefficients_dd(params)
+    # mpmath's digits are one setting of the process and chunks verify in threads (local workers): everything that
+    # may touch mpmath holds MPMATH_LOCK, as in 2D. A 3D rung is driven from Python and reads the linear theory
+    # (whose modulus ties are decided at 50 digits), so the whole measurement holds it, the double-double one too.
+    with MPMATH_LOCK:
+        coefficients = cdd.coefficients_dd(params)
     verdicts = []
     for row in rows:
         trial = first_trial + int(row[mk3.CAND3_TRIAL])
@@ -178,12 +183,14 @@ def classify_rows3d(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan 
         used, verdict, trigger = [], None, ""
         for step, (arithmetic, gap) in enumerate(rungs):
             used.append(str(arithmetic))
-            measured = measure3d(params, *start3d(row), arithmetic, gap, plan.max_collisions,
-                                 trigger_theta if step == 0 else math.nan, coefficients)
-            if step == 0:
-                trigger = _verdict_name(params, int(measured[kv.OUT_TRIGGER_CODE]), trigger_theta)[1]
-            verdict = _decide(params, measured, trial, "+".join(used), step == len(rungs) - 1, trigger,
-                              _modes_input(params, measured))
+            with MPMATH_LOCK:
+                measured = measure3d(params, *start3d(row), arithmetic, gap, plan.max_collisions,
+                                     trigger_theta if step == 0 else math.nan, coefficients)
+            with MPMATH_LOCK:
+                if step == 0:
+                    trigger = _verdict_name(params, int(measured[kv.OUT_TRIGGER_CODE]), trigger_theta)[1]
+                verdict = _decide(params, measured, trial, "+".join(used), step == len(rungs) - 1, trigger,
+                                  _modes_input(params, measured))
             if verdict is not None:
                 break
         verdicts.append(verdict)
