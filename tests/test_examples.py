@@ -205,6 +205,30 @@ def check_past_collapse(out: Path, stdout: str):
     assert "snapshot tau=30" in stdout
 
 
+def check_three_d(out: Path, stdout: str):
+    runs = {"3d_q0.4": "p3d", "2d_I1.5": "p2d", "2d_I0.5": "p2d_disk"}
+    side = _csv(out / "spheres_vs_disks.csv", "r", "eta")
+    # smoke: r = 0.02, 0.1 x eta = 0, 0.5; each column of the joined table is the value of its own run's row
+    assert list(zip(side["r"], side["eta"])) == [(0.02, 0.0), (0.02, 0.5), (0.1, 0.0), (0.1, 0.5)]
+    for tag, folder in runs.items():
+        check_probability(out / folder, "fig4_probability_verified.png")
+        own = read_csv(out / folder / "probability.csv")
+        assert _json(out / folder / "metadata.json")["parameters"]["I"] == (0.4 if tag == "3d_q0.4" else
+                                                                           float(tag.removeprefix("2d_I")))
+        for column in ("trials", "p", "p_low", "p_high", "p_verified", "p_verified_low", "p_verified_high"):
+            np.testing.assert_array_equal(side[f"{column}_{tag}"], own[column])
+    for folder in ("theta3d", "theta2d"):
+        check_probability(out / folder, "fig5_theta.png")
+    ratios = _csv(out / "fig2" / "ratios.csv", "quantity", "measured", "theory")
+    assert "|W_c|" in list(ratios["quantity"])
+    _png(out / "fig2" / "fig2.png")
+    _csv(out / "fig2" / "sequence.csv", "W_c", "V_c")
+    _png(out / "region" / "fig3_region.png")
+    _csv(out / "region" / "region.csv", "out_of_plane_dominant", "out_of_plane_abs")
+    assert "p_verified (Wilson 95%): spheres q = 0.4 | disks I = 1.5 | disks I = 0.5" in stdout
+    assert "theta3d r = 0.1: real theta" in stdout
+
+
 CHECKS = {
     "fig2_three_body.sh": check_fig2,
     "fig3_region.sh": check_fig3,
@@ -215,6 +239,7 @@ CHECKS = {
     "critical_r_ensemble.sh": check_critical_r,
     "paper_numbers.sh": check_numbers,
     "past_collapse_tc.sh": check_past_collapse,
+    "three_d_figures.sh": check_three_d,
 }
 
 
