@@ -13,7 +13,7 @@
 #                        double-double Fig. 2 (same pipeline)
 # files: OUT/spheres_vs_disks.csv (p and p_verified with Wilson 95% intervals: spheres, disks I = 1.5, I = 0.5),
 #        OUT/{p3d,p2d,p2d_disk}/ (probability runs: probability.csv, fig4_probability{,_verified}.png, ...),
-#        OUT/{theta3d,theta2d}/ (fig5_theta.png, theta_hist.csv, ...), OUT/fig2/ (fig2.png, sequence.csv with
+#        OUT/{theta3d,theta2d}/ (fig5_theta.png, theta_hist.csv, ...), OUT/strip3d/ (r = 0.02, eta = -0.15, spheres), OUT/fig2/ (fig2.png, sequence.csv with
 #        W_c, ratios.csv), OUT/region/ (fig3_region.png, region.csv with the out-of-plane columns);
 #        stdout: the side-by-side table and the most probable theta bin per r, spheres and disks.
 #        Re-running continues interrupted probability runs (same counts).
@@ -40,6 +40,9 @@ $COLLAPSE probability --I 0.5 $grid --out "$out/p2d_disk"
 hist="--r $theta_r --eta $theta_eta --trials $theta_trials --chunk-size $chunk --seed 0 --resume"
 $COLLAPSE probability --dim 3 $hist --out "$out/theta3d"
 $COLLAPSE probability --I 1.5 $hist --out "$out/theta2d"
+
+# inside the strip where the out-of-plane pair dominates |u| (docs/three_d.md, "Linear theory"): r = 0.02, eta = -0.15
+$COLLAPSE probability --dim 3 --r 0.02 --eta -0.15 --trials "$trials" --chunk-size "$chunk" --seed 0 --resume --out "$out/strip3d"
 
 # the 3D Fig. 2: in-plane eigenmode plus the out-of-plane W mode (10%), followed at 50 digits
 $COLLAPSE three-body --dim 3 --r 0.1 --eta 0.3 --theta 39.5 --digits "$digits" --out "$out/fig2"
@@ -79,10 +82,11 @@ for run in theta3d theta2d; do
          $c["collapses"] + 0 > best[$c["r"]] + 0 { best[$c["r"]] = $c["collapses"]; bin[$c["r"]] = $c["theta_lo_deg"] "-" $c["theta_hi_deg"] }
          END { for (r in bin) printf "%s r = %s: criterion theta %s deg (%d collapses)\n", run, r, bin[r], best[r] }' \
         "$out/$run/theta_hist.csv" | sort -k3,3n
-    # the same 10-degree bins over the trigger angle of the candidates verified real
+    # the same 10-degree bins over the trigger angle of the candidates verified real (a tie: the lower bin)
     awk -F, -v run="$run" 'NR == 1 { for (i = 1; i <= NF; i++) c[$i] = i; next }
-         $c["verdict"] == "real" { b = int($c["trigger_theta_deg"] / 10); n[$c["r"], b]++; rs[$c["r"]] = 1
-                                   if (n[$c["r"], b] > best[$c["r"]] + 0) { best[$c["r"]] = n[$c["r"], b]; bin[$c["r"]] = b } }
-         END { for (r in rs) printf "%s r = %s: real theta %d-%d deg (%d real collapses)\n", run, r, 10 * bin[r],
-                                    10 * bin[r] + 10, best[r] }' "$out/$run/verification.csv" | sort -k3,3n
+         $c["verdict"] == "real" { n[$c["r"], int($c["trigger_theta_deg"] / 10)]++; rs[$c["r"]] = 1 }
+         END { for (r in rs) { best = 0
+                   for (b = 0; b < 18; b++) if (n[r, b] + 0 > best) { best = n[r, b]; bin = b }
+                   printf "%s r = %s: real theta %d-%d deg (%d real collapses)\n", run, r, 10 * bin, 10 * bin + 10, best } }' \
+        "$out/$run/verification.csv" | sort -k3,3n
 done
