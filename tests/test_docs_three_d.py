@@ -102,3 +102,61 @@ def test_prose_numbers_of_the_fig2_example():
     final_in, final_out = t3.analyse(params, 39.918178).lam, abs(t3.out_of_plane_eigenvalues(params, 39.918178)[0])
     assert (round(final_in, 5), round(final_out, 5)) == (0.67454, 0.59551)
     assert round(final_out / final_in, 3) == 0.883
+
+
+def _section(title: str) -> str:
+    text = DOC.read_text()
+    return text[text.index(f"## {title}"):]
+
+
+def _probability_row(folder) -> dict:
+    from collapsecli.io import read_csv
+    table = read_csv(folder / "probability.csv")
+    return {k: v[0] for k, v in table.items()}
+
+
+@pytest.mark.jit
+def test_spheres_against_disks_grid_point(tmp_path):
+    """One row of the section's table, (r, eta) = (0.1, 0.5): spheres and I = 1.5 disks re-run with the quoted
+    recipe (1e6 trials, seed 0, chunks of 1e5) give the p, p_verified and Wilson bounds shown, to the 3 digits
+    shown (counts are exact for a given seed and chunk size)."""
+    row = next(line for line in _section("Spheres against disks").splitlines() if line.startswith("| 0.1 | 0.5 |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    for dim_args, p_cell, verified_cell in (("--dim 3", cells[2], cells[3]), ("--I 1.5", cells[4], cells[5])):
+        run = _run(f"collapse probability {dim_args} --r 0.1 --eta 0.5 --trials 1e6 --chunk-size 1e5 --seed 0 "
+                   "--out out -q", tmp_path)
+        assert run.returncode == 0, run.stderr[-2000:]
+        got = _probability_row(tmp_path / "out")
+        shown = f"{got['p_verified']:.3g} ({got['p_verified_low']:.3g}..{got['p_verified_high']:.3g})"
+        assert (f"{got['p']:.3g}", shown) == (p_cell, verified_cell), dim_args
+        (tmp_path / "out" / "checkpoint.jsonl").unlink()
+
+
+@pytest.mark.jit
+def test_spheres_in_the_dominated_strip(tmp_path):
+    """The section's Monte Carlo point inside the strip where the out-of-plane pair dominates |u|: counts of the
+    quoted command, and how many real collapses end where |lambda_out| (closed form at the final angle) exceeds
+    the in-plane lambda of verification.csv. The closest of the 1536 real ones is 7e-5 from a tie, far above the
+    round-off of lambda and of the final angle, so the count does not depend on the CPU."""
+    import math
+
+    from collapsecli.core.linear_recursion_3d import out_of_plane_eigenvalues
+    from collapsecli.io import read_csv
+
+    prose = " ".join(_section("Spheres against disks").split())
+    quoted = re.search(r"gives (\d+) criterion collapses, (\d+) real \(p_verified [^)]*\), (\d+) deep transients "
+                       r"and (\d+) false alarms; of the \d+ real ones, (\d+) end", prose)
+    criterion, real, deep, false, dominated = map(int, quoted.groups())
+    run = _run("collapse probability --dim 3 --r 0.02 --eta -0.15 --trials 1e6 --chunk-size 1e5 --seed 0 "
+               "--out out -q", tmp_path)
+    assert run.returncode == 0, run.stderr[-2000:]
+    got = _probability_row(tmp_path / "out")
+    assert (got["collapses"], got["real"], got["deep_transients"], got["false_alarms"]) == (criterion, real, deep,
+                                                                                           false)
+    rows = read_csv(tmp_path / "out" / "verification.csv")
+    count = 0
+    for verdict, theta, lam in zip(rows["verdict"], rows["theta_deg"], rows["lam"]):
+        if verdict == "real":
+            out_of_plane = max(abs(e) for e in out_of_plane_eigenvalues(-0.15, 0.4, math.cos(math.radians(theta))))
+            count += out_of_plane > lam
+    assert count == dominated
