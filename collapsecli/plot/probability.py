@@ -121,16 +121,23 @@ def _panel(fig, ax, points, verified: bool, span, bar: bool):
     return int(trials.max()) if trials.size else 0
 
 
+def _inertia_label(points) -> str:
+    """'I = 1.5' for the moment of inertia shared by the sweep (a 3D sweep's q), or their list; '' for none."""
+    values = sorted({p.I for p in points})
+    return "I = " + ", ".join(f"{v:g}" for v in values) if values else ""
+
+
 def figure4(points, *, title: str | None = None, verified: bool = False):
     """Fig. 4: collapse probability over (r, eta), one grey level per decade of p; zero counts hatched.
 
     ``verified``: the verified twin: the separation criterion's ``p`` (left) and ``p_verified`` (right, real
-    collapses only) side by side on the same grid and the same grey scale.
+    collapses only) side by side on the same grid and the same grey scale. The title names the sweep's I.
     """
     if not verified:
         fig, ax = new_figure(7.2, 5.4)
         n_trials = _panel(fig, ax, points, False, None, True)
-        ax.set_title(title or f"Collapse probability (separation criterion), {n_trials:.3g} trials per cell\n"
+        ax.set_title(title or f"Collapse probability (separation criterion), {_inertia_label(points)}, "
+                     f"{n_trials:.3g} trials per cell\n"
                      "one grey level per decade; hatched: no collapse (95 % upper bound in brackets)", fontsize=10)
         return fig
     fig, ax = new_figure(13.0, 5.4)
@@ -141,7 +148,8 @@ def figure4(points, *, title: str | None = None, verified: bool = False):
     _panel(fig, right, points, True, span, True)
     left.set_title("separation criterion (gap 1e-12)", fontsize=10)
     right.set_title("verified: real collapses only", fontsize=10)
-    fig.suptitle(title or f"Collapse probability, {n_trials:.3g} trials per cell: criterion and verified; one grey "
+    fig.suptitle(title or f"Collapse probability, {_inertia_label(points)}, {n_trials:.3g} trials per cell: "
+                 "criterion and verified; one grey "
                  "level per decade, hatched: none (95 % upper bound)", fontsize=10)
     return fig
 
