@@ -261,3 +261,14 @@ def test_paper_scale_run_is_the_same_on_one_and_two_workers(tmp_path):
         table = io.read_csv(out / "probability.csv")
         assert table["trials"][0] == 10**7 and table["p_low"][0] < table["p"][0] < table["p_high"][0]
     assert counts[0] == counts[1]
+
+
+def test_fig4_title_names_the_inertia():
+    """The Fig. 4 titles carry the sweep's I (a 3D sweep's q), so a sphere figure is told from a disk figure."""
+    from types import SimpleNamespace
+
+    from collapsecli.plot.probability import _inertia_label
+
+    assert _inertia_label([SimpleNamespace(I=0.4), SimpleNamespace(I=0.4)]) == "I = 0.4"
+    assert _inertia_label([SimpleNamespace(I=1.5), SimpleNamespace(I=0.5)]) == "I = 0.5, 1.5"
+    assert _inertia_label([]) == ""
