@@ -3,8 +3,8 @@
 # collapse probability over a coarse Fig. 4 grid, the theta histogram of spheres (Fig. 5's twin) with the disks'
 # at the same points, the 3D Fig. 2 (eigenmode collapse with the out-of-plane ratio |W_c|) and the 3D region
 # (with the outline where the out-of-plane pair dominates |u|). The paper computes disks only.
-# Default: 1e6 trials at each of 7 x 8 grid points, 3e6 per theta-histogram point (about 5 minutes on two loaded
-# cores; TRIALS=1e5 about a minute).
+# Default: 1e6 trials at each of 7 x 8 grid points, 3e6 per theta-histogram point (about 3 minutes on two loaded
+# cores).
 #
 # usage: examples/three_d_figures.sh [OUT]     (default OUT = out/three_d; out/smoke/three_d in smoke mode)
 # env:   COLLAPSE        the command (default: collapse)
@@ -13,8 +13,9 @@
 #                        double-double Fig. 2 (same pipeline)
 # files: OUT/spheres_vs_disks.csv (p and p_verified with Wilson 95% intervals: spheres, disks I = 1.5, I = 0.5),
 #        OUT/{p3d,p2d,p2d_disk}/ (probability runs: probability.csv, fig4_probability{,_verified}.png, ...),
-#        OUT/{theta3d,theta2d}/ (fig5_theta.png, theta_hist.csv, ...), OUT/strip3d/ (r = 0.02, eta = -0.15, spheres), OUT/fig2/ (fig2.png, sequence.csv with
-#        W_c, ratios.csv), OUT/region/ (fig3_region.png, region.csv with the out-of-plane columns);
+#        OUT/{theta3d,theta2d}/ (fig5_theta.png, theta_hist.csv, ...), OUT/strip3d/ (spheres at r = 0.02,
+#        eta = -0.15), OUT/fig2/ (fig2.png, sequence.csv with W_c, ratios.csv), OUT/region/ (fig3_region.png,
+#        region.csv with the out-of-plane columns);
 #        stdout: the side-by-side table and the most probable theta bin per r, spheres and disks.
 #        Re-running continues interrupted probability runs (same counts).
 set -eu
