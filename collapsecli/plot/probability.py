@@ -189,7 +189,7 @@ def figure5(points, *, eta: float | None = None, title: str | None = None, verif
     ax.set_yscale("log")
     ax.set_xlim(edges[0], edges[-1])
     ax.set_xticks(np.arange(edges[0], edges[-1] + 1, 2 * width))
-    ax.set_xlabel("θ at the central disk at collapse (degrees; 10° bins)")
+    ax.set_xlabel("θ at the central disk or sphere at collapse (degrees; 10° bins)")
     ax.set_ylabel("events per trial in the bin" if verified else "collapses per trial in the bin")
     n_trials = max((p.trials for p in chosen), default=0)
     ax.set_title(title or f"Collapse probability against θ, η = {eta:g}, I = {chosen[0].I:g} "
