@@ -81,6 +81,8 @@ def entry_before(ka, ga, kb, gb):
     """
     if ka < kb:
         return True
+    if ka > kb:  # (the common case: one comparison more only for an equal key or a nan)
+        return False
     if ka == kb:
         return ga < gb
     if ka != ka:

@@ -52,7 +52,7 @@ def heap_sift_up(heap, hkey, hpos, p):
     while p > 0:
         parent = (p - 1) >> 2
         kp = hkey[parent]
-        if kp < k or (kp == k and heap[parent] < item) or (kp != kp and (k == k or heap[parent] < item)):
+        if kp < k or (not (kp > k) and cq.entry_before(kp, heap[parent], k, item)):
             break  # the parent comes first
         heap[p] = heap[parent]
         hkey[p] = kp
@@ -78,12 +78,24 @@ def heap_sift_down(heap, hkey, hpos, p):
         child = first
         ck = hkey[first]
         last = min(first + 4, n)
+        # the plain minimum of the children's keys by selects (comparisons of random keys mispredict as branches);
+        # only when two keys are equal or one is a nan (rare) does the order's tie rule pick the child, in a second
+        # pass (a key equal to the running minimum flags every tie with the final minimum)
+        rare = ck != ck
         for c in range(first + 1, last):
             kc = hkey[c]
-            if kc < ck or (kc == ck and heap[c] < heap[child]) or (kc != kc and (ck == ck or heap[c] < heap[child])):
-                ck = kc
-                child = c
-        if k < ck or (k == ck and item < heap[child]) or (k != k and (ck == ck or item < heap[child])):
+            smaller = kc < ck
+            rare |= (kc == ck) | (kc != kc)
+            ck = kc if smaller else ck
+            child = c if smaller else child
+        if rare:
+            child = first
+            ck = hkey[first]
+            for c in range(first + 1, last):
+                if cq.entry_before(hkey[c], heap[c], ck, heap[child]):
+                    ck = hkey[c]
+                    child = c
+        if k < ck or (not (k > ck) and cq.entry_before(k, item, ck, heap[child])):
             break  # the entry comes before its first child
         heap[p] = heap[child]
         hkey[p] = ck
