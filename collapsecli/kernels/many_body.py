@@ -80,7 +80,7 @@ The queue kind is chosen at compile time (DESIGN.md section 6): :func:`run_chunk
 its queue's kind (:data:`RUN_CHUNK`: the same source with the kind's inlined queue bodies bound, :func:`_for_queue`),
 so the loop holds one queue's code and no run-time branch on the kind, and it takes the queue's arrays out of its
 tuple once (the inlined queue bodies take arrays). A run compiles only its own kind's loop. (0.2.0, with the kind
-read at run time, ran at 0.54-0.60x the heap-only engine of 23a69a6; this loop at 0.74-0.81x of it, N = 1024:
+read at run time, ran at 0.53-0.62x the heap-only engine of 23a69a6; this loop at 0.78-0.82x of it, N = 1024:
 ``benchmarks/bench_many_body_ab.py``, CPU seconds, loaded machine.)
 
 Compile time (the first run after an install or a kernel change; ``benchmarks/bench_compile.py``): numba inlines an
