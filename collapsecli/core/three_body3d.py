@@ -50,7 +50,7 @@ from collapsecli.core.params import CollisionParams, check_range
 from collapsecli.core.precision import DD, arithmetic_name, next_rung, rung_name
 from collapsecli.core.run import LoopOutcome, Observer, Progress, Status, run_chunked
 from collapsecli.core.three_body import (EIGENMODE_GAP, KERNEL_CHUNK, MAX_POSITION, MAX_SPEED, TWIN_CHUNK,
-                                         CENTRE_OF_MASS, RunSettings, ThreeBodyResult, unit_roundoff)
+                                         CENTRE_OF_MASS, RunSettings, ThreeBodyResult, _frozen, unit_roundoff)
 from collapsecli.core.three_body_tail import MIN_FIT_POINTS, TailFit, alternating_tail, _ratio
 from collapsecli.kernels import status as codes
 from collapsecli.kernels import three_body3d as kernel
@@ -118,12 +118,6 @@ def scene3d_problem(x: np.ndarray, v: np.ndarray, w: np.ndarray) -> str | None:
         if gap < -CONTACT_ULPS * _FLOAT_EPS * scale:
             return f"spheres {i} and {j} overlap (gap {gap:.3g}; centres must be at least 2 radii apart)"
     return None
-
-
-def _frozen(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)
