@@ -172,7 +172,19 @@ class _CompileNotice(numba_event.Listener):
 _notice = _CompileNotice()
 numba_event.register("numba:compile", _notice)
 
-JIT_OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
+#: ``_nrt``: numba's reference counting of arrays (NRT), set explicitly on every kernel. A kernel compiled from a
+#: caller inherits the caller's setting unless it sets its own, and a dispatcher keeps the first version compiled for
+#: a signature; with ``_nrt`` always given, a kernel is the same whoever compiles it first. Only a hot loop that
+#: allocates nothing opts out (:data:`NO_REFCOUNT`).
+JIT_OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy", "_nrt": True}
+#: Overrides for a hot loop that allocates no array and returns none (numba refuses to compile an allocation without
+#: NRT): no reference counting in its body. With NRT, every array bound to a new name - each array argument of an
+#: ``inline="always"`` body, at every execution of it - costs an increment and a decrement, two calls with an atomic
+#: add each, that LLVM's pruning removes only within simple blocks. The many-body main loop did ~20 of them per
+#: collision (0.78x the engine of 23a69a6 with them, 1.0x without: ``benchmarks/bench_many_body_ab.py``). The
+#: arrays it takes belong to its Python caller for the call's whole duration, so none can be freed meanwhile; the
+#: kernels it calls keep their own counting (:data:`JIT_OPTIONS`).
+NO_REFCOUNT = {"_nrt": False}
 
 
 def kernel(function=None, **overrides):

@@ -108,7 +108,7 @@ from collapsecli.kernels.event_queue import (HEAP_ARITY, QUEUE_CALENDAR, QUEUE_G
                                             heap_sift_down, heap_sift_up, heap_update, queue_after_top, queue_arrays,
                                             queue_build, queue_groups, queue_load, queue_refresh, queue_set,
                                             queue_shift, queue_top, queue_update, queue_with)
-from collapsecli.kernels.jit import jit_disabled, kernel
+from collapsecli.kernels.jit import NO_REFCOUNT, jit_disabled, kernel
 from collapsecli.kernels.placement import PLACEMENT_CELL_CAPACITY, place_random  # noqa: F401
 
 # -- columns of P (float64) and Q (int64) ------------------------------------------------------------------------
@@ -840,7 +840,7 @@ def _for_queue(function, kind):
     bound = types.FunctionType(function.__code__, {**function.__globals__, **QUEUE_HOT_PATH[kind]}, name)
     bound.__qualname__ = name
     bound.__doc__ = function.__doc__
-    return kernel(bound)
+    return kernel(bound, **NO_REFCOUNT)
 
 
 @kernel
