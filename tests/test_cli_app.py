@@ -1,5 +1,7 @@
 """The root of the CLI: --help, --version, and one-line errors with exit code 2 for bad usage."""
 
+import importlib.machinery
+import os
 import subprocess
 import sys
 
@@ -42,6 +44,35 @@ def test_start_up_imports_only_the_command_that_runs():
     one = subprocess.run([sys.executable, "-c", probe.format(run=f"exec({run!r})")], capture_output=True,
                          text=True, timeout=120)
     assert one.returncode == 0 and one.stdout.strip().splitlines()[-1] == "['collapsecli.cli.eigen']", one
+
+
+def test_many_body_command_imports_no_other_engine():
+    """The many-body command's module leaves out what a many-body run does not use: the three-body cores (read
+    only for scene files), the Monte Carlo trials and kernels, and the figures (imported when they are drawn)."""
+    probe = ("import sys, collapsecli.cli.app, collapsecli.cli.many_body; print(sorted(m for m in sys.modules if m in "
+             "('collapsecli.core.three_body', 'collapsecli.core.three_body3d', 'collapsecli.core.trials', "
+             "'collapsecli.kernels.monte_carlo', 'collapsecli.plot', 'matplotlib')))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", (out.stdout, out.stderr)
+
+
+def test_warmup_writes_the_bytecode_of_the_package(tmp_path):
+    """`collapse warmup` compiles the package's modules to bytecode (start-up without PYTHONDONTWRITEBYTECODE's
+    recompilation): a removed .pyc is written again, and it is what Python then loads for its source."""
+    import importlib.util
+
+    from collapsecli.cli import warmup
+
+    source = warmup.__file__
+    cached = importlib.util.cache_from_source(source)
+    try:
+        os.remove(cached)
+    except FileNotFoundError:
+        pass
+    assert warmup.write_bytecode()
+    assert os.path.exists(cached)
+    loader = importlib.machinery.SourceFileLoader("collapsecli.cli.warmup", source)
+    assert loader.path_stats(source)["mtime"] <= os.stat(cached).st_mtime
 
 
 def test_help_lists_every_command():

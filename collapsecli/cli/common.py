@@ -29,7 +29,6 @@ from collapsecli.cli import signals
 from collapsecli.core.errors import ParameterError, RunError
 from collapsecli.core.run import Progress as RunProgress
 from collapsecli.core.run import Status
-from collapsecli.core.trials import SEED_RANGE, parse_count
 
 #: Most values one list/range option may expand to (a guard against typos such as 0:1:1e-9).
 MAX_VALUES = 1_000_000
@@ -62,11 +61,15 @@ def count_value(value, name: str, lo: int = 1, hi: int | None = None) -> int | N
     """The one parser of whole-number options (counts, seeds, trial numbers) in every command: ``100000``,
     ``1e5`` and ``1.0e5`` are the same count; a value outside ``lo..hi`` (or no whole number) is exit 2 naming the
     option (``name`` as typed without the dashes, e.g. 'max-collisions') and its range. None stays None."""
+    from collapsecli.core.trials import parse_count  # (here: core.trials loads the Monte Carlo kernels' module)
+
     return None if value is None else parse_count(name, value, lo, hi)
 
 
 def seed_value(value, name: str = "seed") -> int:
     """A root seed, 0 <= seed <= 2^63 - 1 in every command (numpy's SeedSequence takes any, metadata keeps int64)."""
+    from collapsecli.core.trials import SEED_RANGE
+
     return count_value(value, name, *SEED_RANGE)
 
 

@@ -43,6 +43,26 @@ NOTICE_PREFIX = "collapse: compiling kernels"
 #: Seconds one step may take before it counts as hung (a cold compile on a loaded machine takes ~1 min).
 STEP_TIMEOUT_S = 900
 
+def write_bytecode() -> bool:
+    """Compile the package's own modules to bytecode (``__pycache__/*.pyc``) once, as ``pip install`` does for a
+    regular install. An editable install (``make install``) run with ``PYTHONDONTWRITEBYTECODE`` set (or from a
+    read-only checkout) otherwise compiles ~70 modules from source in every ``collapse`` process: ~0.15 s of a
+    many-body command's start-up (``benchmarks/bench_cli.py --only start-up``). Python checks each ``.pyc``
+    against its source, so an edited module is recompiled as usual. False if some file could not be written (a
+    read-only install: nothing is lost, the modules compile from source as before)."""
+    import compileall
+    import contextlib
+    import io
+    from pathlib import Path
+
+    package = Path(__file__).resolve().parent.parent
+    with contextlib.redirect_stdout(io.StringIO()):  # compileall reports failures on stdout
+        try:
+            return bool(compileall.compile_dir(str(package), quiet=2, workers=1))
+        except OSError:
+            return False
+
+
 def _say(text: str, nl: bool = True) -> None:
     """A line for people on stderr, dropped if stderr is gone (the warmup goes on: issue 16 class 2)."""
     stream = HumanStream()
@@ -61,6 +81,7 @@ def warmup_command(
         return
     env = {**os.environ, "COLLAPSE_COMPILE_NOTICE": "1"}  # the step tells whether it compiled
     started = time.perf_counter()
+    write_bytecode()
     compiled = 0
     for k, (label, argv) in enumerate(STEPS, 1):
         if not quiet:

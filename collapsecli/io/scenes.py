@@ -25,8 +25,8 @@ import numpy as np
 from collapsecli.core.errors import InputFileError
 from collapsecli.core.many_body import DEFAULT_NU, ManyBodyState, box_side, check_state
 from collapsecli.core.params import check_range
-from collapsecli.core.three_body import Scene, magnitude_problem, scene_problem
-from collapsecli.core.three_body3d import Scene3D, scene3d_problem
+# (the three-body cores, and the mpmath they import, are imported by the functions that read their scenes: a
+# many-body run reads no scene and does not pay for them at start-up)
 from collapsecli.io.tables import read_input_bytes, read_user_csv, read_user_json, write_table
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -137,6 +137,8 @@ def load_scene(path) -> Scene:
     ``-`` (standard input) or a pipe: the file is read once, and its format told from its first characters.
     The scene records the file's content (``info['initial_condition']``), so a run's metadata holds what it ran.
     """
+    from collapsecli.core.three_body import Scene, scene_problem
+
     path = Path(path)
     raw = read_input_bytes(path)
     if path.suffix.lower() == ".json" or _starts_like_json(raw):
@@ -183,6 +185,8 @@ def load_scene3d(path) -> Scene3D:
     ``wx, wy, wz`` (the format of :meth:`Scene3D.as_columns`), three rows. Spins default to 0; R = m = 1. ``path``
     may be ``-`` or a pipe: the file is read once and its format told from its first characters (as
     :func:`load_scene`)."""
+    from collapsecli.core.three_body3d import Scene3D, scene3d_problem
+
     path = Path(path)
     raw = read_input_bytes(path)
     if path.suffix.lower() == ".json" or _starts_like_json(raw):
@@ -334,6 +338,8 @@ def read_state_and_box_source(path, nu: Optional[float] = None, box: Optional[fl
         raise InputFileError(path, "the arrays x, y, vx, vy, omega differ in length")
     if n < 2:
         raise InputFileError(path, "needs at least 2 disks")
+    from collapsecli.core.three_body import magnitude_problem
+
     too_large = magnitude_problem(np.zeros(0), np.concatenate([cols["vx"], cols["vy"]]), cols["omega"])
     if too_large:  # the same float64 bound as three-body scenes (the positions are bounded by the box)
         raise InputFileError(path, too_large)

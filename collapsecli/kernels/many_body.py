@@ -74,14 +74,20 @@ next collision's pair had a gap below the threshold), PRECISION_LOST (contact ga
 clock, non-finite numbers), MAX_EVENTS (event cap of a
 runaway-guard window of the run's collisions - runaway cell crossings), FLEW_APART (no future event at all).
 The entry point and its contract: :func:`run_chunk`. The event queue is :mod:`collapsecli.kernels.event_queue`, the
-random placement :mod:`collapsecli.kernels.placement` (both re-exported here).
+cells, cell lists and one disk's predictions :mod:`collapsecli.kernels.many_body_cells`, the random placement
+:mod:`collapsecli.kernels.placement` (all re-exported here).
 
 The queue kind is chosen at compile time (DESIGN.md section 6): :func:`run_chunk` calls the main loop compiled for
 its queue's kind (:data:`RUN_CHUNK`: the same source with the kind's inlined queue bodies bound, :func:`_for_queue`),
 so the loop holds one queue's code and no run-time branch on the kind, and it takes the queue's arrays out of its
-tuple once (the inlined queue bodies take arrays). A run compiles only its own kind's loop. (0.2.0, with the kind
-read at run time, ran at 0.53-0.62x the heap-only engine of 23a69a6; this loop at 0.78-0.82x of it, N = 1024:
-``benchmarks/bench_many_body_ab.py``, CPU seconds, loaded machine.)
+tuple once (the inlined queue bodies take arrays). A run compiles only its own kind's loop.
+
+The main loop is compiled without reference counting (:data:`~collapsecli.kernels.jit.NO_REFCOUNT`): it allocates
+nothing, and every array it touches belongs to its Python caller for the whole call. With numba's counting, each
+array argument of an inlined body (the queue's six, the predictions' three, at every event) cost an atomic increment
+and decrement: the loop ran at 0.78-0.82x the heap-only engine of 23a69a6 (0.2.0, with the kind read at run time,
+at 0.53-0.62x); without them at 1.02-1.05x (N = 1024) and 1.09-1.17x (N = 16384)
+(``benchmarks/bench_many_body_ab.py``, CPU seconds, loaded machine).
 
 Compile time (the first run after an install or a kernel change; ``benchmarks/bench_compile.py``): numba inlines an
 ``inline="always"`` function by copying its IR and re-running its untyped passes (its own inlined callees
@@ -101,19 +107,20 @@ import types
 import numpy as np
 
 from collapsecli.kernels import status as st
-from collapsecli.kernels.collision import (collide, collide_smooth, collision_time, contact_excess,
-                                          gap_from_excess)
+from collapsecli.kernels.collision import collide, collide_smooth, contact_excess, gap_from_excess
 from collapsecli.kernels.event_queue import (HEAP_ARITY, QUEUE_CALENDAR, QUEUE_GROUP, QUEUE_HEAP,  # noqa: F401
                                             QUEUE_HOT_PATH, QUEUE_KINDS, QUEUE_SHIFT, group_argmin, heap_build,
                                             heap_sift_down, heap_sift_up, heap_update, queue_after_top, queue_arrays,
                                             queue_build, queue_groups, queue_load, queue_refresh, queue_set,
                                             queue_shift, queue_top, queue_update, queue_with)
-from collapsecli.kernels.jit import NO_REFCOUNT, jit_disabled, kernel
+from collapsecli.kernels.jit import NO_REFCOUNT, kernel
+# the geometry half (cells, cell lists, one disk's predictions), inlined by the main loop; re-exported
+from collapsecli.kernels.many_body_cells import (NO_DISK, P_CT, P_KEY, P_TP, P_VX, P_VY, P_XL, P_XT,  # noqa: F401
+                                                P_YL, Q_CC, Q_CP, Q_CX, Q_CY, Q_NCOLL, Q_NXT, Q_PRV, Q_XD,
+                                                image_offset, link_disk, predict_events, predict_full, prefetch,
+                                                prefetch_cells, unlink_disk, wrap_cell)
 from collapsecli.kernels.placement import PLACEMENT_CELL_CAPACITY, place_random  # noqa: F401
 
-# -- columns of P (float64) and Q (int64) ------------------------------------------------------------------------
-P_XL, P_YL, P_VX, P_VY, P_TP, P_CT, P_XT, P_KEY = 0, 1, 2, 3, 4, 5, 6, 7
-Q_CX, Q_CY, Q_NCOLL, Q_CP, Q_CC, Q_XD, Q_NXT, Q_PRV = 0, 1, 2, 3, 4, 5, 6, 7
 
 # -- indices into the persistent counter (int64) and clock (float64) arrays ------------------------------------
 C_COLLISIONS = 0  # collisions since the start of the run (all chunks)
@@ -182,204 +189,6 @@ WHY_CONTACT = 1
 WHY_ZERO_PROGRESS = 2
 WHY_NONFINITE = 3
 WHY_OVERLAP = 4
-#: "No disk" (a disk index of -1), an int64 so that a kernel called with it compiles once for int64 (numba
-#: compiles a callee once per literal value it is called with: a bare -1 would be a second specialization).
-NO_DISK = np.int64(-1)
-
-
-# ---------------------------------------------------------------------------------------------- prefetching --
-# Beyond N ~ 10^4 the disks' rows and the cell heads no longer fit in the core's L2 cache, and an event is a chain
-# of dependent cache misses (disk -> partner -> cells -> neighbours). Where the code knows an address well before
-# it needs the data - the partner's cells while the first disk is being handled, the cells entered by a crossing
-# while the cell lists are being relinked - it asks for the cache line early, so that the misses overlap.
-# A prefetch is only a hint: it changes no value and no result.
-if jit_disabled():
-    def prefetch(array, index):
-        """(Without numba: nothing to do.)"""
-else:
-    from llvmlite import ir as _ir
-    from numba import types as _types
-    from numba.core import cgutils as _cgutils
-    from numba.extending import intrinsic as _intrinsic
-
-    @_intrinsic
-    def prefetch(typingctx, array, index):
-        """Hint the CPU to load the cache line of element ``index`` (flat, C order) of ``array`` (llvm.prefetch)."""
-        if not (isinstance(array, _types.Array) and array.layout == "C" and isinstance(index, _types.Integer)):
-            return None
-
-        def codegen(context, builder, signature, args):
-            ary = context.make_array(signature.args[0])(context, builder, args[0])
-            i8p = _ir.IntType(8).as_pointer()
-            i32 = _ir.IntType(32)
-            fn = _cgutils.get_or_insert_function(
-                builder.module, _ir.FunctionType(_ir.VoidType(), [i8p, i32, i32, i32]), "llvm.prefetch.p0i8")
-            address = builder.bitcast(builder.gep(ary.data, [args[1]]), i8p)
-            builder.call(fn, [address, i32(0), i32(3), i32(1)])  # read, keep in all cache levels, data cache
-            return context.get_dummy_value()
-
-        return _types.void(array, index), codegen
-
-
-@kernel(inline="always")
-def wrap_cell(g, m):
-    """Periodic cell index: ``g`` in -1..m (a neighbour of a cell 0..m-1) mapped into 0..m-1."""
-    if g < 0:
-        return g + m
-    if g >= m:
-        return g - m
-    return g
-
-
-@kernel(inline="always")
-def image_offset(d, m):
-    """Minimum-image cell offset: a difference ``d`` of cell indices of neighbours mapped into -1..1 (m cells)."""
-    if d > 1:
-        return d - m
-    if d < -1:
-        return d + m
-    return d
-
-
-@kernel(inline="always")
-def prefetch_cells(head, m, cx, cy):
-    """Prefetch the cell heads of the 3 x 3 block around cell ``(cx, cy)`` (3 rows of 3 neighbouring cells)."""
-    left = cx - 1 if cx > 0 else m - 1
-    right = cx + 1 if cx + 1 < m else 0
-    for b in range(-1, 2):
-        gy = wrap_cell(cy + b, m)
-        prefetch(head, left + m * gy)
-        prefetch(head, right + m * gy)
-
-
-# The event queue (heap or calendar of disk groups) lives in collapsecli.kernels.event_queue; re-exported here.
-
-
-# ------------------------------------------------------------------------------------------------- cell lists --
-@kernel(inline="always")
-def _link(head, Q, c, i):
-    first = head[c]
-    Q[i, Q_NXT] = first
-    Q[i, Q_PRV] = -1
-    if first >= 0:
-        Q[first, Q_PRV] = i
-    head[c] = i
-
-
-@kernel(inline="always")
-def _unlink(head, Q, c, i):
-    a = Q[i, Q_PRV]
-    b = Q[i, Q_NXT]
-    if a >= 0:
-        Q[a, Q_NXT] = b
-    else:
-        head[c] = b
-    if b >= 0:
-        Q[b, Q_PRV] = a
-
-
-# ---------------------------------------------------------------------------------------------------- predict --
-@kernel(inline="always")
-def _crossing(i, now, P, Q, s):
-    """Next cell crossing of disk i (already advanced to ``now``): time into ``P[i, P_XT]``, direction into ``Q[i, Q_XD]``."""
-    tx = math.inf
-    dirx = 0
-    if P[i, P_VX] > 0.0:
-        tx = (s - P[i, P_XL]) / P[i, P_VX]
-    elif P[i, P_VX] < 0.0:
-        tx = -P[i, P_XL] / P[i, P_VX]
-        dirx = 1
-    ty = math.inf
-    diry = 2
-    if P[i, P_VY] > 0.0:
-        ty = (s - P[i, P_YL]) / P[i, P_VY]
-    elif P[i, P_VY] < 0.0:
-        ty = -P[i, P_YL] / P[i, P_VY]
-        diry = 3
-    # A disk a round-off outside its cell would get a negative time: cross at once.
-    if tx < 0.0:
-        tx = 0.0
-    if ty < 0.0:
-        ty = 0.0
-    if tx <= ty:
-        P[i, P_XT] = now + tx
-        Q[i, Q_XD] = dirx
-    else:
-        P[i, P_XT] = now + ty
-        Q[i, Q_XD] = diry
-
-
-@kernel(inline="always")
-def _scan_cell(i, c, ox, oy, now, xi, yi, vxi, vyi, P, head, Q, best, partner):
-    """Earliest collision of disk i (at ``xi, yi`` at time ``now``) with the disks of cell ``c`` (offset ox, oy)."""
-    k = head[c]
-    while k >= 0:
-        if k != i:
-            dtk = now - P[k, P_TP]
-            dx = (P[k, P_XL] + P[k, P_VX] * dtk - xi) + ox
-            dy = (P[k, P_YL] + P[k, P_VY] * dtk - yi) + oy
-            tc = collision_time(dx, dy, P[k, P_VX] - vxi, P[k, P_VY] - vyi)
-            if tc < best:
-                best = tc
-                partner = k
-        k = Q[k, Q_NXT]
-    return best, partner
-
-
-@kernel(inline="always")
-def predict_events(i, full, direction, now, m, s, P, Q, head):
-    """Next events of disk i (advanced to ``now``): its best collision prediction and its next crossing; sets
-    ``P[i, P_KEY]``.
-
-    ``full``: over its 3 x 3 cells. Otherwise disk i has just entered a new cell moving in ``direction``: only the
-    3 newly adjacent cells are scanned. The kept prediction ``ct`` was the earliest over the old 3 x 3 block, which
-    contains the overlap of old and new blocks; if it has been invalidated meanwhile it pops early and is then
-    recomputed in full. (One function for both, so that the main loop inlines one body: a shorter compile. The
-    loops keep constant bounds: with bounds set per case the scan was 14% slower.)
-    """
-    xi = P[i, P_XL]
-    yi = P[i, P_YL]
-    vxi = P[i, P_VX]
-    vyi = P[i, P_VY]
-    partner = NO_DISK
-    if full:
-        best = math.inf
-        for a in range(-1, 2):
-            gx = wrap_cell(Q[i, Q_CX] + a, m)
-            for b in range(-1, 2):
-                gy = wrap_cell(Q[i, Q_CY] + b, m)
-                best, partner = _scan_cell(i, gx + m * gy, a * s, b * s, now, xi, yi, vxi, vyi, P, head, Q, best,
-                                           partner)
-    else:
-        best = P[i, P_CT] - now
-        for q in range(-1, 2):
-            if direction < 2:
-                a = 1 if direction == 0 else -1
-                b = q
-            else:
-                a = q
-                b = 1 if direction == 2 else -1
-            gx = wrap_cell(Q[i, Q_CX] + a, m)
-            gy = wrap_cell(Q[i, Q_CY] + b, m)
-            best, partner = _scan_cell(i, gx + m * gy, a * s, b * s, now, xi, yi, vxi, vyi, P, head, Q, best,
-                                       partner)
-    if partner >= 0:
-        if best < 0.0:
-            best = 0.0  # approaching and overlapping by round-off: collide now (the contact check judges it)
-        P[i, P_CT] = now + best
-        Q[i, Q_CP] = partner
-        Q[i, Q_CC] = Q[partner, Q_NCOLL]
-    elif full:
-        P[i, P_CT] = math.inf
-        Q[i, Q_CP] = -1
-    _crossing(i, now, P, Q, s)
-    P[i, P_KEY] = min(P[i, P_CT], P[i, P_XT])
-
-
-@kernel(inline="always")
-def predict_full(i, now, m, s, P, Q, head):
-    """All next events of disk i (advanced to ``now``) over its 3 x 3 cells, and its next crossing; sets ``P[i, P_KEY]``."""
-    predict_events(i, True, 0, now, m, s, P, Q, head)
 
 
 # ------------------------------------------------------------------------------------------------- set-up ------
@@ -420,7 +229,7 @@ def place_in_cells(x, y, m, s, P, Q, head):
         P[i, P_XL] = x[i] - gx * s
         P[i, P_YL] = y[i] - gy * s
         P[i, P_TP] = 0.0
-        _link(head, Q, gx + m * gy, i)
+        link_disk(head, Q, gx + m * gy, i)
 
 
 @kernel
@@ -785,8 +594,8 @@ def _run_chunk_loop(counters, clock, rule, limits, grid, disks, queue, ring):
             else:
                 Q[i, Q_CY] = Q[i, Q_CY] - 1 if Q[i, Q_CY] > 0 else m - 1
                 P[i, P_YL] += s
-            _unlink(head, Q, c_old, i)
-            _link(head, Q, Q[i, Q_CX] + m * Q[i, Q_CY], i)
+            unlink_disk(head, Q, c_old, i)
+            link_disk(head, Q, Q[i, Q_CX] + m * Q[i, Q_CY], i)
             full = False
             kept = P[i, P_CT]
         # ---- the shared tail: predict and queue the new events, then the resolution guard (RESOLUTION_GUARD): the
