@@ -10,6 +10,9 @@ medians of the repeats, compile excluded (one untimed warm-up of each first):
    collisions/s measured the way ``bench_many_body.py`` does (its own function: chunks of a warmed engine),
    against ``collapse many-body --n N --r 1 --eta 1 --max-collisions M``: the run phase's own rate (reported by
    the CLI) and the whole process (M / wall time of the process, start-up, placement and outputs included).
+   Also the same run done by the engine alone in this process (the command's scene and collisions, its
+   ``run_chunk`` calls only): engine seconds / whole-process seconds per round, in wall and in CPU seconds (the
+   CPU ratio is the fairer one on a shared machine), medians of the rounds.
    Target (issue 15): the whole process within 5% of the engine (ratio >= 0.95).
 2. probability at the paper's point (r = 0.1, eta = 0.05): trials/s of the trial kernel on one core
    (``bench_probability.py``'s one-core measure) against ``collapse probability ... --workers 1``.
@@ -38,6 +41,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -58,13 +62,18 @@ PAPER = CollisionParams(0.1, 0.05, 1.5)
 ENGINE_CHUNK = 200_000  # collisions per timed engine chunk (as bench_many_body.py)
 
 
-def cli(*argv: str) -> tuple[float, dict | None]:
-    """Wall seconds of one whole ``collapse`` process (``--format json -q``) and its JSON record (or None)."""
+def cli(*argv: str, cpu: list | None = None) -> tuple[float, dict | None]:
+    """Wall seconds of one whole ``collapse`` process (``--format json -q``) and its JSON record (or None); its CPU
+    seconds (user + system, the process and its children) are appended to ``cpu`` if given."""
     env = {**os.environ, "COLLAPSE_COMPILE_NOTICE": "0"}
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     run = subprocess.run([sys.executable, "-m", "collapsecli", *argv, "-q", "--format", "json"], env=env,
                          capture_output=True, text=True, stdin=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if cpu is not None:
+        cpu.append((r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime))
     if run.returncode != 0:
         raise SystemExit(f"collapse {' '.join(argv)} failed (exit {run.returncode}): {run.stderr.strip()}")
     try:
@@ -74,19 +83,47 @@ def cli(*argv: str) -> tuple[float, dict | None]:
     return wall, record
 
 
+#: The CLI's default seed: the same-run engine measure runs the command's own scene.
+CLI_SEED = 0
+
+
+def same_run_engine(n: int, collisions: int) -> tuple[float, float]:
+    """Wall and CPU seconds of the engine alone (its ``run_chunk`` calls, kernels already loaded) doing the run of
+    ``collapse many-body --n n --r 1 --eta 1 --max-collisions collisions``: the same scene (default seed and nu), the
+    same collisions (the events do not depend on how the run is cut into chunks)."""
+    params = CollisionParams(1.0, 1.0, 1.5)
+    eng = mb_core.Engine(mb_core.initial_state(n, bench_many_body.NU, seed=CLI_SEED, rotating=False), params)
+    w0, c0 = time.perf_counter(), time.process_time()
+    left = collisions
+    while left > 0:
+        step = min(left, 1_000_000)
+        eng.run_chunk(step, 10 ** 12, 1e-300)
+        left -= step
+    return time.perf_counter() - w0, time.process_time() - c0
+
+
 def many_body(n: int, collisions: int, repeats: int) -> dict:
     argv = ("many-body", "--n", str(n), "--r", "1", "--eta", "1", "--max-collisions", str(collisions))
     cli(*argv[:-1], str(min(collisions, 20_000)))  # warm-up: compile or load the kernels
-    engine, run_phase, whole = [], [], []
+    same_run_engine(n, 1000)  # load the engine's kernels in this process
+    engine, run_phase, whole, same_wall, same_cpu, cli_wall, cli_cpu = [], [], [], [], [], [], []
     for _ in range(repeats):
         engine.append(bench_many_body.rates_side_by_side([n], ENGINE_CHUNK, 3)[n][0])
-        wall, record = cli(*argv)
+        wall, cpu = same_run_engine(n, collisions)
+        same_wall.append(wall)
+        same_cpu.append(cpu)
+        wall, record = cli(*argv, cpu=cli_cpu)
+        cli_wall.append(wall)
         done = int(record.get("collisions", collisions)) if record else collisions
         whole.append(done / wall)
         if record and record.get("collisions_per_second"):
             run_phase.append(float(record["collisions_per_second"]))
+        print(f"  N={n}: engine (same run) {same_wall[-1]:.2f} s wall {same_cpu[-1]:.2f} s CPU; whole process "
+              f"{wall:.2f} s wall {cli_cpu[-1]:.2f} s CPU", flush=True)
     return {"engine": statistics.median(engine), "run": statistics.median(run_phase) if run_phase else float("nan"),
-            "whole": statistics.median(whole), "engine_all": engine, "whole_all": whole}
+            "whole": statistics.median(whole), "engine_all": engine, "whole_all": whole,
+            "same_run": {"wall": statistics.median(e / c for e, c in zip(same_wall, cli_wall)),
+                         "cpu": statistics.median(e / c for e, c in zip(same_cpu, cli_cpu))}}
 
 
 def driver_against_engine(n: int, collisions: int, repeats: int) -> dict:
@@ -460,6 +497,9 @@ def main() -> None:
         for case, _unit, m in rows:
             if "engine_all" in m:
                 print(f"  {case}: engine {_rates(m['engine_all'])}; whole {_rates(m['whole_all'])}")
+            if "same_run" in m:
+                print(f"  {case}: engine time of the same run / whole-process time, median of the rounds: "
+                      f"{m['same_run']['wall']:.3f} (wall), {m['same_run']['cpu']:.3f} (CPU seconds)")
     if rg_row is not None:
         print(f"\nregion: core call {rg_row['core_s']:.2f} s, whole process {rg_row['whole_s']:.2f} s")
     if "many-body" in parts:
