@@ -10,12 +10,14 @@ all trees see the same machine load. Both scenes conserve energy (r = 1, eta = +
 so their rate is stationary and every round compares the trees on the same kind of state. ``--queue`` picks the
 event queue (a tree older than the queue choice runs its only queue, the heap, under every label). Printed: per tree
 and scene the median collisions per CPU second and per wall second (:mod:`abtrees`), the ratio of medians to the first
-tree and the round-by-round ratios' median (robust to slow drifts of a shared machine's load).
+tree and the round-by-round ratios' median (robust to slow drifts of a shared machine's load); with ``--queue both`` also
+heap / calendar per tree and scene (median of the per-round ratios).
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 from pathlib import Path
 
@@ -72,6 +74,20 @@ def main() -> None:
         print(f"N = {args.n}, {args.collisions} collisions per timed chunk, {args.rounds} interleaved rounds "
               f"(collisions per {clock} second)")
         abtrees.report(rates, list(measures), args.trees, unit="coll/s", clock=clock)
+        if len(queues) == 2:
+            print_queue_ratios(rates, args.n, args.trees, clock)
+
+
+def print_queue_ratios(rates: dict, n: int, trees: list[str], clock: str) -> None:
+    """Per tree and scene: heap / calendar, the median of the per-round ratios (both ran in the same round, one
+    after the other in the same worker, so they saw the same load)."""
+    for tree in trees:
+        for scene in ("smooth", "rough"):
+            heap = [x[clock] for x in rates[f"N={n} {scene} heap", tree]]
+            calendar = [x[clock] for x in rates[f"N={n} {scene} calendar", tree]]
+            ratios = [h / c for h, c in zip(heap, calendar)]
+            print(f"  N={n} {scene:6s} heap / calendar  {tree}  median round ratio {statistics.median(ratios):.3f} "
+                  f"(rounds {min(ratios):.3f} .. {max(ratios):.3f})", flush=True)
 
 
 if __name__ == "__main__":
