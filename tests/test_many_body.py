@@ -667,3 +667,26 @@ def test_a_gas_reorigins_only_on_schedule():
     # the origin moves to the last event before the scheduled time: one spacing of the box's events earlier (mean
     # ~1e-5 time units here, the largest of ~10^6 spacings ~2e-4), far less than 1e-3 of the 2.83 of an interval
     assert np.all(intervals >= np.array(schedule[1:]) * (1 - 1e-3)), (intervals, schedule)
+
+
+@pytest.mark.jit
+def test_main_loop_alone_is_compiled_without_reference_counting():
+    """Only the main loop (each queue kind's copy) opts out of numba's reference counting (NO_REFCOUNT); the kernels
+    it calls, which may allocate (the queue's re-origin shift does), set it on explicitly, so they keep it even when
+    their first compile happens from inside the loop (a callee inherits its caller's setting unless it sets its
+    own). A run through both queues that re-origins, rescales and allocates there gives the same events."""
+    from collapsecli.kernels import event_queue, jit
+
+    assert all(loop.targetoptions["_nrt"] is False for loop in mbk.RUN_CHUNK.values())
+    for callee in (mbk.reorigin, mbk.partner_overlap, event_queue.calendar_queue_shift, event_queue.heap_queue_shift):
+        assert callee.targetoptions["_nrt"] is True, callee
+    assert jit.JIT_OPTIONS["_nrt"] is True and jit.NO_REFCOUNT == {"_nrt": False}
+    params = CollisionParams(0.8, -0.4)
+    runs = {}
+    for queue in ("calendar", "heap"):
+        eng = mb.Engine(mb.initial_state(64, 0.3, seed=4, rotating=True), params, rescale=True, queue=queue)
+        for _ in range(20):
+            eng.run_chunk(500, 10 ** 9, -math.inf)
+        runs[queue] = eng
+    assert runs["calendar"].counters[mbk.C_RESCALES] > 0 and runs["calendar"].counters[mbk.C_REORIGINS] > 0
+    assert np.array_equal(runs["calendar"].P, runs["heap"].P) and np.array_equal(runs["calendar"].Q, runs["heap"].Q)
