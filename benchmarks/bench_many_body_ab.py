@@ -10,8 +10,8 @@ all trees see the same machine load. Both scenes conserve energy (r = 1, eta = +
 so their rate is stationary and every round compares the trees on the same kind of state. ``--queue`` picks the
 event queue (a tree older than the queue choice runs its only queue, the heap, under every label). Printed: per tree
 and scene the median collisions per CPU second and per wall second (:mod:`abtrees`), the ratio of medians to the first
-tree and the round-by-round ratios' median (robust to slow drifts of a shared machine's load); with ``--queue both`` also
-heap / calendar per tree and scene (median of the per-round ratios).
+tree and the round-by-round ratios' median (robust to slow drifts of a shared machine's load); with ``--queue
+both`` also heap / calendar per tree and scene (median of the per-round ratios).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Cells, cell lists and the event predictions of one disk: the geometry half of the many-body engine (numba).
 
 The state layout (columns of ``P`` and ``Q``), the conventions and the algorithm are described in
-:mod:`collapsecli.kernels.many_body`, whose main loop inlines these bodies (and re-exports every name). A disk's
+:mod:`collapsecli.kernels.many_body`, whose main loop inlines these bodies (and re-exports the public names). A disk's
 next events are its earliest collision over the 3 x 3 cells around it (or, after a cell crossing, over the 3 cells
 newly adjacent) and its next cell crossing; the pair collision time is
 :func:`collapsecli.kernels.collision.collision_time`. Cells are ``cx + M cy`` in an ``M x M`` periodic grid of
