@@ -20,9 +20,9 @@ from typing import Annotated, Optional
 import typer
 
 from collapsecli import io
-from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, SeedOption, Session,
-                                    OptionConflict, VerboseOption, count_value, parse_values, refuse_typed,
-                                    run_command, seed_value, typed_options)
+from collapsecli.cli.common import (DimOption, FormatOption, OutOption, OutputFormat, QuietOption, SeedOption,
+                                    Session, OptionConflict, VerboseOption, count_value, dim_value, parse_values,
+                                    refuse_typed, run_command, seed_value, typed_options)
 from collapsecli.core import many_body as mb
 from collapsecli.core.errors import ParameterError, RunError
 from collapsecli.core.params import CollisionParams, inertia_coefficient
@@ -216,7 +216,7 @@ def many_body_command(n: NOption = "1024", r: ROption = "0.7", eta: EtaOption = 
                       snapshots: SnapshotsOption = None, cluster_gap: ClusterGapOption = mb.CLUSTER_GAP,
                       verify: VerifyOption = True, verify_gap: VerifyGapOption = mb.DEFAULT_VERIFY_GAP,
                       out: OutOption = None, fmt: FormatOption = OutputFormat.table, quiet: QuietOption = False,
-                      verbose: VerboseOption = False):
+                      verbose: VerboseOption = False, dim: DimOption = "2"):
     """Event-driven many-body simulation of rough inelastic disks in a periodic box until inelastic collapse.
 
     Units: disk radius R = 1, mass 1, initial temperature <v_x^2> = 1. Writes (with --out) fig6.png, state.csv,
@@ -226,7 +226,17 @@ def many_body_command(n: NOption = "1024", r: ROption = "0.7", eta: EtaOption = 
     Fig. 6 shows the box as a density map beside the zoom.
 
     --state FILE starts a new run from a configuration; --resume continues the run saved in --out bit for bit.
+
+    --dim 3: N rough spheres (--I default sphere, 0.4; --nu volume fraction, default 0.2, <= 0.3 for placement
+    random (random sequential addition), < pi/6 for lattice (a jiggled simple cubic lattice that the run melts))
+    in a periodic cube of side (4 pi N / (3 nu))^(1/3); state files x, y, z, vx, vy, vz, wx, wy, wz. A single run:
+    the verdict is the float64 separation criterion's, unverified (docs/many_body_3d.md).
     """
+    if dim_value(dim) == 3:  # the 3D gas has its own module (cli/many_body3d.py)
+        options = {k: v for k, v in locals().items() if k != "dim"}
+        from collapsecli.cli.many_body3d import many_body3d_command
+
+        return many_body3d_command(**options)
     session = Session("many-body", fmt, out, quiet, verbose, writes=OUTPUT_FILES)
     # counts and seeds through the one shared parser (1e5 notation, ranges named in the message)
     n, seed, seeds = count_value(n, "n", 2), seed_value(seed), count_value(seeds, "seeds", *SEEDS_RANGE)

@@ -1,0 +1,196 @@
+"""``collapse many-body --dim 3``: event-driven simulation of N rough inelastic spheres in a periodic cube.
+
+Reached through ``collapse many-body --dim 3`` (the 2D command hands its options over unchanged,
+:func:`many_body3d_command`). Options -> :class:`~collapsecli.core.many_body3d.driver.RunSettings3D` and a scene
+-> one core call (:func:`~collapsecli.core.many_body3d.driver.simulate3d`) -> :func:`run_command`.
+
+What 3D does not do yet is refused with one line (exit 2): ensembles (several --r, --seeds > 1, --workers,
+--scheduler), the extended-precision verification (--verify, --verify-gap: the verdict of a 3D run is the float64
+separation criterion's, unverified), --stop-on-false-alarm and --cluster-gap (no cluster statistics in 3D).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from collapsecli import io
+from collapsecli.cli.common import (OptionConflict, Session, count_value, parse_values, refuse_typed, run_command,
+                                    seed_value, typed_options)
+from collapsecli.core.errors import ParameterError
+from collapsecli.core.many_body3d import driver as drv
+from collapsecli.core.many_body3d.kinetic import asymptotic_ratio3d
+from collapsecli.core.many_body3d.scene import (DEFAULT_NU, check_sphere_count, check_volume_fraction,
+                                                initial_state3d)
+from collapsecli.core.params import CollisionParams, inertia_coefficient
+from collapsecli.io.scenes import BOX_FROM_NU
+from collapsecli.io.state3d import read_state3d
+
+#: Files a 3D run writes into --out (beside metadata.json).
+OUTPUT_FILES_3D = ("state.csv", "state.npz", "events.csv", "energy.csv", "summary.json", "fig6.png", "cooling.png",
+                   "checkpoint.npz", "snapshot_states.csv")
+#: Above this many spheres the final state is written as state.npz (binary float64), as in 2D.
+STATE_CSV_MAX_N = 100_000
+#: The 2D command's options that 3D does not support yet, with the reason (refused when typed).
+UNSUPPORTED = {
+    "seeds": ("seeds", "1 with --dim 3", "3D ensembles are not built yet: run one r at a time"),
+    "workers": ("workers", "not with --dim 3", "3D ensembles are not built yet"),
+    "scheduler": ("scheduler", "not with --dim 3", "3D ensembles are not built yet"),
+    "verify": ("verify", "not with --dim 3", "3D has no extended-precision verification yet: the verdict of a "
+                                             "3D run is the float64 separation criterion's, unverified"),
+    "verify_gap": ("verify-gap", "not with --dim 3", "3D has no extended-precision verification yet"),
+    "stop_on_false_alarm": ("stop-on-false-alarm", "not with --dim 3", "3D stops at the first criterion trigger "
+                                                                      "(no confirmation or verification yet)"),
+    "cluster_gap": ("cluster-gap", "not with --dim 3", "3D snapshots record the states, no cluster statistics "
+                                                      "yet"),
+}
+
+
+def many_body3d_command(n, r, eta, inertia, nu, seed, threshold, max_collisions, max_cpp, max_wall, events, state,
+                        resume, placement, rescale, stop_on_false_alarm, seeds, workers, scheduler, tc, tc_tangential,
+                        snapshots, cluster_gap, verify, verify_gap, out, fmt, quiet, verbose):
+    """The 3D run behind ``collapse many-body --dim 3`` (the 2D command's options, validated for 3D)."""
+    from collapsecli.cli.many_body import OUTPUT_FILES
+
+    session = Session("many-body", fmt, out, quiet, verbose, writes=tuple(dict.fromkeys(OUTPUT_FILES +
+                                                                                       OUTPUT_FILES_3D)))
+    typed = typed_options(["inertia", "nu"])
+    inertia = inertia if "inertia" in typed else "sphere"
+    nu = nu if "nu" in typed else DEFAULT_NU
+    given = {"seeds": seeds, "workers": workers, "scheduler": scheduler, "verify": verify, "verify_gap": verify_gap,
+             "stop_on_false_alarm": stop_on_false_alarm, "cluster_gap": cluster_gap}
+    for name in typed_options(list(UNSUPPORTED)):
+        if name == "seeds" and str(seeds).strip() == "1":
+            continue
+        option, allowed, detail = UNSUPPORTED[name]
+        raise ParameterError(option, given[name], allowed, detail)
+    n, seed = count_value(n, "n", 2), seed_value(seed)
+    max_collisions = count_value(max_collisions, "max-collisions", 1, 10 ** 15)
+    events = count_value(events, "events", 200, 10 ** 7)
+    r_values = parse_values(r, "r")
+    if len(r_values) != 1:
+        raise ParameterError("r", r, "a single value with --dim 3", "3D ensembles are not built yet")
+    if max_cpp is not None and max_cpp == max_cpp and max_cpp < 0:
+        raise ParameterError("max_cpp", max_cpp, "max_cpp > 0, or 0 for no cap")
+    settings = drv.RunSettings3D(gap_threshold=threshold, max_collisions=max_collisions,
+                                 max_collisions_per_particle=None if max_cpp == 0 else max_cpp,
+                                 max_wall_time=max_wall, keep_events=events, rescale=rescale, tc=tc,
+                                 tc_tangential=tc_tangential,
+                                 snapshots=() if snapshots is None else tuple(float(c) for c in
+                                                                             parse_values(snapshots, "snapshots")))
+    placement = placement.strip().lower()
+    parameters = {"dim": 3, "n": n, "r": float(r_values[0]), "eta": eta, "I": None, "nu": nu, "seed": seed,
+                  "gap_threshold": threshold, "max_collisions": max_collisions, "max_cpp": max_cpp,
+                  "max_wall": max_wall, "events": events, "placement": placement, "rescale": rescale, "tc": tc,
+                  "tc_tangential": tc_tangential, "snapshots": list(settings.snapshots),
+                  "state": None if state is None else str(state), "resume": resume,
+                  "verification": "none in 3D: the verdict is the float64 separation criterion's"}
+    if resume and out is None:
+        raise OptionConflict("--resume", "needs --out DIR (the checkpoint lives there)")
+    if resume and state is not None:
+        raise ParameterError("state", str(state), "either --state (a new run) or --resume (the same run), not both")
+    params, scene, resume_from = None, None, None
+    if resume:
+        refuse_typed({"n": ("n", n), "r": ("r", r), "eta": ("eta", eta), "inertia": ("I", inertia),
+                      "nu": ("nu", nu), "seed": ("seed", seed), "placement": ("placement", placement),
+                      "tc": ("tc", tc), "tc_tangential": ("tc-tangential", tc_tangential)},
+                     "not with --resume: the run continues with the value in its checkpoint")
+        resume_from = Path(out) / "checkpoint.npz"
+        if not resume_from.is_file():
+            raise ParameterError("resume", str(out), "an --out folder with a 3D checkpoint.npz",
+                                 "run once with --dim 3 --out first")
+    else:
+        params = CollisionParams(float(r_values[0]), eta, inertia_coefficient(inertia))
+        parameters["I"] = params.I
+        if state is not None:
+            scene, box_from = read_state3d(state, nu)
+            parameters["box_from"] = box_from
+            if box_from == BOX_FROM_NU and "nu" not in typed:
+                session.warn(f"{state} records no cube side: it runs in the cube of --nu {nu:g}, side "
+                             f"{scene.box:.6g}")
+        else:
+            check_sphere_count(n, check_volume_fraction(nu, placement))
+            scene = initial_state3d(n, nu, seed=seed, q=params.I, rotating=params.rotating, placement=placement)
+        parameters.update({"n": scene.n, "box_side": scene.box})
+    checkpoint = session.path("checkpoint.npz")
+
+    def run():
+        with session.observer("many-body 3D", None, unit="coll", fields=_progress_text) as observe:
+            result = drv.simulate3d(params, scene, settings, observer=observe, checkpoint=checkpoint,
+                                    resume_from=resume_from)
+        if checkpoint is not None:
+            session.files.append("checkpoint.npz")
+        return _Outputs(result)
+
+    def extra(result):
+        return {"dim": 3, "box_side": result.box, "verdict": result.verdict, "r": result.params.r,
+                "eta": result.params.eta, "I": result.params.I,
+                "timings_s": {"run": result.wall_time, "total": time.perf_counter() - session.started}}
+
+    run_command(session, run, parameters=parameters, report=_report, figures=_figures, stdout="summary", seed=seed,
+                extra_metadata=extra, timings=("wall_time_s", "collisions_per_second"))
+
+
+class _Outputs:
+    """The result as the command writes it: the final state as state.npz above STATE_CSV_MAX_N spheres."""
+
+    def __init__(self, result):
+        self._result = result
+
+    def __getattr__(self, name):
+        return getattr(self._result, name)
+
+    def tables(self) -> dict:
+        tables = self._result.tables()
+        if self._result.n > STATE_CSV_MAX_N:
+            tables["state.npz"] = tables.pop("state.csv")
+        return tables
+
+
+def _progress_text(p) -> str:
+    return f"{p.collisions_per_particle:,.1f} coll/sphere  T_tr {p.t_tr:.3g}  T_rot {p.t_rot:.3g}"
+
+
+def _report(session: Session, result) -> None:
+    p = result.params
+    s = result.summary()
+    line = result.line
+    rows = [("status", result.status), ("verdict", result.verdict),
+            ("verification", "not built in 3D: the criterion's verdict, unverified"),
+            ("collisions", f"{result.collisions:,}"), ("collisions per sphere", f"{result.collisions_per_particle:.6g}"),
+            ("time", f"{result.time:.6g}"), ("T_tr, T_rot", f"{s['t_tr']:.6g}, {s['t_rot']:.6g}"),
+            ("R = T_rot / T_tr (HCS theory R*)", f"{s['ratio']:.4f} ({asymptotic_ratio3d(p):.4f})"),
+            ("spheres of the last collisions / chain", f"{line.spheres.size} / {line.chain.size}"),
+            ("chain straightness, bend (deg)", f"{line.straightness:.3f}, {line.mean_bend_deg:.1f}"),
+            ("chain rms off line / off plane (diameters)", f"{line.line_rms:.3f} / {line.plane_rms:.3f}"),
+            ("centre-of-mass drift removals", f"{result.counts['com_drift_removals']}"),
+            ("velocity scale (power of 2)", f"{result.counts['velocity_scale']:g}"),
+            ("collisions / s", f"{result.collisions_per_second:,.0f}")]
+    if result.trigger is not None:
+        t = result.trigger
+        rows.insert(2, ("criterion trigger (float64)", f"collision {t['collision']:,}, spheres {t['i']} and {t['j']}, "
+                                                       f"gap {t['gap']:.3g}"))
+    if result.settings.tc > 0:
+        rows.append(("TC model: elastic collisions, triggers passed", f"{result.counts['tc_elastic']:,}, "
+                                                                      f"{len(result.passed_triggers)}"))
+    session.table(f"many-body 3D: N={result.n}, r={p.r:g}, eta={p.eta:g}, q={p.I:g}, nu={result.nu:.4g}", rows)
+    session.info(result.message)
+    missed = [c for c in result.settings.snapshots if c not in [cpp for cpp, _ in result.snapshots]]
+    if missed:
+        session.warn(f"--snapshots {', '.join(f'{c:g}' for c in missed)} (collisions per sphere) not taken in this "
+                     f"run (the run ended at {result.collisions_per_particle:.6g}, or they were taken before a "
+                     "--resume)")
+    if session.out is not None:
+        io.write_json(session.path("summary.json"), {**s, "passed_triggers_list": result.passed_triggers})
+        session.files.append("summary.json")
+
+
+def _figures(result):
+    from collapsecli.plot import many_body3d as plot3d
+
+    p = result.params
+    title = (f"3D: N = {result.n}, r = {p.r:g}, eta = {p.eta:g}, q = {p.I:g}, nu = {result.nu:.3g}: "
+             f"{result.verdict}")
+    yield "fig6.png", plot3d.configuration_figure3d(result.state, result.line, title=title)
+    yield "cooling.png", plot3d.energy_figure3d(result.energy, result.cooling_reference, asymptotic_ratio3d(p),
+                                                title=title)
