@@ -13,6 +13,10 @@ from collapsecli.plot import new_figure
 
 #: Above this many spheres the overview shows centres as points instead of outlined circles.
 OUTLINE_MAX = 5_000
+#: The zoom shows the spheres within this distance (units of R) of the chain, beyond its ends.
+ZOOM_RADIUS = 6.0
+#: ... and within this distance (units of R) of the chain's best-fit plane (a slab: the zoom stays readable).
+ZOOM_SLAB = 3.0
 
 
 def _circles(ax, xy, *, facecolors="none", edgecolors="0.4", linewidth=0.4, zorder=1):
@@ -26,9 +30,9 @@ def _circles(ax, xy, *, facecolors="none", edgecolors="0.4", linewidth=0.4, zord
 
 def configuration_figure3d(state, line, *, title: str = ""):
     """Left: the cube projected on (x, y), every sphere (outlined, or a point above OUTLINE_MAX), the last
-    collisions' spheres solid red, the chain's in dark red. Right: the spheres of the last collisions in the
-    chain's principal axes (best-fit line horizontal, the best-fit plane the page), circles of radius 1 to
-    scale; the out-of-plane offset as colour."""
+    collisions' spheres solid red, the chain's in dark red. Right: a zoom on the chain - every sphere within
+    ZOOM_RADIUS of it and ZOOM_SLAB of its plane, in the chain's principal axes (best-fit line horizontal, best-fit plane the page), circles
+    of radius 1 to scale, the offset off the plane as colour; the chain solid red."""
     fig, (ax, zoom) = new_figure(11.0, 5.2, ncols=2)
     pos = state.pos
     if state.n <= OUTLINE_MAX:
@@ -41,18 +45,29 @@ def configuration_figure3d(state, line, *, title: str = ""):
         where = {int(s): k for k, s in enumerate(line.spheres)}
         chain = [where[int(s)] for s in line.chain]
         _circles(ax, wrapped[chain, :2], facecolors="darkred", edgecolors="darkred", zorder=3)
-        centred = line.pos - line.pos[chain].mean(axis=0) if chain else line.pos - line.pos.mean(axis=0)
         basis = _principal_axes(line.pos[chain] if len(chain) >= 2 else line.pos)
-        local = centred @ basis
-        sc = zoom.scatter(local[:, 0], local[:, 1], c=local[:, 2], cmap="coolwarm", s=0, zorder=0)
-        _circles(zoom, local[:, :2], facecolors="none", edgecolors="0.3", zorder=2)
+        centre = line.pos[chain].mean(axis=0) if chain else line.pos.mean(axis=0)
+        # the zoom: every sphere within ZOOM_RADIUS of the chain's centre (minimum image), in the chain's axes
+        d = state.pos - centre
+        d -= state.box * np.round(d / state.box)
+        near = np.linalg.norm(d, axis=1) < ZOOM_RADIUS + _half_length(d, basis, chain, line, state)
+        near &= np.abs(d @ basis[:, 2]) < ZOOM_SLAB  # a slab through the chain's plane
+        local = d[near] @ basis
+        import matplotlib
+
+        cmap = matplotlib.colormaps["coolwarm"]
+        span = max(float(np.abs(local[:, 2]).max()) if local.size else 1.0, 1.0)
+        norm = matplotlib.colors.Normalize(-span, span)
+        _circles(zoom, local[:, :2], facecolors=cmap(norm(local[:, 2]), alpha=0.35), edgecolors="0.3", zorder=2)
         if chain:
-            zoom.plot(local[chain, 0], local[chain, 1], "-", color="darkred", lw=1.2, zorder=3)
-            _circles(zoom, local[chain, :2], facecolors="tab:red", edgecolors="darkred", zorder=1)
-        fig.colorbar(sc, ax=zoom, label="offset off the best-fit plane (R)")
-        pad = 3.0
-        zoom.set_xlim(local[:, 0].min() - pad, local[:, 0].max() + pad)
-        zoom.set_ylim(local[:, 1].min() - pad, local[:, 1].max() + pad)
+            cl = (line.pos[chain] - centre) @ basis
+            _circles(zoom, cl[:, :2], facecolors="tab:red", edgecolors="darkred", zorder=3)
+            zoom.plot(cl[:, 0], cl[:, 1], "-", color="k", lw=1.0, zorder=4)
+        fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap), ax=zoom,
+                     label="offset off the chain's best-fit plane (R)")
+        if local.size:
+            zoom.set_xlim(local[:, 0].min() - 1.5, local[:, 0].max() + 1.5)
+            zoom.set_ylim(local[:, 1].min() - 1.5, local[:, 1].max() + 1.5)
     ax.set_xlim(0, state.box)
     ax.set_ylim(0, state.box)
     for a in (ax, zoom):
@@ -62,12 +77,20 @@ def configuration_figure3d(state, line, *, title: str = ""):
     ax.set_title("cube projected on (x, y); last collisions solid", fontsize=9)
     zoom.set_xlabel("along the best-fit line (R)")
     zoom.set_ylabel("across, in the best-fit plane (R)")
-    zoom.set_title(f"last {line.collisions} collisions: straightness {line.straightness:.3f}, bend "
+    zoom.set_title(f"zoom on the chain of the last {line.collisions} collisions: straightness {line.straightness:.3f}, bend "
                    f"{line.mean_bend_deg:.1f} deg,\nrms off line {line.line_rms:.3f}, off plane "
                    f"{line.plane_rms:.3f} (diameters)", fontsize=9)
     if title:
         fig.suptitle(title, fontsize=10)
     return fig
+
+
+def _half_length(d, basis, chain, line, state) -> float:
+    """Half the chain's extent along its line (0 without a chain)."""
+    if len(chain) < 2:
+        return 0.0
+    along = (line.pos[chain] - line.pos[chain].mean(axis=0)) @ basis[:, 0]
+    return float(np.abs(along).max())
 
 
 def _principal_axes(pts: np.ndarray) -> np.ndarray:
