@@ -31,8 +31,9 @@ def _circles(ax, xy, *, facecolors="none", edgecolors="0.4", linewidth=0.4, zord
 def configuration_figure3d(state, line, *, title: str = ""):
     """Left: the cube projected on (x, y), every sphere (outlined, or a point above OUTLINE_MAX), the last
     collisions' spheres solid red, the chain's in dark red. Right: a zoom on the chain - every sphere within
-    ZOOM_RADIUS of it and ZOOM_SLAB of its plane, in the chain's principal axes (best-fit line horizontal, best-fit plane the page), circles
-    of radius 1 to scale, the offset off the plane as colour; the chain solid red."""
+    ZOOM_RADIUS of it and ZOOM_SLAB of its plane, in the chain's principal axes (best-fit line horizontal,
+    best-fit plane the page), circles of radius 1 to scale, the offset off the plane as colour; the chain solid
+    red."""
     fig, (ax, zoom) = new_figure(11.0, 5.2, ncols=2)
     pos = state.pos
     if state.n <= OUTLINE_MAX:

@@ -145,7 +145,9 @@ class ManyBodyResult3D:
         return {"time": t, "t_tr": tt, "t_rot": tr}
 
     def tables(self) -> dict:
-        out = {"energy.csv": self.energy, "events.csv": self.events, "state.csv": self.state.columns()}
+        ref = self.cooling_reference
+        energy = {**self.energy, "t_tr_homogeneous": ref["t_tr"], "t_rot_homogeneous": ref["t_rot"]}
+        out = {"energy.csv": energy, "events.csv": self.events, "state.csv": self.state.columns()}
         if self.snapshots:
             rows = {"cpp": [], "time": [], **{c: [] for c in STATE_COLUMNS}}
             for cpp, s in self.snapshots:
