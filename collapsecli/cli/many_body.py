@@ -236,7 +236,7 @@ def many_body_command(n: NOption = "1024", r: ROption = "0.7", eta: EtaOption = 
         options = {k: v for k, v in locals().items() if k != "dim"}
         from collapsecli.cli.many_body3d import many_body3d_command
 
-        return many_body3d_command(**options)
+        return many_body3d_command(**options, other_files=OUTPUT_FILES)
     session = Session("many-body", fmt, out, quiet, verbose, writes=OUTPUT_FILES)
     # counts and seeds through the one shared parser (1e5 notation, ranges named in the message)
     n, seed, seeds = count_value(n, "n", 2), seed_value(seed), count_value(seeds, "seeds", *SEEDS_RANGE)

@@ -48,11 +48,12 @@ UNSUPPORTED = {
 
 def many_body3d_command(n, r, eta, inertia, nu, seed, threshold, max_collisions, max_cpp, max_wall, events, state,
                         resume, placement, rescale, stop_on_false_alarm, seeds, workers, scheduler, tc, tc_tangential,
-                        snapshots, cluster_gap, verify, verify_gap, out, fmt, quiet, verbose):
-    """The 3D run behind ``collapse many-body --dim 3`` (the 2D command's options, validated for 3D)."""
-    from collapsecli.cli.many_body import OUTPUT_FILES
+                        snapshots, cluster_gap, verify, verify_gap, out, fmt, quiet, verbose, other_files=()):
+    """The 3D run behind ``collapse many-body --dim 3`` (the 2D command's options, validated for 3D).
 
-    session = Session("many-body", fmt, out, quiet, verbose, writes=tuple(dict.fromkeys(OUTPUT_FILES +
+    ``other_files``: the files the 2D command writes, so that a 2D run's outputs left in ``--out`` are removed.
+    """
+    session = Session("many-body", fmt, out, quiet, verbose, writes=tuple(dict.fromkeys(tuple(other_files) +
                                                                                        OUTPUT_FILES_3D)))
     typed = typed_options(["inertia", "nu"])
     inertia = inertia if "inertia" in typed else "sphere"
