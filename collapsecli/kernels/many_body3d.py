@@ -12,7 +12,8 @@ State layout (arrays owned by :class:`collapsecli.core.many_body3d.Engine3D`):
   best collision prediction), :data:`P_XT` (next cell crossing), :data:`P_KEY` (next event time);
 - ``Q`` int64 ``(N, 10)``: :data:`Q_CX`, :data:`Q_CY`, :data:`Q_CZ` (cell indices), :data:`Q_NCOLL` (collision
   counter), :data:`Q_CP` (predicted partner), :data:`Q_CC` (the partner's counter at prediction), :data:`Q_XD`
-  (crossing direction 0 +x, 1 -x, 2 +y, 3 -y, 4 +z, 5 -z), :data:`Q_NXT`, :data:`Q_PRV` (cell list links);
+  (crossing direction 0 +x, 1 -x, 2 +y, 3 -y, 4 +z, 5 -z), :data:`Q_NXT`, :data:`Q_PRV` (cell list links, at the
+  2D engine's columns);
 - ``w`` float64 ``(N, 3)`` spins, or ``(0, 3)`` for smooth spheres (eta = 1): the main loop is compiled without
   any spin code then (:data:`RUN_CHUNK3D`, chosen at compile time);
 - ``tlast``, ``lastp``, ``head`` (first sphere of cell ``cx + M cy + M^2 cz``), the calendar event queue of
@@ -48,6 +49,7 @@ from collapsecli.kernels.event_queue import (QUEUE_CALENDAR, calendar_after_fron
                                             calendar_parts, calendar_rekey, queue_groups, queue_load, queue_shift,
                                             queue_with)
 from collapsecli.kernels.jit import kernel
+from collapsecli.kernels.many_body import _link, _unlink, prefetch  # noqa: E402  (Q_NXT, Q_PRV as in 2D)
 from collapsecli.kernels.many_body import (C_COLLISIONS, C_CROSSINGS, C_EVENTS, C_HAS_PREV, C_INVALID,  # noqa: F401
                                            C_PRECISION_WHY, C_REORIGINS, C_RESCALES, C_TC_ELASTIC, C_TRIGGER_I,
                                            C_TRIGGER_J, C_WINDOW_START, C_ZERO_STEPS, CONTACT_TOLERANCE, F_NOW,
@@ -58,8 +60,11 @@ from collapsecli.kernels.many_body import (C_COLLISIONS, C_CROSSINGS, C_EVENTS, 
 
 P_XL, P_YL, P_ZL, P_VX, P_VY, P_VZ, P_TP, P_CT, P_XT, P_KEY = range(10)
 P_COLUMNS = 10
-Q_CX, Q_CY, Q_CZ, Q_NCOLL, Q_CP, Q_CC, Q_XD, Q_NXT, Q_PRV = range(9)
+#: Q's columns are the 2D engine's (cell-list links at the same places, so its ``_link``/``_unlink`` serve both)
+#: plus the z cell index; :data:`Q_CELL` lists the three cell-index columns by axis.
+Q_CX, Q_CY, Q_NCOLL, Q_CP, Q_CC, Q_XD, Q_NXT, Q_PRV, Q_CZ = range(9)
 Q_COLUMNS = 10
+Q_CELL = (Q_CX, Q_CY, Q_CZ)
 
 #: Centre-of-mass drift guard fires at ``|V| > COM_GUARD v_rms``. Each collision conserves momentum to about one
 #: ulp of the speeds (1.1e-16 v), and the residual of a run adds up like a random walk, so a drift of 1e-10 v_rms
@@ -81,28 +86,6 @@ def _cell(m, cx, cy, cz):
 
 
 @kernel(inline="always")
-def _link(head, Q, c, i):
-    first = head[c]
-    Q[i, Q_NXT] = first
-    Q[i, Q_PRV] = -1
-    if first >= 0:
-        Q[first, Q_PRV] = i
-    head[c] = i
-
-
-@kernel(inline="always")
-def _unlink(head, Q, c, i):
-    a = Q[i, Q_PRV]
-    b = Q[i, Q_NXT]
-    if a >= 0:
-        Q[a, Q_NXT] = b
-    else:
-        head[c] = b
-    if b >= 0:
-        Q[b, Q_PRV] = a
-
-
-@kernel(inline="always")
 def _advance(P, i, now):
     """Move sphere i along its straight flight to engine time ``now``."""
     dt = now - P[i, P_TP]
@@ -110,6 +93,20 @@ def _advance(P, i, now):
     P[i, P_YL] += P[i, P_VY] * dt
     P[i, P_ZL] += P[i, P_VZ] * dt
     P[i, P_TP] = now
+
+
+@kernel(inline="always")
+def prefetch_cells(head, m, cx, cy, cz):
+    """Ask for the cell heads of the 3 x 3 x 3 block around cell (cx, cy, cz): 9 rows of 3 neighbouring cells, the
+    two ends of each (a hint that changes no value: the misses of a large box then overlap)."""
+    left = cx - 1 if cx > 0 else m - 1
+    right = cx + 1 if cx + 1 < m else 0
+    for c in range(-1, 2):
+        gz = wrap_cell(cz + c, m)
+        for b in range(-1, 2):
+            gy = wrap_cell(cy + b, m)
+            prefetch(head, _cell(m, left, gy, gz))
+            prefetch(head, _cell(m, right, gy, gz))
 
 
 # ---------------------------------------------------------------------------------------------------- predict --
@@ -491,6 +488,11 @@ def _run_chunk3d_loop(counters, clock, rule, limits, grid, spheres, queue, ring)
                 counters[C_PRECISION_WHY] = WHY_OVERLAP
                 return st.PRECISION_LOST
             continue
+        # fetch the likely next event's sphere meanwhile (the calendar front's successor)
+        nxt = calendar_after_front(dkey, gdisk, qa, qb, qc, qd, 0)
+        if nxt >= 0:
+            prefetch(P, P_COLUMNS * nxt)
+            prefetch(Q, Q_COLUMNS * nxt)
         counters[C_EVENTS] += 1
         now = t
         clock[F_NOW] = now
@@ -503,6 +505,8 @@ def _run_chunk3d_loop(counters, clock, rule, limits, grid, spheres, queue, ring)
         has_prev = False
         if P[i, P_CT] <= P[i, P_XT]:
             j = Q[i, Q_CP]
+            prefetch(P, P_COLUMNS * j)
+            prefetch_cells(head, m, Q[i, Q_CX], Q[i, Q_CY], Q[i, Q_CZ])
             _advance(P, i, now)
             if Q[j, Q_NCOLL] != Q[i, Q_CC]:
                 counters[C_INVALID] += 1  # the partner has collided since: predict afresh
@@ -510,6 +514,7 @@ def _run_chunk3d_loop(counters, clock, rule, limits, grid, spheres, queue, ring)
             else:
                 # ---- a collision of i and j at time now
                 collided = True
+                prefetch_cells(head, m, Q[j, Q_CX], Q[j, Q_CY], Q[j, Q_CZ])
                 _advance(P, j, now)
                 dx = (P[j, P_XL] - P[i, P_XL]) + image_offset(Q[j, Q_CX] - Q[i, Q_CX], m) * s
                 dy = (P[j, P_YL] - P[i, P_YL]) + image_offset(Q[j, Q_CY] - Q[i, Q_CY], m) * s
@@ -605,7 +610,7 @@ def _run_chunk3d_loop(counters, clock, rule, limits, grid, spheres, queue, ring)
             c_old = _cell(m, Q[i, Q_CX], Q[i, Q_CY], Q[i, Q_CZ])
             axis = direction >> 1
             up = (direction & 1) == 0
-            col = Q_CX + axis
+            col = Q_CELL[axis]
             pcol = P_XL + axis
             if up:
                 Q[i, col] = Q[i, col] + 1 if Q[i, col] + 1 < m else 0
@@ -613,6 +618,7 @@ def _run_chunk3d_loop(counters, clock, rule, limits, grid, spheres, queue, ring)
             else:
                 Q[i, col] = Q[i, col] - 1 if Q[i, col] > 0 else m - 1
                 P[i, pcol] += s
+            prefetch_cells(head, m, Q[i, Q_CX], Q[i, Q_CY], Q[i, Q_CZ])
             _unlink(head, Q, c_old, i)
             _link(head, Q, _cell(m, Q[i, Q_CX], Q[i, Q_CY], Q[i, Q_CZ]), i)
             full = False

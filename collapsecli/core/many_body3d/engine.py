@@ -8,7 +8,6 @@ total order of the keys, so the same events follow bit for bit).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import zipfile
@@ -18,6 +17,7 @@ import numpy as np
 
 from collapsecli._files import atomic_write
 from collapsecli.core.errors import InputFileError
+from collapsecli.core.many_body.engine import checkpoint_digest
 from collapsecli.core.many_body.tc import TCModel
 from collapsecli.core.many_body3d.scene import SphereState, cell_layout3d
 from collapsecli.core.params import CollisionParams
@@ -181,15 +181,6 @@ PRECISION_WHY = {k3.WHY_CONTACT: "a predicted contact was off by more than the c
 
 
 # ============================================================================================ checkpoints ===
-def _digest(payload: dict) -> str:
-    digest = hashlib.sha256()
-    for name in sorted(k for k in payload if k != "meta"):
-        a = np.ascontiguousarray(payload[name])
-        digest.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
-        digest.update(a.tobytes())
-    return digest.hexdigest()[:32]
-
-
 def save_checkpoint3d(path, engine: Engine3D, driver: dict, series: dict) -> None:
     """Write the 3D checkpoint atomically: every engine array, the driver's state (json-able) and the energy series
     (equal-length float columns)."""
@@ -199,7 +190,7 @@ def save_checkpoint3d(path, engine: Engine3D, driver: dict, series: dict) -> Non
     meta = {"version": CHECKPOINT_VERSION, "dim": 3, "n": engine.n, "box": engine.box, "r": engine.params.r,
             "eta": engine.params.eta, "I": engine.params.I, "tc": engine.tc.contact_time,
             "tc_tangential": engine.tc.tangential, "driver": driver, "series": list(series)}
-    meta["digest"] = _digest(payload)
+    meta["digest"] = checkpoint_digest(payload)
     payload["meta"] = np.array(json.dumps(meta))
     atomic_write(Path(path), lambda handle: np.savez(handle, **payload), binary=True)
 
@@ -218,7 +209,7 @@ def load_checkpoint3d(path) -> tuple[Engine3D, dict, dict]:
             if meta.get("version") != CHECKPOINT_VERSION:
                 raise InputFileError(path, f"3D checkpoint version {meta.get('version')!r}, this version reads "
                                            f"{CHECKPOINT_VERSION}")
-            if meta["digest"] != _digest({k: data[k] for k in data.files}):
+            if meta["digest"] != checkpoint_digest({k: data[k] for k in data.files}):
                 raise InputFileError(path, "its saved results do not match the checkpoint's digest (edited)")
             arrays = {name: np.array(data[name]) for name in ENGINE_ARRAYS}
             series = {name: np.array(data[f"series_{name}"]).tolist() for name in meta["series"]}
