@@ -61,16 +61,26 @@ def test_resume_continues_bit_for_bit(tmp_path, capsys):
     assert np.array_equal(ea["collisions"], eb["collisions"]) and np.array_equal(ea["t_tr"], eb["t_tr"])
 
 
-def test_tc_and_snapshots(tmp_path, capsys):
-    out = tmp_path / "tc"
-    code, stdout, err = _run(["many-body", "--dim", "3", "--n", "300", "--r", "0.3", "--eta", "1", "--tc", "1e-3",
-                              "--max-cpp", "100", "--snapshots", "10,50", "--out", str(out), "--format", "json"],
-                             capsys)
+TC = ["many-body", "--dim", "3", "--n", "300", "--r", "0.3", "--eta", "1", "--tc", "1e-3"]
+
+
+def test_tc_snapshots_and_a_resumed_tc_run(tmp_path, capsys):
+    out, part = tmp_path / "tc", tmp_path / "part"
+    code, stdout, err = _run(TC + ["--max-cpp", "100", "--snapshots", "10,50", "--out", str(out), "--format",
+                                   "json"], capsys)
     assert code == 0, err
     summary = json.loads(stdout)
     assert summary["status"] == "max_collisions" and summary["count_tc_elastic"] > 0
     snaps = io.read_csv(out / "snapshot_states.csv")
     assert sorted(set(snaps["cpp"].tolist())) == [10.0, 50.0] and snaps["x"].size == 600
+    # the TC model comes back with the checkpoint: the resumed run is the same run
+    assert _run(TC + ["--max-cpp", "40", "--out", str(part)], capsys)[0] == 0
+    code, stdout, err = _run(["many-body", "--dim", "3", "--resume", "--max-cpp", "100", "--out", str(part),
+                              "--format", "json"], capsys)
+    assert code == 0, err
+    resumed = json.loads(stdout)
+    assert resumed["count_tc_elastic"] == summary["count_tc_elastic"] and resumed["tc"] == 1e-3
+    assert np.array_equal(io.read_csv(out / "state.csv")["x"], io.read_csv(part / "state.csv")["x"])
 
 
 @pytest.mark.parametrize("extra, needle", [

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional
 
 import numpy as np
@@ -274,6 +274,7 @@ def simulate3d(params: Optional[CollisionParams], scene: Optional[SphereState], 
         params = engine.params
         if settings.tc != engine.tc.contact_time and settings.tc != 0.0:
             raise ParameterError("tc", settings.tc, "the checkpoint's value", "a resumed run keeps its TC model")
+        settings = replace(settings, tc=engine.tc.contact_time, tc_tangential=engine.tc.tangential)
     else:
         if scene is None or params is None:
             raise ValueError("simulate3d needs params and a scene, or resume_from")
