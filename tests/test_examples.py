@@ -229,6 +229,20 @@ def check_three_d(out: Path, stdout: str):
     assert "theta3d r = 0.1: real theta" in stdout
 
 
+def check_many_body_3d(out: Path, stdout: str):
+    for run in ("elastic", "rough", "cooling", "collapse"):
+        for name in ("fig6.png", "cooling.png"):
+            _png(out / run / name)
+        _csv(out / run / "state.csv", "x", "y", "z", "wx", "wy", "wz")
+        _csv(out / run / "energy.csv", "t_tr", "t_rot", "ratio", "t_tr_homogeneous")
+        summary = _json(out / run / "summary.json")
+        assert summary["dim"] == 3 and summary["verified"] is False
+    elastic = _json(out / "elastic" / "summary.json")
+    assert elastic["collisions"] == 2000 and elastic["t_tr"] == pytest.approx(1.0, rel=1e-12)  # energy conserved
+    assert _json(out / "cooling" / "summary.json")["ratio_hcs_theory"] == pytest.approx(0.57379, abs=1e-5)
+    assert "cooling: status=max_collisions" in stdout
+
+
 CHECKS = {
     "fig2_three_body.sh": check_fig2,
     "fig3_region.sh": check_fig3,
@@ -240,6 +254,7 @@ CHECKS = {
     "paper_numbers.sh": check_numbers,
     "past_collapse_tc.sh": check_past_collapse,
     "three_d_figures.sh": check_three_d,
+    "many_body_3d.sh": check_many_body_3d,
 }
 
 
