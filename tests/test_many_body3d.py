@@ -260,3 +260,17 @@ def test_simulate3d_samples_and_stops_at_the_cap():
     assert res.energy["collisions"][0] == 0 and res.energy["collisions"][-1] == 192
     assert np.all(np.diff(res.energy["t_tr"] + res.energy["t_rot"]) < 0)  # it cools
     assert res.summary()["verified"] is False
+
+
+def test_runaway_guard_and_smooth_spheres_carry_no_spins():
+    """The runaway guard stops a chunk at its event cap (status MAX_EVENTS); smooth spheres run with an empty
+    (0, 3) spin array and keep their given spins as constants."""
+    from collapsecli.kernels import status as codes
+
+    state = initial_state3d(64, 0.2, seed=9, rotating=False)
+    spun = SphereState(state.pos, state.vel, np.ones((64, 3)), state.box)
+    eng = Engine3D(spun, CollisionParams(0.9, 1.0, 0.4))
+    assert eng.w.shape == (0, 3)
+    assert eng.run_chunk(10 ** 6, 50, 1e-300, 0) == codes.MAX_EVENTS
+    assert 0 < eng.counts()["events"] <= 50
+    assert np.array_equal(eng.velocities()[1], np.ones((64, 3)))
