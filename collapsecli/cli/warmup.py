@@ -37,6 +37,11 @@ STEPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     # r = 0.2 collapses after ~70 collisions: its trigger is verified, so the isolated-cluster kernel compiles too
     ("many-body, verification", ("many-body", "--n", "64", "--r", "0.2", "--eta", "0.3", "--max-collisions",
                                  "3000")),
+    # the 3D gas: one main loop with spins, one without (and the 3D placement, cells and queue kernels)
+    ("many-body --dim 3, rotating", ("many-body", "--dim", "3", "--n", "64", "--r", "0.7", "--eta", "0.3",
+                                     "--max-collisions", "500")),
+    ("many-body --dim 3, smooth", ("many-body", "--dim", "3", "--n", "64", "--r", "0.7", "--eta", "1",
+                                   "--max-collisions", "500")),
 )
 #: The start of the line the kernels print when they compile (collapsecli.kernels.jit.COMPILE_NOTICE).
 NOTICE_PREFIX = "collapse: compiling kernels"

@@ -49,7 +49,7 @@ from collapsecli.kernels.event_queue import (QUEUE_CALENDAR, calendar_after_fron
                                             calendar_parts, calendar_rekey, queue_groups, queue_load, queue_shift,
                                             queue_with)
 from collapsecli.kernels.jit import kernel
-from collapsecli.kernels.many_body import _link, _unlink, prefetch  # noqa: E402  (Q_NXT, Q_PRV as in 2D)
+from collapsecli.kernels.many_body import _link, _unlink, prefetch  # (cell-list links at the 2D columns)
 from collapsecli.kernels.many_body import (C_COLLISIONS, C_CROSSINGS, C_EVENTS, C_HAS_PREV, C_INVALID,  # noqa: F401
                                            C_PRECISION_WHY, C_REORIGINS, C_RESCALES, C_TC_ELASTIC, C_TRIGGER_I,
                                            C_TRIGGER_J, C_WINDOW_START, C_ZERO_STEPS, CONTACT_TOLERANCE, F_NOW,
