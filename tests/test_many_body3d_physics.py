@@ -111,3 +111,26 @@ def test_homogeneous_cooling_ratio_and_temperature():
           f"R at cpp {cpp[-1]:.0f} = {ratio[-1]:.4f}")
     assert measured == pytest.approx(r_star, rel=HCS_RATIO_RTOL)
     assert t_dev[early].max() < HOMOGENEOUS_T_RTOL
+
+
+#: A smaller cube stays homogeneous longer (the clustering and shear modes need room: the box of N = 512 at
+#: nu = 0.1 is 27.8 radii, half the side of N = 4096): there R settles at R* and stays. Averaged over 4 seeds and
+#: 20-50 collisions per sphere (after the theory's relaxation, before any trend), within the issue's 8%.
+SMALL_N = 512
+SMALL_SEEDS = 4
+
+
+def test_homogeneous_cooling_ratio_settles_at_r_star_in_a_small_cube():
+    params = CollisionParams(0.9, 0.0, 0.4)
+    means = []
+    for seed in range(SMALL_SEEDS):
+        res = simulate3d(params, initial_state3d(SMALL_N, 0.1, seed=seed, q=0.4),
+                         RunSettings3D(max_collisions_per_particle=50.0))
+        e = res.energy
+        window = (e["collisions_per_particle"] >= 20.0) & (e["collisions_per_particle"] <= 50.0)
+        means.append(float(np.mean(e["ratio"][window])))
+    measured = float(np.mean(means))
+    r_star = kin.asymptotic_ratio3d(params)
+    print(f"\nHCS N={SMALL_N}, nu=0.1: <R> over cpp 20..50, {SMALL_SEEDS} seeds = {measured:.4f} "
+          f"(seeds {', '.join(f'{m:.4f}' for m in means)}), R* = {r_star:.4f} ({measured / r_star - 1:+.2%})")
+    assert measured == pytest.approx(r_star, rel=HCS_RATIO_RTOL)
