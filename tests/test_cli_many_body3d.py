@@ -97,6 +97,15 @@ def test_unsupported_or_bad_options_are_one_line_errors(tmp_path, capsys, extra,
     assert not out.exists()  # a refused command changes nothing in --out
 
 
+def test_resume_refuses_a_2d_checkpoint_and_leaves_the_folder(tmp_path, capsys):
+    out = tmp_path / "two_d"
+    assert _run(["many-body", "--n", "64", "--max-collisions", "100", "--out", str(out)], capsys)[0] == 0
+    before = sorted(p.name for p in out.iterdir())
+    code, _, err = _run(["many-body", "--dim", "3", "--resume", "--out", str(out)], capsys)
+    assert code == 2 and "not a 3D checkpoint" in err
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
 def test_a_criterion_collapse_is_reported_unverified(tmp_path, capsys):
     code, stdout, err = _run(["many-body", "--dim", "3", "--n", "1000", "--r", "0.3", "--eta", "1", "--max-cpp",
                               "2000", "--format", "json"], capsys)

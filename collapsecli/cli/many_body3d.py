@@ -19,6 +19,7 @@ from collapsecli.cli.common import (OptionConflict, Session, count_value, parse_
                                     seed_value, typed_options)
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.many_body3d import driver as drv
+from collapsecli.core.many_body3d.engine import load_checkpoint3d
 from collapsecli.core.many_body3d.kinetic import asymptotic_ratio3d
 from collapsecli.core.many_body3d.scene import (DEFAULT_NU, check_sphere_count, check_volume_fraction,
                                                 initial_state3d)
@@ -96,10 +97,8 @@ def many_body3d_command(n, r, eta, inertia, nu, seed, threshold, max_collisions,
                       "nu": ("nu", nu), "seed": ("seed", seed), "placement": ("placement", placement),
                       "tc": ("tc", tc), "tc_tangential": ("tc-tangential", tc_tangential)},
                      "not with --resume: the run continues with the value in its checkpoint")
-        resume_from = Path(out) / "checkpoint.npz"
-        if not resume_from.is_file():
-            raise ParameterError("resume", str(out), "an --out folder with a 3D checkpoint.npz",
-                                 "run once with --dim 3 --out first")
+        # read before --out is claimed: a refused resume changes nothing in the folder
+        resume_from = load_checkpoint3d(Path(out) / "checkpoint.npz")
     else:
         params = CollisionParams(float(r_values[0]), eta, inertia_coefficient(inertia))
         parameters["I"] = params.I

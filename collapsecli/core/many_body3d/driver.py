@@ -265,12 +265,13 @@ def simulate3d(params: Optional[CollisionParams], scene: Optional[SphereState], 
     """Run N rough inelastic spheres from ``scene`` (or continue the checkpoint ``resume_from``, bit for bit) until
     a cap, the separation criterion (without TC), a precision loss, a runaway or an interruption.
 
+    ``resume_from``: a checkpoint's path, or what :func:`load_checkpoint3d` read from it.
     ``checkpoint``: a path written every :data:`CHECKPOINT_INTERVAL` seconds and at the end. Caps count from the
     run's start (a resumed run continues to the same totals). Snapshots taken before a resume are not carried:
     only those after it are in the result.
     """
     if resume_from is not None:
-        engine, driver, series = load_checkpoint3d(resume_from)
+        engine, driver, series = resume_from if isinstance(resume_from, tuple) else load_checkpoint3d(resume_from)
         params = engine.params
         if settings.tc != engine.tc.contact_time and settings.tc != 0.0:
             raise ParameterError("tc", settings.tc, "the checkpoint's value", "a resumed run keeps its TC model")
