@@ -68,8 +68,10 @@ def test_elastic_rough_spheres_conserve_energy_and_equipartition():
     drift = rows[:, 4].max()
     assert drift < ENERGY_RTOL
     start = CHUNKS // 10
-    ratio = float(np.mean(rows[start:, 3] / rows[start:, 2]))
-    print(f"\nrough elastic N={N}: max |d(T_tr + T_rot)| rel = {drift:.3g}; <R> = {ratio:.7f}")
+    ratios = rows[start:, 3] / rows[start:, 2]
+    ratio = float(np.mean(ratios))
+    print(f"\nrough elastic N={N}: max |d(T_tr + T_rot)| rel = {drift:.3g}; <R> = {ratio:.7f}, snapshots "
+          f"{ratios.min():.4f}..{ratios.max():.4f}")
     assert ratio == pytest.approx(1.0, abs=EQUIPARTITION_TOL)
 
 
