@@ -136,3 +136,27 @@ def test_homogeneous_cooling_ratio_settles_at_r_star_in_a_small_cube():
     print(f"\nHCS N={SMALL_N}, nu=0.1: <R> over cpp 20..50, {SMALL_SEEDS} seeds = {measured:.4f} "
           f"(seeds {', '.join(f'{m:.4f}' for m in means)}), R* = {r_star:.4f} ({measured / r_star - 1:+.2%})")
     assert measured == pytest.approx(r_star, rel=HCS_RATIO_RTOL)
+
+
+#: A long cooling run (DESIGN.md section 6, second 3D trap): r = 0.5, eta = 0.5 with the TC model (t_c = 1e-4)
+#: so that it goes on through collapse, 2000 collisions per sphere: T_tr falls by more than LONG_DECADES decades.
+#: The rounding residual of the total momentum then outgrows COM_GUARD v_rms (measured: the first removal near
+#: 1e-14 of the initial temperature, two by 1e-38); each removal leaves round-off, so at the end the drift is
+#: below the guard but for the few collisions since the last re-origin (a factor 2 covers them).
+LONG_DECADES = 30.0
+
+
+def test_long_cooling_run_keeps_its_centre_of_mass_at_rest():
+    params = CollisionParams(0.5, 0.5, 0.4)
+    res = simulate3d(params, initial_state3d(1000, 0.2, seed=0, q=0.4),
+                     RunSettings3D(max_collisions_per_particle=2000.0, tc=1e-4))
+    assert res.status == "max_collisions"
+    e = res.energy
+    decades = math.log10(e["t_tr"][0] / e["t_tr"][-1])
+    vel = res.state.vel
+    drift = float(np.linalg.norm(vel.mean(axis=0)) / math.sqrt(np.mean(np.sum(vel * vel, axis=1))))
+    print(f"\nlong cooling: {decades:.1f} decades of T_tr, {res.counts['com_drift_removals']} centre-of-mass "
+          f"removals, final |V|/v_rms = {drift:.3g}, {len(res.passed_triggers)} criterion triggers passed (TC)")
+    assert decades > LONG_DECADES
+    assert res.counts["com_drift_removals"] >= 1
+    assert drift < 2.0 * k3.COM_GUARD
