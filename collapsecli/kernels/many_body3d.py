@@ -48,8 +48,8 @@ from collapsecli.kernels.collision3d import collide3d, collide3d_smooth, collisi
 from collapsecli.kernels.event_queue import (QUEUE_CALENDAR, calendar_after_front, calendar_front,  # noqa: F401
                                             calendar_parts, calendar_rekey, queue_groups, queue_load, queue_shift,
                                             queue_with)
-from collapsecli.kernels.jit import kernel
-from collapsecli.kernels.many_body import _link, _unlink, prefetch  # (cell-list links at the 2D columns)
+from collapsecli.kernels.jit import NO_REFCOUNT, kernel
+from collapsecli.kernels.many_body_cells import link_disk, prefetch, unlink_disk  # (cell-list links at the 2D columns)
 from collapsecli.kernels.many_body import (C_COLLISIONS, C_CROSSINGS, C_EVENTS, C_HAS_PREV, C_INVALID,  # noqa: F401
                                            C_PRECISION_WHY, C_REORIGINS, C_RESCALES, C_TC_ELASTIC, C_TRIGGER_I,
                                            C_TRIGGER_J, C_WINDOW_START, C_ZERO_STEPS, CONTACT_TOLERANCE, F_NOW,
@@ -60,7 +60,7 @@ from collapsecli.kernels.many_body import (C_COLLISIONS, C_CROSSINGS, C_EVENTS, 
 
 P_XL, P_YL, P_ZL, P_VX, P_VY, P_VZ, P_TP, P_CT, P_XT, P_KEY = range(10)
 P_COLUMNS = 10
-#: Q's columns are the 2D engine's (cell-list links at the same places, so its ``_link``/``_unlink`` serve both)
+#: Q's columns are the 2D engine's (cell-list links at the same places, so its ``link_disk``/``unlink_disk`` serve both)
 #: plus the z cell index; :data:`Q_CELL` lists the three cell-index columns by axis.
 Q_CX, Q_CY, Q_NCOLL, Q_CP, Q_CC, Q_XD, Q_NXT, Q_PRV, Q_CZ = range(9)
 Q_COLUMNS = 10
@@ -237,7 +237,7 @@ def place_in_cells(x, y, z, m, s, P, Q, head):
         P[i, P_YL] = y[i] - gy * s
         P[i, P_ZL] = z[i] - gz * s
         P[i, P_TP] = 0.0
-        _link(head, Q, _cell(m, gx, gy, gz), i)
+        link_disk(head, Q, _cell(m, gx, gy, gz), i)
 
 
 @kernel
@@ -619,8 +619,8 @@ def _run_chunk3d_loop(counters, clock, rule, limits, grid, spheres, queue, ring)
                 Q[i, col] = Q[i, col] - 1 if Q[i, col] > 0 else m - 1
                 P[i, pcol] += s
             prefetch_cells(head, m, Q[i, Q_CX], Q[i, Q_CY], Q[i, Q_CZ])
-            _unlink(head, Q, c_old, i)
-            _link(head, Q, _cell(m, Q[i, Q_CX], Q[i, Q_CY], Q[i, Q_CZ]), i)
+            unlink_disk(head, Q, c_old, i)
+            link_disk(head, Q, _cell(m, Q[i, Q_CX], Q[i, Q_CY], Q[i, Q_CZ]), i)
             full = False
             kept = P[i, P_CT]
         # ---- the shared tail (one call site per inlined body): predict and queue, then the resolution guard
@@ -663,7 +663,7 @@ def _compiled(rotating):
                                name)
     bound.__qualname__ = name
     bound.__doc__ = _run_chunk3d_loop.__doc__
-    return kernel(bound)
+    return kernel(bound, **NO_REFCOUNT)  # it allocates nothing: no reference counting (kernels/jit.py)
 
 
 #: :func:`run_chunk3d` per kind of sphere (``True``: rotating, spins (N, 3); ``False``: smooth, no spin code).
