@@ -106,3 +106,65 @@ def test_whole_cube_equals_the_mpmath_twin_first_collisions():
 def test_whole_cube_equals_the_mpmath_twin_collision_for_collision(params):
     """30 collisions (~20 s each in mpmath)."""
     _compare_with_twin(params, 30)
+
+
+# ------------------------------------------------------------------------------------------- built scenes --
+FIG2 = CollisionParams(0.1, 0.05, 1.5)  # the paper's Fig. 2 parameters (q = 1.5 here)
+SIDE = 40.0
+
+
+def planar_triple_in_gas(theta: float, gas: int = 40, seed: int = 5, clear: float = 10.0) -> SphereState:
+    """Fig. 2's eigenmode triple at ``theta`` (2D scene from a spectator gap of 1e-3) in the plane z = SIDE/2 of a
+    cube of side SIDE, with ``gas`` spheres at least ``clear`` R from all three (random positions, speeds ~0.3 per
+    component, spins N(0, 0.3)). The triple's velocities lie in its plane and its spins are zero, so alone it
+    follows the 2D three-body dynamics exactly (DESIGN.md section 6)."""
+    from collapsecli.core import three_body as tb
+
+    rng = np.random.default_rng(seed)
+    scene = tb.eigenmode_scene(FIG2, theta, 1e-3)
+    centre = np.full(3, SIDE / 2)
+    pos = [np.array([p[0], p[1], 0.0]) + centre for p in scene.x]
+    vel = [np.array([u[0], u[1], 0.0]) for u in scene.v]
+    while len(pos) < 3 + gas:
+        p = rng.uniform(1.5, SIDE - 1.5, 3)
+        if all(np.linalg.norm(p - q) > 2.5 for q in pos) and min(np.linalg.norm(p - q) for q in pos[:3]) > clear:
+            pos.append(p)
+            vel.append(rng.normal(0.0, 0.3, 3))
+    spin = np.zeros((len(pos), 3))
+    spin[3:] = rng.normal(0.0, 0.3, (gas, 3))
+    return SphereState(np.array(pos), np.array(vel), spin, SIDE, 0.0)
+
+
+def _run(state, params=FIG2, **kw):
+    from collapsecli.core.many_body3d import driver as drv
+
+    return drv.simulate3d(params, state, drv.RunSettings3D(max_collisions=3000, chunk_collisions=256, **kw))
+
+
+def test_a_planar_collapse_in_a_gas_is_verified_real():
+    """theta = 84.8 (a collapsing eigenmode of Fig. 2's linear theory) in a gas of 40 spheres: the whole cube in
+    double-double follows it below 1e-25 with a settled tail (or to the floor): 'verified collapse', the verdict
+    first, and the float64 criterion beside it."""
+    res = _run(planar_triple_in_gas(84.8))
+    v = res.verification
+    assert v is not None and v["verdict"] == "real", v
+    assert res.verdict == "verified collapse" and res.verified and res.status == "collapsed"
+    assert {v["i"], v["j"]} <= {0, 1, 2} and v["min_gap"] < 1e-25
+    s = res.summary()
+    assert s["verified"] is True and s["verification"] == "verified collapse"
+    assert s["criterion_verdict"].startswith("criterion collapse")
+
+
+def test_a_deep_transient_in_a_gas_is_a_false_alarm_and_the_run_goes_on():
+    """theta = 55: alone and exact the triple follows the cascade to 9.79e-20 and separates (the 80-digit 2D
+    three-body run, test_many_body_floor's reference; the planar triple is the 2D one). In the gas: the float64
+    criterion fires (its gaps fall below 1e-12), the whole cube calls it a false alarm at about that deepest gap
+    (the float64 start at ~1e-9 carries a relative error ~1e-5 of the gap, amplified by the ~20-30 collisions of
+    the cascade: 1%), splices, and the run goes on past it."""
+    res = _run(planar_triple_in_gas(55.0))
+    first = res.verified_triggers[0]
+    assert first["verdict"] == "false_alarm", first
+    assert {first["i"], first["j"]} <= {0, 1, 2}
+    assert first["min_gap"] == pytest.approx(9.79e-20, rel=1e-2)
+    assert res.verdict_counts["splices"] >= 1
+    assert res.trigger is None or res.trigger["collision"] > first["collision"]

@@ -4,9 +4,11 @@ Reached through ``collapse many-body --dim 3`` (the 2D command hands its options
 :func:`many_body3d_command`). Options -> :class:`~collapsecli.core.many_body3d.driver.RunSettings3D` and a scene
 -> one core call (:func:`~collapsecli.core.many_body3d.driver.simulate3d`) -> :func:`run_command`.
 
-What 3D does not do yet is refused with one line (exit 2): ensembles (several --r, --seeds > 1, --workers,
---scheduler), the extended-precision verification (--verify, --verify-gap: the verdict of a 3D run is the float64
-separation criterion's, unverified), --stop-on-false-alarm and --cluster-gap (no cluster statistics in 3D).
+Verification (--verify, the default; --verify-gap): every criterion trigger is verified by continuing the whole cube
+in double-double (:mod:`collapsecli.core.many_body3d.whole_box`, the 2D floor rule); a false alarm is spliced and the
+run goes on. What 3D does not do yet is refused with one line (exit 2): ensembles (several --r, --seeds > 1,
+--workers, --scheduler), --verify-gap below the double-double floor (no mpmath climb in 3D), --stop-on-false-alarm
+and --cluster-gap (no cluster statistics in 3D).
 """
 
 from __future__ import annotations
@@ -19,11 +21,13 @@ from collapsecli.cli.common import (OptionConflict, Session, count_value, parse_
                                     seed_value, typed_options)
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.many_body3d import driver as drv
+from collapsecli.core.many_body3d import whole_box as wb
 from collapsecli.core.many_body3d.engine import load_checkpoint3d
 from collapsecli.core.many_body3d.kinetic import asymptotic_ratio3d
 from collapsecli.core.many_body3d.scene import (DEFAULT_NU, check_sphere_count, check_volume_fraction,
                                                 initial_state3d)
 from collapsecli.core.params import CollisionParams, inertia_coefficient
+from collapsecli.core.precision import DD_GAP_LIMIT
 from collapsecli.io.scenes import BOX_FROM_NU
 from collapsecli.io.state3d import read_state3d
 
@@ -37,9 +41,6 @@ UNSUPPORTED = {
     "seeds": ("seeds", "1 with --dim 3", "3D ensembles are not built yet: run one r at a time"),
     "workers": ("workers", "not with --dim 3", "3D ensembles are not built yet"),
     "scheduler": ("scheduler", "not with --dim 3", "3D ensembles are not built yet"),
-    "verify": ("verify", "not with --dim 3", "3D has no extended-precision verification yet: the verdict of a "
-                                             "3D run is the float64 separation criterion's, unverified"),
-    "verify_gap": ("verify-gap", "not with --dim 3", "3D has no extended-precision verification yet"),
     "stop_on_false_alarm": ("stop-on-false-alarm", "not with --dim 3", "3D stops at the first criterion trigger "
                                                                       "(no confirmation or verification yet)"),
     "cluster_gap": ("cluster-gap", "not with --dim 3", "3D snapshots record the states, no cluster statistics "
@@ -59,8 +60,7 @@ def many_body3d_command(n, r, eta, inertia, nu, seed, threshold, max_collisions,
     typed = typed_options(["inertia", "nu"])
     inertia = inertia if "inertia" in typed else "sphere"
     nu = nu if "nu" in typed else DEFAULT_NU
-    given = {"seeds": seeds, "workers": workers, "scheduler": scheduler, "verify": verify, "verify_gap": verify_gap,
-             "stop_on_false_alarm": stop_on_false_alarm, "cluster_gap": cluster_gap}
+    given = {"seeds": seeds, "workers": workers, "scheduler": scheduler, "stop_on_false_alarm": stop_on_false_alarm, "cluster_gap": cluster_gap}
     for name in typed_options(list(UNSUPPORTED)):
         if name == "seeds" and str(seeds).strip() == "1":
             continue
@@ -72,12 +72,19 @@ def many_body3d_command(n, r, eta, inertia, nu, seed, threshold, max_collisions,
     r_values = parse_values(r, "r")
     if len(r_values) != 1:
         raise ParameterError("r", r, "a single value with --dim 3", "3D ensembles are not built yet")
+    if not verify:  # typed with --no-verify it would be ignored
+        refuse_typed({"verify_gap": ("verify_gap", verify_gap)},
+                     "not with --no-verify (it sets the verification, which --no-verify turns off)")
+    verify_gap = verify_gap if "verify_gap" in typed_options(["verify_gap"]) else wb.DEFAULT_VERIFY_GAP
+    if verify and not DD_GAP_LIMIT <= verify_gap < threshold:
+        raise ParameterError("verify-gap", verify_gap, f"{DD_GAP_LIMIT:g} <= verify-gap < --gap with --dim 3",
+                             "3D verifies in double-double only (no mpmath climb below its floor)")
     if max_cpp is not None and max_cpp == max_cpp and max_cpp < 0:
         raise ParameterError("max_cpp", max_cpp, "max_cpp > 0, or 0 for no cap")
     settings = drv.RunSettings3D(gap_threshold=threshold, max_collisions=max_collisions,
                                  max_collisions_per_particle=None if max_cpp == 0 else max_cpp,
                                  max_wall_time=max_wall, keep_events=events, rescale=rescale, tc=tc,
-                                 tc_tangential=tc_tangential,
+                                 tc_tangential=tc_tangential, verify=bool(verify), verify_gap=verify_gap,
                                  snapshots=() if snapshots is None else tuple(float(c) for c in
                                                                              parse_values(snapshots, "snapshots")))
     placement = placement.strip().lower()
@@ -86,7 +93,7 @@ def many_body3d_command(n, r, eta, inertia, nu, seed, threshold, max_collisions,
                   "max_wall": max_wall, "events": events, "placement": placement, "rescale": rescale, "tc": tc,
                   "tc_tangential": tc_tangential, "snapshots": list(settings.snapshots),
                   "state": None if state is None else str(state), "resume": resume,
-                  "verification": "none in 3D: the verdict is the float64 separation criterion's"}
+                  "verify": bool(verify), "verify_gap": verify_gap if verify else None}
     if resume and out is None:
         raise OptionConflict("--resume", "needs --out DIR (the checkpoint lives there)")
     if resume and state is not None:
@@ -155,8 +162,14 @@ def _report(session: Session, result) -> None:
     p = result.params
     s = result.summary()
     line = result.line
-    rows = [("status", result.status), ("verdict", result.verdict),
-            ("verification", "not built in 3D: the criterion's verdict, unverified"),
+    v = result.verification
+    if not result.settings.verify:
+        verification = "off (--no-verify): the verdict is the float64 criterion's"
+    elif v is None:
+        verification = "no trigger to verify"
+    else:
+        verification = f"{s['verification']} (whole cube in double-double): {v['reason']}"
+    rows = [("verdict", result.verdict), ("status", result.status), ("verification", verification),
             ("collisions", f"{result.collisions:,}"), ("collisions per sphere", f"{result.collisions_per_particle:.6g}"),
             ("time", f"{result.time:.6g}"), ("T_tr, T_rot", f"{s['t_tr']:.6g}, {s['t_rot']:.6g}"),
             ("R = T_rot / T_tr (HCS theory R*)", f"{s['ratio']:.4f} ({asymptotic_ratio3d(p):.4f})"),
@@ -168,8 +181,12 @@ def _report(session: Session, result) -> None:
             ("collisions / s", f"{result.collisions_per_second:,.0f}")]
     if result.trigger is not None:
         t = result.trigger
-        rows.insert(2, ("criterion trigger (float64)", f"collision {t['collision']:,}, spheres {t['i']} and {t['j']}, "
+        rows.insert(3, ("criterion trigger (float64)", f"collision {t['collision']:,}, spheres {t['i']} and {t['j']}, "
                                                        f"gap {t['gap']:.3g}"))
+    if result.settings.verify and result.verdict_counts:
+        c = result.verdict_counts
+        rows.insert(3, ("triggers passed: false alarms (spliced) / undecided", f"{c['false_alarm']} / "
+                                                                                f"{c['undecided']}"))
     if result.settings.tc > 0:
         rows.append(("TC model: elastic collisions, triggers passed", f"{result.counts['tc_elastic']:,}, "
                                                                       f"{len(result.passed_triggers)}"))
@@ -181,7 +198,8 @@ def _report(session: Session, result) -> None:
                      f"run (the run ended at {result.collisions_per_particle:.6g}, or they were taken before a "
                      "--resume)")
     if session.out is not None:
-        io.write_json(session.path("summary.json"), {**s, "passed_triggers_list": result.passed_triggers})
+        io.write_json(session.path("summary.json"), {**s, "passed_triggers_list": result.passed_triggers,
+                                                     "verified_triggers": list(result.verified_triggers)})
         session.files.append("summary.json")
 
 

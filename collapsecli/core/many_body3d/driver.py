@@ -6,11 +6,17 @@ persistent arrays, so the event sequence does not depend on how the run is cut: 
 continues bit for bit. Energy samples fall at fixed collision counts (every 0.5 collisions per sphere, then 1%
 apart, as in 2D).
 
-Collapse: the separation criterion (float64, the kernel's): right after a collision the next colliding pair's gap
-right after the previous collision is below ``gap_threshold``. **Its verdict is the criterion's and it is not
-verified**: the 3D double-double continuation of the whole box (the 2D verification) is not built, so a 3D
-collapse is reported as "criterion collapse (float64 separation test, unverified)", never "confirmed" or
-"verified". With the TC model a trigger is recorded and the run goes on to its caps.
+Collapse: the separation criterion (float64, the kernel's) fires when right after a collision the next colliding
+pair's gap right after the previous collision is below ``gap_threshold``. With ``verify`` (the default) every
+trigger is verified by continuing **the whole cube** in double-double (:func:`~collapsecli.core.many_body3d.
+whole_box.run_box3d`, the 2D floor rule) from the float64 state right before the first collision of its descent
+below RESOLVED_GAP (an exact replay from the engine copy kept at the start of the chunk before the trigger's):
+``real`` stops the run ("verified collapse"); ``false_alarm`` splices - the run goes on from the double-double
+state rounded once to float64 (a new engine; the collision count continues along the verified trajectory); an
+``undecided`` trigger (a work cap) is recorded and the run goes on from the double-double state too, unless
+double-double lost precision (then the run stops, undecided). Without ``verify`` the verdict is the criterion's,
+"criterion collapse (float64 separation test, unverified)". With the TC model a trigger is recorded and the run
+goes on to its caps (not verified).
 """
 
 from __future__ import annotations
@@ -24,15 +30,19 @@ import numpy as np
 
 from collapsecli.core.errors import ParameterError
 from collapsecli.core.many_body.tc import DEFAULT_TC_TANGENTIAL, TCModel
+from collapsecli.core.many_body.verify.constants import RESOLVED_GAP, VERDICT_WORDS
+from collapsecli.core.many_body3d import whole_box as wb
 from collapsecli.core.many_body3d.analysis import CollapseLine3D, collapse_line3d
-from collapsecli.core.many_body3d.engine import (PRECISION_WHY, Engine3D, load_checkpoint3d,
+from collapsecli.core.many_body3d.engine import (ENGINE_ARRAYS, PRECISION_WHY, Engine3D, load_checkpoint3d,
                                                  save_checkpoint3d)
 from collapsecli.core.many_body3d.kinetic import (asymptotic_ratio3d, enskog_collision_frequency3d,
                                                   expected_crossings_per_collision3d, homogeneous_cooling3d)
 from collapsecli.core.many_body3d.scene import SphereState
 from collapsecli.core.params import CollisionParams, check_range
+from collapsecli.core.precision import DD_GAP_LIMIT
 from collapsecli.core.run import Progress, Status, run_chunked
 from collapsecli.kernels import many_body3d as k3
+from collapsecli.kernels import status as codes
 
 #: Wall seconds of kernel work per chunk (progress and interruption stay responsive; Python's share is small).
 CHUNK_SECONDS = 0.15
@@ -48,9 +58,13 @@ MIN_WINDOW = 256
 #: Default and smallest separation threshold (units of R): float64 follows a collapse to gaps of ~1e-14.
 DEFAULT_THRESHOLD = 1e-12
 MIN_THRESHOLD = 1e-14
-#: The verdict words of a 3D run (no verification exists in 3D yet).
+#: The verdict words of a 3D run: the verified ones (the 2D words), and the criterion's alone (--no-verify, TC).
 CRITERION_COLLAPSE = "criterion collapse (float64 separation test, unverified)"
 NO_COLLAPSE = "no collapse"
+VERIFIED_COLLAPSE = VERDICT_WORDS["real"]
+UNDECIDED = VERDICT_WORDS["undecided"]
+#: Verified triggers kept in full in the result (later ones are counted only).
+KEEP_TRIGGERS = 20
 #: Columns of energy.csv.
 SERIES = ("time", "collisions", "collisions_per_particle", "t_tr", "t_rot", "ratio", "tc_elastic")
 #: Columns of snapshot_states.csv (beside ``cpp`` and ``time``).
@@ -72,9 +86,14 @@ class RunSettings3D:
     tc_tangential: str = DEFAULT_TC_TANGENTIAL
     snapshots: tuple = ()
     chunk_collisions: Optional[int] = None
+    verify: bool = True
+    verify_gap: float = wb.DEFAULT_VERIFY_GAP
+    verify_collisions_per_sphere: float = wb.DEFAULT_BOX_COLLISIONS_PER_SPHERE
 
     def __post_init__(self):
         check_range("gap_threshold", self.gap_threshold, MIN_THRESHOLD, 1.0)
+        check_range("verify_gap", self.verify_gap, DD_GAP_LIMIT, self.gap_threshold, hi_open=True)
+        check_range("verify_collisions_per_sphere", self.verify_collisions_per_sphere, 0.0, None, lo_open=True)
         if self.max_collisions is not None:
             check_range("max_collisions", self.max_collisions, 1, 10 ** 15)
         if self.max_collisions_per_particle is not None:
@@ -113,6 +132,13 @@ class ManyBodyResult3D:
     wall_time: float
     snapshots: list
     worst_contact_gap: float
+    verification: Optional[dict] = None
+    verified_triggers: tuple = ()
+    verdict_counts: dict = None
+
+    @property
+    def verified(self) -> bool:
+        return self.verification is not None and self.verification["verdict"] == "real"
 
     @property
     def n(self) -> int:
@@ -162,8 +188,15 @@ class ManyBodyResult3D:
     def summary(self) -> dict:
         t_tr, t_rot = (float(self.energy["t_tr"][-1]), float(self.energy["t_rot"][-1])) if len(
             self.energy["t_tr"]) else (math.nan, math.nan)
-        out = {"dim": 3, "status": self.status, "verdict": self.verdict,
-               "verified": False, "verification": "not built in 3D: the verdict is the float64 criterion's",
+        v = self.verification
+        counts = self.verdict_counts or {}
+        out = {"dim": 3, "status": self.status, "verdict": self.verdict, "verified": self.verified,
+               "verification": ("off: the verdict is the float64 criterion's" if not self.settings.verify
+                                else "none: no trigger" if v is None else VERDICT_WORDS[v["verdict"]]),
+               "verified_verdict": None if v is None else v["verdict"],
+               "criterion_verdict": CRITERION_COLLAPSE if (self.trigger is not None or counts) else NO_COLLAPSE,
+               "false_alarms": counts.get("false_alarm", 0), "undecided_triggers": counts.get("undecided", 0),
+               "splices": counts.get("splices", 0),
                "n": self.n, "box_side": self.box, "nu": self.nu, "r": self.params.r, "eta": self.params.eta,
                "I": self.params.I, "collisions": self.collisions,
                "collisions_per_particle": self.collisions_per_particle, "time": self.time, "t_tr": t_tr,
@@ -176,6 +209,8 @@ class ManyBodyResult3D:
                **{f"count_{k}": v for k, v in self.counts.items()}, **self.line.summary()}
         if self.trigger is not None:
             out.update({f"trigger_{k}": v for k, v in self.trigger.items()})
+        if v is not None:
+            out.update({f"verify_{k}": x for k, x in v.items() if k != "verdict"})
         return out
 
 
@@ -205,6 +240,12 @@ class _Run:
         self.max_events = int(self.window * (2.0 + RUNAWAY_FACTOR * expected) + 10 * self.n)
         self.last_save = time.perf_counter()
         self.started = time.perf_counter()
+        self.verifying = settings.verify and settings.tc == 0
+        self.copies: list = []  # engine copies at the starts of the last two chunks: (collisions, arrays)
+        self.verified: list = []  # the verified triggers (the first KEEP_TRIGGERS in full)
+        self.verdicts = {"real": 0, "false_alarm": 0, "undecided": 0, "splices": 0}
+        self.verification = None  # the last trigger's verification
+        self.stop = None  # 'verified' or 'undecided' (precision lost in double-double): the run ends
         if not self.series["time"]:
             self._sample()
 
@@ -225,7 +266,20 @@ class _Run:
             stops.append(int(math.ceil(min(pending) * self.n / 2.0)))
         return stops
 
+    def _keep_copy(self) -> None:
+        e = self.engine
+        if self.copies and self.copies[-1][0] == e.collisions:
+            return
+        self.copies = self.copies[-1:] + [(e.collisions, {k: np.array(getattr(e, k), copy=True)
+                                                          for k in ENGINE_ARRAYS})]
+
+    def _restored(self, copy) -> Engine3D:
+        e = self.engine
+        return Engine3D.restore(copy[1], e.params, e.box, e.tc)
+
     def step(self, budget: int) -> tuple:
+        if self.verifying:
+            self._keep_copy()
         e = self.engine
         start = e.collisions
         todo = max(1, min([budget] + [s - start for s in self._stops() if s > start]))
@@ -244,12 +298,73 @@ class _Run:
             if self.settings.tc > 0:
                 self.passed.append(trig)  # TC: the run goes on through collapse
                 code = 0
+            elif self.verifying:
+                code = self._verify(trig)
+                e = self.engine
             else:
                 self.trigger = trig
                 self._sample()
         if self.checkpoint is not None and time.perf_counter() - self.last_save > CHECKPOINT_INTERVAL:
             self.save()
         return code, e.collisions - start
+
+    def _verify(self, trig: dict) -> int:
+        """Verify the trigger ``trig`` in the whole cube (module doc); returns the status code for the run (0: it
+        goes on from the spliced engine)."""
+        e = self.engine
+        copy = self.copies[0]
+        first = copy[0]
+        # the first collision of the descent below RESOLVED_GAP since the copy (a scratch run stops right after it)
+        scratch = self._restored(copy)
+        scratch.run_chunk(trig["collision"] + 1 - first, 10 ** 15, RESOLVED_GAP, self.window)
+        start = min(scratch.collisions - 1, trig["collision"])
+        replay = self._restored(copy)
+        if start > first:
+            code = replay.run_chunk(start - first, 10 ** 15, 0.0, self.window)
+            if replay.collisions != start:
+                raise RuntimeError(f"the replay stopped at collision {replay.collisions} (code {code}), not {start}")
+        state = replay.state()
+        ring = e.events()
+        deep = (ring["collision"] >= start) & (ring["gap_after_previous"] < RESOLVED_GAP)
+        cascade = sorted({trig["i"], trig["j"], *ring["i"][deep].tolist(), *ring["j"][deep].tolist()})
+        cap = max(1, int(self.settings.verify_collisions_per_sphere * self.n))
+        run = wb.run_box3d(state, trig["i"], e.params, cascade=cascade, verify_gap=self.settings.verify_gap,
+                           trigger_time=trig["time"] - state.time, max_collisions=cap,
+                           lastp=replay.lastp.copy())
+        record = {"verdict": run.verdict, "status": run.status, "collision": trig["collision"],
+                  "i": trig["i"], "j": trig["j"], "criterion_gap": trig["gap"], "start_collision": start,
+                  "box_collisions": len(run.gaps), "cap_collisions": cap, "min_gap": run.min_gap,
+                  "watched": run.watched, "input_moves": run.counts.get("input_moves", 0),
+                  "reason": _reason(run, cap)}
+        self.verification = record
+        self.verdicts[run.verdict] += 1
+        if len(self.verified) < KEEP_TRIGGERS:
+            self.verified.append(record)
+        if run.verdict == "real":
+            self.trigger, self.stop = trig, "verified"
+            self._sample()
+            return int(codes.COLLAPSED)
+        if run.status == "precision_lost":
+            self.trigger, self.stop = trig, "undecided"
+            self._sample()
+            return int(codes.COLLAPSED)
+        self._splice(run.state, start + len(run.gaps), replay)
+        return 0
+
+    def _splice(self, state: SphereState, collisions: int, replay: Engine3D) -> None:
+        """Continue from ``state`` (the double-double state rounded once): a new engine, its collision count set to
+        the verified trajectory's, its counters carried over; energy samples past that count are dropped."""
+        old = self.engine
+        new = Engine3D(state, old.params, ring=old.ev_coll.size, rescale=self.settings.rescale, tc=old.tc)
+        new.counters[:] = old.counters
+        new.counters[k3.C_COLLISIONS] = collisions
+        self.engine = new
+        self.verdicts["splices"] += 1
+        keep = [k for k, c in enumerate(self.series["collisions"]) if c <= collisions]
+        for name in SERIES:
+            self.series[name] = [self.series[name][k] for k in keep]
+        self.copies = []
+        self._sample()
 
     def driver_state(self) -> dict:
         return {"next_sample": self.next_sample, "snapshots_done": self.snap_done, "passed_triggers": self.passed,
@@ -291,20 +406,24 @@ def simulate3d(params: Optional[CollisionParams], scene: Optional[SphereState], 
     remaining = max(0, min(caps) - engine.collisions)
 
     def report(done, elapsed):
-        t_tr, t_rot = engine.temperatures()
-        return Progress("collisions", engine.collisions, min(caps), "coll", elapsed,
-                        {"collisions_per_particle": 2.0 * engine.collisions / n, "t_tr": t_tr, "t_rot": t_rot})
+        t_tr, t_rot = run.engine.temperatures()
+        return Progress("collisions", run.engine.collisions, min(caps), "coll", elapsed,
+                        {"collisions_per_particle": 2.0 * run.engine.collisions / n, "t_tr": t_tr, "t_rot": t_rot})
 
     outcome = run_chunked(run.step, cap=remaining, chunk=run.window, max_wall=settings.max_wall_time,
                           observer=observer, report=report if observer else None,
                           target_seconds=None if settings.chunk_collisions else CHUNK_SECONDS)
     status = outcome.status if remaining > 0 else Status.MAX_COLLISIONS
+    engine = run.engine  # a splice replaces the engine
     if run.series["collisions"][-1] != engine.collisions:
         run._sample()
     if checkpoint is not None:
         run.save()
     wall = run.wall_before + time.perf_counter() - run.started
-    verdict = CRITERION_COLLAPSE if run.trigger is not None else NO_COLLAPSE
+    if not run.verifying:
+        verdict = CRITERION_COLLAPSE if run.trigger is not None else NO_COLLAPSE
+    else:
+        verdict = {"verified": VERIFIED_COLLAPSE, "undecided": UNDECIDED}.get(run.stop, NO_COLLAPSE)
     message = _message(status, engine, run, settings)
     events = engine.events()
     state = engine.state()
@@ -312,11 +431,17 @@ def simulate3d(params: Optional[CollisionParams], scene: Optional[SphereState], 
     return ManyBodyResult3D(params, settings, status.value, message, verdict, engine.collisions, engine.time,
                             {k: np.asarray(v) for k, v in run.series.items()}, state, events, run.trigger,
                             run.passed, line, engine.counts(), wall, run.snap_states,
-                            float(engine.clock[k3.F_WORST_CONTACT]))
+                            float(engine.clock[k3.F_WORST_CONTACT]), run.verification, tuple(run.verified),
+                            dict(run.verdicts) if run.verifying else None)
 
 
 def _message(status: Status, engine: Engine3D, run: _Run, settings: RunSettings3D) -> str:
     cpp = 2.0 * engine.collisions / engine.n
+    if status is Status.COLLAPSED and run.verifying:
+        t, v = run.trigger, run.verification
+        head = "a verified collapse" if run.stop == "verified" else "undecided"
+        return (f"{head}: the criterion fired at collision {t['collision']:,} (spheres {t['i']} and {t['j']}, gap "
+                f"{t['gap']:.3g}); {v['reason']}; false alarms passed before it: {run.verdicts['false_alarm']}")
     if status is Status.COLLAPSED:
         t = run.trigger
         return (f"the separation criterion fired at collision {t['collision']:,} (spheres {t['i']} and {t['j']}, gap "
@@ -328,4 +453,30 @@ def _message(status: Status, engine: Engine3D, run: _Run, settings: RunSettings3
     if status is Status.MAX_EVENTS:
         return (f"runaway guard: {run.max_events:,} events within one window of {run.window:,} collisions "
                 f"(a cluster drifting through cells without colliding) after {engine.collisions:,} collisions")
-    return f"{status.message} after {engine.collisions:,} collisions ({cpp:.6g} per sphere)"
+    passed = ""
+    if run.verifying and (run.verdicts["false_alarm"] or run.verdicts["undecided"]):
+        passed = (f"; verified false alarms passed: {run.verdicts['false_alarm']}, undecided triggers: "
+                  f"{run.verdicts['undecided']}")
+    return f"{status.message} after {engine.collisions:,} collisions ({cpp:.6g} per sphere){passed}"
+
+
+def _reason(run: wb.BoxRun3D, cap: int) -> str:
+    """One sentence on the whole cube's verdict (the 2D wording)."""
+    k = len(run.gaps)
+    if run.status == "settled":
+        return (f"the cascade reached {run.settled_at:.3g} after {k:,} collisions of the whole cube in "
+                f"double-double, settled at {run.per_decade:.3g} collisions per decade of gap")
+    if run.status == "floor":
+        how = ("until double-double no longer resolved its gaps" if run.below_floor else
+               f"without stalling ({run.per_decade:.3g} collisions per decade)" if run.steady else
+               f"with its relative motion stopped (opening to {RESOLVED_GAP:g} takes {run.opening_time:.3g}, longer "
+               f"than the mean free time {run.free_time:.3g})")
+        return (f"the cascade went on to the double-double floor (deepest {run.settled_at:.3g}) after {k:,} "
+                f"collisions of the whole cube {how}")
+    if run.status == "resolved":
+        return (f"the cascade was resolved again after {k:,} collisions of the whole cube, at a deepest gap of "
+                f"{run.min_gap:.3g}; the run goes on from that state")
+    what = {"max_collisions": f"the work cap of {cap:,} collisions of the whole cube",
+            "max_events": "the cap on events per allowed collision", "precision_lost": "double-double lost "
+            "precision before the floor", "flew_apart": "no sphere has an event"}[run.status]
+    return f"undecided: {what} (deepest gap {run.min_gap:.3g})"
