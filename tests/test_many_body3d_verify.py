@@ -168,3 +168,71 @@ def test_a_deep_transient_in_a_gas_is_a_false_alarm_and_the_run_goes_on():
     assert first["min_gap"] == pytest.approx(9.79e-20, rel=1e-2)
     assert res.verdict_counts["splices"] >= 1
     assert res.trigger is None or res.trigger["collision"] > first["collision"]
+
+
+def test_the_spliced_continuation_conserves_energy_at_r_1():
+    """Perfectly rough elastic spheres (r = 1, eta = -1: translational plus rotational energy conserved): 400
+    collisions of the whole cube in double-double, its state rounded once to float64 (the splice) and continued
+    by the float64 engine for 2000 collisions. The energy after the splice equals the start's to the rounding of
+    the state (a few ulps: ENERGY_ULPS per sphere's term, relative), and the float64 continuation keeps it to
+    float64 round-off (at most ENERGY_ULPS ulps per collision, a linear bound)."""
+    from collapsecli.core.many_body3d.engine import Engine3D
+
+    ENERGY_ULPS = 8.0
+    eps = np.finfo(float).eps
+    params = CollisionParams(1.0, -1.0, 0.4)
+    state = initial_state3d(64, 0.2, seed=2, q=0.4)
+
+    def energy(s):
+        return 0.5 * float(np.sum(s.vel ** 2)) + 0.5 * params.I * float(np.sum(s.spin ** 2))
+
+    e0 = energy(state)
+    box = wb.Box3D(state, 0, params)
+    rec = (np.empty(400), np.empty(400, dtype=np.int64), np.empty(400, dtype=np.int64), np.empty(400))
+    code, done, _ = box.advance(0.0, 400, rec, 10 ** 6)
+    assert done == 400
+    spliced = box.state()
+    assert abs(energy(spliced) - e0) <= ENERGY_ULPS * eps * e0
+    engine = Engine3D(spliced, params, rescale=False)
+    engine.run_chunk(2000, 10 ** 7, 0.0)
+    assert engine.collisions == 2000
+    assert abs(engine.energy() - e0) <= ENERGY_ULPS * eps * e0 * (1 + 2000)
+
+
+def test_cli_reports_the_verified_verdict_first_and_refuses_a_verify_gap_below_the_floor(tmp_path, capsys):
+    """The built planar collapse as a --state file: `collapse many-body --dim 3` prints 'verified collapse' as its
+    verdict (JSON and the table's first row); --verify-gap 1e-30 (below double-double's floor) is one line, exit 2;
+    --no-verify gives the criterion's verdict."""
+    import json
+
+    from collapsecli.cli.app import main
+
+    state = planar_triple_in_gas(84.8)
+    path = tmp_path / "scene.csv"
+    cols = state.columns()
+    names = list(cols)
+    rows = np.column_stack([cols[k] for k in names])
+    np.savetxt(path, rows, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+    base = ["many-body", "--dim", "3", "--state", str(path), "--r", "0.1", "--eta", "0.05", "--I", "1.5",
+            "--max-collisions", "3000"]
+
+    def run(args):
+        capsys.readouterr()
+        try:
+            code = main(args)
+        except SystemExit as exc:
+            code = exc.code
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    code, out, err = run(base + ["--format", "json"])
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["verdict"] == "verified collapse" and summary["verified"] is True
+    assert summary["verified_verdict"] == "real" and summary["verify_min_gap"] < 1e-25
+    code, out, err = run(base + ["--verify-gap", "1e-30"])
+    assert code == 2 and err.strip().startswith("collapse: error:") and "--verify-gap" in err
+    code, out, err = run(base + ["--no-verify", "--format", "json"])
+    assert code == 0, err
+    summary = json.loads(out)
+    assert "unverified" in summary["verdict"] and summary["verified"] is False
