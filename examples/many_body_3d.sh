@@ -3,7 +3,7 @@
 #   elastic:  N = 4096 smooth elastic spheres at nu = 0.2, 2e6 collisions (energy conserved, Enskog-CS rate)
 #   rough:    the same, perfectly rough (r = 1, eta = -1): equipartition R = 1
 #   cooling:  r = 0.9, eta = 0, nu = 0.1, N = 4096, 40 collisions per sphere: R against R* = 0.5738
-#   collapse: N = 1000, r = 0.3, smooth: the separation criterion (float64, unverified in 3D) and the chain
+#   collapse: N = 1000, r = 0.3, smooth: the criterion trigger verified (whole cube in double-double), the chain
 # Printed per run: status, verdict, T_tr, T_rot, R, collisions per sphere and the chain's shape.
 #
 # usage: examples/many_body_3d.sh [OUT]         (default OUT = out/many_body_3d; out/smoke/... in smoke mode)
@@ -28,6 +28,6 @@ $COLLAPSE many-body --dim 3 --n "$nc" --r 0.3 --eta 1 --max-cpp "$ccpp" --out "$
 
 for run in elastic rough cooling collapse; do
     printf '%s: ' "$run"
-    awk -F': ' '/"(status|verdict|collisions_per_particle|t_tr|t_rot|ratio|ratio_hcs_theory|line_spheres|line_straightness|line_plane_rms_diameters)"/ {
+    awk -F': ' '/"(status|verdict|verified|collisions_per_particle|t_tr|t_rot|ratio|ratio_hcs_theory|line_spheres|line_straightness|line_plane_rms_diameters)"/ {
                    gsub(/[",]/, ""); gsub(/^ +/, ""); printf "%s=%s  ", $1, $2 } END { print "" }' "$out/$run/summary.json"
 done

@@ -84,8 +84,8 @@ def test_tc_snapshots_and_a_resumed_tc_run(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("extra, needle", [
-    (["--r", "0.5,0.6"], "--r"), (["--seeds", "4"], "--seeds"), (["--verify"], "--verify"),
-    (["--verify-gap", "1e-20"], "--verify-gap"), (["--nu", "0.35"], "--nu"),
+    (["--r", "0.5,0.6"], "--r"), (["--seeds", "4"], "--seeds"), (["--verify-gap", "1e-30"], "--verify-gap"),
+    (["--no-verify", "--verify-gap", "1e-20"], "--verify"), (["--nu", "0.35"], "--nu"),
     (["--placement", "lattice", "--nu", "0.6"], "--nu"), (["--dim", "4"], "--dim"),
 ])
 def test_unsupported_or_bad_options_are_one_line_errors(tmp_path, capsys, extra, needle):
@@ -108,7 +108,7 @@ def test_resume_refuses_a_2d_checkpoint_and_leaves_the_folder(tmp_path, capsys):
 
 def test_a_criterion_collapse_is_reported_unverified(tmp_path, capsys):
     code, stdout, err = _run(["many-body", "--dim", "3", "--n", "1000", "--r", "0.3", "--eta", "1", "--max-cpp",
-                              "2000", "--format", "json"], capsys)
+                              "2000", "--no-verify", "--format", "json"], capsys)
     assert code == 0, err
     summary = json.loads(stdout)
     assert summary["status"] == "collapsed" and "unverified" in summary["verdict"]

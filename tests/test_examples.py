@@ -236,7 +236,8 @@ def check_many_body_3d(out: Path, stdout: str):
         _csv(out / run / "state.csv", "x", "y", "z", "wx", "wy", "wz")
         _csv(out / run / "energy.csv", "t_tr", "t_rot", "ratio", "t_tr_homogeneous")
         summary = _json(out / run / "summary.json")
-        assert summary["dim"] == 3 and summary["verified"] is False
+        assert summary["dim"] == 3 and summary["verified"] is (summary["verdict"] == "verified collapse")
+        assert run == "collapse" or summary["verified"] is False
     elastic = _json(out / "elastic" / "summary.json")
     assert elastic["collisions"] == 2000 and elastic["t_tr"] == pytest.approx(1.0, rel=1e-12)  # energy conserved
     assert _json(out / "cooling" / "summary.json")["ratio_hcs_theory"] == pytest.approx(0.57379, abs=1e-5)
