@@ -236,3 +236,23 @@ def test_cli_reports_the_verified_verdict_first_and_refuses_a_verify_gap_below_t
     assert code == 0, err
     summary = json.loads(out)
     assert "unverified" in summary["verdict"] and summary["verified"] is False
+
+
+@pytest.mark.jit
+def test_the_documented_3d_collapse_is_verified(capsys):
+    """docs/many_body_3d.md: N = 1000, r = 0.3, smooth, seed 0 - the criterion fires at collision 129,249 and the
+    whole cube follows the cascade to the double-double floor: a verified collapse (~1 s compiled; 129,250
+    float64 collisions, too many without the JIT)."""
+    import json
+
+    from collapsecli.cli.app import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["many-body", "--dim", "3", "--n", "1000", "--r", "0.3", "--eta", "1", "--max-cpp", "2000", "--format",
+              "json"])
+    out, err = capsys.readouterr()
+    assert exc.value.code == 0, err
+    s = json.loads(out)
+    assert s["verdict"] == "verified collapse" and s["verify_status"] == "floor", s["verify_reason"]
+    assert s["trigger_collision"] == 129249 and s["verify_min_gap"] < 1e-28
+    assert s["false_alarms"] == 0 and s["line_spheres"] >= 3

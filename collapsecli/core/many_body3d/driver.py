@@ -328,6 +328,7 @@ class _Run:
         deep = (ring["collision"] >= start) & (ring["gap_after_previous"] < RESOLVED_GAP)
         cascade = sorted({trig["i"], trig["j"], *ring["i"][deep].tolist(), *ring["j"][deep].tolist()})
         cap = max(1, int(self.settings.verify_collisions_per_sphere * self.n))
+        began = time.perf_counter()  # reported only: no decision reads the clock
         run = wb.run_box3d(state, trig["i"], e.params, cascade=cascade, verify_gap=self.settings.verify_gap,
                            trigger_time=trig["time"] - state.time, max_collisions=cap,
                            lastp=replay.lastp.copy())
@@ -335,7 +336,7 @@ class _Run:
                   "i": trig["i"], "j": trig["j"], "criterion_gap": trig["gap"], "start_collision": start,
                   "box_collisions": len(run.gaps), "cap_collisions": cap, "min_gap": run.min_gap,
                   "watched": run.watched, "input_moves": run.counts.get("input_moves", 0),
-                  "reason": _reason(run, cap)}
+                  "reason": _reason(run, cap), "seconds": time.perf_counter() - began}
         self.verification = record
         self.verdicts[run.verdict] += 1
         if len(self.verified) < KEEP_TRIGGERS:
