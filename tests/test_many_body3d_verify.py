@@ -256,3 +256,16 @@ def test_the_documented_3d_collapse_is_verified(capsys):
     assert s["verdict"] == "verified collapse" and s["verify_status"] == "floor", s["verify_reason"]
     assert s["trigger_collision"] == 129249 and s["verify_min_gap"] < 1e-28
     assert s["false_alarms"] == 0 and s["line_spheres"] >= 3
+
+
+def test_a_trigger_past_the_work_cap_is_undecided_and_recorded():
+    """The planar collapse with a work cap of 0.1 collisions per sphere (4 collisions of the cube, fewer than its
+    cascade needs): the trigger is undecided by the cap (said so), recorded, and the run is not called a collapse
+    nor 'no collapse'; the same cap gives the same record on a second run (a work cap, not a clock)."""
+    first, again = (_run(planar_triple_in_gas(84.8), verify_collisions_per_sphere=0.1) for _ in range(2))
+    v = first.verified_triggers[0]
+    assert v["verdict"] == "undecided" and v["status"] == "max_collisions" and v["box_collisions"] == 4
+    assert "work cap of 4 collisions" in v["reason"]
+    assert first.verdict == "undecided" and not first.verified
+    assert [(t["collision"], t["status"], t["min_gap"]) for t in first.verified_triggers] == \
+        [(t["collision"], t["status"], t["min_gap"]) for t in again.verified_triggers]

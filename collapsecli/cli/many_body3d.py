@@ -163,8 +163,8 @@ def _report(session: Session, result) -> None:
     s = result.summary()
     line = result.line
     v = result.verification
-    if not result.settings.verify:
-        verification = "off (--no-verify): the verdict is the float64 criterion's"
+    if not result.settings.verify or result.settings.tc > 0:
+        verification = s["verification"]
     elif v is None:
         verification = "no trigger to verify"
     else:

@@ -192,6 +192,7 @@ class ManyBodyResult3D:
         counts = self.verdict_counts or {}
         out = {"dim": 3, "status": self.status, "verdict": self.verdict, "verified": self.verified,
                "verification": ("off: the verdict is the float64 criterion's" if not self.settings.verify
+                                else "off with --tc: triggers are recorded, not verified" if self.settings.tc > 0
                                 else "none: no trigger" if v is None else VERDICT_WORDS[v["verdict"]]),
                "verified_verdict": None if v is None else v["verdict"],
                "criterion_verdict": CRITERION_COLLAPSE if (self.trigger is not None or counts) else NO_COLLAPSE,
@@ -242,8 +243,8 @@ class _Run:
         self.started = time.perf_counter()
         self.verifying = settings.verify and settings.tc == 0
         self.copies: list = []  # engine copies at the starts of the last two chunks: (collisions, arrays)
-        self.verified: list = []  # the verified triggers (the first KEEP_TRIGGERS in full)
-        self.verdicts = {"real": 0, "false_alarm": 0, "undecided": 0, "splices": 0}
+        self.verified = list(d.get("verified_triggers", []))  # the verified triggers (the first KEEP_TRIGGERS)
+        self.verdicts = {"real": 0, "false_alarm": 0, "undecided": 0, "splices": 0, **d.get("verdicts", {})}
         self.verification = None  # the last trigger's verification
         self.stop = None  # 'verified' or 'undecided' (precision lost in double-double): the run ends
         if not self.series["time"]:
@@ -369,6 +370,7 @@ class _Run:
 
     def driver_state(self) -> dict:
         return {"next_sample": self.next_sample, "snapshots_done": self.snap_done, "passed_triggers": self.passed,
+                "verified_triggers": self.verified, "verdicts": self.verdicts,
                 "wall_time": self.wall_before + time.perf_counter() - self.started}
 
     def save(self) -> None:
@@ -424,7 +426,10 @@ def simulate3d(params: Optional[CollisionParams], scene: Optional[SphereState], 
     if not run.verifying:
         verdict = CRITERION_COLLAPSE if run.trigger is not None else NO_COLLAPSE
     else:
-        verdict = {"verified": VERIFIED_COLLAPSE, "undecided": UNDECIDED}.get(run.stop, NO_COLLAPSE)
+        # a run that passed undecided triggers (work caps) and found no verified collapse is undecided, not "no
+        # collapse": one of them may have been a collapse
+        verdict = {"verified": VERIFIED_COLLAPSE, "undecided": UNDECIDED}.get(
+            run.stop, UNDECIDED if run.verdicts["undecided"] else NO_COLLAPSE)
     message = _message(status, engine, run, settings)
     events = engine.events()
     state = engine.state()
