@@ -168,6 +168,18 @@ def test_a_deep_transient_in_a_gas_is_a_false_alarm_and_the_run_goes_on():
     assert first["min_gap"] == pytest.approx(9.79e-20, rel=1e-2)
     assert res.verdict_counts["splices"] >= 1
     assert res.trigger is None or res.trigger["collision"] > first["collision"]
+    s = res.summary()
+    assert s["false_alarms"] >= 1 and s["criterion_verdict"].startswith("criterion collapse")
+    if res.trigger is None:
+        assert s["verdict"] == "no collapse" and s["verified"] is False
+
+
+def test_a_gas_without_trigger_says_no_collapse_by_both():
+    """An elastic gas (r = 1): no trigger, verdict and criterion both 'no collapse', nothing verified."""
+    res = _run(initial_state3d(64, 0.2, seed=1), CollisionParams(1.0, 0.3, 0.4))
+    s = res.summary()
+    assert s["verdict"] == s["criterion_verdict"] == "no collapse" and s["verification"] == "none: no trigger"
+    assert s["false_alarms"] == 0 and s["splices"] == 0
 
 
 def test_the_spliced_continuation_conserves_energy_at_r_1():

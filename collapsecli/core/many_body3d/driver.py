@@ -195,7 +195,8 @@ class ManyBodyResult3D:
                                 else "off with --tc: triggers are recorded, not verified" if self.settings.tc > 0
                                 else "none: no trigger" if v is None else VERDICT_WORDS[v["verdict"]]),
                "verified_verdict": None if v is None else v["verdict"],
-               "criterion_verdict": CRITERION_COLLAPSE if (self.trigger is not None or counts) else NO_COLLAPSE,
+               "criterion_verdict": CRITERION_COLLAPSE if (self.trigger is not None or counts.get("false_alarm")
+                                                            or counts.get("undecided")) else NO_COLLAPSE,
                "false_alarms": counts.get("false_alarm", 0), "undecided_triggers": counts.get("undecided", 0),
                "splices": counts.get("splices", 0),
                "n": self.n, "box_side": self.box, "nu": self.nu, "r": self.params.r, "eta": self.params.eta,
