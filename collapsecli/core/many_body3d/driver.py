@@ -320,6 +320,7 @@ class _Run:
         scratch = self._restored(copy)
         scratch.run_chunk(trig["collision"] + 1 - first, 10 ** 15, RESOLVED_GAP, self.window)
         start = min(scratch.collisions - 1, trig["collision"])
+        _check_replay(e.events(), scratch.events(), start)
         replay = self._restored(copy)
         if start > first:
             code = replay.run_chunk(start - first, 10 ** 15, 0.0, self.window)
@@ -465,6 +466,19 @@ def _message(status: Status, engine: Engine3D, run: _Run, settings: RunSettings3
         passed = (f"; verified false alarms passed: {run.verdicts['false_alarm']}, undecided triggers: "
                   f"{run.verdicts['undecided']}")
     return f"{status.message} after {engine.collisions:,} collisions ({cpp:.6g} per sphere){passed}"
+
+
+def _check_replay(run_ring: dict, replay_ring: dict, collision: int) -> None:
+    """The replay must be the run's own sequence bit for bit: collision ``collision`` (if both rings hold it) has
+    the same pair and time in both, else RuntimeError (a replay that is not exact would verify another
+    trajectory)."""
+    def row(ring):
+        k = np.flatnonzero(ring["collision"] == collision)
+        return None if k.size == 0 else (int(ring["i"][k[0]]), int(ring["j"][k[0]]), float(ring["time"][k[0]]))
+
+    a, b = row(run_ring), row(replay_ring)
+    if a is not None and b is not None and a != b:
+        raise RuntimeError(f"the replay differs from the run at collision {collision}: {b} against {a}")
 
 
 def _reason(run: wb.BoxRun3D, cap: int) -> str:
