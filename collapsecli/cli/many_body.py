@@ -230,7 +230,8 @@ def many_body_command(n: NOption = "1024", r: ROption = "0.7", eta: EtaOption = 
     --dim 3: N rough spheres (--I default sphere, 0.4; --nu volume fraction, default 0.2, <= 0.3 for placement
     random (random sequential addition), < pi/6 for lattice (a jiggled simple cubic lattice that the run melts))
     in a periodic cube of side (4 pi N / (3 nu))^(1/3); state files x, y, z, vx, vy, vz, wx, wy, wz. A single run:
-    the verdict is the float64 separation criterion's, unverified (docs/many_body_3d.md).
+    each criterion trigger is verified by the whole cube in double-double (--no-verify: the criterion's verdict
+    only; docs/many_body_3d.md).
     """
     if dim_value(dim) == 3:  # the 3D gas has its own module (cli/many_body3d.py)
         options = {k: v for k, v in locals().items() if k != "dim"}
