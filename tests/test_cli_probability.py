@@ -146,16 +146,26 @@ def test_a_sweep_without_collapses_still_draws_its_figures(tmp_path, capsys):
 
 @pytest.mark.jit
 def test_verify_writes_verdicts(tmp_path, capsys):
+    # seed 1's first 2,000 trials of collapse 0.2.0's stream hold both verdicts (--stream disks2d/1 replays it)
     code, _, err = _cli(["--r", "0.1", "--eta", "0.05", "--trials", "2000", "--chunk-size", "50000", "--seed", "1",
-                         "--workers", "1", "--verify", "--verify-max", "6", "--out", str(tmp_path)], capsys)
+                         "--stream", "disks2d/1", "--workers", "1", "--verify", "--verify-max", "6", "--out",
+                         str(tmp_path)], capsys)
     assert code == 0, err
+    assert json.loads((tmp_path / "metadata.json").read_text())["parameters"]["stream"] == "disks2d/1"
     table = io.read_csv(tmp_path / "probability.csv")
     verdicts = io.read_csv(tmp_path / "verification.csv")
+    assert all(" --stream disks2d/1 " in line for line in verdicts["replay"])
     assert table["checked"][0] == len(verdicts["trial"]) >= 4
     assert table["real"][0] == verdicts["verdict"].count("real") >= 1
     assert table["false_alarms"][0] == verdicts["verdict"].count("false_alarm") >= 1
     assert table["p_verified"][0] < table["p"][0]
     assert (tmp_path / "fig4_probability_verified.png").exists()
+
+
+def test_a_bad_stream_is_one_line_and_exit_2(capsys):
+    code, _, err = _cli(["--trials", "10", "--stream", "disks2d/9"], capsys)
+    assert code == 2 and err.strip().startswith("collapse: error:") and "--stream" in err
+    assert len(err.strip().splitlines()) == 1
 
 
 @pytest.fixture(scope="module")

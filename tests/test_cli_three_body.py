@@ -70,7 +70,13 @@ def test_seed_scene(capsys):
     assert code == 0
     summary = json.loads(out)
     # the scene records every option of the probability run's random stream, so the replay can be checked
-    assert summary["scene"] == {"kind": "seed", "seed": 5, "trial": 2, "nu": 0.2, "chunk_size": 100000}
+    assert summary["scene"] == {"kind": "seed", "seed": 5, "trial": 2, "nu": 0.2, "chunk_size": 100000,
+                                "stream": "disks2d/2"}
+    code, out, _ = run(capsys, "three-body", "--seed", "5", "--trial", "2", "--r", "0.5", "--eta", "0",
+                       "--stream", "disks2d/1", "--format", "json", "-q")
+    assert code == 0 and json.loads(out)["scene"]["stream"] == "disks2d/1"  # collapse 0.2.0's trials replay
+    code, _, err = run(capsys, "three-body", "--stream", "disks2d/1", "-q")
+    assert code == 2 and "--stream" in err  # a stream without --seed would be ignored
 
 
 def test_threshold_below_float64_floor_warns_and_stops_precision_lost(capsys):

@@ -23,6 +23,8 @@ from collapsecli.kernels import status as codes
 SIGMAS = 5.0
 
 PAPER = CollisionParams(0.1, 0.05, 1.5)
+#: The recipe of collapse <= 0.2.0's stream, for tests whose seeds were chosen on it.
+V1 = mc.TrialRecipe(stream="disks2d/1")
 
 
 def _sample_kernel(rng, side, spin_scale, rotating):
@@ -96,7 +98,7 @@ def test_trial_initial_condition_reproduces_the_chunk_stream():
         x, v, w, _ = _sample_kernel(rng, side, 1 / math.sqrt(0.5), True)
     x8, v8, w8, _ = _sample_kernel(rng, side, 1 / math.sqrt(0.5), True)
     start = mc.trial_initial_condition(4, CollisionParams(0.3, 0.2, "disk"), 2 * chunk_size + 7,
-                                       chunk_size=chunk_size)
+                                       chunk_size=chunk_size, stream=mc.STREAM_V1)
     np.testing.assert_array_equal(start.x, x8)
     np.testing.assert_array_equal(start.v, v8)
     np.testing.assert_array_equal(start.w, w8)
@@ -164,11 +166,13 @@ def test_wilson_interval_is_the_one_of_core_stats():
 # --- trial loop against its twin ------------------------------------------------------------------------------
 
 @pytest.mark.jit
+@pytest.mark.parametrize("stream", ["disks2d/1", "disks2d/2"])
 @pytest.mark.parametrize("params", [CollisionParams(0.02, 0.3, 1.5), CollisionParams(0.0, 1.0, 1.5)],
                          ids=["rotating", "smooth"])
-def test_chunk_kernel_equals_twin(params):
-    """Counts, collision counts and collapse angles of the compiled chunk equal the plain-Python twin's."""
-    recipe = mc.TrialRecipe(nu=0.6)  # dense placement: many collisions and collapses per trial
+def test_chunk_kernel_equals_twin(params, stream):
+    """Counts, collision counts and collapse angles of the compiled chunk equal the plain-Python twin's (each
+    stream's twin draws from numpy's own Generator)."""
+    recipe = mc.TrialRecipe(nu=0.6, stream=stream)  # dense placement: many collisions and collapses per trial
     n = 1500
     spec = mc.ChunkSpec(params=params, recipe=recipe, seed=3, chunk=1, chunk_size=n, n_trials=n, capacity=n)
     result = mc.run_chunk(spec)
@@ -194,18 +198,20 @@ def test_collision_bins_cover_every_count():
 
 
 @pytest.mark.jit
-def test_a_candidate_reproduces_from_its_trial_number():
+@pytest.mark.parametrize("stream", ["disks2d/1", "disks2d/2"])
+def test_a_candidate_reproduces_from_its_trial_number(stream):
     """The replayed initial condition, run by the float64 kernel as the trial loop runs it, gives the candidate's
     collisions and theta bit for bit; the driver (which moves the scene to its centre of mass at 50 digits, a
     change of ~1e-17) agrees on the outcome and the collision count."""
     from collapsecli.kernels.three_body import advance, collapse_geometry, empty_record
 
-    run = mc.ProbabilityRun(points=(PAPER,), trials=20_000, seed=1, chunk_size=5_000, verify_max=3, verify=False)
+    run = mc.ProbabilityRun(points=(PAPER,), trials=20_000, seed=1, chunk_size=5_000, verify_max=3, verify=False,
+                            recipe=mc.TrialRecipe(stream=stream))
     point = mc.estimate_probabilities(run).points[0]
     assert point.candidates
     a_n, a_t, b_w = PAPER.coefficients()
     for cand in point.candidates:
-        start = mc.trial_initial_condition(1, PAPER, cand.trial, chunk_size=5_000)
+        start = mc.trial_initial_condition(1, PAPER, cand.trial, chunk_size=5_000, stream=stream)
         x, v, w = start.x.copy(), start.v.copy(), start.w.copy()
         code, n, _, last, nxt = advance(x, v, w, 0.0, -1, a_n, a_t, b_w, True, run.recipe.gap, 10**5, empty_record())
         assert n == cand.collisions and collapse_geometry(x, last, nxt)[1] == cand.theta_deg
@@ -353,12 +359,14 @@ def test_checkpoint_refuses_other_settings_and_accidental_reuse(tmp_path):
 def test_the_stream_is_recorded_and_a_checkpoint_of_another_stream_is_refused(tmp_path):
     """The run's random stream (recipe name and version) is in its parameters and its checkpoint's signature. A
     checkpoint of collapse <= 0.2.0 (no stream in its signature) drew the first stream and resumes to the same
-    counts; one of another stream is refused, naming the streams."""
+    counts under --stream disks2d/1; one of another stream (the default disks2d/2 included) is refused, naming the
+    streams."""
     from collapsecli.core.trials import STREAM
 
     path = tmp_path / mc.CHECKPOINT_NAME
-    run = _small_run()
-    assert run.parameters()["stream"] == run.signature()["stream"] == STREAM == "disks2d/1"
+    assert _small_run().parameters()["stream"] == _small_run().signature()["stream"] == STREAM == "disks2d/2"
+    run = _small_run(recipe=mc.TrialRecipe(nu=0.6, stream="disks2d/1"))
+    assert run.parameters()["stream"] == run.signature()["stream"] == "disks2d/1"
     whole = mc.estimate_probabilities(run, checkpoint=path)
     lines = path.read_text().splitlines()
     header = json.loads(lines[0])
@@ -366,6 +374,8 @@ def test_the_stream_is_recorded_and_a_checkpoint_of_another_stream_is_refused(tm
     path.write_text("\n".join([json.dumps(header), *lines[1:3]]) + "\n")
     resumed = mc.estimate_probabilities(run, checkpoint=path, resume=True)
     assert resumed.trials_resumed > 0 and [p.collapsed for p in resumed.points] == [p.collapsed for p in whole.points]
+    with pytest.raises(InputFileError, match="stream: checkpoint 'disks2d/1' vs now 'disks2d/2'"):
+        mc.estimate_probabilities(_small_run(), checkpoint=path, resume=True)
     header["signature"]["stream"] = "disks2d/99"
     path.write_text("\n".join([json.dumps(header), *lines[1:3]]) + "\n")
     with pytest.raises(InputFileError, match="stream: checkpoint 'disks2d/99' vs now 'disks2d/1'"):
@@ -616,7 +626,7 @@ def test_verification_tells_false_alarms_from_real_collapses():
     'gap below 1e-12'; double-double followed each one to 1e-25 and found its tail on the linear theory's
     collapsing mode (real) or saw it separate after coming closer than 1e-12 (false alarm, the paper's "almost
     collapse"). Every candidate is verified (no --verify-max)."""
-    run = mc.ProbabilityRun(points=(PAPER,), trials=2_000, seed=1, chunk_size=50_000)
+    run = mc.ProbabilityRun(points=(PAPER,), trials=2_000, seed=1, chunk_size=50_000, recipe=V1)
     point = mc.estimate_probabilities(run).points[0]
     assert point.checked == point.collapsed >= 4
     verdicts = {v.verdict for v in point.verifications}
@@ -636,12 +646,12 @@ def test_verification_tells_false_alarms_from_real_collapses():
 def test_mpmath_is_the_oracle_of_the_double_double_verdicts():
     """The same candidates on an mpmath-only ladder (first rung at 1e-30, beyond double-double, 40 digits) get the
     same verdicts and, where both measured it, the same frozen angle to 1e-9 degrees."""
-    run = mc.ProbabilityRun(points=(PAPER,), trials=2_000, seed=1, chunk_size=50_000)
+    run = mc.ProbabilityRun(points=(PAPER,), trials=2_000, seed=1, chunk_size=50_000, recipe=V1)
     point = mc.estimate_probabilities(run).points[0]
     plan = mc.VerifyPlan(gap_threshold=1e-30, compiled_climb=False)  # (True: triple-double, compiled)
     assert isinstance(plan.rungs()[0][0], int)
     for v in point.verifications[:5]:
-        start = mc.trial_initial_condition(1, PAPER, v.trial, chunk_size=50_000)
+        start = mc.trial_initial_condition(1, PAPER, v.trial, chunk_size=50_000, stream=mc.STREAM_V1)
         again = mc.classify_candidate(PAPER, start.x, start.v, start.w, plan, trial=v.trial)
         assert again.verdict == v.verdict and again.rungs.split("+")[0] == str(plan.rungs()[0][0])
         if math.isfinite(v.theta_deg):

@@ -22,10 +22,11 @@ from collapsecli.core.trials import TrialRecipe
 from collapsecli.kernels import verify as kv
 
 PAPER = CollisionParams(0.1, 0.05, 1.5)
+# The trials and seeds below were picked on the stream of collapse <= 0.2.0 (disks2d/1), which stays replayable.
 
 
 def _chunk(params, seed, n_trials, verify=cv.VerifyPlan(), capacity=None):
-    spec = mc.ChunkSpec(params=params, recipe=TrialRecipe(), seed=seed, chunk=0, chunk_size=n_trials,
+    spec = mc.ChunkSpec(params=params, recipe=TrialRecipe(stream=mc.STREAM_V1), seed=seed, chunk=0, chunk_size=n_trials,
                         n_trials=n_trials, capacity=capacity, verify=verify)
     return mc.run_chunk(spec)
 
@@ -106,7 +107,7 @@ def test_mpmath_rung_gives_the_double_double_verdicts():
     rows = np.array([[v.trial, c.theta_deg] for c, v in zip(result.candidates, result.verifications)])
     assert len(rows) >= 4
     for candidate, verdict in list(zip(result.candidates, result.verifications))[:6]:
-        start = mc.trial_initial_condition(1, PAPER, candidate.trial, chunk_size=3_000)
+        start = mc.trial_initial_condition(1, PAPER, candidate.trial, chunk_size=3_000, stream=mc.STREAM_V1)
         measured = cv.measure_mp(PAPER, start.x, start.v, start.w, 40, cv.DEFAULT_VERIFY_GAP, 20_000)
         again = cv._decide(PAPER, measured, verdict.trial, "40", True, verdict.trigger_theory)
         assert again.verdict == verdict.verdict and again.theory == verdict.theory
@@ -146,7 +147,8 @@ def test_a_cap_hit_first_is_undecided_never_real_or_false():
 @pytest.mark.jit
 def test_a_capped_verification_scales_by_the_real_share():
     """--verify-max 2 per chunk: p_verified = p * real / checked, its interval the product of both intervals."""
-    run = mc.ProbabilityRun(points=(PAPER,), trials=6_000, seed=1, chunk_size=2_000, verify_max=2)
+    run = mc.ProbabilityRun(points=(PAPER,), trials=6_000, seed=1, chunk_size=2_000, verify_max=2,
+                            recipe=TrialRecipe(stream=mc.STREAM_V1))
     point = mc.estimate_probabilities(run).points[0]
     assert point.checked == 6 < point.collapsed
     assert point.p_verified == pytest.approx(point.p * point.real / point.checked)
@@ -179,7 +181,7 @@ def test_the_triple_double_climb_gives_the_mpmath_verdicts(trial):
     """The oracle of the compiled climb: the same candidate measured to 1e-40 in 44-digit mpmath (the rung it
     replaces) gives the same verdict, status, collisions, frozen angle (1e-9 degrees) and settling residual (1e-5, as
     for the double-double rung)."""
-    start = mc.trial_initial_condition(0, PAPER, trial, chunk_size=100_000)
+    start = mc.trial_initial_condition(0, PAPER, trial, chunk_size=100_000, stream=mc.STREAM_V1)
     row = cv.candidate_row(start.x, start.v, start.w, 90.0, trial)
     dd = cv.classify_rows(PAPER, row, cv.VerifyPlan(climb_gap=cv.DEFAULT_VERIFY_GAP * 1e-15))[0]
     assert dd.rungs == "dd+td"  # the double-double rung left it open
@@ -207,7 +209,7 @@ def test_the_double_double_tail_state_is_exact_to_double_double_at_depth():
     from collapsecli.kernels import three_body_dd as kdd3
     from collapsecli.kernels.three_body import NCOL
 
-    start = mc.trial_initial_condition(0, PAPER, 72, chunk_size=100_000)
+    start = mc.trial_initial_condition(0, PAPER, 72, chunk_size=100_000, stream=mc.STREAM_V1)
     x, v, w = start.x.copy(), start.v.copy(), start.w.copy()
     lo = [np.zeros_like(x), np.zeros_like(v), np.zeros_like(w)]
     code, _, _, _, last, nxt = kdd3.advance_dd(x, lo[0], v, lo[1], w, lo[2], 0.0, 0.0, -1, cdd.coefficients_dd(PAPER),

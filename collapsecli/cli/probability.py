@@ -21,6 +21,7 @@ from collapsecli.core import monte_carlo as mc
 from collapsecli.core.backend import (DEFAULT_CONNECT_TIMEOUT, MAX_CONNECT_TIMEOUT, MAX_WORKERS,
                                       check_backend_options, open_backend)
 from collapsecli.core.precision import FLOAT64_GAP_LIMIT
+from collapsecli.core.errors import ParameterError
 from collapsecli.core.run import Status
 
 #: Every file this command can write into --out (an earlier run's copy that this run does not write is removed).
@@ -84,6 +85,10 @@ SeedOption = Annotated[str, typer.Option("--seed", metavar="INTEGER",
                                          "recorded in metadata.json.")]
 ChunkSizeOption = Annotated[str, typer.Option("--chunk-size", help="Trials per chunk (one random stream and one "
                                               "checkpoint line each), 1 <= chunk-size <= 1e9.")]
+StreamOption = Annotated[Optional[str], typer.Option("--stream", help="Random stream of the trials (2D): "
+                                                     f"{' or '.join(mc.STREAMS)} (default {mc.STREAM}; the same law "
+                                                     f"of the initial condition; {mc.STREAM_V1} replays runs of "
+                                                     "collapse <= 0.2.0); recorded in metadata.json.")]
 WorkersOption = Annotated[Optional[str], typer.Option("--workers", metavar="INTEGER",
                                                       help=f"Local workers (threads of this process), 1 <= "
                                                       f"workers <= {MAX_WORKERS} (default: all cores; 1 runs "
@@ -113,7 +118,8 @@ def probability_command(
     r: RValues = "0.1", eta: EtaValues = "0.05", inertia: IOption = None, trials: TrialsOption = "1e5",
     nu: NuOption = mc.DEFAULT_NU, gap: GapOption = mc.DEFAULT_GAP,
     max_collisions: MaxCollisionsOption = str(mc.DEFAULT_MAX_COLLISIONS), seed: SeedOption = "0",
-    chunk_size: ChunkSizeOption = str(mc.DEFAULT_CHUNK_SIZE), workers: WorkersOption = None,
+    chunk_size: ChunkSizeOption = str(mc.DEFAULT_CHUNK_SIZE), stream: StreamOption = None,
+    workers: WorkersOption = None,
     scheduler: SchedulerOption = None, connect_timeout: ConnectTimeoutOption = DEFAULT_CONNECT_TIMEOUT,
     resume: ResumeOption = False, verify: VerifyOption = True, verify_max: VerifyMaxOption = "all",
     verify_digits: VerifyDigitsOption = "auto", verify_gap: VerifyGapOption = mc.DEFAULT_VERIFY_GAP,
@@ -127,9 +133,12 @@ def probability_command(
     if dim == 3:
         from collapsecli.core.trials3d import TrialRecipe3D
 
+        if stream is not None:
+            raise ParameterError("stream", stream, "only with --dim 2", "the 3D recipe has one stream")
         recipe = TrialRecipe3D(nu=nu, gap_threshold=gap, max_collisions=max_collisions)
     else:
-        recipe = mc.TrialRecipe(nu=nu, gap_threshold=gap, max_collisions=max_collisions)
+        recipe = mc.TrialRecipe(nu=nu, gap_threshold=gap, max_collisions=max_collisions,
+                                stream=mc.STREAM if stream is None else stream)
     inertia = inertia if inertia is not None else ("sphere" if dim == 3 else "1.5")
     run = mc.ProbabilityRun.grid(parse_values(r, "r"), parse_values(eta, "eta"), inertia, trials=trials, seed=seed,
                                  chunk_size=chunk_size, recipe=recipe, verify=verify, verify_max=verify_max,

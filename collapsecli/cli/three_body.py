@@ -103,6 +103,10 @@ def three_body_command(
     nu: Annotated[Optional[float], typer.Option("--nu", help="With --seed: the --nu of that probability run, "
                                                 f"0 < nu <= {trials.NU_MAX:g} (default {trials.DEFAULT_NU:g}).")]
     = None,
+    stream: Annotated[Optional[str], typer.Option("--stream", help="With --seed (2D): the random stream of that "
+                                                  f"probability run, {' or '.join(trials.STREAMS)} (default "
+                                                  f"{trials.STREAM}; runs of collapse <= 0.2.0 drew "
+                                                  f"{trials.STREAM_V1}).")] = None,
     gap_threshold: Annotated[Optional[float], typer.Option(
         "--gap", "--threshold", help="Separation criterion: collapse if the gap of the next colliding pair is below "
         "this (units of R) right after a collision; 0 disables it (default: "
@@ -126,11 +130,13 @@ def three_body_command(
     if dim == 3:
         if off_mode is not None:
             raise ParameterError("off-mode", off_mode, "only with --dim 2", "in 3D use --out-of-plane")
+        if stream is not None:
+            raise ParameterError("stream", stream, "only with --dim 2", "the 3D recipe has one stream")
         scene = _scene3d(params, theta, spectator_gap, out_of_plane, scene_file, seed, trial, chunk_size, nu)
     else:
         if out_of_plane is not None:
             raise ParameterError("out-of-plane", out_of_plane, "only with --dim 3", "a 2D scene has no z axis")
-        scene = _scene(params, theta, spectator_gap, off_mode, scene_file, seed, trial, chunk_size, nu)
+        scene = _scene(params, theta, spectator_gap, off_mode, scene_file, seed, trial, chunk_size, nu, stream)
     settings = tb.RunSettings(gap_threshold=gap_threshold, max_collisions=max_collisions, digits=chosen_digits,
                               climb=climb)
     session = Session("three-body", fmt=fmt, out=out, quiet=quiet, verbose=verbose, writes=OUTPUT_FILES)
@@ -160,17 +166,18 @@ def _check_scene_options(theta, scene_file, seed, belongs) -> None:
             raise ParameterError(name, value, f"only with {what}", "it would be ignored")
 
 
-def _scene(params, theta, gap, off_mode, scene_file, seed, trial, chunk_size, nu) -> tb.Scene:
+def _scene(params, theta, gap, off_mode, scene_file, seed, trial, chunk_size, nu, stream=None) -> tb.Scene:
     """The one scene the options ask for. An option of another scene kind is refused (it would be ignored):
     --spectator-gap/--off-mode belong to the eigenmode scene, --trial/--chunk-size/--nu to --seed."""
     _check_scene_options(theta, scene_file, seed, (("spectator-gap", gap, "theta"), ("off-mode", off_mode, "theta"),
                                                    ("trial", trial, "seed"), ("chunk-size", chunk_size, "seed"),
-                                                   ("nu", nu, "seed")))
+                                                   ("nu", nu, "seed"), ("stream", stream, "seed")))
     if scene_file is not None:
         return load_scene(scene_file)
     if seed is not None:
         return tb.seeded_scene(seed_value(seed), params, count_value(trial or 0, "trial", *trials.TRIAL_RANGE),
-                               nu=nu, chunk_size=count_value(chunk_size, "chunk-size", *trials.CHUNK_SIZE_RANGE))
+                               nu=nu, chunk_size=count_value(chunk_size, "chunk-size", *trials.CHUNK_SIZE_RANGE),
+                               stream=stream)
     return tb.eigenmode_scene(params, DEFAULT_THETA if theta is None else theta,
                               gap=tb.EIGENMODE_GAP if gap is None else gap,
                               off_mode=0.0 if off_mode is None else off_mode)

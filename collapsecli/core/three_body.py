@@ -235,18 +235,19 @@ def eigenmode_scene(params: CollisionParams, theta_deg: float, gap: float = EIGE
 
 
 def seeded_scene(seed: int, params: CollisionParams, trial: int = 0, *, nu: float | None = None,
-                 chunk_size: int | None = None) -> Scene:
+                 chunk_size: int | None = None, stream: str | None = None) -> Scene:
     """The initial condition of trial ``trial`` of a Monte Carlo run with root seed ``seed``, drawn exactly as
-    ``collapse probability --seed S`` draws it (:func:`collapsecli.core.trials.trial_initial_condition`). ``nu``
-    and ``chunk_size`` must be the run's (None: the probability defaults); ``params`` gives I and whether spins
-    are drawn (eta < 1), so they must be the run's too.
+    ``collapse probability --seed S`` draws it (:func:`collapsecli.core.trials.trial_initial_condition`). ``nu``,
+    ``chunk_size`` and ``stream`` must be the run's (None: the probability defaults); ``params`` gives I and
+    whether spins are drawn (eta < 1), so they must be the run's too.
     """
     from collapsecli.core import trials
 
     nu = trials.DEFAULT_NU if nu is None else nu
     chunk_size = trials.DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size
-    x, v, w = trials.trial_initial_condition(seed, params, trial, nu=nu, chunk_size=chunk_size)
-    return Scene(x, v, w, "seed", {"seed": int(seed), "trial": int(trial), "nu": float(nu),
+    stream = trials.STREAM if stream is None else trials.check_stream(stream)
+    x, v, w = trials.trial_initial_condition(seed, params, trial, nu=nu, chunk_size=chunk_size, stream=stream)
+    return Scene(x, v, w, "seed", {"seed": int(seed), "trial": int(trial), "nu": float(nu), "stream": stream,
                                    "chunk_size": int(trials.parse_count("chunk-size", chunk_size,
                                                                         *trials.CHUNK_SIZE_RANGE))})
 

@@ -11,12 +11,22 @@ Recipe (the default random initial condition of ``collapse probability``; later 
     ``gap_threshold``, default 1e-12, right after a collision), lose float64 precision, or reach
     ``max_collisions``.
 
-Random streams (version :data:`STREAM`)
-    Trials are grouped in chunks of ``chunk_size`` consecutive trials; chunk ``c`` draws from
-    ``numpy.random.Generator(PCG64(SeedSequence(seed, spawn_key=(c,))))`` (:func:`chunk_generator`). Tallies
-    therefore depend only on ``(seed, trials, chunk_size)`` and the parameters - not on the number of processes,
-    their order or the machine. Every parameter point uses the same streams (common random numbers), so the
-    points of a sweep are compared on the same initial conditions (except that eta = 1 draws no spins).
+Random streams (:data:`STREAMS`; the default :data:`STREAM`)
+    Trials are grouped in chunks of ``chunk_size`` consecutive trials, each chunk with its own stream seeded by
+    ``SeedSequence(seed, spawn_key=(c,))``. Tallies therefore depend only on ``(seed, trials, chunk_size)``, the
+    stream and the parameters - not on the number of processes, their order or the machine. Every parameter point
+    uses the same streams (common random numbers), so the points of a sweep are compared on the same initial
+    conditions (except that eta = 1 draws no spins). Two versions draw the same law of the initial condition:
+
+    ``disks2d/1`` (collapse <= 0.2.0): ``Generator(PCG64(...))`` (:func:`chunk_generator`); per trial x0, y0, x1,
+    y1, x2, y2 until no pair overlaps, then six velocity normals and three spin normals, and the centre of mass
+    subtracted.
+    ``disks2d/2`` (the default): numpy's SFC64 inlined in the kernel (:func:`chunk_state`); an attempt at the
+    positions stops at the first overlap (disks 0-1 before disk 2 is drawn); the velocities are drawn in the
+    centre-of-mass frame (two normals per component, the same Gaussian law); the spins only for a trial with a
+    pair on a collision course (the others end flew_apart with 0 collisions whatever their spins). The proofs are
+    in :func:`collapsecli.kernels.monte_carlo.sample_start_v2`. Counts for a seed differ from ``disks2d/1``;
+    their law does not.
 
 Reproducing one trial (used by ``collapse three-body --seed S`` and by the verification of candidates)
     :func:`trial_initial_condition` returns the state global trial number ``trial`` (0-based) of a run with root
@@ -46,7 +56,12 @@ from collapsecli.kernels import monte_carlo as mk
 #: (order or number of draws, the transform of a draw) must add a new version beside this one and keep this one
 #: replayable; a second recipe (e.g. three spheres in 3D) gets a name of its own. Checkpoints written before the
 #: stream was recorded (collapse <= 0.2.0) drew this stream.
-STREAM = "disks2d/1"
+#: ``disks2d/1``: the stream of collapse <= 0.2.0 (numpy Generator on PCG64); ``disks2d/2``: numpy's SFC64 inlined,
+#: fewer draws per trial, the same law (see the module docstring).
+STREAM_V1 = "disks2d/1"
+STREAM_V2 = "disks2d/2"
+STREAMS = (STREAM_V1, STREAM_V2)
+STREAM = STREAM_V2
 #: Default area fraction of the placement square (paper: the probability is roughly proportional to it).
 DEFAULT_NU = 0.2
 #: Largest area fraction accepted. The centres are placed uniformly in the square and the whole configuration is
@@ -111,15 +126,16 @@ def _whole_number(text: str):
 
 def parse_count(name: str, value, lo: int = 1, hi: int | None = None) -> int:
     """A whole number from text such as ``1e7`` or ``100000`` (``lo <= n <= hi``), else :class:`ParameterError`
-    naming the option ``name`` and its range."""
-    allowed = f"{_bound(lo)} <= {name}" + (f" <= {_bound(hi)}" if hi is not None else "")
+    naming the option ``name`` and its range. (The range's text is formed only for the error: a run asks this of
+    every candidate's trial number.)"""
+    allowed = lambda: f"{_bound(lo)} <= {name}" + (f" <= {_bound(hi)}" if hi is not None else "")  # noqa: E731
     if isinstance(value, bool):
-        raise ParameterError(name, value, f"a whole number {allowed}")
+        raise ParameterError(name, value, f"a whole number {allowed()}")
     n = int(value) if isinstance(value, (int, np.integer)) else _whole_number(str(value).strip())
     if n is None:
-        raise ParameterError(name, value, f"a whole number {allowed}")
+        raise ParameterError(name, value, f"a whole number {allowed()}")
     if n < lo or (hi is not None and n > hi):
-        raise ParameterError(name, value, allowed)
+        raise ParameterError(name, value, allowed())
     return n
 
 
@@ -131,16 +147,20 @@ class TrialRecipe:
     gap_threshold:  separation criterion (surface gap, units of R), MIN_GAP <= gap_threshold < 1 (``--gap``;
                     ``gap=`` is accepted as the earlier name).
     max_collisions: collision cap of one trial, 1 <= max_collisions <= MAX_MAX_COLLISIONS (1e9).
+    stream:         the random stream's version, one of :data:`STREAMS` (``--stream``; default :data:`STREAM`;
+                    kept in the field ``stream_id``, so that a recipe of another dimension can name its own).
     """
 
     nu: float
     gap_threshold: float
     max_collisions: int
+    stream_id: str
 
     def __init__(self, nu: float = DEFAULT_NU, gap_threshold: float = DEFAULT_GAP,
-                 max_collisions: int = DEFAULT_MAX_COLLISIONS, *, gap: float | None = None):
+                 max_collisions: int = DEFAULT_MAX_COLLISIONS, *, gap: float | None = None, stream: str = STREAM):
         if gap is not None:
             gap_threshold = gap
+        object.__setattr__(self, "stream_id", check_stream(stream))
         object.__setattr__(self, "nu", check_range("nu", nu, 0.0, NU_MAX, lo_open=True))
         object.__setattr__(self, "gap_threshold", check_range("gap", gap_threshold, MIN_GAP, 1.0, hi_open=True))
         object.__setattr__(self, "max_collisions", parse_count("max-collisions", max_collisions,
@@ -156,10 +176,18 @@ class TrialRecipe:
         """Side of the placement square, ``sqrt(3 pi / nu)`` (units of R)."""
         return math.sqrt(3.0 * math.pi / self.nu)
 
+
     @property
     def stream(self) -> str:
-        """The recipe's name and stream version (:data:`STREAM`)."""
-        return STREAM
+        """The recipe's name and stream version (one of :data:`STREAMS`)."""
+        return self.stream_id
+
+
+def check_stream(stream) -> str:
+    """``stream`` if it is one of :data:`STREAMS`, else :class:`ParameterError` naming ``--stream``."""
+    if stream not in STREAMS:
+        raise ParameterError("stream", stream, " or ".join(STREAMS))
+    return stream
 
 
 def spin_scale(params: CollisionParams) -> float:
@@ -170,6 +198,19 @@ def spin_scale(params: CollisionParams) -> float:
 def chunk_generator(seed: int, chunk: int) -> np.random.Generator:
     """The random stream of chunk ``chunk``: ``Generator(PCG64(SeedSequence(seed, spawn_key=(chunk,))))``."""
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(int(chunk),))))
+
+
+def chunk_state(seed: int, chunk: int) -> np.ndarray:
+    """The SFC64 state (uint64 (4,): a, b, c, counter) of chunk ``chunk`` in stream ``disks2d/2``: numpy's
+    ``SFC64(SeedSequence(seed, spawn_key=(chunk,)))`` after its own seeding and warm-up; the kernel draws on from
+    it exactly as ``Generator(SFC64(...))`` would (:mod:`collapsecli.kernels.random_stream`)."""
+    bits = np.random.SFC64(np.random.SeedSequence(int(seed), spawn_key=(int(chunk),)))
+    return np.array(bits.state["state"]["state"], dtype=np.uint64)
+
+
+def chunk_generator_v2(seed: int, chunk: int) -> np.random.Generator:
+    """Chunk ``chunk``'s stream of ``disks2d/2`` as a numpy Generator (for the slow twin and the tests)."""
+    return np.random.Generator(np.random.SFC64(np.random.SeedSequence(int(seed), spawn_key=(int(chunk),))))
 
 
 @dataclass(frozen=True)
@@ -207,13 +248,39 @@ def sample_initial_condition_twin(rng: np.random.Generator, side: float, spin_sc
     return InitialCondition(x=x, v=v, w=np.array(spins)), draws
 
 
+#: e1, e2 of the centre-of-mass velocities of ``disks2d/2`` (:func:`collapsecli.kernels.monte_carlo.sample_start_v2`).
+_E1, _E2 = 1.0 / math.sqrt(2.0), 1.0 / math.sqrt(6.0)
+
+
+def sample_positions_velocities_twin(rng: np.random.Generator, side: float):
+    """Plain-Python twin of :func:`collapsecli.kernels.monte_carlo.sample_start_v2` on a numpy Generator of
+    stream ``disks2d/2``: ``(x, v, draws)``, bit-identical to the kernel for the same generator state."""
+    draws = 0
+    while True:
+        draws += 1
+        pos = [[side * rng.random(), side * rng.random()] for _ in range(2)]
+        if (pos[1][0] - pos[0][0]) ** 2 + (pos[1][1] - pos[0][1]) ** 2 < 4.0:
+            continue
+        pos.append([side * rng.random(), side * rng.random()])
+        if all((pos[2][0] - pos[k][0]) ** 2 + (pos[2][1] - pos[k][1]) ** 2 >= 4.0 for k in range(2)):
+            break
+    x = np.array(pos)
+    v = np.empty((3, 2))
+    for d in range(2):
+        g1, g2 = rng.standard_normal(), rng.standard_normal()
+        v[:, d] = (g1 * _E1 + g2 * _E2, g2 * _E2 - g1 * _E1, -2.0 * (g2 * _E2))
+        x[:, d] -= (x[0, d] + x[1, d] + x[2, d]) / 3.0
+    return x, v, draws
+
+
 def trial_initial_condition(seed: int, params: CollisionParams | None = None, trial: int = 0, *,
-                            nu: float = DEFAULT_NU, chunk_size: int = DEFAULT_CHUNK_SIZE) -> InitialCondition:
+                            nu: float = DEFAULT_NU, chunk_size: int = DEFAULT_CHUNK_SIZE,
+                            stream: str = STREAM) -> InitialCondition:
     """Initial condition of global trial number ``trial`` (0-based) of a Monte Carlo run with root seed ``seed``.
 
     ``params`` supplies ``I`` (spin variance 1/I) and whether spins are drawn (not for eta = 1, so from the
     second trial of a chunk on the stream differs); r does not matter. Default: the paper's I = 1.5, rotating.
-    ``nu`` and ``chunk_size`` must be those of the run. Returns an :class:`InitialCondition`, which also unpacks
+    ``nu``, ``chunk_size`` and ``stream`` must be those of the run. Returns an :class:`InitialCondition`, which also unpacks
     as ``x, v, w = ...``. Cost: replaying up to ``chunk_size`` draws of the trial's chunk (milliseconds).
     """
     seed = parse_count("seed", seed, *SEED_RANGE)
@@ -222,12 +289,18 @@ def trial_initial_condition(seed: int, params: CollisionParams | None = None, tr
     params = CollisionParams(0.0, 0.0) if params is None else params
     if not isinstance(params, CollisionParams):
         raise ParameterError("params", params, "a CollisionParams")
-    side = TrialRecipe(nu=nu).side
+    side = TrialRecipe(nu=nu, stream=stream).side
     chunk, offset = divmod(trial, chunk_size)
-    rng = chunk_generator(seed, chunk)
-    mk.skip_trials(rng, offset, side, spin_scale(params), params.rotating)
     x, v, w = np.empty((3, 2)), np.empty((3, 2)), np.empty(3)
-    mk.sample_initial_condition(rng, side, spin_scale(params), params.rotating, x, v, w)
+    if stream == STREAM_V1:
+        rng = chunk_generator(seed, chunk)
+        mk.skip_trials(rng, offset, side, spin_scale(params), params.rotating)
+        mk.sample_initial_condition(rng, side, spin_scale(params), params.rotating, x, v, w)
+    else:
+        state = chunk_state(seed, chunk)
+        with np.errstate(over="ignore"):  # uint64 arithmetic wraps (warns only without the JIT)
+            mk.skip_trials_v2(state, offset, side, spin_scale(params), params.rotating)
+            mk.sample_initial_condition_v2(state, side, spin_scale(params), params.rotating, x, v, w)
     return InitialCondition(x=x, v=v, w=w)
 
 
@@ -239,27 +312,29 @@ def _number_text(x: float) -> str:
 
 def replay_command(seed: int, trial: int, params: CollisionParams, nu: float = DEFAULT_NU,
                    chunk_size: int = DEFAULT_CHUNK_SIZE, gap_threshold: float = DEFAULT_GAP,
-                   max_collisions: int = DEFAULT_MAX_COLLISIONS) -> str:
+                   max_collisions: int = DEFAULT_MAX_COLLISIONS, stream: str | None = None) -> str:
     """The ``collapse three-body`` command that replays global trial ``trial`` of a probability run with root
-    seed ``seed`` at ``params`` (r, eta, I), placement density ``nu``, ``chunk_size`` trials per stream, and the
-    same stop rules (``gap_threshold``, ``max_collisions``): the same initial condition, run by the same float64
-    engine. Every option is written out, defaults included, so the line stays right if a default changes."""
+    seed ``seed`` at ``params`` (r, eta, I), placement density ``nu``, ``chunk_size`` trials per stream, the random
+    ``stream`` (written as ``--stream`` when given; three-body's default is :data:`STREAM`), and the same stop
+    rules (``gap_threshold``, ``max_collisions``): the same initial condition, run by the same float64 engine. Every option is written out, defaults included, so the line stays right if a default changes."""
     trial = parse_count("trial", trial, *TRIAL_RANGE)
     if not isinstance(params, CollisionParams):  # before the cache: an unhashable argument gets this error too
         raise ParameterError("params", params, "a CollisionParams")
-    head, tail = _replay_words(seed, params, nu, chunk_size, gap_threshold, max_collisions)
+    head, tail = _replay_words(seed, params, nu, chunk_size, gap_threshold, max_collisions, stream)
     return f"{head} --trial {trial} {tail}"
 
 
 @functools.lru_cache(maxsize=64)
-def _replay_words(seed, params, nu, chunk_size, gap_threshold, max_collisions) -> tuple[str, str]:
+def _replay_words(seed, params, nu, chunk_size, gap_threshold, max_collisions, stream) -> tuple[str, str]:
     """The words of :func:`replay_command` before and after ``--trial N``, checked once per run and point (a run
     with 1e4 candidates asks for them 1e4 times)."""
     seed = parse_count("seed", seed, *SEED_RANGE)
     chunk_size = parse_count("chunk-size", chunk_size, *CHUNK_SIZE_RANGE)
-    recipe = TrialRecipe(nu=nu, gap_threshold=gap_threshold, max_collisions=max_collisions)
+    recipe = TrialRecipe(nu=nu, gap_threshold=gap_threshold, max_collisions=max_collisions,
+                         stream=STREAM if stream is None else stream)
     head = ["collapse", "three-body", "--r", _number_text(params.r), "--eta", _number_text(params.eta),
             "--I", _number_text(params.I), "--seed", str(seed)]
-    tail = ["--chunk-size", str(chunk_size), "--nu", _number_text(recipe.nu),
+    tail = ["--chunk-size", str(chunk_size), *(("--stream", stream) if stream is not None else ()),
+            "--nu", _number_text(recipe.nu),
             "--gap", _number_text(recipe.gap_threshold), "--max-collisions", str(recipe.max_collisions)]
     return " ".join(head), " ".join(tail)

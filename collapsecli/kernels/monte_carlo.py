@@ -20,10 +20,13 @@ outputs (status codes, histogram bins, candidate columns) stays in the kernel la
 :mod:`collapsecli.core.monte_carlo.chunks`, which names it for everything above.
 """
 
+import math
+
 import numpy as np
 
 from collapsecli.kernels import status as st
 from collapsecli.kernels.jit import kernel
+from collapsecli.kernels.random_stream import standard_normal, uniform
 from collapsecli.kernels.three_body import NCOL, _next_event, advance_from, collapse_geometry
 
 #: Collision-count histogram: counts 0 .. EXACT_BINS - 1 get one bin each; above, one bin per power of two
@@ -135,10 +138,59 @@ def skip_trials(rng, n_skip, side, spin_scale, rotating):
         sample_initial_condition(rng, side, spin_scale, rotating, x, v, w)
 
 
+@kernel(inline="always")
+def _run_and_tally(trial, x, v, w, start, p, dt, a_n, a_t, b_w, rotating, gap_threshold, max_collisions, record,
+                   counts, collision_hist, theta_hist, candidates, collapses):
+    """Run the engine from the screened first event ``(p, dt)`` of a trial whose initial condition is in ``start``
+    (CAND_* columns), add the outcome to the tallies; returns ``(collapses, collisions)``."""
+    status, n, _, last_pair, next_pair = advance_from(x, v, w, 0.0, -1, p, dt, a_n, a_t, b_w, rotating,
+                                                      gap_threshold, max_collisions, record)
+    if status == st.RUNNING:
+        status = st.MAX_COLLISIONS
+    counts[status] += 1
+    collision_hist[status, collision_bin(n)] += 1
+    if status == st.COLLAPSED:
+        _, theta = collapse_geometry(x, last_pair, next_pair)
+        theta_hist[theta_bin(theta)] += 1
+        if collapses < candidates.shape[0]:
+            candidates[collapses, CAND_TRIAL] = trial
+            candidates[collapses, CAND_THETA] = theta
+            candidates[collapses, CAND_COLLISIONS] = n
+            candidates[collapses, CAND_X:] = start[CAND_X:]
+        collapses += 1
+    return collapses, n
+
+
+@kernel(inline="always")
+def _work_arrays():
+    """The trial loops' work arrays: x, v (3, 2), w (3,), an empty record (0, NCOL), start (CAND_COLUMNS,)."""
+    return np.empty((3, 2)), np.empty((3, 2)), np.zeros(3), np.empty((0, NCOL)), np.zeros(CAND_COLUMNS)
+
+
+@kernel(inline="always")
+def _count_flew_apart(counts, collision_hist):
+    """Tally a trial with no pair on a collision course: the engine would return FLEW_APART after 0 collisions."""
+    counts[st.FLEW_APART] += 1
+    collision_hist[st.FLEW_APART, 0] += 1
+
+
+@kernel(inline="always")
+def _keep_start(x, v, w, start):
+    """Copy the initial condition into ``start`` (CAND_X, CAND_V, CAND_W columns), kept until we know whether
+    the trial is a candidate."""
+    for k in range(3):
+        start[CAND_X + 2 * k] = x[k, 0]
+        start[CAND_X + 2 * k + 1] = x[k, 1]
+        start[CAND_V + 2 * k] = v[k, 0]
+        start[CAND_V + 2 * k + 1] = v[k, 1]
+        start[CAND_W + k] = w[k]
+
+
 @kernel
 def run_trials(rng, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_threshold, max_collisions,
                counts, collision_hist, theta_hist, candidates):
-    """Run ``n_trials`` trials and add their tallies to the output arrays (which the caller zeroes).
+    """Run ``n_trials`` trials of stream ``disks2d/1`` and add their tallies to the output arrays (which the
+    caller zeroes).
 
     Inputs: ``rng`` the chunk's numpy Generator (advanced in place); ``side`` of the placement square (units of
     R); ``spin_scale`` = 1/sqrt(I), the spins' standard deviation; ``(a_n, a_t, b_w)`` the collision rule's
@@ -154,12 +206,7 @@ def run_trials(rng, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_thr
 
     Returns ``(collapses, total_collisions, position_draws)``.
     """
-    x = np.empty((3, 2))
-    v = np.empty((3, 2))
-    w = np.empty(3)
-    record = np.empty((0, NCOL))
-    start = np.zeros(CAND_COLUMNS)
-    capacity = candidates.shape[0]
+    x, v, w, record, start = _work_arrays()
     collapses = 0
     total_collisions = 0
     draws = 0
@@ -167,30 +214,137 @@ def run_trials(rng, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_thr
         draws += sample_initial_condition(rng, side, spin_scale, rotating, x, v, w)
         p, dt = _next_event(x, v, -1)  # the engine's first search, done here to screen the trial
         if p < 0:  # no pair on a collision course: the engine would return FLEW_APART after 0 collisions
-            counts[st.FLEW_APART] += 1
-            collision_hist[st.FLEW_APART, 0] += 1
+            _count_flew_apart(counts, collision_hist)
             continue
-        for k in range(3):  # the initial condition, kept until we know whether this trial is a candidate
-            start[CAND_X + 2 * k] = x[k, 0]
-            start[CAND_X + 2 * k + 1] = x[k, 1]
-            start[CAND_V + 2 * k] = v[k, 0]
-            start[CAND_V + 2 * k + 1] = v[k, 1]
-            start[CAND_W + k] = w[k]
-        status, n, _, last_pair, next_pair = advance_from(x, v, w, 0.0, -1, p, dt, a_n, a_t, b_w, rotating,
-                                                          gap_threshold, max_collisions, record)
-        if status == st.RUNNING:
-            status = st.MAX_COLLISIONS
-        counts[status] += 1
-        collision_hist[status, collision_bin(n)] += 1
+        _keep_start(x, v, w, start)
+        collapses, n = _run_and_tally(trial, x, v, w, start, p, dt, a_n, a_t, b_w, rotating, gap_threshold,
+                                      max_collisions, record, counts, collision_hist, theta_hist, candidates,
+                                      collapses)
         total_collisions += n
-        if status == st.COLLAPSED:
-            _, theta = collapse_geometry(x, last_pair, next_pair)
-            theta_hist[theta_bin(theta)] += 1
-            if collapses < capacity:
-                candidates[collapses, CAND_TRIAL] = trial
-                candidates[collapses, CAND_THETA] = theta
-                candidates[collapses, CAND_COLLISIONS] = n
-                candidates[collapses, CAND_X:] = start[CAND_X:]
-            collapses += 1
     return collapses, total_collisions, draws
 
+
+#: The velocities of stream ``disks2d/2`` in the centre-of-mass frame: per component, ``v = g1 e1 + g2 e2`` with
+#: g1, g2 standard normals and e1 = (1, -1, 0)/sqrt(2), e2 = (1, 1, -2)/sqrt(6) an orthonormal basis of the
+#: plane sum(v) = 0. The covariance is e1 e1^T + e2 e2^T = 1 - J/3 (J the all-ones matrix), that of three
+#: standard normals minus their mean: the same Gaussian law with two draws instead of three.
+_E1 = 1.0 / math.sqrt(2.0)
+_E2 = 1.0 / math.sqrt(6.0)
+
+
+@kernel(inline="always")
+def sample_start_v2(a, b, c, counter, side, x, v):
+    """Positions and centre-of-mass velocities of one trial of stream ``disks2d/2`` (no spins: see
+    :func:`draw_spins_v2`) into ``x``, ``v`` (3, 2); returns ``(position_draws, a, b, c, counter)``, the SFC64
+    state advanced (:mod:`collapsecli.kernels.random_stream`).
+
+    Positions: uniform in [0, side)^2 in the order x0, y0, x1, y1, then x2, y2; an attempt stops as soon as a pair
+    overlaps (centre distance < 2): disks 0 and 1 before disk 2 is drawn, then disk 2 against both. Every attempt
+    uses fresh draws and the accepted one has all three pairs clear, so the accepted configuration is uniform on
+    the clear set, as the redraw of the whole configuration in ``disks2d/1``; only unused draws are saved.
+    Velocities: per component (x, then y) two normals g1, g2, ``v = g1 e1 + g2 e2`` (see :data:`_E1`). Then the
+    centre of mass of the positions is moved to the origin.
+    """
+    draws = 0
+    while True:
+        draws += 1
+        for k in range(4):  # x0, y0, x1, y1
+            u, a, b, c, counter = uniform(a, b, c, counter)
+            x[k // 2, k % 2] = side * u
+        dx = x[1, 0] - x[0, 0]
+        dy = x[1, 1] - x[0, 1]
+        if dx * dx + dy * dy < 4.0:
+            continue
+        for d in range(2):  # x2, y2
+            u, a, b, c, counter = uniform(a, b, c, counter)
+            x[2, d] = side * u
+        dx = x[2, 0] - x[0, 0]
+        dy = x[2, 1] - x[0, 1]
+        ex = x[2, 0] - x[1, 0]
+        ey = x[2, 1] - x[1, 1]
+        if dx * dx + dy * dy >= 4.0 and ex * ex + ey * ey >= 4.0:
+            break
+    for d in range(2):
+        g1, a, b, c, counter = standard_normal(a, b, c, counter)
+        g2, a, b, c, counter = standard_normal(a, b, c, counter)
+        v[0, d] = g1 * _E1 + g2 * _E2
+        v[1, d] = g2 * _E2 - g1 * _E1
+        v[2, d] = -2.0 * (g2 * _E2)
+        mean_x = (x[0, d] + x[1, d] + x[2, d]) / 3.0
+        for k in range(3):
+            x[k, d] -= mean_x
+    return draws, a, b, c, counter
+
+
+@kernel(inline="always")
+def draw_spins_v2(a, b, c, counter, spin_scale, rotating, w):
+    """The spins of a trial of stream ``disks2d/2`` into ``w`` (3,): ``spin_scale`` times three normals, or zero
+    without ``rotating`` (no draw). Drawn only for a trial with a pair on a collision course: the first search
+    reads positions and velocities alone, and a trial without one ends flew_apart with 0 collisions whatever its
+    spins. Returns the SFC64 state."""
+    for k in range(3):
+        if rotating:
+            g, a, b, c, counter = standard_normal(a, b, c, counter)
+            w[k] = spin_scale * g
+        else:
+            w[k] = 0.0
+    return a, b, c, counter
+
+
+@kernel
+def skip_trials_v2(state, n_skip, side, spin_scale, rotating):
+    """Advance the SFC64 ``state`` (uint64 (4,), in place) past ``n_skip`` trials of stream ``disks2d/2`` (the
+    spins of a trial are drawn only when a pair is on a collision course, so the first search is made too)."""
+    a, b, c, counter = state[0], state[1], state[2], state[3]
+    x = np.empty((3, 2))
+    v = np.empty((3, 2))
+    w = np.empty(3)
+    for _ in range(n_skip):
+        _, a, b, c, counter = sample_start_v2(a, b, c, counter, side, x, v)
+        p, _ = _next_event(x, v, -1)
+        if p >= 0:
+            a, b, c, counter = draw_spins_v2(a, b, c, counter, spin_scale, rotating, w)
+    state[0], state[1], state[2], state[3] = a, b, c, counter
+
+
+@kernel
+def sample_initial_condition_v2(state, side, spin_scale, rotating, x, v, w):
+    """One trial's initial condition of stream ``disks2d/2`` into ``x``, ``v`` (3, 2) and ``w`` (3,), the SFC64
+    ``state`` advanced in place; ``w`` is zero when no pair is on a collision course (the spins were not drawn).
+    Returns the number of placements drawn."""
+    a, b, c, counter = state[0], state[1], state[2], state[3]
+    draws, a, b, c, counter = sample_start_v2(a, b, c, counter, side, x, v)
+    w[:] = 0.0
+    p, _ = _next_event(x, v, -1)
+    if p >= 0:
+        a, b, c, counter = draw_spins_v2(a, b, c, counter, spin_scale, rotating, w)
+    state[0], state[1], state[2], state[3] = a, b, c, counter
+    return draws
+
+
+@kernel
+def run_trials_v2(state, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_threshold, max_collisions,
+                  counts, collision_hist, theta_hist, candidates):
+    """:func:`run_trials` for stream ``disks2d/2``: the chunk's SFC64 ``state`` (uint64 (4,), advanced in place;
+    :func:`collapsecli.core.trials.chunk_state`) instead of a Generator, the trials drawn by
+    :func:`sample_start_v2` and :func:`draw_spins_v2`. Same outputs and returns."""
+    a, b, c, counter = state[0], state[1], state[2], state[3]
+    x, v, w, record, start = _work_arrays()
+    collapses = 0
+    total_collisions = 0
+    draws = 0
+    for trial in range(n_trials):
+        new_draws, a, b, c, counter = sample_start_v2(a, b, c, counter, side, x, v)
+        draws += new_draws
+        p, dt = _next_event(x, v, -1)
+        if p < 0:
+            _count_flew_apart(counts, collision_hist)
+            continue
+        a, b, c, counter = draw_spins_v2(a, b, c, counter, spin_scale, rotating, w)
+        _keep_start(x, v, w, start)
+        collapses, n = _run_and_tally(trial, x, v, w, start, p, dt, a_n, a_t, b_w, rotating, gap_threshold,
+                                      max_collisions, record, counts, collision_hist, theta_hist, candidates,
+                                      collapses)
+        total_collisions += n
+    state[0], state[1], state[2], state[3] = a, b, c, counter
+    return collapses, total_collisions, draws

@@ -41,8 +41,9 @@ from collapsecli.core.run import Observer, Progress, Status
 from collapsecli.core.stats import Z95, wilson_interval
 from collapsecli.core.trials import (CHUNK_SIZE_RANGE, DEFAULT_CHUNK_SIZE, DEFAULT_GAP, DEFAULT_MAX_COLLISIONS,
                                      DEFAULT_NU, MAX_COLLISIONS_RANGE, MAX_MAX_COLLISIONS, MIN_GAP, NU_MAX,
-                                     SEED_RANGE, TRIALS_RANGE, InitialCondition, TrialRecipe, chunk_generator,
-                                     parse_count, sample_initial_condition_twin, trial_initial_condition)
+                                     SEED_RANGE, STREAM, STREAM_V1, STREAM_V2, STREAMS, TRIALS_RANGE,
+                                     InitialCondition, TrialRecipe, chunk_generator, chunk_state, parse_count,
+                                     sample_initial_condition_twin, trial_initial_condition)
 
 #: Status of a run whose every chunk finished, and of one stopped by SIGINT/SIGTERM (finished chunks kept).
 COMPLETED = Status.COMPLETED
@@ -58,6 +59,7 @@ __all__ = [
     "Z95", "Candidate", "Checkpoint", "ChunkResult", "ChunkSpec", "InitialCondition", "Observer", "PointResult",
     "PointTally", "ProbabilityResult", "ProbabilityRun", "Progress", "TrialRecipe", "Verification", "VerifyPlan",
     "DEFAULT_CLIMB_GAP", "MIN_VERIFY_GAP", "VERDICTS", "classify_candidate", "classify_rows", "predict_approach", "tail_state", "tail_state_generic",
+    "STREAM", "STREAM_V1", "STREAM_V2", "STREAMS", "chunk_state",
     "chunk_generator", "collision_columns", "estimate_probabilities", "parse_count", "point_result",
     "probability_columns", "run_chunk", "run_trials_twin", "sample_initial_condition_twin", "theta_columns",
     "trial_initial_condition", "verification_columns", "wilson_interval",

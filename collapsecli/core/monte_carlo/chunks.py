@@ -28,8 +28,8 @@ import numpy as np
 from collapsecli.core import three_body as tb
 from collapsecli.core.params import CollisionParams
 from collapsecli.core.run import Status
-from collapsecli.core.trials import (TrialRecipe, chunk_generator, sample_initial_condition_twin,
-                                     spin_scale)
+from collapsecli.core.trials import (STREAM_V1, TrialRecipe, chunk_generator, chunk_generator_v2, chunk_state,
+                                     sample_initial_condition_twin, sample_positions_velocities_twin, spin_scale)
 from collapsecli.core.monte_carlo.verify import Candidate, VerifyPlan, classify_rows
 from collapsecli.kernels import monte_carlo as mk
 from collapsecli.kernels import status as codes
@@ -108,16 +108,20 @@ def run_chunk(spec: ChunkSpec) -> ChunkResult:
     counts = np.zeros(N_STATUS, dtype=np.int64)
     collision_hist = np.zeros((N_STATUS, COLLISION_BINS), dtype=np.int64)
     theta_hist = np.zeros(THETA_BINS, dtype=np.int64)
-    rng = chunk_generator(spec.seed, spec.chunk)
+    # stream disks2d/1: numpy's Generator on PCG64; disks2d/2: the SFC64 state the kernel advances in place
+    v1 = recipe.stream == STREAM_V1
+    source = chunk_generator(spec.seed, spec.chunk) if v1 else chunk_state(spec.seed, spec.chunk)
+    trial_loop = mk.run_trials if v1 else mk.run_trials_v2
     room = spec.n_trials if spec.capacity is None else spec.capacity  # candidates still to keep
     found = np.zeros((min(TRIALS_PER_CALL, spec.n_trials, room), mk.CAND_COLUMNS))
     kept, total_collisions, draws, done = [], 0, 0, 0
     while done < spec.n_trials:
         n = min(TRIALS_PER_CALL, spec.n_trials - done)
         rows = found[:min(n, room)]
-        collapses, collisions, new_draws = mk.run_trials(
-            rng, n, recipe.side, spin_scale(params), a_n, a_t, b_w, params.rotating, recipe.gap_threshold,
-            recipe.max_collisions, counts, collision_hist, theta_hist, rows)
+        with np.errstate(over="ignore"):  # SFC64's uint64 arithmetic wraps (warns only without the JIT)
+            collapses, collisions, new_draws = trial_loop(
+                source, n, recipe.side, spin_scale(params), a_n, a_t, b_w, params.rotating, recipe.gap_threshold,
+                recipe.max_collisions, counts, collision_hist, theta_hist, rows)
         taken = rows[:min(int(collapses), rows.shape[0])].copy()
         taken[:, mk.CAND_TRIAL] += done
         kept.append(taken)
@@ -150,18 +154,26 @@ def _collapse_theta_twin(x, last_pair: int, next_pair: int) -> float:
 
 
 def run_trials_twin(params: CollisionParams, recipe: TrialRecipe, seed: int, chunk: int, n_trials: int):
-    """Slow twin of one chunk: the sampler twin and the three-body twin engine in float, trial by trial.
+    """Slow twin of one chunk: the sampler twin of the recipe's stream (numpy's own Generator) and the three-body
+    twin engine in float, trial by trial.
 
     Returns ``(counts, collisions, thetas)``: trials per outcome name (dict), the collision count of every trial
     (list) and theta (degrees) of every collapse (list), to hold :func:`run_chunk` against.
     """
-    rng = chunk_generator(seed, chunk)
+    v1 = recipe.stream == STREAM_V1
+    rng = chunk_generator(seed, chunk) if v1 else chunk_generator_v2(seed, chunk)
     coefficients = params.coefficients()
     counts: dict[str, int] = {}
     collisions, thetas = [], []
     for _ in range(n_trials):
-        start, _draws = sample_initial_condition_twin(rng, recipe.side, spin_scale(params), params.rotating)
-        x, v, w = start.x.tolist(), start.v.tolist(), start.w.tolist()
+        if v1:
+            start, _draws = sample_initial_condition_twin(rng, recipe.side, spin_scale(params), params.rotating)
+            x, v, w = start.x.tolist(), start.v.tolist(), start.w.tolist()
+        else:  # disks2d/2: spins drawn only when a pair is on a collision course
+            x, v, _draws = sample_positions_velocities_twin(rng, recipe.side)
+            x, v = x.tolist(), v.tolist()
+            drawn = params.rotating and tb._next_event_twin(x, v, -1)[0] >= 0
+            w = [spin_scale(params) * rng.standard_normal() if drawn else 0.0 for _ in range(3)]
         code, n, _, last_pair, next_pair = tb.advance_twin(x, v, w, 0.0, -1, coefficients, params.rotating,
                                                            recipe.gap_threshold, recipe.max_collisions, None, float)
         status = Status.MAX_COLLISIONS if code == codes.RUNNING else Status.from_code(code)

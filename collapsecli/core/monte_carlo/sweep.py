@@ -150,7 +150,8 @@ class ProbabilityRun:
         replay_command`)."""
         command = replay_command(self.seed, trial, getattr(point, "params", point), nu=self.recipe.nu,
                                  chunk_size=self.chunk_size, gap_threshold=self.recipe.gap_threshold,
-                                 max_collisions=self.recipe.max_collisions)
+                                 max_collisions=self.recipe.max_collisions,
+                                 **({"stream": self.recipe.stream} if getattr(self.recipe, "dim", 2) == 2 else {}))
         if getattr(self.recipe, "dim", 2) == 3:  # 3D: the same options, replayed by three-body --dim 3
             command = command.replace("three-body", "three-body --dim 3", 1)
         return command
