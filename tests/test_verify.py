@@ -241,3 +241,17 @@ def test_the_fast_verification_constructor_equals_the_dataclass():
         _verification(trial=3, verdict="real")
     with pytest.raises(TypeError):
         _verification(**fields, colour="red")
+
+
+@pytest.mark.jit
+def test_a_candidate_gets_the_same_verdict_alone_or_in_a_batch():
+    """classify_rows climbs the open candidates of a chunk together (one triple-double call for all of them): each
+    one's verdict, rungs and measurements equal those it gets verified alone, settled-at-dd ones beside them."""
+    rows = []
+    for trial in (*OPEN_AT_DD, 72):  # trial 72: decided on the double-double rung
+        start = mc.trial_initial_condition(0, PAPER, trial, chunk_size=100_000, stream=mc.STREAM_V1)
+        rows.append(cv.candidate_row(start.x, start.v, start.w, 90.0, trial))
+    together = cv.classify_rows(PAPER, np.array(rows))
+    alone = [cv.classify_rows(PAPER, row)[0] for row in rows]
+    assert [repr(v) for v in together] == [repr(v) for v in alone]  # repr: NaN fields compare equal
+    assert {v.rungs for v in together} >= {"dd", "dd+td"}

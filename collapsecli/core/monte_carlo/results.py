@@ -19,8 +19,9 @@ false alarms and undecided candidates are counted and count in neither (see :cla
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -305,6 +306,26 @@ def verification_columns(points: Sequence[PointResult], replay=None) -> dict:
     return _columns(names, (row for p in points for row in rows(p)))
 
 
+class LazyTables(Mapping):
+    """``{file name: columns}`` whose tables are formed when first read: a run that prints only probability.csv
+    on stdout does not form verification.csv (one row and one replay command per candidate, ~3e4 per 2e7
+    trials at the paper's point). Iteration and ``items()`` form them all, as a dict would hold them."""
+
+    def __init__(self, makers: dict[str, Callable[[], dict]]):
+        self._makers, self._made = makers, {}
+
+    def __getitem__(self, name: str) -> dict:
+        if name not in self._made:
+            self._made[name] = self._makers[name]()  # KeyError for a name that is not a table
+        return self._made[name]
+
+    def __iter__(self):
+        return iter(self._makers)
+
+    def __len__(self) -> int:
+        return len(self._makers)
+
+
 @dataclass(frozen=True)
 class ProbabilityResult:
     """Outcome of a sweep: one :class:`PointResult` per point of ``run``, a status (completed or interrupted).
@@ -341,13 +362,15 @@ class ProbabilityResult:
         """The result at the point ``params``."""
         return next(p for p in self.points if p.params == params)
 
-    def tables(self) -> dict:
-        """``{file name: columns}``: probability.csv, theta_hist.csv, collisions_hist.csv (verification.csv)."""
-        out = {"probability.csv": probability_columns(self.points), "theta_hist.csv": theta_columns(self.points),
-               "collisions_hist.csv": collision_columns(self.points)}
+    def tables(self) -> LazyTables:
+        """``{file name: columns}``: probability.csv, theta_hist.csv, collisions_hist.csv (verification.csv), each
+        formed when first read (:class:`LazyTables`)."""
+        makers = {"probability.csv": lambda: probability_columns(self.points),
+                  "theta_hist.csv": lambda: theta_columns(self.points),
+                  "collisions_hist.csv": lambda: collision_columns(self.points)}
         if self.verified:
-            out["verification.csv"] = verification_columns(self.points, self.run.replay_command)
-        return out
+            makers["verification.csv"] = lambda: verification_columns(self.points, self.run.replay_command)
+        return LazyTables(makers)
 
     def summary(self) -> dict:
         """The run in a few numbers (JSON-ready)."""

@@ -419,7 +419,8 @@ def _verification(**fields) -> Verification:
 def _verdict_name(params: CollisionParams, code: int, theta_deg: float) -> tuple[int, str]:
     """Code and name of a linear verdict; a float64 modulus tie is decided at 50 digits (the ladder's next rung)."""
     if code == TIE and math.isfinite(theta_deg):
-        code = climbed_verdict(params.r, params.eta, params.I, min(theta_deg, 180.0))
+        with MPMATH_LOCK:  # 50-digit mpmath (re-entrant: a caller may hold it already)
+            code = climbed_verdict(params.r, params.eta, params.I, min(theta_deg, 180.0))
     return code, LINEAR_VERDICTS.get(code, f"code_{code}")
 
 
@@ -458,15 +459,19 @@ def _decide(params: CollisionParams, row, trial: int, rungs: str, top: bool,
 def classify_rows(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = VerifyPlan(), *,
                   first_trial: int = 0, record: np.ndarray | None = None) -> list[Verification]:
     """Verdicts of the Monte Carlo kernel's candidate rows (K, CAND_COLUMNS) at ``params``: the compiled rung for
-    all of them in one call, the mpmath climb for those it leaves open. Trial numbers are ``first_trial`` plus
-    the rows' in-chunk index. ``record``: a reusable (>= plan.max_collisions, NCOL) work array."""
+    all of them in one call, then each climb for those the rule left open, a compiled climb again in one call for
+    all of them, an mpmath one candidate by candidate. Trial numbers are ``first_trial`` plus the rows' in-chunk
+    index. ``record``: a reusable (>= plan.max_collisions, NCOL) work array.
+
+    Chunks verify in threads: the compiled rungs run without the GIL and outside MPMATH_LOCK (mpmath's digits are
+    one setting of the process); only what touches mpmath holds the lock (the rule's 50-digit tie-break, an mpmath
+    rung, the conversion of the coefficients). The verdict of a candidate does not depend on which others share
+    its calls: each row is measured on its own."""
     rows = np.ascontiguousarray(np.atleast_2d(rows), dtype=float)
     rungs = plan.rungs()
     (first, gap), climbs = rungs[0], rungs[1:]
     if record is None or record.shape[0] < plan.max_collisions:
         record = np.empty((plan.max_collisions, NCOL))
-    # the compiled rungs run outside the mpmath lock (MPMATH_LOCK: mpmath's digits are global; chunks verify in
-    # threads), everything that may touch mpmath inside it
     if first in (DD, TD):
         with MPMATH_LOCK:
             coefficients = cdd.coefficients_dd(params) if first == DD else ctd.coefficients_td(params)
@@ -478,48 +483,63 @@ def classify_rows(params: CollisionParams, rows: np.ndarray, plan: VerifyPlan = 
         with MPMATH_LOCK:
             out = np.array([measure_mp(params, *_start(row), int(first), gap, plan.max_collisions,
                                        float(row[mk.CAND_THETA])) for row in rows])
-    with MPMATH_LOCK:  # ties are decided at 50 digits, climbs in triple-double (its inputs) or mpmath
-        return [_verdict_of(params, plan, row, measured, values, first, climbs, first_trial, record)
-                # the rule reads each measurement as a Python float: element access of a list is ~10x that of an
-                # array row, at ~2e3 candidates per 1e6 trials (the arrays stay for the rare mode decomposition)
-                for row, measured, values in zip(rows, out, out.tolist())]
-
-
-def _verdict_of(params, plan, row, measured, values, first, climbs, first_trial, record) -> Verification:
-    """The verdict of one candidate ``row`` from its first rung's measurements (``measured``, and ``values`` the
-    same as a list), climbing the rungs ``climbs`` while the rule leaves it open."""
-    trial = first_trial + int(row[mk.CAND_TRIAL])
-    trigger = _verdict_name(params, int(values[kv.OUT_TRIGGER_CODE]), float(row[mk.CAND_THETA]))[1]
-    used = [str(first)]
-    verdict = _decide(params, values, trial, used[0], not climbs, trigger, _modes_input(params, measured))
+    trials = [first_trial + int(t) for t in rows[:, mk.CAND_TRIAL]]
+    triggers = [_verdict_name(params, int(code), float(theta))[1]
+                for code, theta in zip(out[:, kv.OUT_TRIGGER_CODE], rows[:, mk.CAND_THETA])]
+    used = [[str(first)] for _ in trials]
+    # the rule reads each measurement as a Python float: element access of a list is ~10x that of an array row, at
+    # ~2e3 candidates per 1e6 trials (the arrays stay for the rare mode decomposition)
+    verdicts = [_decide(params, values, trial, str(first), not climbs, trigger, _modes_input(params, measured))
+                for trial, trigger, measured, values in zip(trials, triggers, out, out.tolist())]
     for step, (digits, deeper) in enumerate(climbs):
-        if verdict is not None:
+        open_rows = [i for i, verdict in enumerate(verdicts) if verdict is None]
+        if not open_rows:
             break
-        used.append(str(digits))
-        if digits == TD:
-            climbed = measure_td(params, row, deeper, plan.max_collisions, record)
-            if int(climbed[kv.OUT_STATUS]) == codes.PRECISION_LOST:  # the last resort: mpmath, same depth
-                used.append(str(digits_for_threshold(deeper)))
-                climbed = measure_mp(params, *_start(row), digits_for_threshold(deeper), deeper,
-                                     plan.max_collisions)
-        else:
-            climbed = measure_mp(params, *_start(row), int(digits), deeper, plan.max_collisions)
-        verdict = _decide(params, climbed, trial, "+".join(used), step == len(climbs) - 1, trigger,
-                          _modes_input(params, climbed))
-    return verdict
+        climbed = _climb(params, plan, rows[open_rows], digits, deeper, record)
+        top = step == len(climbs) - 1
+        for i, (measured, rung) in zip(open_rows, climbed):
+            used[i].extend(rung)
+            verdicts[i] = _decide(params, measured, trials[i], "+".join(used[i]), top, triggers[i],
+                                  _modes_input(params, measured))
+    return verdicts
 
 
-def measure_td(params: CollisionParams, row: np.ndarray, gap: float, max_collisions: int,
+def _climb(params: CollisionParams, plan: VerifyPlan, rows: np.ndarray, digits, gap: float,
+           record: np.ndarray) -> list:
+    """One climb of the candidate ``rows`` to ``gap``: ``[(measurements, rungs used), ...]`` per row. In compiled
+    triple-double for all rows in one call (each row that loses precision there goes on in mpmath at the same
+    depth, its last resort), else in mpmath at ``digits``."""
+    if digits != TD:
+        with MPMATH_LOCK:
+            return [(measure_mp(params, *_start(row), int(digits), gap, plan.max_collisions), [str(digits)])
+                    for row in rows]
+    climbed = measure_td(params, rows, gap, plan.max_collisions, record)
+    found = []
+    for row, measured in zip(rows, climbed):
+        rung = [str(TD)]
+        if int(measured[kv.OUT_STATUS]) == codes.PRECISION_LOST:
+            with MPMATH_LOCK:
+                measured = measure_mp(params, *_start(row), digits_for_threshold(gap), gap, plan.max_collisions)
+            rung.append(str(digits_for_threshold(gap)))
+        found.append((measured, rung))
+    return found
+
+
+def measure_td(params: CollisionParams, rows: np.ndarray, gap: float, max_collisions: int,
                record: np.ndarray | None = None) -> np.ndarray:
     """One rung in compiled triple-double (:func:`collapsecli.kernels.verify.verify_rows_td`) for the candidate
-    ``row`` (CAND_COLUMNS) to ``gap``: one row of ``out`` columns, as :func:`measure_mp` gives them."""
+    rows (K, CAND_COLUMNS; one row (CAND_COLUMNS,) gives one result row) to ``gap``: ``out`` columns per row, as
+    :func:`measure_mp` gives them. The kernel runs outside MPMATH_LOCK."""
     if record is None or record.shape[0] < max_collisions:
         record = np.empty((max_collisions, NCOL))
-    out = np.empty((1, kv.OUT_COLUMNS))
-    kv.verify_rows_td(np.ascontiguousarray(np.atleast_2d(row), dtype=float), ctd.coefficients_td(params),
-                      params.rotating, params.r, params.eta, params.I, TIE_RTOL, gap * 10.0 ** SETTLE_DECADES, gap,
-                      max_collisions, ITERATED_COLLISIONS, record, out)
-    return out[0]
+    single = np.ndim(rows) == 1
+    rows = np.ascontiguousarray(np.atleast_2d(rows), dtype=float)
+    with MPMATH_LOCK:
+        coefficients = ctd.coefficients_td(params)
+    out = np.empty((rows.shape[0], kv.OUT_COLUMNS))
+    kv.verify_rows_td(rows, coefficients, params.rotating, params.r, params.eta, params.I, TIE_RTOL,
+                      gap * 10.0 ** SETTLE_DECADES, gap, max_collisions, ITERATED_COLLISIONS, record, out)
+    return out[0] if single else out
 
 
 def _modes_input(params: CollisionParams, measured: np.ndarray):
