@@ -138,6 +138,33 @@ def test_the_screen_gives_the_collision_time_of_every_pair(rng):
     assert 0.2 < hits.mean() < 0.8  # the near-grazes cover both sides of the graze
 
 
+def test_the_trial_loops_first_search_is_the_engines(rng):
+    """The trial loops' branch-free screen (_first_event) gives the engine's first search _next_event(x, v, -1)
+    bit for bit: on fresh trials of the sampler and on states whose pair (0, 1) is one of the near-grazes above,
+    with disk 2 placed at random (hits, misses, several pairs on a collision course)."""
+    from collapsecli.kernels.three_body import _next_event
+
+    side = mc.TrialRecipe(nu=0.6).side
+    state = mc.chunk_state(3, 0)
+    x, v, w = np.empty((3, 2)), np.empty((3, 2)), np.empty(3)
+    states = []
+    with np.errstate(over="ignore"):
+        for _ in range(3000):
+            mk.sample_initial_condition_v2(state, side, 1.0, True, x, v, w)
+            states.append((x.copy(), v.copy()))
+    for dx, dy, dvx, dvy in _near_grazes(rng, 3000):
+        x = np.array([[0.0, 0.0], [dx, dy], rng.uniform(-6, 6, 2)])
+        v = np.array([[0.0, 0.0], [dvx, dvy], rng.normal(size=2)])
+        states.append((x, v))
+    found = set()
+    for x, v in states:
+        p, dt = mk._first_event(x, v)
+        q, dq = _next_event(x, v, -1)
+        assert p == q and (dt == dq or math.isinf(dt) and math.isinf(dq))
+        found.add(p)
+    assert found == {-1, 0, 1, 2}
+
+
 # --- statistics --------------------------------------------------------------------------------------------
 
 @given(n=hs.integers(1, 10**7), fraction=hs.floats(0, 1))

@@ -27,7 +27,9 @@ import numpy as np
 from collapsecli.kernels import status as st
 from collapsecli.kernels.jit import kernel
 from collapsecli.kernels.random_stream import standard_normal, uniform
-from collapsecli.kernels.three_body import NCOL, _next_event, advance_from, collapse_geometry
+from collapsecli.kernels.collision import collision_time
+from collapsecli.kernels.three_body import (MISS_MARGIN, NCOL, _next_event, advance_from, collapse_geometry,
+                                           pair_disks)
 
 #: Collision-count histogram: counts 0 .. EXACT_BINS - 1 get one bin each; above, one bin per power of two
 #: [2^k, 2^(k+1)) for k = log2(EXACT_BINS) .. 62. Bin edges: :func:`collision_bin_edges`.
@@ -139,6 +141,41 @@ def skip_trials(rng, n_skip, side, spin_scale, rotating):
 
 
 @kernel(inline="always")
+def _may_hit(dx, dy, dvx, dvy):
+    """1 unless the engine's screen (:func:`collapsecli.kernels.three_body._screened_time`) certainly rules the pair
+    out (receding, b >= 0, or missing by far more than round-off), else 0: both tests formed without a branch."""
+    b = dx * dvx + dy * dvy
+    speed2 = dvx * dvx + dvy * dvy
+    c = dx * dx + dy * dy - 4.0
+    return np.int64((b < 0.0) & (b * b - speed2 * c >= -MISS_MARGIN * speed2 * (abs(c) + 8.0)))
+
+
+@kernel(inline="always")
+def _first_event(x, v):
+    """``_next_event(x, v, -1)`` of a fresh trial, bit for bit: the earliest pair collision ``(pair, dt)`` or
+    ``(-1, inf)``. The engine's search takes two data-dependent branches per pair (receding? missing by far?), each
+    as likely one way as the other on a fresh trial and so mispredicted about half of the time; here the three
+    pairs' screens are formed without branches into one mask, and only the pairs it leaves (none, in the 54% of
+    trials that fly apart at once) get the exact :func:`collision_time`, as in the engine's search."""
+    mask = 0
+    for k in range(3):
+        i, j = pair_disks(k)
+        mask |= _may_hit(x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], v[j, 0] - v[i, 0], v[j, 1] - v[i, 1]) << k
+    best = math.inf
+    best_pair = -1
+    if mask == 0:
+        return best_pair, best
+    for k in range(3):
+        if (mask >> k) & 1:
+            i, j = pair_disks(k)
+            t = collision_time(x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], v[j, 0] - v[i, 0], v[j, 1] - v[i, 1])
+            if t < best:
+                best = t
+                best_pair = k
+    return best_pair, best
+
+
+@kernel(inline="always")
 def _run_and_tally(trial, x, v, w, start, p, dt, a_n, a_t, b_w, rotating, gap_threshold, max_collisions, record,
                    counts, collision_hist, theta_hist, candidates, collapses):
     """Run the engine from the screened first event ``(p, dt)`` of a trial whose initial condition is in ``start``
@@ -212,7 +249,7 @@ def run_trials(rng, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_thr
     draws = 0
     for trial in range(n_trials):
         draws += sample_initial_condition(rng, side, spin_scale, rotating, x, v, w)
-        p, dt = _next_event(x, v, -1)  # the engine's first search, done here to screen the trial
+        p, dt = _first_event(x, v)  # the engine's first search, done here to screen the trial
         if p < 0:  # no pair on a collision course: the engine would return FLEW_APART after 0 collisions
             _count_flew_apart(counts, collision_hist)
             continue
@@ -336,7 +373,7 @@ def run_trials_v2(state, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, ga
     for trial in range(n_trials):
         new_draws, a, b, c, counter = sample_start_v2(a, b, c, counter, side, x, v)
         draws += new_draws
-        p, dt = _next_event(x, v, -1)
+        p, dt = _first_event(x, v)
         if p < 0:
             _count_flew_apart(counts, collision_hist)
             continue
