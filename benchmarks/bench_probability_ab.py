@@ -17,10 +17,11 @@ are medians over rounds of
 and the ratios this tree / baseline (of trials/s, median of per-round ratios), plus, for each tree, two workers
 against one. The command each run uses is printed once; on a quiet machine re-run this script as it is.
 
-``--phases``: where one serial verified run's time goes, each tree in a fresh process (interleaved, medians):
+``--phases``: where one serial verified run's wall time goes, each tree in a fresh process (interleaved, medians):
 the interpreter's start, the imports of the command, the kernels' load from the cache (a first small chunk with
-candidates), the trials (the chunks' kernels and their bookkeeping, verification excluded), the verification,
-and the result's tables; CPU seconds of the process.
+candidates), the trial loop's kernel, the chunks' Python (candidate rows, merge), the verification's compiled
+double-double rung, its triple-double and mpmath climbs, the verdict rule's Python, the tables, and what is left
+(interpreter exit); the phases add up to the wall time. Also the CPU seconds and the candidates.
 """
 
 from __future__ import annotations
@@ -40,8 +41,8 @@ HERE = Path(__file__).resolve().parents[1]
 POINT = ("--r", "0.1", "--eta", "0.05")
 
 
-def command(trials: str, workers: int, mode: str) -> list[str]:
-    extra = ["--no-verify"] if mode == "no-verify" else []
+def command(trials: str, workers: int, mode: str, extra: tuple = ()) -> list[str]:
+    extra = (["--no-verify"] if mode == "no-verify" else []) + list(extra)
     return [sys.executable, "-m", "collapsecli", "probability", *POINT, "--trials", trials, "--workers",
             str(workers), "-q", "--format", "csv", *extra]
 
@@ -53,10 +54,13 @@ def environment(tree: Path) -> dict:
 
 
 def timed(argv: list[str], env: dict) -> tuple[float, float, str]:
-    """(wall s, cpu s, stdout) of one whole process."""
+    """(wall s, cpu s, stdout) of one whole process. It runs in the temporary folder: ``python -m`` puts the
+    working folder first on ``sys.path``, ahead of ``PYTHONPATH``, so run from inside a tree every process would
+    import that tree whatever ``PYTHONPATH`` says."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
-    run = subprocess.run(argv, env=env, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    run = subprocess.run(argv, env=env, capture_output=True, text=True, stdin=subprocess.DEVNULL,
+                         cwd=tempfile.gettempdir())
     wall = time.perf_counter() - started
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if run.returncode != 0:
@@ -70,39 +74,73 @@ import json, sys, time
 t0 = time.perf_counter()
 import collapsecli.cli.probability  # the command's own imports (typer, rich, io) and the core's
 from collapsecli.core import monte_carlo as mc
+from collapsecli.core.monte_carlo import chunks, verify as cv
 from collapsecli.core.params import CollisionParams
+from collapsecli.kernels import monte_carlo as mk, verify as kv
 t1 = time.perf_counter()
 point = CollisionParams(0.1, 0.05, 1.5)
 mc.run_chunk(mc.ChunkSpec(params=point, recipe=mc.TrialRecipe(), seed=0, chunk=0, chunk_size=3000, n_trials=3000,
                           capacity=None, verify=mc.VerifyPlan()))  # ~5 candidates: loads the verification rung too
 t2 = time.perf_counter()
+spent = {}
+def timed(module, name, phase):  # wall seconds of every call of module.name, added to spent[phase]
+    function = getattr(module, name, None)
+    if function is None:
+        return
+    def wrapper(*args, **kwargs):
+        started = time.perf_counter()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            spent[phase] = spent.get(phase, 0.0) + time.perf_counter() - started
+    setattr(module, name, wrapper)
+for name in ("run_trials", "run_trials_v2"):
+    timed(mk, name, "trial loop (kernel)")
+timed(kv, "verify_rows", "dd rung (kernel)")
+timed(cv, "measure_td", "td climbs")
+timed(cv, "measure_mp", "mpmath climbs")
 result = mc.estimate_probabilities(mc.ProbabilityRun(points=(point,), trials=int(float(sys.argv[1])), seed=0))
 t3 = time.perf_counter()
-result.tables()
+tables = result.tables()
+{name: tables[name] for name in tables}  # every table formed (as --out writes them)
 t4 = time.perf_counter()
-print(json.dumps({"imports": t1 - t0, "kernel load": t2 - t1, "trials": result.seconds - result.verify_seconds,
-                  "verification": result.verify_seconds, "tables": t4 - t3, "cpu": time.process_time()}))
+loop, verification = spent.get("trial loop (kernel)", 0.0), result.verify_seconds
+climbs = sum(spent.get(k, 0.0) for k in ("dd rung (kernel)", "td climbs", "mpmath climbs"))
+print(json.dumps({"imports": t1 - t0, "kernel load": t2 - t1, **spent,
+                  "chunks, merge (Python)": (t3 - t2) - loop - verification,
+                  "verdict rule (Python)": verification - climbs, "tables": t4 - t3,
+                  "candidates": sum(len(p.verifications) for p in result.points), "cpu": time.process_time(),
+                  "measured": t4 - t0}))
 """
+#: The phases in the order of the report (the climbs are part of the verification).
+PHASE_KEYS = ("interpreter", "imports", "kernel load", "trial loop (kernel)", "chunks, merge (Python)",
+              "dd rung (kernel)", "td climbs", "mpmath climbs", "verdict rule (Python)", "tables", "exit, other",
+              "wall")
 
 
 def phases(trees: dict, trials: str, rounds: int) -> None:
-    """The ``--phases`` report (see the module docstring)."""
+    """The ``--phases`` report (see the module docstring): wall seconds per phase, adding up to the process's."""
     import json
 
     found: dict = {}
     for _ in range(rounds):
         for name, tree in trees.items():
             env = environment(tree)
-            found.setdefault((name, "interpreter"), []).append(timed([sys.executable, "-c", "pass"], env)[0])
-            for key, value in json.loads(timed([sys.executable, "-c", _PHASES, trials], env)[2]).items():
+            start = timed([sys.executable, "-c", "pass"], env)[0]
+            wall, _, out = timed([sys.executable, "-c", _PHASES, trials], env)
+            values = {"interpreter": start, **json.loads(out), "wall": wall}
+            values["exit, other"] = wall - start - values.pop("measured")
+            for key, value in values.items():
                 found.setdefault((name, key), []).append(value)
-    keys = ("interpreter", "imports", "kernel load", "trials", "verification", "tables", "cpu")
-    print(f"# phases of one serial verified run of {trials} trials at (0.1, 0.05), seconds, medians of {rounds}")
-    print(f"{'phase':14s}" + "".join(f"{name:>12s}" for name in trees) + f"{'ns/trial':>12s}" * len(trees))
-    for key in keys:
-        values = [statistics.median(found[(name, key)]) for name in trees]
-        print(f"{key:14s}" + "".join(f"{v:12.3f}" for v in values)
-              + "".join(f"{1e9 * v / float(trials):12.0f}" for v in values))
+    print(f"# phases of one serial verified run of {trials} trials at (0.1, 0.05), wall seconds, medians of "
+          f"{rounds} (load {os.getloadavg()[0]:.2f})")
+    print(f"{'phase':24s}" + "".join(f"{name:>10s}" for name in trees) + "".join(f"{name + ' ns/trial':>18s}"
+                                                                               for name in trees))
+    for key in (*PHASE_KEYS, "cpu", "candidates"):
+        values = [statistics.median(found.get((name, key), [0.0])) for name in trees]
+        per_trial = "".join(f"{1e9 * v / float(trials):18.0f}" for v in values) if key != "candidates" else ""
+        print(f"{key:24s}" + "".join(f"{v:10.3f}" if key != "candidates" else f"{v:10.0f}" for v in values)
+              + per_trial)
 
 
 def main() -> None:
@@ -113,6 +151,8 @@ def main() -> None:
     parser.add_argument("--workers", default="1,2")
     parser.add_argument("--modes", default="verified,no-verify")
     parser.add_argument("--phases", action="store_true", help="the phases of one serial run instead")
+    parser.add_argument("--stream", default="disks2d/1", help="the baseline's random stream, replayed by this tree "
+                        "(with --stream) when the counts of the default streams differ ('' to skip)")
     args = parser.parse_args()
     trees = {"this": HERE, "baseline": args.baseline.resolve()}
     if args.phases:
@@ -157,9 +197,17 @@ def main() -> None:
                 one, two = runs[(name, workers[0], mode)], runs[(name, workers[1], mode)]
                 print(f"{name:9s} {mode:10s} {workers[1]} workers / {workers[0]}: "
                       f"{med([a[0] / b[0] for a, b in zip(one, two)]):.2f}x (wall)")
-    for mode in modes:  # the counts must not depend on the tree's speed work
-        same = outputs[("this", mode)] == outputs[("baseline", mode)] and len(outputs[("this", mode)]) == 1
-        print(f"# {mode}: probability.csv identical across trees, workers and rounds: {same}")
+    for mode in modes:  # the counts must not depend on the workers or the round
+        for name in trees:
+            print(f"# {mode}: {name}'s probability.csv identical across workers and rounds: "
+                  f"{len(outputs[(name, mode)]) == 1}")
+        same = outputs[("this", mode)] == outputs[("baseline", mode)]
+        if not same and args.stream:  # this tree's default stream differs: replay the baseline's, once
+            _, _, out = timed(command(args.trials, workers[0], mode, ("--stream", args.stream)), environment(HERE))
+            same = {out} == outputs[("baseline", mode)]
+            print(f"# {mode}: this tree with --stream {args.stream} gives the baseline's probability.csv: {same}")
+        else:
+            print(f"# {mode}: probability.csv identical across trees: {same}")
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from typing import Annotated, Optional
 import typer
 
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption,
-                                    count_value, run_command, seed_value, write_json_file)
+                                    count_value, dimension_value, run_command, seed_value, write_json_file)
 from collapsecli.core import precision
 from collapsecli.core import three_body as tb
 from collapsecli.core import three_body3d as tb3
@@ -181,14 +181,6 @@ def _scene(params, theta, gap, off_mode, scene_file, seed, trial, chunk_size, nu
     return tb.eigenmode_scene(params, DEFAULT_THETA if theta is None else theta,
                               gap=tb.EIGENMODE_GAP if gap is None else gap,
                               off_mode=0.0 if off_mode is None else off_mode)
-
-
-def dimension_value(dim) -> int:
-    """``--dim`` as 2 or 3, or :class:`ParameterError` naming the option."""
-    text = str(dim).strip().lower().removesuffix("d")
-    if text not in ("2", "3"):
-        raise ParameterError("dim", dim, "2 (disks) or 3 (spheres)")
-    return int(text)
 
 
 def _scene3d(params, theta, gap, out_of_plane, scene_file, seed, trial, chunk_size, nu) -> tb3.Scene3D:
