@@ -39,6 +39,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parents[1]
 POINT = ("--r", "0.1", "--eta", "0.05")
+#: Trials of the untimed run that fills a tree's kernel cache: enough for candidates that climb to triple-double
+#: (~1 in 1e5 trials) and mpmath, so that no kernel compiles inside a timed run.
+WARM_UP_TRIALS = "3e5"
 
 
 def command(trials: str, workers: int, mode: str, extra: tuple = ()) -> list[str]:
@@ -79,8 +82,10 @@ from collapsecli.core.params import CollisionParams
 from collapsecli.kernels import monte_carlo as mk, verify as kv
 t1 = time.perf_counter()
 point = CollisionParams(0.1, 0.05, 1.5)
-mc.run_chunk(mc.ChunkSpec(params=point, recipe=mc.TrialRecipe(), seed=0, chunk=0, chunk_size=3000, n_trials=3000,
-                          capacity=None, verify=mc.VerifyPlan()))  # ~5 candidates: loads the verification rung too
+first = mc.run_chunk(mc.ChunkSpec(params=point, recipe=mc.TrialRecipe(), seed=0, chunk=0, chunk_size=3000,
+                                  n_trials=3000, capacity=None, verify=mc.VerifyPlan()))  # ~5 candidates: dd rung
+start = mc.trial_initial_condition(0, point, first.candidates[0].trial, chunk_size=3000)
+cv.measure_td(point, cv.candidate_row(start.x, start.v, start.w), 1e-40, 20_000)  # the triple-double climb's kernel
 t2 = time.perf_counter()
 spent = {}
 def timed(module, name, phase):  # wall seconds of every call of module.name, added to spent[phase]
@@ -156,8 +161,8 @@ def main() -> None:
     args = parser.parse_args()
     trees = {"this": HERE, "baseline": args.baseline.resolve()}
     if args.phases:
-        for tree in trees.values():  # fill each tree's kernel cache, untimed
-            timed(command("1000", 1, "verified"), environment(tree))
+        for tree in trees.values():  # fill each tree's kernel cache, untimed (3e5 trials: the climbs' kernels too)
+            timed(command(WARM_UP_TRIALS, 1, "verified"), environment(tree))
         phases(trees, args.trials, args.rounds)
         return
     workers = [int(w) for w in args.workers.split(",")]
@@ -168,8 +173,8 @@ def main() -> None:
     for w in workers:
         for mode in modes:
             print(f"#   PYTHONPATH=TREE NUMBA_CACHE_DIR=... {' '.join(command(args.trials, w, mode)[1:])}")
-    for name, tree in trees.items():  # fill each tree's kernel cache, untimed
-        timed(command("1000", 1, "verified"), environment(tree))
+    for name, tree in trees.items():  # fill each tree's kernel cache, untimed (the climbs' kernels too)
+        timed(command(WARM_UP_TRIALS, 1, "verified"), environment(tree))
     runs: dict = {}
     outputs: dict = {}
     for _ in range(args.rounds):

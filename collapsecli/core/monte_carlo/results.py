@@ -65,9 +65,14 @@ class PointTally:
         self.seconds += chunk.seconds
         self.verify_seconds += chunk.verify_seconds
         self.candidates.extend(chunk.candidates)
-        self.candidates.sort(key=lambda c: c.trial)
-        if capacity is not None:
+        if capacity is not None:  # bounded: sort now (else once, when read: a sort per chunk of every candidate
+            self.sort_candidates()  # so far costs ~0.5 s per 2e7 trials at the paper's point)
             del self.candidates[capacity:]
+
+    def sort_candidates(self) -> list:
+        """The kept candidates, sorted by trial number in place (chunks finish in any order); returns them."""
+        self.candidates.sort(key=lambda c: c.trial)
+        return self.candidates
         self.verifications.extend(chunk.verifications)
 
     def outcome(self, name: str) -> int:
@@ -214,7 +219,7 @@ def point_result(tally: PointTally, run, verifications: Sequence[Verification] =
         p=k / n if n else math.nan, p_low=low, p_high=high,
         mean_collisions=tally.total_collisions / n if n else math.nan,
         theta_hist=tally.theta_hist.copy(), collision_hist=tally.collision_hist.copy(),
-        candidates=tuple(tally.candidates), complete=tally.chunks_done == run.n_chunks,
+        candidates=tuple(tally.sort_candidates()), complete=tally.chunks_done == run.n_chunks,
     )
     if verifications:
         fields.update(_verified_fields(k, n, low, high, tally.candidates, verifications, undecided))
