@@ -68,12 +68,12 @@ class PointTally:
         if capacity is not None:  # bounded: sort now (else once, when read: a sort per chunk of every candidate
             self.sort_candidates()  # so far costs ~0.5 s per 2e7 trials at the paper's point)
             del self.candidates[capacity:]
+        self.verifications.extend(chunk.verifications)
 
     def sort_candidates(self) -> list:
         """The kept candidates, sorted by trial number in place (chunks finish in any order); returns them."""
         self.candidates.sort(key=lambda c: c.trial)
         return self.candidates
-        self.verifications.extend(chunk.verifications)
 
     def outcome(self, name: str) -> int:
         """Trials that ended with outcome ``name`` (one of :data:`~collapsecli.core.monte_carlo.chunks.OUTCOMES`)."""
