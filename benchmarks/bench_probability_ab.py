@@ -148,6 +148,19 @@ def phases(trees: dict, trials: str, rounds: int) -> None:
               + per_trial)
 
 
+def _same_columns(ours: set, theirs: set) -> bool:
+    """Whether two sets of probability.csv texts are one table each and agree on every column both have (a later
+    tree may add columns, e.g. undecided_trials after 0.2.0)."""
+    if len(ours) != 1 or len(theirs) != 1:
+        return False
+    tables = []
+    for text in (*ours, *theirs):
+        header, *rows = [line.split(",") for line in text.strip().splitlines()]
+        tables.append([dict(zip(header, row)) for row in rows])
+    (a, b), common = tables, set(tables[0][0]) & set(tables[1][0]) if tables[0] and tables[1] else set()
+    return len(a) == len(b) and bool(common) and all(x[k] == y[k] for x, y in zip(a, b) for k in common)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", required=True, type=Path, help="the other checkout (e.g. a v0.2.0 worktree)")
@@ -206,13 +219,15 @@ def main() -> None:
         for name in trees:
             print(f"# {mode}: {name}'s probability.csv identical across workers and rounds: "
                   f"{len(outputs[(name, mode)]) == 1}")
-        same = outputs[("this", mode)] == outputs[("baseline", mode)]
+        base = outputs[("baseline", mode)]
+        same = _same_columns(outputs[("this", mode)], base)
         if not same and args.stream:  # this tree's default stream differs: replay the baseline's, once
             _, _, out = timed(command(args.trials, workers[0], mode, ("--stream", args.stream)), environment(HERE))
-            same = {out} == outputs[("baseline", mode)]
-            print(f"# {mode}: this tree with --stream {args.stream} gives the baseline's probability.csv: {same}")
+            same = _same_columns({out}, base)
+            print(f"# {mode}: this tree with --stream {args.stream} gives the baseline's probability.csv (the "
+                  f"columns both have): {same}")
         else:
-            print(f"# {mode}: probability.csv identical across trees: {same}")
+            print(f"# {mode}: probability.csv identical across trees (the columns both have): {same}")
 
 
 if __name__ == "__main__":
