@@ -280,8 +280,8 @@ def trial_initial_condition(seed: int, params: CollisionParams | None = None, tr
 
     ``params`` supplies ``I`` (spin variance 1/I) and whether spins are drawn (not for eta = 1, so from the
     second trial of a chunk on the stream differs); r does not matter. Default: the paper's I = 1.5, rotating.
-    ``nu``, ``chunk_size`` and ``stream`` must be those of the run. Returns an :class:`InitialCondition`, which also unpacks
-    as ``x, v, w = ...``. Cost: replaying up to ``chunk_size`` draws of the trial's chunk (milliseconds).
+    ``nu``, ``chunk_size`` and ``stream`` must be those of the run. Returns an :class:`InitialCondition`, which
+    also unpacks as ``x, v, w = ...``. Cost: replaying up to ``chunk_size`` draws of the trial's chunk (milliseconds).
     """
     seed = parse_count("seed", seed, *SEED_RANGE)
     trial = parse_count("trial", trial, *TRIAL_RANGE)
@@ -316,7 +316,8 @@ def replay_command(seed: int, trial: int, params: CollisionParams, nu: float = D
     """The ``collapse three-body`` command that replays global trial ``trial`` of a probability run with root
     seed ``seed`` at ``params`` (r, eta, I), placement density ``nu``, ``chunk_size`` trials per stream, the random
     ``stream`` (written as ``--stream`` when given; three-body's default is :data:`STREAM`), and the same stop
-    rules (``gap_threshold``, ``max_collisions``): the same initial condition, run by the same float64 engine. Every option is written out, defaults included, so the line stays right if a default changes."""
+    rules (``gap_threshold``, ``max_collisions``): the same initial condition, run by the same float64 engine.
+    Every option is written out, defaults included, so the line stays right if a default changes."""
     trial = parse_count("trial", trial, *TRIAL_RANGE)
     if not isinstance(params, CollisionParams):  # before the cache: an unhashable argument gets this error too
         raise ParameterError("params", params, "a CollisionParams")
