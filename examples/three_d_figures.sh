@@ -34,13 +34,14 @@ fi
 # the same grid, seed and chunks for spheres and disks (--resume: a re-run reuses every finished chunk)
 grid="--r $r --eta $eta --trials $trials --chunk-size $chunk --seed 0 --resume"
 $COLLAPSE probability --dim 3 $grid --out "$out/p3d"
-$COLLAPSE probability --I 1.5 $grid --out "$out/p2d"
-$COLLAPSE probability --I 0.5 $grid --out "$out/p2d_disk"
+# disks on collapse 0.2.0's random stream, the one docs/three_d.md's table was computed on (same law as the default)
+$COLLAPSE probability --I 1.5 $grid --stream disks2d/1 --out "$out/p2d"
+$COLLAPSE probability --I 0.5 $grid --stream disks2d/1 --out "$out/p2d_disk"
 
 # Fig. 5's twin: spheres at r = 0.1, 0.2, 0.3 (eta = 0.2, as in Fig. 5), and the paper's disks at the same points
 hist="--r $theta_r --eta $theta_eta --trials $theta_trials --chunk-size $chunk --seed 0 --resume"
 $COLLAPSE probability --dim 3 $hist --out "$out/theta3d"
-$COLLAPSE probability --I 1.5 $hist --out "$out/theta2d"
+$COLLAPSE probability --I 1.5 $hist --stream disks2d/1 --out "$out/theta2d"
 
 # inside the strip where the out-of-plane pair dominates |u| (docs/three_d.md, "Linear theory"): r = 0.02, eta = -0.15
 $COLLAPSE probability --dim 3 --r 0.02 --eta -0.15 --trials "$trials" --chunk-size "$chunk" --seed 0 --resume --out "$out/strip3d"

@@ -122,7 +122,9 @@ def test_spheres_against_disks_grid_point(tmp_path):
     shown (counts are exact for a given seed and chunk size)."""
     row = next(line for line in _section("Spheres against disks").splitlines() if line.startswith("| 0.1 | 0.5 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    for dim_args, p_cell, verified_cell in (("--dim 3", cells[2], cells[3]), ("--I 1.5", cells[4], cells[5])):
+    # the disks' columns were drawn on collapse 0.2.0's stream (the section says so)
+    for dim_args, p_cell, verified_cell in (("--dim 3", cells[2], cells[3]),
+                                            ("--I 1.5 --stream disks2d/1", cells[4], cells[5])):
         run = _run(f"collapse probability {dim_args} --r 0.1 --eta 0.5 --trials 1e6 --chunk-size 1e5 --seed 0 "
                    "--out out -q", tmp_path)
         assert run.returncode == 0, run.stderr[-2000:]
