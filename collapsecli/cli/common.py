@@ -57,15 +57,6 @@ QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No summary or 
 VerboseOption = Annotated[bool, typer.Option("--verbose", "-v", help="More detail on stderr.")]
 
 
-def dimension_value(dim) -> int:
-    """``--dim`` as 2 or 3, or :class:`ParameterError` naming the option (here, not in the three-body command,
-    so that ``probability`` does not import that command's modules: ~0.2 s of its start)."""
-    text = str(dim).strip().lower().removesuffix("d")
-    if text not in ("2", "3"):
-        raise ParameterError("dim", dim, "2 (disks) or 3 (spheres)")
-    return int(text)
-
-
 def count_value(value, name: str, lo: int = 1, hi: int | None = None) -> int | None:
     """The one parser of whole-number options (counts, seeds, trial numbers) in every command: ``100000``,
     ``1e5`` and ``1.0e5`` are the same count; a value outside ``lo..hi`` (or no whole number) is exit 2 naming the
@@ -529,8 +520,9 @@ DEFAULT_INERTIA = {2: "1.5", 3: "sphere"}
 
 
 def dim_value(text) -> int:
-    """``--dim`` as the integer 2 or 3, or :class:`ParameterError` naming ``dim``."""
-    value = str(text).strip()
+    """``--dim`` as the integer 2 or 3 (``2d``/``3D`` accepted), or :class:`ParameterError` naming ``dim``. It
+    lives here, not in a command's module, so that a command parses it without importing another's (~0.2 s)."""
+    value = str(text).strip().lower().removesuffix("d")
     if value not in ("2", "3"):
         raise ParameterError("dim", text, "2 or 3")
     return int(value)

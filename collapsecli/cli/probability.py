@@ -16,7 +16,7 @@ from typing import Annotated, Optional
 import typer
 
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption,
-                                    OptionConflict, count_value, dimension_value, parse_values, refuse_typed,
+                                    OptionConflict, count_value, dim_value, parse_values, refuse_typed,
                                     run_command)
 from collapsecli.core import monte_carlo as mc
 from collapsecli.core.backend import (DEFAULT_CONNECT_TIMEOUT, MAX_CONNECT_TIMEOUT, MAX_WORKERS,
@@ -128,7 +128,7 @@ def probability_command(
     verbose: VerboseOption = False,
 ):
     # Every option is checked against its documented range here, before anything runs or is written.
-    dim = dimension_value(dim)
+    dim = dim_value(dim)
     if dim == 3:
         from collapsecli.core.trials3d import TrialRecipe3D
 

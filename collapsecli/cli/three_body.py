@@ -15,7 +15,7 @@ from typing import Annotated, Optional
 import typer
 
 from collapsecli.cli.common import (FormatOption, OutOption, OutputFormat, QuietOption, Session, VerboseOption,
-                                    count_value, dimension_value, run_command, seed_value, write_json_file)
+                                    count_value, dim_value, run_command, seed_value, write_json_file)
 from collapsecli.core import precision
 from collapsecli.core import three_body as tb
 from collapsecli.core import three_body3d as tb3
@@ -123,7 +123,7 @@ def three_body_command(
     quiet: QuietOption = False,
     verbose: VerboseOption = False,
 ):
-    dim = dimension_value(dim)
+    dim = dim_value(dim)
     params = CollisionParams(r, eta, inertia if inertia is not None else ("sphere" if dim == 3 else "1.5"))
     chosen_digits, gap_threshold, climb = precision.resolve_ladder(digits, gap_threshold)
     max_collisions = count_value(max_collisions, "max-collisions", *tb.MAX_COLLISIONS_RANGE)
