@@ -63,6 +63,41 @@ def _run(engine, chunks):
     return engine
 
 
+def _exact_discriminant(dx, dv):
+    """b^2 - |dv|^2 (|dx|^2 - 4) of the float64 data in exact rational arithmetic."""
+    from fractions import Fraction
+    x, v = [Fraction(a) for a in dx], [Fraction(a) for a in dv]
+    b = sum(p * q for p, q in zip(x, v))
+    return b * b - sum(q * q for q in v) * (sum(p * p for p in x) - 4)
+
+
+def test_cheap_miss_test_never_rejects_a_hit(rng):
+    """The engine's cheap miss test (:func:`k3._surely_missing`) against the exact discriminant of the float data:
+    it may reject only pairs whose exact D < 0, including near grazes (impact parameter 2 (1 + delta), |delta| down to
+    1e-16, where the naive D is all round-off); and it catches most ordinary misses (else it would be useless)."""
+    rejected = misses = 0
+    for k in range(4000):
+        dv = rng.normal(size=3) * 10.0 ** rng.uniform(-3, 3)
+        if k % 2:  # a near graze: start far behind, offset sideways by 2 (1 + delta)
+            u = dv / np.linalg.norm(dv)
+            side = np.cross(u, rng.normal(size=3))
+            side /= np.linalg.norm(side)
+            delta = rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(-16, -1)
+            dx = -u * rng.uniform(2.5, 6.0) + 2.0 * (1.0 + delta) * side
+        else:
+            dx = rng.uniform(-6.0, 6.0, size=3)
+        b = float(dx @ dv)
+        if b >= 0.0 or dx @ dx <= 4.0:
+            continue
+        exact = _exact_discriminant(dx, dv)
+        surely = k3._surely_missing(b, float(dx @ dx), float(dv @ dv))
+        if surely:
+            assert exact < 0, (dx, dv)
+            rejected += 1
+        misses += exact < 0
+    assert rejected > 0.5 * misses
+
+
 def test_chunking_and_checkpoint_are_bit_for_bit(tmp_path):
     """One call or many, or a checkpoint in between: the same arrays bit for bit (rotating, inelastic, cooling
     with power-of-two rescaling)."""

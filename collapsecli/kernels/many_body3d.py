@@ -136,6 +136,25 @@ def _crossing(i, now, P, Q, s):
     Q[i, Q_XD] = d
 
 
+#: Cheap miss test of :func:`_surely_missing`: relative margin on the naive discriminant (2^-44 = 256 eps).
+MISS_MARGIN = 2.0 ** -44
+
+
+@kernel(inline="always")
+def _surely_missing(b, r2, v2):
+    """True if an approaching pair (``b = dx.dv < 0``, ``r2 = |dx|^2``, ``v2 = |dv|^2``, all naive float64) surely
+    misses: the naive discriminant ``D = b^2 - v2 (r2 - 4)`` is below ``-MISS_MARGIN v2 (r2 + 4)``.
+
+    Most approaching pairs of the 27 cells miss, and :func:`collision_time3d` judges every miss with its compensated
+    discriminant (a miss is below ``GRAZE_FRACTION b^2``). Rounding of ``b`` (3 terms, |b| <= sqrt(r2 v2)), ``r2``,
+    ``v2`` and the products leaves the naive D within ~16 eps v2 (r2 + 4) of the exact one, so a naive D below
+    -256 eps v2 (r2 + 4) means an exact D < 0, whose compensated value is negative too: :func:`collision_time3d`
+    would return inf. Skipping those pairs changes no prediction (the O(N^2) twin, which has no such test, checks
+    it). A non-finite D compares False: such pairs go to :func:`collision_time3d` as before.
+    """
+    return b * b - v2 * (r2 - 4.0) < -MISS_MARGIN * (v2 * (r2 + 4.0))
+
+
 @kernel(inline="always")
 def _scan_cell(i, c, ox, oy, oz, now, xi, yi, zi, vxi, vyi, vzi, P, head, Q, best, partner):
     """Earliest collision of sphere i (at ``xi, yi, zi`` at ``now``) with the spheres of cell ``c`` (offset o)."""
@@ -146,10 +165,15 @@ def _scan_cell(i, c, ox, oy, oz, now, xi, yi, zi, vxi, vyi, vzi, P, head, Q, bes
             dx = (P[k, P_XL] + P[k, P_VX] * dtk - xi) + ox
             dy = (P[k, P_YL] + P[k, P_VY] * dtk - yi) + oy
             dz = (P[k, P_ZL] + P[k, P_VZ] * dtk - zi) + oz
-            t = collision_time3d(dx, dy, dz, P[k, P_VX] - vxi, P[k, P_VY] - vyi, P[k, P_VZ] - vzi)
-            if t < best:
-                best = t
-                partner = k
+            dvx = P[k, P_VX] - vxi
+            dvy = P[k, P_VY] - vyi
+            dvz = P[k, P_VZ] - vzi
+            b = dx * dvx + dy * dvy + dz * dvz
+            if b < 0.0 and not _surely_missing(b, dx * dx + dy * dy + dz * dz, dvx * dvx + dvy * dvy + dvz * dvz):
+                t = collision_time3d(dx, dy, dz, dvx, dvy, dvz)
+                if t < best:
+                    best = t
+                    partner = k
         k = Q[k, Q_NXT]
     return best, partner
 
