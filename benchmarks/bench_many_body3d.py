@@ -8,7 +8,7 @@ Section 1 interleaves the two engines chunk by chunk (2D, 3D, 2D, 3D, ...; CPU s
 loaded machine slows both alike) and reports the medians and their ratio (target >= 0.5x). Both are elastic and
 smooth (eta = 1), 2D at its default area fraction 0.22, 3D at its default volume fraction 0.2; the compile is
 excluded (a warm-up chunk first). Section 2 gives the CPU microseconds per collision at growing N (each run in a
-fresh subprocess, so ``ru_maxrss`` is that run's peak resident memory) against the log N ratio of the calendar
+fresh subprocess; its peak resident memory is its own ``VmHWM``) against the log N ratio of the calendar
 queue's ideal O(1) cost plus cell misses; one process at a time (the machine's 2 cores are shared).
 """
 
@@ -59,7 +59,21 @@ def one_size(n: int, collisions_per_sphere: float) -> dict:
     assert eng.run_chunk(todo, 10 ** 13, 1e-300) == 0
     cpu = time.process_time() - t1
     return {"n": n, "collisions": eng.collisions - c0, "us_per_collision": 1e6 * cpu / (eng.collisions - c0),
-            "setup_cpu_s": build, "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+            "setup_cpu_s": build, "peak_rss_mib": peak_rss_mib()}
+
+
+def peak_rss_mib() -> float:
+    """This process's peak resident memory (MiB): ``VmHWM`` of ``/proc/self/status`` (Linux; it starts afresh at
+    exec), else ``ru_maxrss``, which Linux carries over from the forking parent (so a child of this benchmark would
+    report the parent's larger peak of section 1)."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def main() -> None:

@@ -110,6 +110,28 @@ def prefetch_cells(head, m, cx, cy, cz):
 
 
 # ---------------------------------------------------------------------------------------------------- predict --
+#: Cells per side from which :func:`prefetch_block` runs: 32^3 cell heads are 256 KiB (a quarter of a 1 MiB L2),
+#: below that the spheres' rows stay cached (N = 4096 at nu = 0.2 has 22^3 cells) and the hints only cost time.
+PREFETCH_MIN_SIDE = 32
+
+
+@kernel(inline="always")
+def prefetch_block(m, cx, cy, cz, P, Q, head):
+    """Ask for the rows of the first sphere of each of the 27 cells around (cx, cy, cz) (its P row, both cache
+    lines, and its cell-list link) before the scan walks them: the scan's misses then overlap instead of following
+    one another. A hint only: no value changes."""
+    for c in range(-1, 2):
+        gz = wrap_cell(cz + c, m)
+        for b in range(-1, 2):
+            gy = wrap_cell(cy + b, m)
+            for a in range(-1, 2):
+                k = head[_cell(m, wrap_cell(cx + a, m), gy, gz)]
+                if k >= 0:
+                    prefetch(P, P_COLUMNS * k)
+                    prefetch(P, P_COLUMNS * k + P_TP)
+                    prefetch(Q, Q_COLUMNS * k + Q_NXT)
+
+
 @kernel(inline="always")
 def _axis_crossing(xl, v, s):
     """Time to leave ``[0, s)`` along one axis (``inf`` at rest) and whether the exit is downwards (1) or up (0)."""
@@ -649,6 +671,12 @@ def _run_chunk3d_loop(counters, clock, rule, limits, grid, spheres, queue, ring)
             kept = P[i, P_CT]
         # ---- the shared tail (one call site per inlined body): predict and queue, then the resolution guard
         for attempt in range(2):
+            if full and m >= PREFETCH_MIN_SIDE and attempt == 0:
+                for q in range(2):
+                    d = i if q == 0 else j
+                    if d < 0:
+                        break
+                    prefetch_block(m, Q[d, Q_CX], Q[d, Q_CY], Q[d, Q_CZ], P, Q, head)
             for q in range(2):
                 d = i if q == 0 else j
                 if d < 0:
