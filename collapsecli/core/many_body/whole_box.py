@@ -13,13 +13,19 @@ so no verdict rests on an isolation assumption.
   so that a cold gas has unit speeds; times are multiplied by it), and converted back at the end.
 - The verdict: ``real`` when the criterion gap of the cascade's collisions (those with a criterion gap below
   CASCADE_GAP: the ordinary collisions of the gas elsewhere are not the cascade's) reaches ``verify_gap`` with a
-  settled tail (:class:`~collapsecli.core.many_body.verify.DepthWatch`, as the isolated runs); ``false_alarm``
+  settled tail (:class:`~collapsecli.core.many_body.verify.DepthWatch`, as the isolated runs), or when it reaches
+  the double-double floor (DD_GAP_LIMIT = 1e-28, 19 decades below RESOLVED_GAP) without stalling - its collisions
+  per decade over the last SETTLE_DECADES decades do not grow (:meth:`DepthWatch.floor_rate`, the settling test
+  made one-sided): a cascade that will open again must first stall, so a steady or accelerating descent through
+  every decade the arithmetic resolves is the collapse going on (DESIGN.md section 4: "real: the collapse goes
+  on"); ``false_alarm``
   once the cascade is **resolved again**: past the float64 trigger's time, no pair of a *watched* disk (the cascade
   and every disk that made a deep collision, criterion gap below RESOLVED_GAP) and a neighbour is closer than
   RESOLVED_GAP on a colliding course (checked by the kernel before every event); ``undecided`` only from an
   explicit cap:
-  the collisions of the whole box (``max_collisions``), the double-double floor reached unsettled ('deep': then the
-  isolated cluster climbs to mpmath, counted only if isolated, margin >= 1), or lost precision.
+  the collisions of the whole box (``max_collisions``), the double-double floor reached stalling or a
+  ``verify_gap`` below it ('deep': then the isolated cluster climbs to mpmath, counted only if isolated, margin
+  >= 1), or lost precision.
 - The splice: after a false alarm the run continues from this resolved double-double state rounded once to
   float64 (:attr:`BoxRun.state`), not from the float64 trajectory that could not resolve the cascade.
 - Cost (stated, not asserted): per collision a scan of the n per-disk predictions (O(n), ~1 ns per disk) and
@@ -40,6 +46,7 @@ import numpy as np
 
 from collapsecli.core import double_double as cdd
 from collapsecli.core.many_body.analysis import CASCADE_GAP
+from collapsecli.core.many_body.kinetic import enskog_collision_frequency
 from collapsecli.core.many_body.scene import ManyBodyState
 from collapsecli.core.params import CollisionParams
 from collapsecli.core.precision import DD_GAP_LIMIT
@@ -54,6 +61,10 @@ EVENTS_PER_CHUNK = 4096
 EVENTS_PER_COLLISION = 1000
 #: Default cap on the whole box's collisions per trigger (a work cap; the verdict never depends on the clock).
 DEFAULT_BOX_MAX_COLLISIONS = 200_000
+#: At the floor: the pairs of the cascade's collisions of the last this many decades reached are the ones whose
+#: normal relative speed decides whether the cascade could open on its own (half of SETTLE_DECADES: the newer half
+#: of the settling test).
+FLOOR_DECADES = 3
 #: Digits at which the start is formed before rounding to double-double.
 START_DIGITS = 40
 #: The smallest number of cells per side of the whole-box engine (minimum images of neighbouring cells are then
@@ -69,13 +80,19 @@ class BoxTooSmall(ValueError):
 class BoxRun:
     """Outcome of :func:`run_box`.
 
-    status: 'settled' (real), 'resolved' (false alarm), 'deep' (the double-double floor reached unsettled),
+    status: 'settled' (real), 'floor' (real: the double-double floor reached, the cascade not stalling,
+    :meth:`~collapsecli.core.many_body.verify.DepthWatch.floor_rate`), 'resolved' (false alarm), 'deep' (the
+    floor reached stalling, or a --verify-gap below it),
     'max_collisions', 'max_events' (the work caps), 'precision_lost' or 'flew_apart' (no disk has an event: a
     frozen box);
     gaps, pairs, times: every collision's criterion gap, pair (i < j, box indices) and physical time since the
     start; cascade_gaps: the criterion gaps fed to the depth test (below CASCADE_GAP); min_gap: their smallest;
     state: the final state (physical units, float64-rounded: the splice); worst_contact: largest |contact excess|;
-    counts: events, crossings, stale predictions; watched: how many disks were watched.
+    counts: events, crossings, stale predictions; watched: how many disks were watched;
+    normal_speeds: for 'floor', the largest |(v_j - v_i).n| (physical units) over the pairs of the last tested
+    decades, at the start and at the floor (the decay of the cascade's relative motion); opening_time: the time
+    those pairs need to open to RESOLVED_GAP at that speed; free_time: the gas's mean free time at the floor
+    (:func:`mean_free_time`); steady: the descent did not stall (:meth:`DepthWatch.floor_rate`).
     """
 
     status: str
@@ -89,6 +106,10 @@ class BoxRun:
     per_decade: float = math.nan
     counts: dict = field(default_factory=dict)
     watched: int = 0
+    normal_speeds: tuple = ()
+    opening_time: float = math.nan
+    free_time: float = math.nan
+    steady: bool = False
 
 
 def _power_of_two(value: float) -> float:
@@ -163,6 +184,21 @@ class _Box:
                                       self.cell, self.head, self.nxt, watched, self.clock[0], self.clock[1],
                                       resolve_gap))
 
+    def largest_normal_speed(self, pairs: list) -> float:
+        """The largest normal relative speed |(v_j - v_i).n| (physical units) over ``pairs`` (box indices) at the
+        clock; velocity differences formed from both words (the cascade's speeds fall far below the disks')."""
+        xy = np.empty((self.n, 2))
+        lo = np.empty((self.n, 2))
+        kbox.positions_at(self.x, self.x_lo, self.tk, self.tk_lo, self.v, self.v_lo, self.clock[0], self.clock[1],
+                          xy, lo)
+        best = 0.0
+        for i, j in pairs:
+            d = (xy[j] - xy[i]) + (lo[j] - lo[i])
+            d -= self.box * np.round(d / self.box)
+            dv = (self.v[j] - self.v[i]) + (self.v_lo[j] - self.v_lo[i])
+            best = max(best, abs(float(np.dot(dv, d))) / float(np.hypot(*d)))
+        return best * self.scale  # the double-double velocities are the physical ones divided by scale
+
     def physical_time(self) -> float:
         """Physical time since the start of the run (the clock times the scale's inverse)."""
         return (self.clock[0] + self.clock[1]) / self.scale
@@ -181,6 +217,25 @@ class _Box:
         return ManyBodyState(x=xy[0], y=xy[1], vx=(self.v[:, 0] + self.v_lo[:, 0]) * sc,
                              vy=(self.v[:, 1] + self.v_lo[:, 1]) * sc, omega=(self.w + self.w_lo) * sc,
                              box=self.box, time=self.time0 + self.physical_time())
+
+
+def mean_free_time(state: ManyBodyState) -> float:
+    """The mean free time of the gas ``state`` (physical units): the inverse Enskog collision frequency at its area
+    fraction and translational temperature ``sum |v|^2 / (2 N)``."""
+    temperature = float(np.mean(np.asarray(state.vx) ** 2 + np.asarray(state.vy) ** 2)) / 2.0
+    frequency = enskog_collision_frequency(state.nu, temperature)
+    return 1.0 / frequency if frequency > 0.0 else math.inf
+
+
+def _largest_normal_speed(state: ManyBodyState, pairs: list) -> float:
+    """:meth:`_Box.largest_normal_speed` of a float64 state (minimum images)."""
+    best = 0.0
+    for i, j in pairs:
+        d = np.array([state.x[j] - state.x[i], state.y[j] - state.y[i]])
+        d -= state.box * np.round(d / state.box)
+        dv = np.array([state.vx[j] - state.vx[i], state.vy[j] - state.vy[i]])
+        best = max(best, abs(float(np.dot(dv, d))) / float(np.hypot(*d)))
+    return best
 
 
 def run_box(state: ManyBodyState, anchor: int, params: CollisionParams, *, cascade: list, verify_gap: float,
@@ -210,6 +265,25 @@ def run_box(state: ManyBodyState, anchor: int, params: CollisionParams, *, casca
                       counts={"events": int(c[0]), "crossings": int(c[1]), "stale": int(c[2])},
                       watched=int(watched.sum()), **kw)
 
+    def at_floor():
+        # the double-double floor reached unsettled: 'floor' (real) if the requested depth lies within it and the
+        # cascade is not stalling (DepthWatch.floor_rate), else 'deep' (the isolated cluster climbs to mpmath)
+        if verify_gap < DD_GAP_LIMIT:
+            return ended("deep")
+        steady = watch.floor_rate() is not None
+        # the pairs of the collisions of the last FLOOR_DECADES decades reached
+        last_decade = max(watch.passages)
+        since = fed_at[watch.passages.get(last_decade - FLOOR_DECADES, 0)]
+        last = sorted(set(pairs[since:]))
+        speeds = (_largest_normal_speed(state, last), box.largest_normal_speed(last))
+        opening = resolve_gap / speeds[1] if speeds[1] > 0.0 else math.inf
+        free = mean_free_time(box.state())
+        if steady or opening > free:
+            return ended("floor", settled_at=min(fed), per_decade=watch.rate, normal_speeds=speeds,
+                         opening_time=opening, free_time=free, steady=steady)
+        return ended("deep")
+
+    fed_at = []
     while len(gaps) < max_collisions:
         if box.counts[0] >= EVENTS_PER_COLLISION * max_collisions:
             return ended("max_events")
@@ -226,17 +300,18 @@ def run_box(state: ManyBodyState, anchor: int, params: CollisionParams, *, casca
             times.append(float(rec[3][k]) / box.scale)
             if g < CASCADE_GAP:
                 fed.append(g)
+                fed_at.append(len(gaps) - 1)
                 depth = watch.feed(g, len(fed) - 1)
                 if depth == "settled":
                     return ended("settled", settled_at=g, per_decade=watch.rate)
                 if depth == "deep":
-                    return ended("deep")
+                    return at_floor()
         if code == codes.PRECISION_LOST:
             return ended("precision_lost")
         if code == codes.FLEW_APART:
             return ended("flew_apart")
         if code == codes.COLLAPSED:
-            return ended("deep")
+            return at_floor()
         if code == kbox.RESOLVED:
             return ended("resolved")
     return ended(status)

@@ -102,6 +102,28 @@ class DepthWatch:
             return "settled"
         return "deep" if decade >= self.deep else None
 
+    def floor_rate(self) -> Optional[float]:
+        """At an arithmetic's floor: the collisions per decade of the last SETTLE_DECADES decades reached if the
+        cascade is **not stalling** - the newer half took at most as many collisions as the older one allows
+        (SETTLE_RTOL, SETTLE_SLACK: the settling test made one-sided) -, else None. A cascade that turns round
+        must stall first: its gap stops falling, so its collisions per decade grow without bound before it opens;
+        a steady or accelerating descent (fewer collisions per decade, as in a cascade that draws more disks in
+        and converges faster) is the collapse going on. Also sets :attr:`keys` and :attr:`rate`."""
+        if not self.passages:
+            return None
+        decade = max(self.passages)
+        half = SETTLE_DECADES // 2
+        keys = (decade - 2 * half, decade - half, decade)
+        if any(k not in self.passages for k in keys):
+            return None
+        older = self.passages[keys[1]] - self.passages[keys[0]]
+        newer = self.passages[keys[2]] - self.passages[keys[1]]
+        if older <= 0 or newer <= 0 or newer > (1.0 + SETTLE_RTOL) * older + SETTLE_SLACK:
+            return None
+        self.rate = (older + newer) / (2.0 * half)
+        self.keys = tuple(self.passages[k] for k in keys)
+        return self.rate
+
 
 def deep_pending(x, y, vx, vy, resolve_gap: float = RESOLVED_GAP) -> bool:
     """The twin of :func:`collapsecli.kernels.cluster_dd.deep_pending` in float64 numpy, from sequences of

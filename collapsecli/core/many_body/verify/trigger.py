@@ -19,7 +19,7 @@ from collapsecli.core.precision import FLOAT64_THRESHOLD
 from collapsecli.kernels import status as codes
 from collapsecli.core.many_body.verify.constants import (DEFAULT_VERIFY_GAP, EXTRACT_GAP, RESOLVED_GAP, LOOKBACK,
                                                          DEFAULT_VERIFY_MAX_COLLISIONS, DEFAULT_VERIFY_MAX_WORK,
-                                                         REPLAY_CHUNK, _NO_EVENT_CAP)
+                                                         REPLAY_CHUNK, SETTLE_DECADES, _NO_EVENT_CAP)
 from collapsecli.core.many_body.verify.snapshots import engine_copy, check_deadline
 from collapsecli.core.many_body.verify.cluster import cascade_disks, approaching_gap
 from collapsecli.core.many_body.verify.isolated import DepthWatch
@@ -149,6 +149,17 @@ def _box_verification(run, cascade: list, collision: int, cap: int, *, start_gap
     if run.status == "settled":
         verdict, reason = "real", (f"the cascade reached {run.settled_at:.3g} after {k} collisions of the box, "
                                    f"settled at {run.per_decade:.3g} collisions per decade of gap {where}")
+    elif run.status == "floor":
+        start, end = run.normal_speeds
+        fell = f" ({math.log10(start / end):.3g} decades)" if start > 0.0 and end > 0.0 else ""
+        how = (f"without stalling ({run.per_decade:.3g} collisions per decade over its last {SETTLE_DECADES} "
+               f"decades, not growing)" if run.steady else
+               f"with its relative motion stopped: at its normal relative speed the cascade needs "
+               f"{run.opening_time:.3g} to open to {RESOLVED_GAP:g}, longer than the gas's mean free time "
+               f"{run.free_time:.3g}")
+        verdict, reason = "real", (f"the cascade went on to the double-double floor ({run.settled_at:.3g}) after "
+                                   f"{k} collisions of the box {how}; its normal relative speeds fell from "
+                                   f"{start:.3g} to {end:.3g}{fell} {where}")
     elif run.status == "resolved":
         verdict, reason = "false_alarm", (f"the cascade was resolved again after {k} collisions of the box, at a "
                                           f"deepest gap of {min_gap:.3g}; the run goes on from that state {where}")
