@@ -73,9 +73,13 @@ WOULD_BE_KEEP = 100
 #: Triggers a run goes on past (criterion false alarms, verified false alarms, undecided ones): the first
 #: PASSED_KEEP are kept in full (trigger, criterion, verdict), later ones only counted by verdict.
 PASSED_KEEP = 100
-#: Verifications of one run at most (every confirmed trigger and the first PASSED_VERIFY_MAX unconfirmed ones are
-#: verified until then); later triggers are recorded 'unverified' and counted. A work cap, like the others.
-MAX_VERIFICATIONS = 50
+#: Verifications of one run at most; later triggers are recorded 'unverified' and counted, and make the run's
+#: verdict 'undecided' (a trigger nobody verified may have been a collapse). A work cap, like the others. Every
+#: trigger is verified (the whole box takes ~0.1 s per trigger at N = 1024; the criterion's confirmation misses
+#: real collapses, so an unconfirmed trigger left unverified could hide one); only with the TC model (the
+#: isolated cluster, slower) are unconfirmed triggers verified just up to PASSED_VERIFY_MAX. A Sec. V run (1024
+#: disks, 2000 collisions per disk, r = 0.7) meets a few hundred triggers at most.
+MAX_VERIFICATIONS = 1000
 #: Run verdicts (``ManyBodyResult.verdict``): with the verification the verified outcome, without it the
 #: criterion's.
 VERIFIED_COLLAPSE, NO_COLLAPSE, UNDECIDED = "verified collapse", "no collapse", "undecided"
@@ -536,8 +540,8 @@ class _Run:
 
     def _judge_trigger(self) -> Status:
         """A raw trigger. Without the verification: confirmed (or ``stop_on_false_alarm``) stops the run, else it
-        is recorded and passed. With it: the trigger is verified (every confirmed one and the first
-        PASSED_VERIFY_MAX unconfirmed ones, at most MAX_VERIFICATIONS per run); a verified collapse stops the run,
+        is recorded and passed. With it: the trigger is verified (every one, at most MAX_VERIFICATIONS per run;
+        with the TC model unconfirmed ones only up to PASSED_VERIFY_MAX); a verified collapse stops the run,
         anything else - a verified false alarm, an undecided verdict, an unverified trigger - is recorded and the
         run goes on (from the float64 state: the false alarm's cascade is then followed on in float64). With the TC
         model a confirmed trigger is a would-be collapse: recorded, and the run goes on; the first TC_VERIFY_MAX
@@ -569,7 +573,8 @@ class _Run:
             self._pass(trigger, confirmation, None, "same_cascade")
             return Status.RUNNING
         within = self.verified_count < MAX_VERIFICATIONS
-        check = within and (confirmation.confirmed or self.passed_verified < PASSED_VERIFY_MAX)
+        check = within and (confirmation.confirmed or not self.engine.tc.active
+                            or self.passed_verified < PASSED_VERIFY_MAX)
         if not check:
             self._pass(trigger, confirmation, None, "unverified" if confirmation.confirmed or not within
                        else "criterion")
@@ -666,7 +671,8 @@ class _Run:
         elif status is Status.COLLAPSED:
             verdict = CONFIRMED_COLLAPSE if self.confirmation.confirmed else CRITERION_FALSE_ALARM
             message += f"; {self.confirmation.reason}"
-        elif verified and (self.passed_counts.get("undecided") or self.stopped_verifying is not None):
+        elif verified and (self.passed_counts.get("undecided") or self.passed_counts.get("unverified")
+                           or self.stopped_verifying is not None):
             verdict = UNDECIDED
         if self.passed_counts or self.false_alarms:
             counts = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in sorted(self.passed_counts.items()))

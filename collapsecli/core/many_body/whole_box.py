@@ -65,6 +65,11 @@ DEFAULT_BOX_MAX_COLLISIONS = 200_000
 #: normal relative speed decides whether the cascade could open on its own (half of SETTLE_DECADES: the newer half
 #: of the settling test).
 FLOOR_DECADES = 3
+#: Overlaps of the float64 input up to this (units of R; far above float64 round-off of the coordinates, ~1e-14,
+#: far below any gap the run resolves) are round-off, moved apart at the start (:meth:`_Box._separate_overlaps`),
+#: in at most INPUT_PASSES passes.
+INPUT_OVERLAP = 1e-11
+INPUT_PASSES = 32
 #: Digits at which the start is formed before rounding to double-double.
 START_DIGITS = 40
 #: The smallest number of cells per side of the whole-box engine (minimum images of neighbouring cells are then
@@ -142,6 +147,7 @@ class _Box:
                     u = f(float(coord)) - f(c)
                     u -= f(box) * mpmath.floor((u + half) / f(box))  # into [-L/2, L/2)
                     self.x[k, d], self.x_lo[k, d] = cdd.from_mpf(u)
+        self.separated = self._separate_overlaps(state)
         # division by a power of two is exact: the double-double velocities are the float64 ones
         self.v[:, 0], self.v[:, 1] = np.asarray(state.vx) / self.scale, np.asarray(state.vy) / self.scale
         self.w[:] = np.asarray(state.omega) / self.scale
@@ -161,6 +167,41 @@ class _Box:
         self.counts = np.zeros(3, dtype=np.int64)
         for k in range(n):
             self._predict(k)
+
+    def _separate_overlaps(self, state: ManyBodyState) -> int:
+        """Pairs of the float64 input that overlap by round-off (at most INPUT_OVERLAP: a collapsed cluster, or a
+        state spliced back to float64 while disks elsewhere touch) are moved apart along their normal to a gap
+        equal to the overlap, each disk by the overlap (in mpmath, then rounded to double-double): a state within the
+        input's own rounding, which the double-double engine can follow (it allows a contact off by its own
+        round-off only). Repeated while a move makes a new overlap (at most INPUT_PASSES passes). Returns how many
+        moves were made; a larger overlap is left alone (the engine then reports lost precision)."""
+        from scipy.spatial import cKDTree
+
+        moved = 0
+        for _ in range(INPUT_PASSES):
+            xy = np.mod(self.x + self.x_lo + 0.5 * self.box, self.box)
+            xy[xy >= self.box] = 0.0
+            close = cKDTree(xy, boxsize=self.box).query_pairs(2.0 + INPUT_OVERLAP, output_type="ndarray")
+            done = moved
+            with mpmath.workdps(START_DIGITS):
+                f, box = mpmath.mpf, mpmath.mpf(self.box)
+                for i, j in close:
+                    d = [f(float(self.x[j, k])) + f(float(self.x_lo[j, k])) - f(float(self.x[i, k]))
+                         - f(float(self.x_lo[i, k])) for k in range(2)]
+                    d = [c - box * mpmath.nint(c / box) for c in d]
+                    dist = mpmath.sqrt(d[0] ** 2 + d[1] ** 2)
+                    overlap = 2 - dist
+                    if not 0 < overlap <= INPUT_OVERLAP:
+                        continue
+                    for k in range(2):
+                        shift = d[k] / dist * overlap  # to a gap equal to the overlap
+                        for disk, sign in ((j, 1), (i, -1)):
+                            u = f(float(self.x[disk, k])) + f(float(self.x_lo[disk, k])) + sign * shift
+                            self.x[disk, k], self.x_lo[disk, k] = cdd.from_mpf(u)
+                    moved += 1
+            if moved == done:
+                break
+        return moved
 
     def _predict(self, k: int) -> None:
         kbox.predict(self.geometry, self.x, self.x_lo, self.tk, self.tk_lo, self.v, self.v_lo, self.cell,
