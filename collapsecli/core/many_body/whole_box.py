@@ -13,19 +13,28 @@ so no verdict rests on an isolation assumption.
   so that a cold gas has unit speeds; times are multiplied by it), and converted back at the end.
 - The verdict: ``real`` when the criterion gap of the cascade's collisions (those with a criterion gap below
   CASCADE_GAP: the ordinary collisions of the gas elsewhere are not the cascade's) reaches ``verify_gap`` with a
-  settled tail (:class:`~collapsecli.core.many_body.verify.DepthWatch`, as the isolated runs), or when it reaches
-  the double-double floor (DD_GAP_LIMIT = 1e-28, 19 decades below RESOLVED_GAP) without stalling - its collisions
-  per decade over the last SETTLE_DECADES decades do not grow (:meth:`DepthWatch.floor_rate`, the settling test
-  made one-sided): a cascade that will open again must first stall, so a steady or accelerating descent through
-  every decade the arithmetic resolves is the collapse going on (DESIGN.md section 4: "real: the collapse goes
-  on"); ``false_alarm``
-  once the cascade is **resolved again**: past the float64 trigger's time, no pair of a *watched* disk (the cascade
-  and every disk that made a deep collision, criterion gap below RESOLVED_GAP) and a neighbour is closer than
-  RESOLVED_GAP on a colliding course (checked by the kernel before every event); ``undecided`` only from an
-  explicit cap:
-  the collisions of the whole box (``max_collisions``), the double-double floor reached stalling or a
-  ``verify_gap`` below it ('deep': then the isolated cluster climbs to mpmath, counted only if isolated, margin
-  >= 1), or lost precision.
+  settled tail (:class:`~collapsecli.core.many_body.verify.DepthWatch`, as the isolated runs), or when the cascade
+  goes on, unresolved, to the floor of double-double (*the floor rule*, for ``verify_gap >= DD_GAP_LIMIT``).
+  ``false_alarm`` once the cascade is **resolved again**: past the float64 trigger's time, no pair of a *watched*
+  disk (the cascade and every disk that made a deep collision, criterion gap below RESOLVED_GAP) and a neighbour is
+  closer than RESOLVED_GAP on a colliding course (checked by the kernel before every event). ``undecided`` only
+  from an explicit cap: the collisions of the whole box (``max_collisions``), its events, or lost precision
+  before the floor. A ``verify_gap`` below DD_GAP_LIMIT ends the box 'deep' there; the isolated cluster then
+  climbs to mpmath (counted only if isolated, margin >= 1).
+- The floor rule. DESIGN.md section 4 calls a trigger real when "the collapse goes on" and a false alarm when the
+  disks separate, i.e. when float64 resolves them again (RESOLVED_GAP = 1e-9). At DD_GAP_LIMIT = 1e-28 a cascade is
+  19 decades below that and 16 below the float64 trigger; to be a false alarm it must still climb back all of
+  them. It is called real there when (a) its descent is not stalling - its collisions per decade over the last
+  SETTLE_DECADES decades do not grow (:meth:`DepthWatch.floor_rate`, the settling test made one-sided): a cascade
+  that will open must first stall, its gap ceasing to fall - or (b) its relative motion has stopped: at the
+  largest normal relative speed u of its pairs of the last FLOOR_DECADES decades, opening to RESOLVED_GAP takes
+  RESOLVED_GAP / u, longer than the gas's mean free time (:func:`mean_free_time`), so the cascade cannot open by
+  itself before the gas reaches it. Otherwise (stalling and still moving) the box goes on past DD_GAP_LIMIT as
+  long as the kernel resolves the gaps (its gap floor, 64 ulps of the coordinates, ~3e-29 near the anchor): a
+  cascade that opens there is a false alarm (spliced); one that goes on until double-double no longer resolves
+  it has gone on through every decade the arithmetic can follow, and is real. No number here is tuned: the
+  depths are the arithmetics' own (RESOLVED_GAP, DD_GAP_LIMIT, the gap floor), the rate test is the settling
+  test's, the time scale the gas's.
 - The splice: after a false alarm the run continues from this resolved double-double state rounded once to
   float64 (:attr:`BoxRun.state`), not from the float64 trajectory that could not resolve the cascade.
 - Cost (stated, not asserted): per collision a scan of the n per-disk predictions (O(n), ~1 ns per disk) and
@@ -85,9 +94,8 @@ class BoxTooSmall(ValueError):
 class BoxRun:
     """Outcome of :func:`run_box`.
 
-    status: 'settled' (real), 'floor' (real: the double-double floor reached, the cascade not stalling,
-    :meth:`~collapsecli.core.many_body.verify.DepthWatch.floor_rate`), 'resolved' (false alarm), 'deep' (the
-    floor reached stalling, or a --verify-gap below it),
+    status: 'settled' (real), 'floor' (real: the double-double floor reached, module doc), 'resolved' (false
+    alarm), 'deep' (a --verify-gap below the floor: the isolated cluster climbs),
     'max_collisions', 'max_events' (the work caps), 'precision_lost' or 'flew_apart' (no disk has an event: a
     frozen box);
     gaps, pairs, times: every collision's criterion gap, pair (i < j, box indices) and physical time since the
@@ -97,7 +105,8 @@ class BoxRun:
     normal_speeds: for 'floor', the largest |(v_j - v_i).n| (physical units) over the pairs of the last tested
     decades, at the start and at the floor (the decay of the cascade's relative motion); opening_time: the time
     those pairs need to open to RESOLVED_GAP at that speed; free_time: the gas's mean free time at the floor
-    (:func:`mean_free_time`); steady: the descent did not stall (:meth:`DepthWatch.floor_rate`).
+    (:func:`mean_free_time`); steady: the descent did not stall (:meth:`DepthWatch.floor_rate`); below_floor: a
+    stalling cascade followed on past DD_GAP_LIMIT to where double-double no longer resolves it.
     """
 
     status: str
@@ -115,6 +124,7 @@ class BoxRun:
     opening_time: float = math.nan
     free_time: float = math.nan
     steady: bool = False
+    below_floor: bool = False
 
 
 def _power_of_two(value: float) -> float:
@@ -319,21 +329,24 @@ def run_box(state: ManyBodyState, anchor: int, params: CollisionParams, *, casca
         speeds = (_largest_normal_speed(state, last), box.largest_normal_speed(last))
         opening = resolve_gap / speeds[1] if speeds[1] > 0.0 else math.inf
         free = mean_free_time(box.state())
+        measured = dict(normal_speeds=speeds, opening_time=opening, free_time=free, steady=steady)
         if steady or opening > free:
-            return ended("floor", settled_at=min(fed), per_decade=watch.rate, normal_speeds=speeds,
-                         opening_time=opening, free_time=free, steady=steady)
-        return ended("deep")
+            return ended("floor", settled_at=min(fed), per_decade=watch.rate, **measured)
+        return ended("deep", **measured)
 
     fed_at = []
+    stop_gap = deep_gap
+    stalled = None  # the floor reached stalling: the run goes on past DD_GAP_LIMIT while the kernel resolves the gaps
     while len(gaps) < max_collisions:
         if box.counts[0] >= EVENTS_PER_COLLISION * max_collisions:
             return ended("max_events")
         if check_deadline is not None:
             check_deadline(deadline)
         budget = min(BOX_CHUNK, max_collisions - len(gaps))
-        code, done, off = box.advance(deep_gap, budget, rec, watched=watched,
+        code, done, off = box.advance(stop_gap, budget, rec, watched=watched,
                                       resolve_after=trigger_time * box.scale, resolve_gap=resolve_gap)
         worst = max(worst, off)
+        floor = False
         for k in range(int(done)):
             g, i, j = float(rec[0][k]), int(rec[1][k]), int(rec[2][k])
             gaps.append(g)
@@ -345,14 +358,25 @@ def run_box(state: ManyBodyState, anchor: int, params: CollisionParams, *, casca
                 depth = watch.feed(g, len(fed) - 1)
                 if depth == "settled":
                     return ended("settled", settled_at=g, per_decade=watch.rate)
-                if depth == "deep":
-                    return at_floor()
+                floor = floor or (depth == "deep" and stalled is None)
+        if floor or (code == codes.COLLAPSED and stalled is None):
+            # the rung's limit reached unsettled and stalling: go on while the kernel resolves the gaps (its
+            # gap_floor lies below DD_GAP_LIMIT for coordinates of a few R); a cascade that then opens is a false
+            # alarm (spliced), one that goes on to where double-double gives out is the collapse going on ('floor')
+            decision = at_floor()
+            if decision.status == "floor" or verify_gap < DD_GAP_LIMIT:
+                return decision
+            stalled, stop_gap = decision, 0.0
+            if code == codes.COLLAPSED:
+                continue
         if code == codes.PRECISION_LOST:
+            if stalled is not None:  # past the rung's limit, unresolved, to where double-double gives out
+                return ended("floor", settled_at=min(fed), below_floor=True,
+                             **{k: getattr(stalled, k) for k in ("normal_speeds", "opening_time", "free_time",
+                                                                 "steady")})
             return ended("precision_lost")
         if code == codes.FLEW_APART:
             return ended("flew_apart")
-        if code == codes.COLLAPSED:
-            return at_floor()
         if code == kbox.RESOLVED:
             return ended("resolved")
     return ended(status)
