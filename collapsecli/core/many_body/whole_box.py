@@ -8,8 +8,8 @@ predictions, the periodic box (minimum image), the collision rule of the run. No
 so no verdict rests on an isolation assumption.
 
 - Coordinates: the box ``[-L/2, L/2)^2`` centred on the trigger's disk (its disks' coordinates are then small and
-  their round-off that of an isolated cluster), each coordinate the double-double nearest to ``x - x_anchor``
-  (formed in mpmath), wrapped once; velocities and spins divided by a power of two ``scale`` (exact: the rescaling,
+  their round-off that of an isolated cluster), each coordinate the double-double of ``x - x_anchor`` (exact
+  two-sums), wrapped once; velocities and spins divided by a power of two ``scale`` (exact: the rescaling,
   so that a cold gas has unit speeds; times are multiplied by it), and converted back at the end.
 - The verdict: ``real`` when the criterion gap of the cascade's collisions (those with a criterion gap below
   CASCADE_GAP: the ordinary collisions of the gas elsewhere are not the cascade's) reaches ``verify_gap`` with a
@@ -79,7 +79,7 @@ FLOOR_DECADES = 3
 #: in at most INPUT_PASSES passes.
 INPUT_OVERLAP = 1e-11
 INPUT_PASSES = 32
-#: Digits at which the start is formed before rounding to double-double.
+#: Digits of the overlap moves at the start (:meth:`_Box._separate_overlaps`).
 START_DIGITS = 40
 #: The smallest number of cells per side of the whole-box engine (minimum images of neighbouring cells are then
 #: unambiguous); smaller boxes are refused (``BoxTooSmall``).
@@ -149,14 +149,13 @@ class _Box:
         self.scale = _power_of_two(float(np.max(speeds)) if n else 1.0)
         self.x, self.x_lo, self.v, self.v_lo = (np.zeros((n, 2)) for _ in range(4))
         self.w, self.w_lo = np.zeros(n), np.zeros(n)
-        with mpmath.workdps(START_DIGITS):
-            f = mpmath.mpf
-            half = f(box) / 2
-            for k in range(n):
-                for d, (coord, c) in enumerate(((state.x[k], self.centre[0]), (state.y[k], self.centre[1]))):
-                    u = f(float(coord)) - f(c)
-                    u -= f(box) * mpmath.floor((u + half) / f(box))  # into [-L/2, L/2)
-                    self.x[k, d], self.x_lo[k, d] = cdd.from_mpf(u)
+        for d, (coord, c) in enumerate(((state.x, self.centre[0]), (state.y, self.centre[1]))):
+            # x - c exactly as a double-double (two-sum), then wrapped into [-L/2, L/2) by k L with k in {-1, 0, 1}
+            # (coordinates and centre lie in [0, L)), whose product is exact: no rounding but the last one
+            hi, lo = cdd.two_sum(np.asarray(coord, dtype=float), -c)
+            wrap = np.floor((hi + 0.5 * box) / box) * box
+            hi, lo2 = cdd.two_sum(hi, -wrap)
+            self.x[:, d], self.x_lo[:, d] = cdd.fast_two_sum(hi, lo2 + lo)
         self.separated = self._separate_overlaps(state)
         # division by a power of two is exact: the double-double velocities are the float64 ones
         self.v[:, 0], self.v[:, 1] = np.asarray(state.vx) / self.scale, np.asarray(state.vy) / self.scale
