@@ -60,6 +60,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "region": ("collapsecli.cli.region", "region_command"),
     "three-body": ("collapsecli.cli.three_body", "three_body_command"),
     "many-body": ("collapsecli.cli.many_body", "many_body_command"),
+    "critical-r": ("collapsecli.cli.many_body", "critical_r_command"),
     "tradeoff": ("collapsecli.cli.tradeoff", "tradeoff_command"),
     "warmup": ("collapsecli.cli.warmup", "warmup_command"),
 }

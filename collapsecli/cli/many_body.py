@@ -457,3 +457,63 @@ def _ensemble(session: Session, job: ManyBodyJob) -> None:
     run_command(session, run, parameters=job.parameters, report=report, figures=figures, stdout="ensemble.csv",
          seed=job.seed, extra_metadata=lambda result: {"seeds": job.seeds, "workers": job.workers,
                                                        "scheduler": job.scheduler})
+
+
+#: Files ``collapse critical-r`` writes into its folder.
+CRITICAL_OUTPUT_FILES = ("critical_r.csv", "critical_r.png")
+
+
+def critical_r_command(
+    folder: Annotated[Path, typer.Argument(help="Output of examples/critical_r_ensemble.sh: SERIES/nN_rR/"
+                                           "ensemble_runs.csv, one ensemble per point.")],
+    out: OutOption = None,
+    fmt: FormatOption = OutputFormat.table,
+    quiet: QuietOption = False,
+):
+    """The paper's critical r, verified (Sec. V): from the ensembles of FOLDER, the fraction of runs with a verified
+    collapse within the cap per series, N and r, with 95% Wilson intervals, and the r where it crosses 1/2 (linear
+    between neighbouring r; interval where the Wilson band crosses 1/2). Small boxes that froze into one cluster
+    before any trigger, and runs left undecided, are counted apart. Writes critical_r.csv, critical_r.png and
+    metadata.json into --out (default: FOLDER). The N = 1024 points of the rotating series also serve the size
+    series (fraction against N)."""
+    import csv
+
+    root = Path(folder)
+    if not root.is_dir():
+        raise ParameterError("folder", str(folder), "a folder written by examples/critical_r_ensemble.sh")
+    rows = []
+    for path in sorted(root.glob("*/n*_r*/ensemble_runs.csv")):
+        series, point = path.parent.parent.name, path.parent.name
+        n = int(point[1:].split("_r")[0])
+        with open(path, newline="") as handle:
+            rows += [{**row, "series": series, "n": n} for row in csv.DictReader(handle)]
+    if not rows:
+        raise ParameterError("folder", str(folder), "holds no SERIES/nN_rR/ensemble_runs.csv")
+    sizes = {round(float(row["r"]), 10) for row in rows if row["series"] == "size"}
+    rows += [{**row, "series": "size"} for row in rows if row["series"] == "rotating"
+             and round(float(row["r"]), 10) in sizes and int(row["n"]) not in
+             {int(s["n"]) for s in rows if s["series"] == "size"}]
+    session = Session("critical-r", fmt=fmt, out=root if out is None else out, quiet=quiet,
+                      writes=CRITICAL_OUTPUT_FILES)
+
+    def report(session, result):
+        table = [(s, int(n), f"{r:g}", int(k), int(c), f"{f:.3f}", f"[{lo:.3f}, {hi:.3f}]", int(fz), int(u))
+                 for s, n, r, k, c, f, lo, hi, fz, u in zip(result.series, result.n, result.r, result.runs,
+                                                            result.collapsed, result.fraction, result.ci_low,
+                                                            result.ci_high, result.frozen, result.undecided)]
+        session.table("verified collapses within the cap (fraction over decided runs, 95% Wilson interval)", table,
+                      header=("series", "N", "r", "decided", "collapsed", "fraction", "95% interval", "frozen",
+                              "undecided"))
+        for c in result.crossings:
+            session.info(f"{c.series} N={c.n}: {c.note}")
+        session.info(f"wall time of the runs {result.wall_time.sum():.0f} s, of it verifying "
+                     f"{result.verify_time.sum():.0f} s ({100 * result.verify_time.sum() / max(result.wall_time.sum(), 1e-9):.0f}%)")
+
+    def figures(result):
+        from collapsecli.plot import critical_r as plot_critical
+
+        yield "critical_r.png", plot_critical.critical_r_figure(
+            result, title="Sec. V: runs with a verified collapse within the cap (95% Wilson intervals)")
+
+    run_command(session, lambda: mb.critical_r(rows), parameters={"folder": str(root)}, report=report,
+                figures=figures, stdout={OutputFormat.csv: "critical_r.csv", OutputFormat.json: "summary"}.get(fmt))

@@ -38,6 +38,7 @@ from collapsecli.core.many_body.driver import (CONFIRMED_COLLAPSE, CRITERION_FAL
                                                NO_COLLAPSE, PASSED_KEEP, UNDECIDED, VERIFIED_COLLAPSE, CHUNK_SECONDS, DEFAULT_THRESHOLD, MAX_COLLISIONS_CAP,
                                                MAX_KEEP_EVENTS, MIN_THRESHOLD, WOULD_BE_KEEP, ManyBodyResult,
                                                RunSettings, check_snapshots, resume, simulate, tc_share_series)
+from collapsecli.core.many_body.critical import CriticalResult, Crossing, critical_r
 from collapsecli.core.many_body.engine import (CHECKPOINT_INTERVAL, CHECKPOINT_NAME, CHECKPOINT_VERSION,
                                                ENGINE_ARRAYS, Checkpoint, Engine, load_checkpoint, save_checkpoint)
 from collapsecli.core.many_body.ensemble import (CAPPED_STATUS, MAX_SEEDS, UNDECIDED_STATUSES, EnsembleResult,
@@ -64,7 +65,7 @@ from collapsecli.core.run import Progress
 from collapsecli.core.stats import wilson_interval
 
 __all__ = [
-    "CONFIRMED_COLLAPSE", "CRITERION_FALSE_ALARM", "MAX_VERIFICATIONS", "NO_COLLAPSE", "PASSED_KEEP", "UNDECIDED",
+    "CriticalResult", "Crossing", "critical_r", "CONFIRMED_COLLAPSE", "CRITERION_FALSE_ALARM", "MAX_VERIFICATIONS", "NO_COLLAPSE", "PASSED_KEEP", "UNDECIDED",
     "VERIFIED_COLLAPSE", "VerificationStopped", "Cluster", "ClusterVerification", "DEFAULT_VERIFY_GAP", "IsolatedRun", "MIN_VERIFY_GAP", "SnapshotKeeper",
     "VERDICT_WORDS", "cascade_disks", "run_isolated", "take_cluster", "verify_cluster", "verify_trigger",
     "BYTES_PER_CELL", "BYTES_PER_DISK", "CAPPED_STATUS", "CASCADE_GAP", "CELL_MARGIN", "CHECKPOINT_INTERVAL",

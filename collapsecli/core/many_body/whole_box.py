@@ -315,27 +315,26 @@ def run_box(state: ManyBodyState, anchor: int, params: CollisionParams, *, casca
                       counts={"events": int(c[0]), "crossings": int(c[1]), "stale": int(c[2])},
                       watched=int(watched.sum()), **kw)
 
-    def at_floor():
-        # the double-double floor reached unsettled: 'floor' (real) if the requested depth lies within it and the
-        # cascade is not stalling (DepthWatch.floor_rate), else 'deep' (the isolated cluster climbs to mpmath)
-        if verify_gap < DD_GAP_LIMIT:
-            return ended("deep")
-        steady = watch.floor_rate() is not None
-        # the pairs of the collisions of the last FLOOR_DECADES decades reached
+    def measured() -> dict:
+        # the decay of the cascade's relative motion: its pairs of the last FLOOR_DECADES decades reached
         last_decade = max(watch.passages)
         since = fed_at[watch.passages.get(last_decade - FLOOR_DECADES, 0)]
         last = sorted(set(pairs[since:]))
         speeds = (_largest_normal_speed(state, last), box.largest_normal_speed(last))
-        opening = resolve_gap / speeds[1] if speeds[1] > 0.0 else math.inf
-        free = mean_free_time(box.state())
-        measured = dict(normal_speeds=speeds, opening_time=opening, free_time=free, steady=steady)
-        if steady or opening > free:
-            return ended("floor", settled_at=min(fed), per_decade=watch.rate, **measured)
-        return ended("deep", **measured)
+        return dict(normal_speeds=speeds, opening_time=resolve_gap / speeds[1] if speeds[1] > 0.0 else math.inf,
+                    free_time=mean_free_time(box.state()), steady=watch.floor_rate() is not None)
+
+    def at_floor():
+        # DD_GAP_LIMIT reached unsettled (verify_gap at or above it): 'floor' (real) if the cascade is not stalling
+        # or its relative motion has stopped, else None (the run goes on past the limit)
+        found = measured()
+        if found["steady"] or found["opening_time"] > found["free_time"]:
+            return ended("floor", settled_at=min(fed), per_decade=watch.rate, **found)
+        return None
 
     fed_at = []
     stop_gap = deep_gap
-    stalled = None  # the floor reached stalling: the run goes on past DD_GAP_LIMIT while the kernel resolves the gaps
+    stalled = False  # DD_GAP_LIMIT reached stalling: the run goes on past it while the kernel resolves the gaps
     while len(gaps) < max_collisions:
         if box.counts[0] >= EVENTS_PER_COLLISION * max_collisions:
             return ended("max_events")
@@ -357,22 +356,23 @@ def run_box(state: ManyBodyState, anchor: int, params: CollisionParams, *, casca
                 depth = watch.feed(g, len(fed) - 1)
                 if depth == "settled":
                     return ended("settled", settled_at=g, per_decade=watch.rate)
-                floor = floor or (depth == "deep" and stalled is None)
-        if floor or (code == codes.COLLAPSED and stalled is None):
-            # the rung's limit reached unsettled and stalling: go on while the kernel resolves the gaps (its
-            # gap_floor lies below DD_GAP_LIMIT for coordinates of a few R); a cascade that then opens is a false
-            # alarm (spliced), one that goes on to where double-double gives out is the collapse going on ('floor')
+                floor = floor or (depth == "deep" and not stalled)
+        if verify_gap < DD_GAP_LIMIT and (floor or code == codes.COLLAPSED):
+            return ended("deep")  # deeper than double-double resolves was asked for: the isolated cluster climbs
+        if floor or (code == codes.COLLAPSED and not stalled):
+            # DD_GAP_LIMIT reached unsettled and stalling: go on while the kernel resolves the gaps (its gap floor
+            # lies below DD_GAP_LIMIT for coordinates of a few R); a cascade that then opens is a false alarm
+            # (spliced), one that goes on until double-double no longer resolves it is real ('floor')
             decision = at_floor()
-            if decision.status == "floor" or verify_gap < DD_GAP_LIMIT:
+            if decision is not None:
                 return decision
-            stalled, stop_gap = decision, 0.0
+            stalled, stop_gap = True, 0.0
             if code == codes.COLLAPSED:
                 continue
         if code == codes.PRECISION_LOST:
-            if stalled is not None:  # past the rung's limit, unresolved, to where double-double gives out
-                return ended("floor", settled_at=min(fed), below_floor=True,
-                             **{k: getattr(stalled, k) for k in ("normal_speeds", "opening_time", "free_time",
-                                                                 "steady")})
+            if stalled or (fed and min(fed) < verify_gap and verify_gap >= DD_GAP_LIMIT):
+                # unresolved past verify_gap until double-double no longer resolves the cascade: the floor rule
+                return ended("floor", settled_at=min(fed), below_floor=True, **measured())
             return ended("precision_lost")
         if code == codes.FLEW_APART:
             return ended("flew_apart")

@@ -153,8 +153,8 @@ def _box_verification(run, cascade: list, collision: int, cap: int, *, start_gap
         start, end = run.normal_speeds
         fell = f" ({math.log10(start / end):.3g} decades)" if start > 0.0 and end > 0.0 else ""
         if run.below_floor:
-            how = (f"stalling but unresolved, and on below it until double-double no longer resolved its gaps "
-                   f"(it needed {run.opening_time:.3g} to open to {RESOLVED_GAP:g}; the gas's mean free time is "
+            how = (f"unresolved until double-double no longer resolved its gaps (at its normal relative speed it "
+                   f"needed {run.opening_time:.3g} to open to {RESOLVED_GAP:g}; the gas's mean free time is "
                    f"{run.free_time:.3g})")
         elif run.steady:
             how = (f"without stalling ({run.per_decade:.3g} collisions per decade over its last {SETTLE_DECADES} "
@@ -163,7 +163,7 @@ def _box_verification(run, cascade: list, collision: int, cap: int, *, start_gap
             how = (f"with its relative motion stopped: at its normal relative speed the cascade needs "
                    f"{run.opening_time:.3g} to open to {RESOLVED_GAP:g}, longer than the gas's mean free time "
                    f"{run.free_time:.3g}")
-        verdict, reason = "real", (f"the cascade went on to the double-double floor ({run.settled_at:.3g}) after "
+        verdict, reason = "real", (f"the cascade went on to the double-double floor (deepest {run.settled_at:.3g}) after "
                                    f"{k} collisions of the box {how}; its normal relative speeds fell from "
                                    f"{start:.3g} to {end:.3g}{fell} {where}")
     elif run.status == "resolved":
