@@ -363,7 +363,8 @@ def test_a_verified_false_alarm_does_not_stop_the_run():
     """Scene (b)'s trigger, verified a false alarm, is recorded with the passed-over triggers and the run goes on
     past it (to its cap here); the criterion alone (--no-verify --stop-on-false-alarm) stops there. Elastic
     disks (r = 1), so that the gas does not cool to nothing; the two lanes then repeat the trigger every other
-    collision, each one verified and passed; the list keeps them all (fewer than PASSED_KEEP) and the counts agree."""
+    collision, each one verified (every trigger is, up to MAX_VERIFICATIONS) and passed; the list keeps them all
+    (fewer than PASSED_KEEP) and the counts agree."""
     params = CollisionParams(1.0, 1.0, 1.5)
     stopped = mb.simulate(params, _two_pairs_state(), mb.RunSettings(max_collisions=20, stop_on_false_alarm=True,
                                                                     verify=False))
@@ -374,10 +375,9 @@ def test_a_verified_false_alarm_does_not_stop_the_run():
     assert went_on.status == "max_collisions" and went_on.collisions == 20 and went_on.trigger is None
     assert went_on.verdict == "no collapse"
     total = len(went_on.false_alarms)
-    verified = min(total, mv.PASSED_VERIFY_MAX)  # unconfirmed triggers: the first PASSED_VERIFY_MAX are verified
-    assert went_on.passed_counts == {"false_alarm": verified, **({"criterion": total - verified} if total > verified
-                                                                  else {})}
-    assert "spliced" in went_on.message and went_on.splices == verified  # each went on from the whole box's state
+    assert total > mv.PASSED_VERIFY_MAX  # more unconfirmed triggers than the TC runs verify: all verified here
+    assert went_on.passed_counts == {"false_alarm": total}
+    assert "spliced" in went_on.message and went_on.splices == total  # each went on from the whole box's state
     with pytest.raises(ParameterError):
         mb.RunSettings(stop_on_false_alarm=True)  # criterion only: needs verify=False
 
