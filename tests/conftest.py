@@ -23,6 +23,7 @@ EPS = float(np.finfo(float).eps)
 KERNEL_MODULES = frozenset({
     "test_collision", "test_collision3d", "test_collision_time", "test_double_double", "test_event_queue",
     "test_jit_cache", "test_ladder", "test_linear_recursion", "test_many_body", "test_many_body_box",
+    "test_many_body_floor",
     "test_many_body_physics", "test_many_body_verify", "test_monte_carlo", "test_monte_carlo3d", "test_region",
     "test_stability_engines", "test_tc", "test_tc_structure", "test_three_body", "test_three_body_dd",
     "test_three_body_precision", "test_three_body_td", "test_three_body3d", "test_tradeoff", "test_triple_double",
