@@ -22,27 +22,17 @@ from collapsecli.core.many_body import verify as mv
 from collapsecli.core.many_body import whole_box
 from collapsecli.core.params import CollisionParams
 from collapsecli.core.precision import DD_GAP_LIMIT
+from test_many_body_verify import _embed as embed_in_gas
 
 FIG2 = CollisionParams(0.1, 0.05, 1.5)
-BOX = 40.0
+BOX = 40.0  # the side of the two-lane box below
 
 
 def _embed(theta: float, gas: int, seed: int = 5) -> mb.ManyBodyState:
-    """Fig. 2's eigenmode triple at ``theta`` (from a gap of 1e-3) at the box centre, and ``gas`` disks at least
-    10 R away from it (speeds ~0.3)."""
-    rng = np.random.default_rng(seed)
+    """Fig. 2's eigenmode triple at ``theta`` (from a gap of 1e-3) in a gas of ``gas`` disks at least 10 R away
+    (test_many_body_verify's scene builder)."""
     scene = tb.eigenmode_scene(FIG2, theta, 1e-3)
-    centre = np.array([BOX / 2, BOX / 2])
-    pos = [p + centre for p in scene.x]
-    vel = list(scene.v)
-    while len(pos) < 3 + gas:
-        p = rng.uniform(1.5, BOX - 1.5, 2)
-        if all(np.hypot(*(p - q)) > 2.5 for q in pos) and np.min(np.hypot(*(np.array(pos[:3]) - p).T)) > 10.0:
-            pos.append(p)
-            vel.append(rng.normal(0.0, 0.3, 2))
-    pos, vel = np.array(pos), np.array(vel)
-    return mb.ManyBodyState(x=pos[:, 0], y=pos[:, 1], vx=vel[:, 0], vy=vel[:, 1], omega=np.zeros(len(pos)),
-                            box=BOX, time=0.0)
+    return embed_in_gas(scene.x, scene.v, gas, np.random.default_rng(seed))
 
 
 def _first(res) -> mv.ClusterVerification:
