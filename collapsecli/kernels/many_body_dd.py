@@ -182,6 +182,53 @@ def link(head, nxt, prv, cell, m, k):
 
 
 @kernel
+def link_all(head, nxt, prv, cell, m):
+    """Empty the cell lists, then :func:`link` every disk in index order."""
+    head[:] = -1
+    for k in range(cell.shape[0]):
+        link(head, nxt, prv, cell, m, k)
+
+
+@kernel
+def start_box(geometry, x, x_lo, tk, tk_lo, v, v_lo, cell, head, nxt, prv, ev_t, ev_lo, ev_kind, ev_other,
+              ev_count, ncoll, lastp, th, tl):
+    """Link every disk into its cell's list, in index order, then predict every disk's event in index order
+    (what a loop of :func:`link` and :func:`predict` over k = 0 .. n - 1 does, in one call)."""
+    link_all(head, nxt, prv, cell, int(geometry[2]))
+    for k in range(x.shape[0]):
+        predict(geometry, x, x_lo, tk, tk_lo, v, v_lo, cell, head, nxt, ev_t, ev_lo, ev_kind, ev_other, ev_count,
+                ncoll, lastp, k, th, tl)
+
+
+@kernel
+def close_pairs(geometry, x, x_lo, cell, head, nxt, reach, out):
+    """Pairs (k < l) of neighbouring cells whose centre distance (minimum image, both words) is below ``2 +
+    reach``: written into ``out`` (rows (k, l)) up to its length; returns how many there are (may exceed it)."""
+    m = int(geometry[2])
+    box = geometry[0]
+    n = x.shape[0]
+    found = 0
+    for k in range(n):
+        for ox in range(-1, 2):
+            for oy in range(-1, 2):
+                c = ((cell[k, 0] + ox) % m) * m + (cell[k, 1] + oy) % m
+                j = head[c]
+                while j >= 0:
+                    if j > k:
+                        dx = (x[j, 0] - x[k, 0]) + (x_lo[j, 0] - x_lo[k, 0])
+                        dy = (x[j, 1] - x[k, 1]) + (x_lo[j, 1] - x_lo[k, 1])
+                        dx -= box * np.round(dx / box)
+                        dy -= box * np.round(dy / box)
+                        if dx * dx + dy * dy < (2.0 + reach) * (2.0 + reach):
+                            if found < out.shape[0]:
+                                out[found, 0] = k
+                                out[found, 1] = j
+                            found += 1
+                    j = nxt[j]
+    return found
+
+
+@kernel
 def unlink(head, nxt, prv, cell, m, k):
     """Take disk k out of its cell's list."""
     c = cell[k, 0] * m + cell[k, 1]

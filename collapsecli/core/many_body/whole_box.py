@@ -156,45 +156,47 @@ class _Box:
             wrap = np.floor((hi + 0.5 * box) / box) * box
             hi, lo2 = cdd.two_sum(hi, -wrap)
             self.x[:, d], self.x_lo[:, d] = cdd.fast_two_sum(hi, lo2 + lo)
-        self.separated = self._separate_overlaps(state)
         # division by a power of two is exact: the double-double velocities are the float64 ones
         self.v[:, 0], self.v[:, 1] = np.asarray(state.vx) / self.scale, np.asarray(state.vy) / self.scale
         self.w[:] = np.asarray(state.omega) / self.scale
         self.time0 = float(state.time)
         self.tk, self.tk_lo = np.zeros(n), np.zeros(n)
-        s = box / m
-        self.cell = np.clip(np.floor((self.x + self.x_lo + 0.5 * box) / s).astype(np.int64), 0, m - 1)
         self.head = -np.ones(m * m, dtype=np.int64)
         self.nxt, self.prv = -np.ones(n, dtype=np.int64), -np.ones(n, dtype=np.int64)
-        for k in range(n):
-            kbox.link(self.head, self.nxt, self.prv, self.cell, m, k)
         self.ev_t, self.ev_lo = np.full(n, np.inf), np.zeros(n)
         self.ev_kind, self.ev_other, self.ev_count = (np.zeros(n, dtype=np.int64) for _ in range(3))
         self.ncoll, self.lastp = np.zeros(n, dtype=np.int64), -np.ones(n, dtype=np.int64)
         self.clock = np.array([0.0, 0.0, math.nan, 0.0])  # now (hi, lo), last collision (hi, lo; nan: none)
         self.coefficients = cdd.coefficients_dd(params)
         self.counts = np.zeros(3, dtype=np.int64)
-        for k in range(n):
-            self._predict(k)
+        self.separated = self._separate_overlaps()  # may move disks: the cells are formed after it
+        self.cell = self._cells()
+        kbox.start_box(self.geometry, self.x, self.x_lo, self.tk, self.tk_lo, self.v, self.v_lo, self.cell,
+                       self.head, self.nxt, self.prv, self.ev_t, self.ev_lo, self.ev_kind, self.ev_other,
+                       self.ev_count, self.ncoll, self.lastp, self.clock[0], self.clock[1])
 
-    def _separate_overlaps(self, state: ManyBodyState) -> int:
+    def _cells(self) -> np.ndarray:
+        s = self.box / self.m
+        return np.clip(np.floor((self.x + self.x_lo + 0.5 * self.box) / s).astype(np.int64), 0, self.m - 1)
+
+    def _separate_overlaps(self) -> int:
         """Pairs of the float64 input that overlap by round-off (at most INPUT_OVERLAP: a collapsed cluster, or a
         state spliced back to float64 while disks elsewhere touch) are moved apart along their normal to a gap
         equal to the overlap, each disk by the overlap (in mpmath, then rounded to double-double): a state within the
         input's own rounding, which the double-double engine can follow (it allows a contact off by its own
         round-off only). Repeated while a move makes a new overlap (at most INPUT_PASSES passes). Returns how many
-        moves were made; a larger overlap is left alone (the engine then reports lost precision)."""
-        from scipy.spatial import cKDTree
-
+        moves were made; a larger overlap is left alone (the engine then reports lost precision). The pairs are
+        found in the cell lists (:func:`collapsecli.kernels.many_body_dd.close_pairs`), which are then emptied."""
         moved = 0
+        out = np.empty((max(64, self.n), 2), dtype=np.int64)
         for _ in range(INPUT_PASSES):
-            xy = np.mod(self.x + self.x_lo + 0.5 * self.box, self.box)
-            xy[xy >= self.box] = 0.0
-            close = cKDTree(xy, boxsize=self.box).query_pairs(2.0 + INPUT_OVERLAP, output_type="ndarray")
-            done = moved
+            cell = self._cells()
+            kbox.link_all(self.head, self.nxt, self.prv, cell, self.m)  # rebuilt by start_box afterwards
+            found = kbox.close_pairs(self.geometry, self.x, self.x_lo, cell, self.head, self.nxt, 0.0, out)
+            before = moved
             with mpmath.workdps(START_DIGITS):
                 f, box = mpmath.mpf, mpmath.mpf(self.box)
-                for i, j in close:
+                for i, j in out[:min(found, out.shape[0])]:
                     d = [f(float(self.x[j, k])) + f(float(self.x_lo[j, k])) - f(float(self.x[i, k]))
                          - f(float(self.x_lo[i, k])) for k in range(2)]
                     d = [c - box * mpmath.nint(c / box) for c in d]
@@ -208,14 +210,9 @@ class _Box:
                             u = f(float(self.x[disk, k])) + f(float(self.x_lo[disk, k])) + sign * shift
                             self.x[disk, k], self.x_lo[disk, k] = cdd.from_mpf(u)
                     moved += 1
-            if moved == done:
+            if moved == before:
                 break
         return moved
-
-    def _predict(self, k: int) -> None:
-        kbox.predict(self.geometry, self.x, self.x_lo, self.tk, self.tk_lo, self.v, self.v_lo, self.cell,
-                     self.head, self.nxt, self.ev_t, self.ev_lo, self.ev_kind, self.ev_other, self.ev_count,
-                     self.ncoll, self.lastp, k, self.clock[0], self.clock[1])
 
     def advance(self, stop_gap: float, budget: int, rec: tuple, max_events: int = EVENTS_PER_CHUNK,
                 watched: Optional[np.ndarray] = None, resolve_after: float = math.inf,

@@ -81,6 +81,7 @@ class DepthWatch:
 
     def __init__(self, verify_gap: float, deep_gap: float):
         self.passages: dict = {}
+        self.reached = -1  # the deepest decade passed so far
         self.target = -math.log10(verify_gap)
         self.deep = -math.log10(deep_gap)
         self.rate = math.nan
@@ -90,8 +91,9 @@ class DepthWatch:
         if not 0.0 < gap < 1.0:
             return None
         decade = math.floor(-math.log10(gap))
-        for m in range(decade + 1):
-            self.passages.setdefault(m, index)
+        for m in range(self.reached + 1, decade + 1):  # the decades first passed now
+            self.passages[m] = index
+        self.reached = max(self.reached, decade)
         if decade < self.target:
             return None
         rate = settled_rate(self.passages, decade)

@@ -40,11 +40,15 @@ def _replay(engine: Engine, end: int, gap_threshold: float, deadline: Optional[f
     return code
 
 
-def _find_extraction(engine: Engine, end: int, cascade: list, deadline: Optional[float] = None) -> Optional[int]:
+def _find_extraction(engine: Engine, end: int, cascade: list, deadline: Optional[float] = None,
+                     earliest_resolved: bool = False) -> Optional[int]:
     """On a scratch copy: the collision (number) at which to take the cascade, or None if no stop involves it.
 
     The copy runs with the criterion at EXTRACT_GAP and stops at every collision of a cascade disk below it; the
-    latest stop whose approaching cascade pairs are all RESOLVED_GAP apart is taken, else the first stop. A kernel
+    latest stop whose approaching cascade pairs are all RESOLVED_GAP apart is taken (the isolated cluster: its
+    outside disks then have the least time to matter), or with ``earliest_resolved`` the first such stop (the
+    whole box, which cuts nothing out, needs only a resolved start, and the search ends there), else the first
+    stop. A kernel
     stop followed by a continuation is not bit for bit the run's uninterrupted sequence (the stops come at other
     collisions than the run's), so the copy only chooses the collision; the state is then taken from an exact
     replay (:func:`_replay`)."""
@@ -59,6 +63,8 @@ def _find_extraction(engine: Engine, end: int, cascade: list, deadline: Optional
                 earliest = stop["collision"] if earliest is None else earliest
                 if approaching_gap(engine.state(), cascade) >= RESOLVED_GAP:
                     latest = stop["collision"]
+                    if earliest_resolved:
+                        break
         elif code != codes.RUNNING:
             break
     return latest if latest is not None else earliest
@@ -105,7 +111,8 @@ def verify_trigger_spliced(source: Checkpoint, events: dict, trigger: dict, para
     first = replayed.collisions
     end = int(trigger["collision"]) + 1  # collisions done once the trigger has been carried out
     _replay(replayed, max(first, end - int(lookback)), gap_threshold, deadline)
-    chosen = _find_extraction(Engine.restore(engine_copy(replayed)), end, cascade, deadline)
+    chosen = _find_extraction(Engine.restore(engine_copy(replayed)), end, cascade, deadline,
+                              earliest_resolved=engine == "box")
     stop = end if chosen is None else int(chosen) + 1
     _replay(replayed, max(stop, replayed.collisions), gap_threshold, deadline)
     recorded = replayed.events()
