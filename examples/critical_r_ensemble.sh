@@ -37,7 +37,7 @@ fi
 mkdir -p "$out"
 
 point() {  # point SERIES N R ETA: one ensemble, skipped if done
-    dir="$out/$1/n$2_r$3"
+    dir="$out/$1/n$2_r$(printf '%.3f' "$3")"
     if [ -f "$dir/ensemble.csv" ]; then return 0; fi
     start=$(date +%s)
     $COLLAPSE many-body --n "$2" --nu 0.22 --r "$3" --eta "$4" --I 1.5 --seeds "$seeds" --max-cpp "$cpp" \

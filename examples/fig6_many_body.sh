@@ -1,6 +1,7 @@
 #!/bin/sh
-# Fig. 6 of Schorghofer & Zhou (1996): 1024 disks in a periodic box at area fraction 0.22, run until the
-# separation criterion (gap 1e-12) fires and the trigger is confirmed as a collapse cascade.
+# Fig. 6 of Schorghofer & Zhou (1996): 1024 disks in a periodic box at area fraction 0.22, run until a trigger of
+# the separation criterion (gap 1e-12) is verified a collapse (the whole box continued in double-double; verified
+# false alarms are passed over and the run goes on from the verified state). A few seconds per run.
 #   rotating:    r = 0.7, eta = 0.3, I = 1.5 -> the collapsing disks form a wiggled line
 #   nonrotating: r = 0.6, eta = 1 (smooth)   -> a straight line (the paper's inset)
 # The filled disks are those of the last 200 collisions. Printed: the collapse line's straightness

@@ -62,7 +62,7 @@ def _run(script: str, out: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env.pop("NUMBA_DISABLE_JIT", None)
     env.update({"COLLAPSE_SMOKE": "1", "COLLAPSE": _collapse_command(), "COLUMNS": "120"})
-    for knob in ("TRIALS", "SEEDS", "MAX_CPP", "SEED"):  # the examples' own knobs: smoke sizes only
+    for knob in ("TRIALS", "SEEDS", "MAX_CPP", "SEED", "WORKERS", "SERIES"):  # the examples' own knobs: smoke sizes only
         env.pop(knob, None)
     proc = subprocess.run(["sh", str(EXAMPLES / script), str(out)], env=env, capture_output=True, text=True,
                           timeout=SMOKE_TIMEOUT_S)
@@ -160,16 +160,20 @@ def check_fig6(out: Path, stdout: str):
 
 
 def check_critical_r(out: Path, stdout: str):
-    for run in ("rotating", "nonrotating"):
-        summary = _csv(out / run / "ensemble.csv", "r", "runs", "collapsed", "fraction")
-        runs = _csv(out / run / "ensemble_runs.csv", "r", "member", "verdict", "straightness")
-        # smoke: r = 0.5, 0.8 with 2 runs each; every run has a row and a verdict
-        assert sorted(set(runs["r"])) == sorted(summary["r"]) == [0.5, 0.8]
-        assert len(runs["r"]) == 4
-        assert set(runs["verdict"]) <= {"verified collapse", "no collapse", "undecided"}  # verified first
-        _png(out / run / "ensemble.png")
-        assert f"{run}: runs collapsing within the cap, per r: 0.5:" in stdout
-        assert f"{run}: largest r with a collapse" in stdout
+    # smoke: N = 64 rotating r = 0.5, 0.8 and nonrotating 0.5, 0.6; size N = 128 at 0.6, 0.7; 2 runs per point
+    points = {"rotating": ("64", ("0.500", "0.800")), "nonrotating": ("64", ("0.500", "0.600")),
+              "size": ("128", ("0.600", "0.700"))}
+    for series, (n, r_values) in points.items():
+        for r in r_values:
+            folder = out / series / f"n{n}_r{r}"
+            runs = _csv(folder / "ensemble_runs.csv", "r", "member", "verdict", "wall_time", "verify_wall_time")
+            assert len(runs["r"]) == 2 and set(runs["verdict"]) <= {"verified collapse", "no collapse", "undecided"}
+            _png(folder / "ensemble.png")
+    table = _csv(out / "critical_r.csv", "series", "n", "r", "runs", "collapsed", "fraction", "ci95_low",
+                 "ci95_high", "frozen", "undecided")
+    assert len(table["r"]) == 6  # six points; the size series borrows none (its r are not the rotating smoke's)
+    _png(out / "critical_r.png")
+    assert (out / "times.txt").is_file()
 
 
 def check_numbers(out: Path, stdout: str):

@@ -192,7 +192,7 @@ class _Box:
         for _ in range(INPUT_PASSES):
             cell = self._cells()
             kbox.link_all(self.head, self.nxt, self.prv, cell, self.m)  # rebuilt by start_box afterwards
-            found = kbox.close_pairs(self.geometry, self.x, self.x_lo, cell, self.head, self.nxt, 0.0, out)
+            found = kbox.close_pairs(self.geometry, self.x, self.x_lo, cell, self.head, self.nxt, INPUT_OVERLAP, out)
             before = moved
             with mpmath.workdps(START_DIGITS):
                 f, box = mpmath.mpf, mpmath.mpf(self.box)
