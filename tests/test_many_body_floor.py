@@ -145,3 +145,17 @@ def test_mean_free_time_is_the_inverse_enskog_frequency():
     g2 = (1.0 - 7.0 * 0.22 / 16.0) / (1.0 - 0.22) ** 2
     expected = 1.0 / (2.0 * (256 / state.box ** 2) * 2.0 * g2 * math.sqrt(math.pi * t))
     assert whole_box.mean_free_time(state) == pytest.approx(expected, rel=1e-9)
+
+
+def test_the_splice_hands_float64_no_overlap():
+    """A double-double state rounded to float64 can make touching disks overlap by round-off; float64 would collide
+    them at once (a trigger at a negative gap) and verify the same state again. The splice state moves such a pair
+    apart to a gap of a few ulps of the box side, and leaves every other disk as it was."""
+    x = np.array([[10.0, 10.0], [12.0 - 3e-15, 10.0], [25.0, 25.0]])
+    v = np.array([[0.1, 0.0], [-0.1, 0.0], [0.0, 0.2]])
+    state = mb.ManyBodyState(x=x[:, 0], y=x[:, 1], vx=v[:, 0], vy=v[:, 1], omega=np.zeros(3), box=BOX, time=0.0)
+    fixed = whole_box.without_overlaps(state)
+    gap = math.hypot(fixed.x[1] - fixed.x[0], fixed.y[1] - fixed.y[0]) - 2.0
+    assert 0.0 <= gap <= 4 * whole_box.SPLICE_CLEARANCE * np.spacing(BOX) + 3e-15
+    assert (fixed.x[2], fixed.y[2]) == (25.0, 25.0) and np.array_equal(fixed.vx, state.vx)
+    mb.check_state(fixed)

@@ -512,15 +512,16 @@ class _Run:
             self.unspliced = (set(cascade_disks(events, trigger["i"], trigger["j"])), int(trigger["collision"]))
         return verification
 
+    @staticmethod
+    def _near(record, disks: set, trigger: dict) -> bool:
+        """True if ``record`` ``(disks, collision)`` shares a disk with ``disks`` within LOOKBACK collisions."""
+        return (record is not None and int(trigger["collision"]) - record[1] <= LOOKBACK
+                and bool(record[0] & disks))
+
     def _same_cascade(self, trigger: dict, events: dict) -> bool:
-        """True if ``trigger`` belongs to the last false alarm that could not be spliced: its cascade shares a disk
-        with that one's and it comes within LOOKBACK collisions of it."""
-        if self.unspliced is None:
-            return False
-        disks, at = self.unspliced
-        if int(trigger["collision"]) - at > LOOKBACK:
-            return False
-        return bool(disks & set(cascade_disks(events, trigger["i"], trigger["j"])))
+        """True if ``trigger`` belongs to the last false alarm that could not be spliced (decided on the isolated
+        cluster): its cascade shares a disk with that one's and it comes within LOOKBACK collisions of it."""
+        return self._near(self.unspliced, set(cascade_disks(events, trigger["i"], trigger["j"])), trigger)
 
     def _splice(self, state: ManyBodyState, verification: ClusterVerification) -> None:
         """Continue the run from the whole box's resolved double-double state rounded to float64: a new engine

@@ -79,6 +79,9 @@ FLOOR_DECADES = 3
 #: in at most INPUT_PASSES passes.
 INPUT_OVERLAP = 1e-11
 INPUT_PASSES = 32
+#: The splice's float64 state: a pair that overlaps after the rounding is moved apart to at least this many ulps of
+#: the box side (a gap float64 keeps, ~1e-14; float64 positions carry errors of that size anyway).
+SPLICE_CLEARANCE = 4.0
 #: Digits of the overlap moves at the start (:meth:`_Box._separate_overlaps`).
 START_DIGITS = 40
 #: The smallest number of cells per side of the whole-box engine (minimum images of neighbouring cells are then
@@ -264,6 +267,44 @@ class _Box:
         return ManyBodyState(x=xy[0], y=xy[1], vx=(self.v[:, 0] + self.v_lo[:, 0]) * sc,
                              vy=(self.v[:, 1] + self.v_lo[:, 1]) * sc, omega=(self.w + self.w_lo) * sc,
                              box=self.box, time=self.time0 + self.physical_time())
+
+
+def without_overlaps(state: ManyBodyState) -> ManyBodyState:
+    """``state`` (float64) with every overlapping pair (surface gap below 0, at most INPUT_OVERLAP deep: the
+    rounding of a double-double state in which disks touch) moved apart along its normal to a gap of at least
+    SPLICE_CLEARANCE ulps of the box side, each disk half-way (positions wrapped into [0, L)). The splice hands
+    this to float64, which would otherwise collide such a pair at once, a trigger at a negative gap, and verify
+    it again from the same state. At most INPUT_PASSES passes (a move can make a new overlap)."""
+    n, box = state.n, float(state.box)
+    m = int(box // 2.0)
+    geometry = np.array([box, box / m, float(m)])
+    x = np.stack([np.asarray(state.x, dtype=float), np.asarray(state.y, dtype=float)], axis=1)
+    zero = np.zeros((n, 2))
+    head, nxt, prv = -np.ones(m * m, dtype=np.int64), -np.ones(n, dtype=np.int64), -np.ones(n, dtype=np.int64)
+    out = np.empty((max(64, n), 2), dtype=np.int64)
+    clearance = SPLICE_CLEARANCE * np.spacing(box)
+    for _ in range(INPUT_PASSES):
+        centred = x - 0.5 * box  # the kernel's frame [-L/2, L/2)
+        cell = np.clip(np.floor(x / (box / m)).astype(np.int64), 0, m - 1)
+        kbox.link_all(head, nxt, prv, cell, m)
+        found = kbox.close_pairs(geometry, centred, zero, cell, head, nxt, 0.0, out)
+        moved = False
+        for i, j in out[:min(found, out.shape[0])]:
+            d = x[j] - x[i]
+            d -= box * np.round(d / box)
+            dist = float(np.hypot(*d))
+            overlap = 2.0 - dist
+            if not 0.0 < overlap <= INPUT_OVERLAP or dist == 0.0:
+                continue
+            shift = d / dist * (0.5 * overlap + clearance)
+            x[j] = np.mod(x[j] + shift, box)
+            x[i] = np.mod(x[i] - shift, box)
+            moved = True
+        if not moved:
+            break
+    x[x >= box] = 0.0
+    return ManyBodyState(x=x[:, 0], y=x[:, 1], vx=state.vx, vy=state.vy, omega=state.omega, box=state.box,
+                         time=state.time)
 
 
 def mean_free_time(state: ManyBodyState) -> float:

@@ -132,7 +132,7 @@ def verify_trigger_spliced(source: Checkpoint, events: dict, trigger: dict, para
             run, why = None, str(exc)
         if run is not None and run.status != "deep":
             result = _box_verification(run, cascade, replayed.collisions - 1, max_box_collisions, **common)
-            splice = run.state if result.verdict == "false_alarm" else None
+            splice = whole_box.without_overlaps(run.state) if result.verdict == "false_alarm" else None
         else:
             why = why if run is None else (f"the whole box reached the double-double floor without a settled rate "
                                            f"({len(run.gaps)} collisions)")
