@@ -145,10 +145,12 @@ def critical_r(rows: list) -> CriticalResult:
             crossings.append(Crossing(name, int(size), None, None, None, note))
             continue
         a, b = _first_crossing(rr, lo), _first_crossing(rr, hi)
-        a = rr[0] if a is None or a > r_c else a  # the band's lower bound below 1/2 already at the first r
-        b = rr[-1] if b is None or b < r_c else b
+        clipped = [a is None or a > r_c, b is None or b < r_c]
+        a = float(rr[0]) if clipped[0] else a  # the band's lower bound below 1/2 already at the first r
+        b = float(rr[-1]) if clipped[1] else b
         note = (f"r_c = {r_c:.3f}, 95% interval [{a:.3f}, {b:.3f}] (linear between neighbouring r; the interval "
-                f"where the Wilson band crosses 1/2)")
+                f"where the Wilson band crosses 1/2" + ("; clipped to the measured range" if any(clipped) else "")
+                + ")")
         crossings.append(Crossing(name, int(size), r_c, float(a), float(b), note))
     message = (f"{count} points, {int(runs.sum())} decided runs ({int(frozen.sum())} frozen and "
                f"{int(undecided.sum())} undecided counted apart); " + "; ".join(
