@@ -11,12 +11,12 @@ from collapsecli.plot.many_body import _fraction_bars
 
 
 def critical_r_figure(result, *, title: str = ""):
-    """Left: fraction against r for every (series, N) with more than one r, the crossing of 1/2 and its interval
-    shaded; right (if any series has several N at one r): fraction against N, one curve per r."""
+    """Left: fraction against r for every series at one N with more than one r, the crossing of 1/2 and its
+    interval shaded; right (if a series has several N): fraction against N, one curve per r."""
     series = np.asarray(result.series)
     keys = sorted({(s, int(n)) for s, n in zip(series, result.n)})
-    by_r = [(s, n) for s, n in keys if np.sum((series == s) & (result.n == n)) > 1]
     sizes = sorted({s for s in set(series) if len({int(n) for n in result.n[series == s]}) > 1})
+    by_r = [(s, n) for s, n in keys if s not in sizes and np.sum((series == s) & (result.n == n)) > 1]
     fig, axes = new_figure(11.0 if sizes else 6.4, 4.4, ncols=2 if sizes else 1, squeeze=False)
     ax = axes[0][0]
     crossings = {(c.series, c.n): c for c in result.crossings}

@@ -12,7 +12,8 @@ Input: the member rows of ``ensemble_runs.csv`` (one dict per run, the columns o
 - ``undecided``: anything else that decided nothing (lost precision or runaway events after triggers, a trigger
   left undecided by a work cap, interruption, wall time); counted apart, not in the fraction.
 
-The crossing: in a series ordered by r, the first pair of neighbouring r values whose fractions go from >= 1/2 to
+The crossing (for each series at a single N; a series over several N answers how the fraction depends on N):
+in a series ordered by r, the first pair of neighbouring r values whose fractions go from >= 1/2 to
 < 1/2; r_c interpolates linearly between them. Its interval is where the Wilson band crosses 1/2 the same way
 (the upper bound's crossing at or after r_c, the lower bound's at or before): the r values at which the data
 cannot tell the fraction from 1/2. No crossing in the range: r_c is None and the message says on which side.
@@ -133,7 +134,10 @@ def critical_r(rows: list) -> CriticalResult:
     n = np.array([k[1] for k in keys], dtype=np.int64)
     r = np.array([k[2] for k in keys])
     crossings = []
+    several_n = {name for name in set(series) if len({m for s_, m in zip(series, n) if s_ == name}) > 1}
     for name, size in sorted({(k[0], k[1]) for k in keys}):
+        if name in several_n:  # a series over N (the size series): its question is the N dependence
+            continue
         pick = np.array([s == name and m == size for s, m in zip(series, n)]) & (runs > 0)
         if pick.sum() < 2:
             continue
