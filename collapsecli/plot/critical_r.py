@@ -45,6 +45,10 @@ def critical_r_figure(result, *, title: str = ""):
                 order = np.argsort(result.n[pick])
                 _fraction_bars(ax2, result.n[pick][order], result.fraction[pick][order],
                                result.ci_low[pick][order], result.ci_high[pick][order], "s-", f"{s}, r = {r:g}")
+                for n, f, frozen in zip(result.n[pick], result.fraction[pick], result.frozen[pick]):
+                    if frozen:  # small boxes that froze before any trigger: not in the fraction, named here
+                        ax2.annotate(f"{int(frozen)} frozen (r = {r:g})", (n, f if np.isfinite(f) else 0.5),
+                                     textcoords="offset points", xytext=(6, 6), fontsize=7)
         ax2.set_xscale("log", base=2)
         ax2.set_xlabel("N (disks)")
         ax2.set_ylim(-0.05, 1.05)
