@@ -19,7 +19,7 @@ from collapsecli.core.precision import FLOAT64_THRESHOLD
 from collapsecli.kernels import status as codes
 from collapsecli.core.many_body.verify.constants import (DEFAULT_VERIFY_GAP, EXTRACT_GAP, RESOLVED_GAP, LOOKBACK,
                                                          DEFAULT_VERIFY_MAX_COLLISIONS, DEFAULT_VERIFY_MAX_WORK,
-                                                         REPLAY_CHUNK, _NO_EVENT_CAP)
+                                                         REPLAY_CHUNK, SETTLE_DECADES, _NO_EVENT_CAP)
 from collapsecli.core.many_body.verify.snapshots import engine_copy, check_deadline
 from collapsecli.core.many_body.verify.cluster import cascade_disks, approaching_gap
 from collapsecli.core.many_body.verify.isolated import DepthWatch
@@ -40,11 +40,15 @@ def _replay(engine: Engine, end: int, gap_threshold: float, deadline: Optional[f
     return code
 
 
-def _find_extraction(engine: Engine, end: int, cascade: list, deadline: Optional[float] = None) -> Optional[int]:
+def _find_extraction(engine: Engine, end: int, cascade: list, deadline: Optional[float] = None,
+                     earliest_resolved: bool = False) -> Optional[int]:
     """On a scratch copy: the collision (number) at which to take the cascade, or None if no stop involves it.
 
     The copy runs with the criterion at EXTRACT_GAP and stops at every collision of a cascade disk below it; the
-    latest stop whose approaching cascade pairs are all RESOLVED_GAP apart is taken, else the first stop. A kernel
+    latest stop whose approaching cascade pairs are all RESOLVED_GAP apart is taken (the isolated cluster: its
+    outside disks then have the least time to matter), or with ``earliest_resolved`` the first such stop (the
+    whole box, which cuts nothing out, needs only a resolved start, and the search ends there), else the first
+    stop. A kernel
     stop followed by a continuation is not bit for bit the run's uninterrupted sequence (the stops come at other
     collisions than the run's), so the copy only chooses the collision; the state is then taken from an exact
     replay (:func:`_replay`)."""
@@ -59,6 +63,8 @@ def _find_extraction(engine: Engine, end: int, cascade: list, deadline: Optional
                 earliest = stop["collision"] if earliest is None else earliest
                 if approaching_gap(engine.state(), cascade) >= RESOLVED_GAP:
                     latest = stop["collision"]
+                    if earliest_resolved:
+                        break
         elif code != codes.RUNNING:
             break
     return latest if latest is not None else earliest
@@ -105,7 +111,8 @@ def verify_trigger_spliced(source: Checkpoint, events: dict, trigger: dict, para
     first = replayed.collisions
     end = int(trigger["collision"]) + 1  # collisions done once the trigger has been carried out
     _replay(replayed, max(first, end - int(lookback)), gap_threshold, deadline)
-    chosen = _find_extraction(Engine.restore(engine_copy(replayed)), end, cascade, deadline)
+    chosen = _find_extraction(Engine.restore(engine_copy(replayed)), end, cascade, deadline,
+                              earliest_resolved=engine == "box")
     stop = end if chosen is None else int(chosen) + 1
     _replay(replayed, max(stop, replayed.collisions), gap_threshold, deadline)
     recorded = replayed.events()
@@ -125,7 +132,7 @@ def verify_trigger_spliced(source: Checkpoint, events: dict, trigger: dict, para
             run, why = None, str(exc)
         if run is not None and run.status != "deep":
             result = _box_verification(run, cascade, replayed.collisions - 1, max_box_collisions, **common)
-            splice = run.state if result.verdict == "false_alarm" else None
+            splice = whole_box.without_overlaps(run.state) if result.verdict == "false_alarm" else None
         else:
             why = why if run is None else (f"the whole box reached the double-double floor without a settled rate "
                                            f"({len(run.gaps)} collisions)")
@@ -149,6 +156,23 @@ def _box_verification(run, cascade: list, collision: int, cap: int, *, start_gap
     if run.status == "settled":
         verdict, reason = "real", (f"the cascade reached {run.settled_at:.3g} after {k} collisions of the box, "
                                    f"settled at {run.per_decade:.3g} collisions per decade of gap {where}")
+    elif run.status == "floor":
+        start, end = run.normal_speeds
+        fell = f" ({math.log10(start / end):.3g} decades)" if start > 0.0 and end > 0.0 else ""
+        if run.below_floor:
+            how = (f"unresolved until double-double no longer resolved its gaps (at its normal relative speed it "
+                   f"needed {run.opening_time:.3g} to open to {RESOLVED_GAP:g}; the gas's mean free time is "
+                   f"{run.free_time:.3g})")
+        elif run.steady:
+            how = (f"without stalling ({run.per_decade:.3g} collisions per decade over its last {SETTLE_DECADES} "
+                   f"decades, not growing)")
+        else:
+            how = (f"with its relative motion stopped: at its normal relative speed the cascade needs "
+                   f"{run.opening_time:.3g} to open to {RESOLVED_GAP:g}, longer than the gas's mean free time "
+                   f"{run.free_time:.3g}")
+        verdict, reason = "real", (f"the cascade went on to the double-double floor (deepest {run.settled_at:.3g}) after "
+                                   f"{k} collisions of the box {how}; its normal relative speeds fell from "
+                                   f"{start:.3g} to {end:.3g}{fell} {where}")
     elif run.status == "resolved":
         verdict, reason = "false_alarm", (f"the cascade was resolved again after {k} collisions of the box, at a "
                                           f"deepest gap of {min_gap:.3g}; the run goes on from that state {where}")
