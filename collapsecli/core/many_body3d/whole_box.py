@@ -11,7 +11,7 @@ verdict words and the same rule ("the floor rule"), so that both dimensions deci
 - ``real`` when the criterion gap of the cascade's collisions (those below CASCADE_GAP) reaches ``verify_gap`` with
   a settled tail (:class:`~collapsecli.core.many_body.verify.isolated.DepthWatch`), or - the floor rule - when the
   cascade reaches DD_GAP_LIMIT (1e-28, 19 decades below RESOLVED_GAP) and either does not stall (its collisions per
-  decade over the last SETTLE_DECADES decades do not grow, :meth:`FloorWatch.floor_rate`) or its relative motion has
+  decade over the last SETTLE_DECADES decades do not grow, :meth:`DepthWatch.floor_rate`) or its relative motion has
   stopped (opening to RESOLVED_GAP at the largest normal relative speed of its pairs of the last FLOOR_DECADES
   decades takes longer than the gas's mean free time); a stalling, moving cascade is followed on past DD_GAP_LIMIT
   while double-double resolves its gaps, and is real if it goes on until it no longer does.
@@ -36,8 +36,7 @@ import numpy as np
 
 from collapsecli.core import double_double as cdd
 from collapsecli.core.many_body.analysis import CASCADE_GAP
-from collapsecli.core.many_body.verify.constants import (RESOLVED_GAP, SETTLE_DECADES, SETTLE_RTOL, SETTLE_SLACK,
-                                                         VERDICT_WORDS)
+from collapsecli.core.many_body.verify.constants import RESOLVED_GAP, VERDICT_WORDS
 from collapsecli.core.many_body.verify.isolated import DepthWatch
 from collapsecli.core.many_body3d.kinetic import enskog_collision_frequency3d
 from collapsecli.core.many_body3d.scene import SphereState
@@ -70,28 +69,6 @@ DEFAULT_VERIFY_GAP = 1e-25
 
 class BoxTooSmall(ValueError):
     """The cube has fewer than MIN_BOX_CELLS cells of side >= 2 per side: the whole-box engine does not apply."""
-
-
-class FloorWatch(DepthWatch):
-    """:class:`DepthWatch` with the floor rule's one-sided settling test (:meth:`floor_rate`)."""
-
-    def floor_rate(self) -> Optional[float]:
-        """Collisions per decade over the last SETTLE_DECADES decades reached if the cascade is not stalling (the
-        newer half took at most (1 + SETTLE_RTOL) times the older half's collisions plus SETTLE_SLACK), else None.
-        A cascade that turns round must stall first: its collisions per decade grow before it opens."""
-        if not self.passages:
-            return None
-        decade = max(self.passages)
-        half = SETTLE_DECADES // 2
-        keys = (decade - 2 * half, decade - half, decade)
-        if any(k not in self.passages for k in keys):
-            return None
-        older = self.passages[keys[1]] - self.passages[keys[0]]
-        newer = self.passages[keys[2]] - self.passages[keys[1]]
-        if older <= 0 or newer <= 0 or newer > (1.0 + SETTLE_RTOL) * older + SETTLE_SLACK:
-            return None
-        self.rate = (older + newer) / (2.0 * half)
-        return self.rate
 
 
 @dataclass
@@ -294,7 +271,7 @@ def run_box3d(state: SphereState, anchor: int, params: CollisionParams, *, casca
     box = Box3D(state, anchor, params, lastp)
     watched = np.zeros(state.n, dtype=np.int64)
     watched[np.asarray(cascade, dtype=np.int64)] = 1
-    watch = FloorWatch(verify_gap, DD_GAP_LIMIT)
+    watch = DepthWatch(verify_gap, DD_GAP_LIMIT)
     rec = (np.empty(BOX_CHUNK), np.empty(BOX_CHUNK, dtype=np.int64), np.empty(BOX_CHUNK, dtype=np.int64),
            np.empty(BOX_CHUNK))
     gaps, pairs, times, fed, fed_at = [], [], [], [], []
