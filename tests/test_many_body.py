@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from collapsecli.core.errors import InputFileError, ParameterError
 from collapsecli.core.params import CollisionParams
 from collapsecli.core.run import Status
 from collapsecli.kernels import many_body as mbk
+from collapsecli.kernels import many_body_cells as cells
 from collapsecli.kernels import status as codes
 
 # Engine and twin run the same float64 physics along different paths (cell-local vs global coordinates, delayed
@@ -690,3 +692,36 @@ def test_main_loop_alone_is_compiled_without_reference_counting():
         runs[queue] = eng
     assert runs["calendar"].counters[mbk.C_RESCALES] > 0 and runs["calendar"].counters[mbk.C_REORIGINS] > 0
     assert np.array_equal(runs["calendar"].P, runs["heap"].P) and np.array_equal(runs["calendar"].Q, runs["heap"].Q)
+
+
+def _exact_discriminant(dx, dv):
+    """``b^2 - |dv|^2 (|dx|^2 - 4)`` of the float64 data, in exact rational arithmetic."""
+    x, v = [Fraction(a) for a in dx], [Fraction(a) for a in dv]
+    b = sum(p * q for p, q in zip(x, v))
+    return b * b - sum(q * q for q in v) * (sum(p * p for p in x) - 4)
+
+
+def test_cheap_miss_test_never_rejects_a_hit(rng):
+    """The pair scan's cheap miss test (:func:`cells._surely_missing`) against the exact discriminant of the float
+    data: it may reject only pairs whose exact D < 0, including near grazes (impact parameter 2 (1 + delta),
+    |delta| down to 1e-16, where the naive D is all round-off); and it catches most ordinary misses (else it would
+    be useless)."""
+    rejected = misses = 0
+    for k in range(4000):
+        dv = rng.normal(size=2) * 10.0 ** rng.uniform(-3, 3)
+        if k % 2:  # a near graze: start far behind, offset sideways by 2 (1 + delta)
+            u = dv / np.linalg.norm(dv)
+            side = np.array([-u[1], u[0]])
+            delta = rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(-16, -1)
+            dx = -u * rng.uniform(2.5, 6.0) + 2.0 * (1.0 + delta) * side
+        else:
+            dx = rng.uniform(-6.0, 6.0, size=2)
+        b = float(dx[0] * dv[0] + dx[1] * dv[1])  # as the scan forms them
+        if b >= 0.0 or dx @ dx <= 4.0:
+            continue
+        exact = _exact_discriminant(dx, dv)
+        if cells._surely_missing(b, float(dx[0] * dx[0] + dx[1] * dx[1]), float(dv[0] * dv[0] + dv[1] * dv[1])):
+            assert exact < 0, (dx, dv)
+            rejected += 1
+        misses += exact < 0
+    assert rejected > 0.5 * misses

@@ -142,6 +142,28 @@ def _crossing(i, now, P, Q, s):
         Q[i, Q_XD] = diry
 
 
+#: Cheap miss test of :func:`_surely_missing`: relative margin on the naive discriminant (2^-44 = 256 eps).
+MISS_MARGIN = 2.0 ** -44
+
+
+@kernel(inline="always")
+def _surely_missing(b, r2, v2):
+    """True if an approaching pair (``b = dx.dv < 0``, ``r2 = |dx|^2``, ``v2 = |dv|^2``, all naive float64) surely
+    misses: the naive discriminant ``D = b^2 - v2 (r2 - 4)`` is below ``-MISS_MARGIN v2 (r2 + 4)``.
+
+    Most approaching pairs of the 9 cells miss, and :func:`collision_time` judges every miss with its compensated
+    :func:`~collapsecli.kernels.collision.graze_discriminant`. Round-off of the naive D, with u = 2^-53 and
+    ``|b| <= sqrt(r2 v2)`` (Cauchy-Schwarz): ``b`` (2 products, 1 sum) is off by <= 2u sqrt(r2 v2), so ``b^2`` by
+    <= 5u r2 v2; ``r2 - 4`` by <= 3u (r2 + 4); ``v2`` by <= 2u v2, so ``v2 (r2 - 4)`` by <= 6u v2 (r2 + 4); the
+    final difference adds <= 2u v2 (r2 + 4). In all <= 13u = 6.5 eps times ``v2 (r2 + 4)``, far below the margin
+    256 eps: a naive D below it means an exact D < 0 for the float data, whose compensated value is negative too,
+    so :func:`collision_time` would return inf. Skipping those pairs changes no prediction (the bounds assume no
+    underflow, |dv| > ~1e-150, as the Dekker products of the compensated forms do). A non-finite D compares False:
+    such pairs go to :func:`collision_time` as before.
+    """
+    return b * b - v2 * (r2 - 4.0) < -MISS_MARGIN * (v2 * (r2 + 4.0))
+
+
 @kernel(inline="always")
 def _scan_cell(i, c, ox, oy, now, xi, yi, vxi, vyi, P, head, Q, best, partner):
     """Earliest collision of disk i (at ``xi, yi`` at time ``now``) with the disks of cell ``c`` (offset ox, oy)."""
@@ -151,10 +173,15 @@ def _scan_cell(i, c, ox, oy, now, xi, yi, vxi, vyi, P, head, Q, best, partner):
             dtk = now - P[k, P_TP]
             dx = (P[k, P_XL] + P[k, P_VX] * dtk - xi) + ox
             dy = (P[k, P_YL] + P[k, P_VY] * dtk - yi) + oy
-            tc = collision_time(dx, dy, P[k, P_VX] - vxi, P[k, P_VY] - vyi)
-            if tc < best:
-                best = tc
-                partner = k
+            dvx = P[k, P_VX] - vxi
+            dvy = P[k, P_VY] - vyi
+            b = dx * dvx + dy * dvy
+            # receding (b >= 0) or surely missing: no collision; collision_time would return inf for both
+            if b < 0.0 and not _surely_missing(b, dx * dx + dy * dy, dvx * dvx + dvy * dvy):
+                tc = collision_time(dx, dy, dvx, dvy)
+                if tc < best:
+                    best = tc
+                    partner = k
         k = Q[k, Q_NXT]
     return best, partner
 
