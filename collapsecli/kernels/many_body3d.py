@@ -7,8 +7,8 @@ own and the 26 surrounding cells.
 
 State layout (arrays owned by :class:`collapsecli.core.many_body3d.Engine3D`):
 
-- ``P`` float64 ``(N, 16)`` (:data:`P_COLUMNS`, padded): :data:`P_XL`, :data:`P_YL`, :data:`P_ZL` (cell-local
-  position at the sphere's own time), :data:`P_VX`, :data:`P_VY`, :data:`P_VZ` (velocity), :data:`P_TP` (own time), :data:`P_CT` (time of the
+- ``P`` float64 ``(N, 10)``: :data:`P_XL`, :data:`P_YL`, :data:`P_ZL` (cell-local position at the sphere's own
+  time), :data:`P_VX`, :data:`P_VY`, :data:`P_VZ` (velocity), :data:`P_TP` (own time), :data:`P_CT` (time of the
   best collision prediction), :data:`P_XT` (next cell crossing), :data:`P_KEY` (next event time);
 - ``Q`` int64 ``(N, 10)``: :data:`Q_CX`, :data:`Q_CY`, :data:`Q_CZ` (cell indices), :data:`Q_NCOLL` (collision
   counter), :data:`Q_CP` (predicted partner), :data:`Q_CC` (the partner's counter at prediction), :data:`Q_XD`
@@ -58,15 +58,8 @@ from collapsecli.kernels.many_body import (C_COLLISIONS, C_CROSSINGS, C_EVENTS, 
                                            RESCALE_BELOW, RESOLUTION_GUARD, WHY_CONTACT, WHY_NONFINITE, WHY_OVERLAP,
                                            WHY_ZERO_PROGRESS, image_offset, unresolved, wrap_cell)
 
-#: P's columns. A row is 16 doubles (128 bytes, two cache lines) so that the seven values the pair scan reads of
-#: every sphere of the 27 cells (position, velocity, own time) sit in one cache line: numpy's buffers from glibc's
-#: malloc start 16 bytes past a 64-byte line (``P.ctypes.data % 64 == 16``, checked at N = 4096 and 10^6), so
-#: columns 6 .. 13 of every row share a line. With 10 columns (80-byte rows) three rows in four had them on two
-#: lines, a second cache miss per sphere in a large box. (Under another allocator's alignment they span at most
-#: two lines, as before.) The prediction's columns go before them, 3 .. 5 and 13 .. 15 are padding.
-P_CT, P_XT, P_KEY = range(3)
-P_XL, P_YL, P_ZL, P_VX, P_VY, P_VZ, P_TP = range(6, 13)
-P_COLUMNS = 16
+P_XL, P_YL, P_ZL, P_VX, P_VY, P_VZ, P_TP, P_CT, P_XT, P_KEY = range(10)
+P_COLUMNS = 10
 #: Q's columns are the 2D engine's (cell-list links at the same places, so its ``link_disk``/``unlink_disk`` serve both)
 #: plus the z cell index; :data:`Q_CELL` lists the three cell-index columns by axis.
 Q_CX, Q_CY, Q_NCOLL, Q_CP, Q_CC, Q_XD, Q_NXT, Q_PRV, Q_CZ = range(9)
@@ -124,8 +117,8 @@ PREFETCH_MIN_SIDE = 32
 
 @kernel(inline="always")
 def prefetch_block(m, cx, cy, cz, P, Q, head):
-    """Ask for the rows of the first sphere of each of the 27 cells around (cx, cy, cz) (the cache line of its P row
-    that the scan reads, and its cell-list link) before the scan walks them: the scan's misses then overlap instead of following
+    """Ask for the rows of the first sphere of each of the 27 cells around (cx, cy, cz) (its P row, both cache
+    lines, and its cell-list link) before the scan walks them: the scan's misses then overlap instead of following
     one another. A hint only: no value changes."""
     for c in range(-1, 2):
         gz = wrap_cell(cz + c, m)
@@ -134,7 +127,8 @@ def prefetch_block(m, cx, cy, cz, P, Q, head):
             for a in range(-1, 2):
                 k = head[_cell(m, wrap_cell(cx + a, m), gy, gz)]
                 if k >= 0:
-                    prefetch(P, P_COLUMNS * k + P_XL)
+                    prefetch(P, P_COLUMNS * k)
+                    prefetch(P, P_COLUMNS * k + P_TP)
                     prefetch(Q, Q_COLUMNS * k + Q_NXT)
 
 
@@ -197,9 +191,7 @@ def _scan_cell(i, c, ox, oy, oz, now, xi, yi, zi, vxi, vyi, vzi, P, head, Q, bes
             dvy = P[k, P_VY] - vyi
             dvz = P[k, P_VZ] - vzi
             b = dx * dvx + dy * dvy + dz * dvz
-            # approaching and not surely missing, judged as one condition (``&``, both sides always evaluated): the
-            # sign of b is a coin toss per pair, a mispredicted branch; the joint test is mostly false
-            if (b < 0.0) & (not _surely_missing(b, dx * dx + dy * dy + dz * dz, dvx * dvx + dvy * dvy + dvz * dvz)):
+            if b < 0.0 and not _surely_missing(b, dx * dx + dy * dy + dz * dz, dvx * dvx + dvy * dvy + dvz * dvz):
                 t = collision_time3d(dx, dy, dz, dvx, dvy, dvz)
                 if t < best:
                     best = t
@@ -545,8 +537,7 @@ def _run_chunk3d_loop(counters, clock, rule, limits, grid, spheres, queue, ring)
         # fetch the likely next event's sphere meanwhile (the calendar front's successor)
         nxt = calendar_after_front(dkey, gdisk, qa, qb, qc, qd, 0)
         if nxt >= 0:
-            prefetch(P, P_COLUMNS * nxt)  # both lines of its row: the times, then position and velocity
-            prefetch(P, P_COLUMNS * nxt + P_XL)
+            prefetch(P, P_COLUMNS * nxt)
             prefetch(Q, Q_COLUMNS * nxt)
         counters[C_EVENTS] += 1
         now = t
@@ -560,7 +551,7 @@ def _run_chunk3d_loop(counters, clock, rule, limits, grid, spheres, queue, ring)
         has_prev = False
         if P[i, P_CT] <= P[i, P_XT]:
             j = Q[i, Q_CP]
-            prefetch(P, P_COLUMNS * j + P_XL)
+            prefetch(P, P_COLUMNS * j)
             prefetch_cells(head, m, Q[i, Q_CX], Q[i, Q_CY], Q[i, Q_CZ])
             _advance(P, i, now)
             if Q[j, Q_NCOLL] != Q[i, Q_CC]:
