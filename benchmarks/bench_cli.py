@@ -62,10 +62,11 @@ PAPER = CollisionParams(0.1, 0.05, 1.5)
 ENGINE_CHUNK = 200_000  # collisions per timed engine chunk (as bench_many_body.py)
 
 
-def cli(*argv: str, cpu: list | None = None) -> tuple[float, dict | None]:
+def cli(*argv: str, cpu: list | None = None, tree: Path | None = None) -> tuple[float, dict | None]:
     """Wall seconds of one whole ``collapse`` process (``--format json -q``) and its JSON record (or None); its CPU
-    seconds (user + system, the process and its children) are appended to ``cpu`` if given."""
-    env = {**os.environ, "COLLAPSE_COMPILE_NOTICE": "0"}
+    seconds (user + system, the process and its children) are appended to ``cpu`` if given. ``tree``: run the
+    sources of that checkout instead (``PYTHONPATH``)."""
+    env = {**os.environ, "COLLAPSE_COMPILE_NOTICE": "0", **({"PYTHONPATH": str(tree)} if tree is not None else {})}
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     run = subprocess.run([sys.executable, "-m", "collapsecli", *argv, "-q", "--format", "json"], env=env,
@@ -102,12 +103,28 @@ def same_run_engine(n: int, collisions: int) -> tuple[float, float]:
     return time.perf_counter() - w0, time.process_time() - c0
 
 
-def many_body(n: int, collisions: int, repeats: int) -> dict:
+def byte_compile(tree: Path) -> None:
+    """Write the bytecode of the package in ``tree`` (``compileall``), as an installed wheel has it: with
+    PYTHONDONTWRITEBYTECODE set (or a read-only tree) every process would otherwise compile the ~40 modules of a
+    command from source, ~0.1-0.4 s of its start-up that no installed copy pays."""
+    import compileall
+
+    compileall.compile_dir(str(tree / "collapsecli"), quiet=1)
+
+
+def many_body(n: int, collisions: int, repeats: int, baseline: Path | None = None) -> dict:
+    """The engine against the whole ``collapse many-body`` process (module doc, part 1); with ``baseline`` (a
+    checkout of older code) that tree's whole process too, in every round beside this tree's, and its ratios
+    against the same engine measure (fair while the engine's kernels are the same in both trees)."""
     argv = ("many-body", "--n", str(n), "--r", "1", "--eta", "1", "--max-collisions", str(collisions))
-    cli(*argv[:-1], str(min(collisions, 20_000)))  # warm-up: compile or load the kernels
+    for tree in (None,) if baseline is None else (None, baseline):
+        cli(*argv[:-1], str(min(collisions, 20_000)), tree=tree)  # warm-up: compile or load the kernels
     same_run_engine(n, 1000)  # load the engine's kernels in this process
     engine, run_phase, whole, same_wall, same_cpu, cli_wall, cli_cpu = [], [], [], [], [], [], []
-    for _ in range(repeats):
+    base_wall, base_cpu = [], []
+    for k in range(repeats):
+        if baseline is not None and k % 2 == 1:  # the order of the trees alternates from round to round
+            base_wall.append(cli(*argv, cpu=base_cpu, tree=baseline)[0])
         engine.append(bench_many_body.rates_side_by_side([n], ENGINE_CHUNK, 3)[n][0])
         wall, cpu = same_run_engine(n, collisions)
         same_wall.append(wall)
@@ -118,12 +135,20 @@ def many_body(n: int, collisions: int, repeats: int) -> dict:
         whole.append(done / wall)
         if record and record.get("collisions_per_second"):
             run_phase.append(float(record["collisions_per_second"]))
+        if baseline is not None and k % 2 == 0:
+            base_wall.append(cli(*argv, cpu=base_cpu, tree=baseline)[0])
         print(f"  N={n}: engine (same run) {same_wall[-1]:.2f} s wall {same_cpu[-1]:.2f} s CPU; whole process "
-              f"{wall:.2f} s wall {cli_cpu[-1]:.2f} s CPU", flush=True)
-    return {"engine": statistics.median(engine), "run": statistics.median(run_phase) if run_phase else float("nan"),
-            "whole": statistics.median(whole), "engine_all": engine, "whole_all": whole,
-            "same_run": {"wall": statistics.median(e / c for e, c in zip(same_wall, cli_wall)),
-                         "cpu": statistics.median(e / c for e, c in zip(same_cpu, cli_cpu))}}
+              f"{wall:.2f} s wall {cli_cpu[-1]:.2f} s CPU" + (f"; baseline whole process {base_wall[-1]:.2f} s wall "
+                                                              f"{base_cpu[-1]:.2f} s CPU" if base_wall else ""),
+              flush=True)
+    out = {"engine": statistics.median(engine), "run": statistics.median(run_phase) if run_phase else float("nan"),
+           "whole": statistics.median(whole), "engine_all": engine, "whole_all": whole,
+           "same_run": {"wall": statistics.median(e / c for e, c in zip(same_wall, cli_wall)),
+                        "cpu": statistics.median(e / c for e, c in zip(same_cpu, cli_cpu))}}
+    if baseline is not None:
+        out["baseline_same_run"] = {"wall": statistics.median(e / c for e, c in zip(same_wall, base_wall)),
+                                    "cpu": statistics.median(e / c for e, c in zip(same_cpu, base_cpu))}
+    return out
 
 
 def driver_against_engine(n: int, collisions: int, repeats: int) -> dict:
@@ -458,8 +483,10 @@ def main() -> None:
                     help="run only these parts (repeatable; 'phases' is the phase table of probability and region; "
                     "'region-start-up' the cold/warm table of collapse region, with --baseline against older code)")
     ap.add_argument("--baseline", type=Path, default=None, metavar="TREE",
-                    help="with --only region-start-up: a checkout of the code to compare with (e.g. `git worktree add "
-                    "/tmp/main main`), timed interleaved with this tree")
+                    help="with --only region-start-up or many-body: a checkout of the code to compare with (e.g. `git "
+                    "worktree add /tmp/main main`), timed interleaved with this tree")
+    ap.add_argument("--n", type=int, action="append", default=None, dest="sizes",
+                    help="many-body: only these N (repeatable; default 1024 and 16384)")
     args = ap.parse_args()
     if args.large_n:
         large_n(args.large_n, args.large_collisions)
@@ -474,8 +501,13 @@ def main() -> None:
     rows = []
     if "many-body" in parts:
         sizes = ((1024, 200_000), (16384, 200_000)) if args.quick else ((1024, 10_000_000), (16384, 10_000_000))
+        sizes = [(n, c) for n, c in sizes if args.sizes is None or n in args.sizes] + \
+            [(n, sizes[0][1]) for n in (args.sizes or ()) if n not in dict(sizes)]
+        for tree in (ROOT,) if args.baseline is None else (ROOT, args.baseline):
+            byte_compile(tree)
+        print("bytecode of the package compiled first (compileall), as an installed copy has it")
         for n, collisions in sizes:
-            m = many_body(n, collisions, repeats)
+            m = many_body(n, collisions, repeats, args.baseline)
             rows.append((f"many-body N={n}, {collisions:.0e} collisions", "collisions/s", m))
             d = driver_against_engine(n, min(collisions, 1_000_000), max(repeats, 2))
             print(f"in one process, N={n}: driver (simulate) {d['driver']:.4g} collisions/s, engine "
@@ -500,6 +532,9 @@ def main() -> None:
             if "same_run" in m:
                 print(f"  {case}: engine time of the same run / whole-process time, median of the rounds: "
                       f"{m['same_run']['wall']:.3f} (wall), {m['same_run']['cpu']:.3f} (CPU seconds)")
+            if "baseline_same_run" in m:
+                print(f"  {case}: the same for the baseline tree {args.baseline}: "
+                      f"{m['baseline_same_run']['wall']:.3f} (wall), {m['baseline_same_run']['cpu']:.3f} (CPU seconds)")
     if rg_row is not None:
         print(f"\nregion: core call {rg_row['core_s']:.2f} s, whole process {rg_row['whole_s']:.2f} s")
     if "many-body" in parts:

@@ -449,6 +449,7 @@ class _Run:
             # a small box leaves the homogeneous state soon (its disks move in lanes that rarely collide) and is
             # cheap to follow: every disk may cross the whole box SMALL_BOX_TRAVERSALS times per collision
             self.max_events = max(self.max_events, self.window * SMALL_BOX_TRAVERSALS * self.n * cells)
+        self._temperatures_at, self._temperatures = None, (math.nan, math.nan)
         self.sample(force=True)
 
     def _sample_due(self) -> int:
@@ -467,9 +468,21 @@ class _Run:
             self.next_sample = _next_sample(2.0 * c / self.n)
         if not (due or force) or (self.series["collisions"] and self.series["collisions"][-1] == c):
             return
-        t_tr, t_rot = self.engine.temperatures()
+        t_tr, t_rot = self.temperatures()
         for k, v in zip(SERIES, (self.engine.time, c, 2.0 * c / self.n, t_tr, t_rot, self.engine.tc_elastic)):
             self.series[k].append(v)
+
+    def temperatures(self) -> tuple[float, float]:
+        """The engine's ``(T_tr, T_rot)`` (:meth:`Engine.temperatures`), computed once per engine state: the energy
+        sample, a structure snapshot and the progress report of one chunk end share it (~50 us of numpy at N = 1024,
+        at each of the ~2000 chunk ends of a 10^7-collision run). The state is told by the engine object (a splice
+        makes a new one), its event and collision counts (velocities change only at collisions) and its velocity scale
+        (a rescaling, which may come without an event)."""
+        e = self.engine
+        key = (e, int(e.counters[mbk.C_EVENTS]), e.collisions, e.scale)
+        if self._temperatures_at != key:
+            self._temperatures_at, self._temperatures = key, e.temperatures()
+        return self._temperatures
 
     def save(self) -> None:
         if self.checkpoint is not None:
@@ -490,7 +503,7 @@ class _Run:
         if not self.snapshot_plan or e.collisions < self.snapshot_plan[0]:
             return
         self.snapshot_plan.pop(0)
-        self.snapshots.append(measure(len(self.snapshots), e.collisions, self.n, e.time, e.temperatures(),
+        self.snapshots.append(measure(len(self.snapshots), e.collisions, self.n, e.time, self.temperatures(),
                                       e.tc_elastic, e.state(), self.settings.cluster_gap))
 
     def _verify(self, trigger: dict, events: dict, splice: bool = False) -> ClusterVerification:
@@ -634,7 +647,7 @@ class _Run:
     def report(self, _done: int, elapsed: float) -> Progress:
         """The observer's :class:`~collapsecli.core.run.Progress` (collisions of the whole run, physical units)."""
         e = self.engine
-        t_tr, t_rot = e.temperatures()
+        t_tr, t_rot = self.temperatures()
         c = e.collisions
         return Progress("collisions", c, None, "coll", elapsed, {
             "collisions": c, "collisions_per_particle": 2.0 * c / self.n, "time": e.time, "t_tr": t_tr,
