@@ -13,7 +13,9 @@ medians of the repeats, compile excluded (one untimed warm-up of each first):
    Also the same run done by the engine alone in this process (the command's scene and collisions, its
    ``run_chunk`` calls only): engine seconds / whole-process seconds per round, in wall and in CPU seconds (the
    CPU ratio is the fairer one on a shared machine), medians of the rounds.
-   Target (issue 15): the whole process within 5% of the engine (ratio >= 0.95).
+   Target (issue 15): the whole process within 5% of the engine (ratio >= 0.95). ``--n N`` (repeatable) picks the
+   sizes; ``--baseline TREE`` also runs that checkout's whole process in every round (order alternating) and gives
+   its ratios against the same engine measure. The package's bytecode is compiled first (``compileall``).
 2. probability at the paper's point (r = 0.1, eta = 0.05): trials/s of the trial kernel on one core
    (``bench_probability.py``'s one-core measure) against ``collapse probability ... --workers 1``.
 3. region --I 1.5: the core call ``collapse_region`` on the default grid against the whole process.
@@ -69,8 +71,10 @@ def cli(*argv: str, cpu: list | None = None, tree: Path | None = None) -> tuple[
     env = {**os.environ, "COLLAPSE_COMPILE_NOTICE": "0", **({"PYTHONPATH": str(tree)} if tree is not None else {})}
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
+    # `python -m` puts the working folder first on sys.path: run another tree from inside it
     run = subprocess.run([sys.executable, "-m", "collapsecli", *argv, "-q", "--format", "json"], env=env,
-                         capture_output=True, text=True, stdin=subprocess.DEVNULL)
+                         capture_output=True, text=True, stdin=subprocess.DEVNULL,
+                         cwd=None if tree is None else str(tree))
     wall = time.perf_counter() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if cpu is not None:
