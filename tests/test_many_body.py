@@ -725,3 +725,27 @@ def test_cheap_miss_test_never_rejects_a_hit(rng):
             rejected += 1
         misses += exact < 0
     assert rejected > 0.5 * misses
+
+
+def test_energy_samples_are_the_engine_temperatures_at_their_collision_counts():
+    """The driver evaluates the temperatures once per engine state (shared by the sample and the progress report):
+    every energy sample of a cooling rough run (velocity rescalings included) must equal what a second engine,
+    advanced to that sample's collision count, gives (the same arrays, the same numpy sums: equal, not close)."""
+    params = CollisionParams(0.8, -0.5, 1.5)
+    state = mb.initial_state(64, 0.22, seed=3, inertia=1.5)
+    reports = []
+    res = mb.simulate(params, state, mb.RunSettings(max_collisions=4000, verify=False),
+                      observer=lambda p: reports.append((p.done, p.fields["t_tr"], p.fields["t_rot"])))
+    twin = mb.Engine(state, params, ring=res.settings.keep_events)
+
+    def advance_to(c: int) -> None:
+        while twin.collisions < c:  # a raw trigger of the criterion ends a call early; the run went on past it
+            twin.run_chunk(c - twin.collisions, 10 ** 12, res.settings.gap_threshold)
+
+    rows = list(zip(res.energy["collisions"], res.energy["t_tr"], res.energy["t_rot"]))
+    assert len(rows) > 10 and reports
+    for c, t_tr, t_rot in rows:
+        advance_to(int(c))
+        assert twin.collisions == c and (t_tr, t_rot) == twin.temperatures()
+    advance_to(res.collisions)
+    assert reports[-1][1:] == twin.temperatures()  # the last progress report: the final state's, not a stale one
