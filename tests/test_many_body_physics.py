@@ -147,9 +147,13 @@ def test_collapse_of_the_paper_run_is_confirmed():
 
 
 def test_elastic_gas_raises_only_false_alarms():
-    """r = 1 never collapses; with a coarse threshold the raw criterion fires, the confirmation rejects it."""
+    """r = 1 never collapses; with a coarse threshold the raw criterion fires, the verification rejects it.
+
+    The threshold is 1e-5, not coarser: every trigger is verified, at most MAX_VERIFICATIONS per run, and an elastic
+    gas meets a gap below g at a rate ~ g (1e-3 fires about once per 4 collisions here: ~12,500 triggers in 100
+    collisions per disk, past the cap, so the run would end undecided by that cap)."""
     params = CollisionParams(1.0, 1.0)
     state = mb.initial_state(N, 0.22, seed=5, rotating=False)
-    res = mb.simulate(params, state, mb.RunSettings(threshold=1e-3, max_collisions_per_particle=100))
+    res = mb.simulate(params, state, mb.RunSettings(threshold=1e-5, max_collisions_per_particle=100))
     assert res.status == "max_collisions" and res.verdict == "no collapse"
     assert len(res.false_alarms) > 0
