@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from collapsecli.kernels import status as st
-from collapsecli.kernels.jit import kernel
+from collapsecli.kernels.jit import NO_REFCOUNT, kernel
 from collapsecli.kernels.random_stream import standard_normal, uniform
 from collapsecli.kernels.collision import collision_time
 from collapsecli.kernels.three_body import (MISS_MARGIN, NCOL, _next_event, advance_from, collapse_geometry,
@@ -193,7 +193,8 @@ def _run_and_tally(trial, x, v, w, start, p, dt, a_n, a_t, b_w, rotating, gap_th
             candidates[collapses, CAND_TRIAL] = trial
             candidates[collapses, CAND_THETA] = theta
             candidates[collapses, CAND_COLLISIONS] = n
-            candidates[collapses, CAND_X:] = start[CAND_X:]
+            for col in range(CAND_X, CAND_COLUMNS):  # element by element: a slice would need reference counting
+                candidates[collapses, col] = start[col]
         collapses += 1
     return collapses, n
 
@@ -359,14 +360,13 @@ def sample_initial_condition_v2(state, side, spin_scale, rotating, x, v, w):
     return draws
 
 
-@kernel
-def run_trials_v2(state, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_threshold, max_collisions,
-                  counts, collision_hist, theta_hist, candidates):
-    """:func:`run_trials` for stream ``disks2d/2``: the chunk's SFC64 ``state`` (uint64 (4,), advanced in place;
-    :func:`collapsecli.core.trials.chunk_state`) instead of a Generator, the trials drawn by
-    :func:`sample_start_v2` and :func:`draw_spins_v2`. Same outputs and returns."""
-    a, b, c, counter = state[0], state[1], state[2], state[3]
-    x, v, w, record, start = _work_arrays()
+@kernel(**NO_REFCOUNT)
+def _trial_loop_v2(a, b, c, counter, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_threshold,
+                   max_collisions, x, v, w, record, start, counts, collision_hist, theta_hist, candidates):
+    """The trial loop of :func:`run_trials_v2` from SFC64 state ``(a, b, c, counter)`` with the work arrays given:
+    it allocates nothing, so it is compiled without reference counting (:data:`~collapsecli.kernels.jit.NO_REFCOUNT`;
+    the inlined helpers' array arguments would otherwise cost an atomic increment and decrement each, per trial).
+    Returns ``(collapses, total_collisions, position_draws, a, b, c, counter)``."""
     collapses = 0
     total_collisions = 0
     draws = 0
@@ -383,5 +383,18 @@ def run_trials_v2(state, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, ga
                                       max_collisions, record, counts, collision_hist, theta_hist, candidates,
                                       collapses)
         total_collisions += n
+    return collapses, total_collisions, draws, a, b, c, counter
+
+
+@kernel
+def run_trials_v2(state, n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_threshold, max_collisions,
+                  counts, collision_hist, theta_hist, candidates):
+    """:func:`run_trials` for stream ``disks2d/2``: the chunk's SFC64 ``state`` (uint64 (4,), advanced in place;
+    :func:`collapsecli.core.trials.chunk_state`) instead of a Generator, the trials drawn by
+    :func:`sample_start_v2` and :func:`draw_spins_v2` (loop: :func:`_trial_loop_v2`). Same outputs and returns."""
+    x, v, w, record, start = _work_arrays()
+    collapses, total_collisions, draws, a, b, c, counter = _trial_loop_v2(
+        state[0], state[1], state[2], state[3], n_trials, side, spin_scale, a_n, a_t, b_w, rotating, gap_threshold,
+        max_collisions, x, v, w, record, start, counts, collision_hist, theta_hist, candidates)
     state[0], state[1], state[2], state[3] = a, b, c, counter
     return collapses, total_collisions, draws

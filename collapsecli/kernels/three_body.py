@@ -80,7 +80,7 @@ import numpy as np
 from collapsecli.kernels import status as st
 from collapsecli.kernels.collision import (collide, collide_smooth, collision_time, contact_excess,
                                           gap_from_excess)
-from collapsecli.kernels.jit import kernel
+from collapsecli.kernels.jit import NO_REFCOUNT, kernel
 
 #: Pair k = disks (PAIR_I[k], PAIR_J[k]): the two disks other than k, lower index first.
 PAIR_I = (1, 0, 0)
@@ -201,7 +201,7 @@ def _screened_time(dx, dy, dvx, dvy):
     return collision_time(dx, dy, dvx, dvy)
 
 
-@kernel
+@kernel(**NO_REFCOUNT)
 def _next_event(x, v, last_pair):
     """Earliest pair collision ``(pair, dt)`` excluding ``last_pair``; ``(-1, inf)`` if no pair is approaching."""
     best = math.inf
@@ -265,7 +265,7 @@ def advance(x, v, w, time, last_pair, a_n, a_t, b_w, rotating, gap_threshold, ma
                         record)
 
 
-@kernel
+@kernel(**NO_REFCOUNT)
 def advance_from(x, v, w, time, last_pair, p, dt, a_n, a_t, b_w, rotating, gap_threshold, max_collisions, record):
     """:func:`advance` with its first search already done by the caller: ``(p, dt)`` must be what
     ``_next_event(x, v, last_pair)`` returns for the state passed (the Monte Carlo loop finds it while screening

@@ -53,7 +53,7 @@ from collapsecli.kernels import status as st
 from collapsecli.kernels.collision import GRAZE_FRACTION
 from collapsecli.kernels.double_double import (DD_EPS, dd_add, dd_add_fp, dd_div, dd_lt, dd_mul, dd_mul_fp,
                                                dd_sqrt, dd_sub)
-from collapsecli.kernels.jit import kernel
+from collapsecli.kernels.jit import NO_REFCOUNT, kernel
 from collapsecli.kernels.three_body import (COL_CENTRAL, COL_DT, COL_I, COL_J, COL_NEXT_GAP, COL_PAIR,
                                             COL_SPECTATOR_GAP, COL_THETA, COL_TIME, COL_UT, COL_VN, pair_disks)
 
@@ -188,7 +188,7 @@ def collision_time(dxh, dxl, dyh, dyl, dvxh, dvxl, dvyh, dvyl):
     return dd_div(ch, cl, eh, el)
 
 
-@kernel
+@kernel(**NO_REFCOUNT)
 def _next_event(x, x_lo, v, v_lo, last_pair):
     """Earliest pair collision ``(pair, dt_hi, dt_lo)`` excluding ``last_pair``; ``(-1, inf, 0)`` if none."""
     best_h = math.inf
@@ -261,7 +261,7 @@ def collide_smooth(vix, vixl, viy, viyl, vjx, vjxl, vjy, vjyl, nx, nxl, ny, nyl,
     return r0, r1, r2, r3, r4, r5, r6, r7
 
 
-@kernel
+@kernel(**NO_REFCOUNT)
 def advance_dd(x, x_lo, v, v_lo, w, w_lo, time, time_lo, last_pair, coefficients, rotating, gap_threshold,
                max_collisions, record, full_record=True):
     """Advance three disks event by event in double-double; see the module docstring for the contract.

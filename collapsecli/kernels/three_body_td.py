@@ -22,7 +22,7 @@ import math
 
 from collapsecli.kernels import status as st
 from collapsecli.kernels.collision import GRAZE_FRACTION
-from collapsecli.kernels.jit import kernel
+from collapsecli.kernels.jit import NO_REFCOUNT, kernel
 from collapsecli.kernels.three_body import (COL_CENTRAL, COL_DT, COL_I, COL_J, COL_NEXT_GAP, COL_PAIR,
                                             COL_SPECTATOR_GAP, COL_THETA, COL_TIME, COL_UT, COL_VN, pair_disks)
 from collapsecli.kernels.triple_double import (TD_EPS, td_add, td_add_fp, td_div, td_lt, td_mul, td_mul_fp, td_neg,
@@ -147,7 +147,7 @@ def collision_time(dx, dy, dvx, dvy):
     return td_div(c, td_sub(td_sqrt(D), b))
 
 
-@kernel
+@kernel(**NO_REFCOUNT)
 def _next_event(x, v, last_pair):
     """Earliest pair collision ``(pair, dt)`` excluding ``last_pair``; ``(-1, inf)`` if none."""
     best = (math.inf, 0.0, 0.0)
@@ -165,7 +165,7 @@ def _next_event(x, v, last_pair):
     return best_pair, best
 
 
-@kernel
+@kernel(**NO_REFCOUNT)
 def collide(v, w, i, j, nx, ny, coefficients):
     """The rough collision rule of :func:`collapsecli.kernels.collision.collide` on disks i and j, in place."""
     a_n = (coefficients[0, 0], coefficients[0, 1], coefficients[0, 2])
@@ -200,7 +200,7 @@ def collide(v, w, i, j, nx, ny, coefficients):
     _put_spin(w, j, wj)
 
 
-@kernel
+@kernel(**NO_REFCOUNT)
 def collide_smooth(v, i, j, nx, ny, coefficients):
     """The smooth rule of :func:`collapsecli.kernels.collision.collide_smooth` on disks i and j, in place."""
     a_n = (coefficients[0, 0], coefficients[0, 1], coefficients[0, 2])
@@ -219,7 +219,7 @@ def collide_smooth(v, i, j, nx, ny, coefficients):
     _put(v, j, 1, vjy)
 
 
-@kernel
+@kernel(**NO_REFCOUNT)
 def advance_td(x, v, w, time, last_pair, coefficients, rotating, gap_threshold, max_collisions, record):
     """Advance three disks event by event in triple-double; see the module docstring for the contract."""
     n_rec = record.shape[0]
