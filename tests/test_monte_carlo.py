@@ -697,3 +697,41 @@ def test_verification_sees_the_smooth_disk_threshold():
     assert below.real >= 1
     assert above.collapsed >= 1 and above.checked >= 1
     assert above.real == 0 and above.p_verified == 0.0 and above.false_alarms + above.deep_transients >= 1
+
+
+@pytest.mark.jit
+def test_hot_loops_alone_are_compiled_without_reference_counting():
+    """The trial loop of stream disks2d/2 and the engines it and the verification call per trial or candidate
+    (float64, double-double, triple-double) opt out of numba's reference counting (jit.NO_REFCOUNT: they allocate
+    nothing); the kernels around them, which allocate their work arrays, keep it. The candidates' initial
+    conditions, copied column by column inside the loop, are the trials' own (reproduced by skipping the stream)."""
+    from collapsecli.kernels import jit, three_body as tb, three_body_dd as dd, three_body_td as td, verify as kv
+
+    for loop in (mk._trial_loop_v2, tb.advance_from, tb._next_event, dd.advance_dd, dd._next_event, td.advance_td,
+                 td._next_event, td.collide, td.collide_smooth):
+        assert loop.targetoptions["_nrt"] is False, loop
+    for caller in (mk.run_trials_v2, kv.verify_rows, kv.verify_rows_td, tb.collapse_geometry):
+        assert caller.targetoptions["_nrt"] is True, caller
+    assert jit.NO_REFCOUNT == {"_nrt": False}
+    params = CollisionParams(0.02, 0.3, 1.5)
+    recipe = mc.TrialRecipe(nu=0.6, stream="disks2d/2")
+    a_n, a_t, b_w = params.coefficients()
+    spin = 1.0 / math.sqrt(params.I)  # spins' standard deviation (equipartition), as core.trials.spin_scale
+    state = mc.chunk_state(5, 0)
+    start_state = state.copy()
+    counts = np.zeros(mk.N_STATUS, dtype=np.int64)
+    hist = np.zeros((mk.N_STATUS, mk.COLLISION_BINS), dtype=np.int64)
+    theta_hist = np.zeros(mk.THETA_BINS, dtype=np.int64)
+    candidates = np.zeros((20, mk.CAND_COLUMNS))
+    collapses, _, _ = mk.run_trials_v2(state, 800, recipe.side, spin, a_n, a_t, b_w, True,
+                                       mc.DEFAULT_GAP,
+                                       10 ** 6, counts, hist, theta_hist, candidates)
+    assert collapses >= 5
+    x, v, w = np.empty((3, 2)), np.empty((3, 2)), np.empty(3)
+    for row in candidates[:min(collapses, candidates.shape[0])]:
+        replay = start_state.copy()
+        mk.skip_trials_v2(replay, int(row[mk.CAND_TRIAL]), recipe.side, spin, True)
+        mk.sample_initial_condition_v2(replay, recipe.side, spin, True, x, v, w)
+        assert np.array_equal(row[mk.CAND_X:mk.CAND_V], x.ravel()) and np.array_equal(row[mk.CAND_V:mk.CAND_W],
+                                                                                       v.ravel())
+        assert np.array_equal(row[mk.CAND_W:], w)
