@@ -437,6 +437,17 @@ def _ensemble(session: Session, job: ManyBodyJob) -> None:
                                scheduler=job.scheduler, observer=lambda done, tot, member: observe(
                                    Progress("runs", done, tot, "runs", time.perf_counter() - started)))
 
+    report, figures = ensemble_outputs(f"many-body ensemble: N={job.n}, eta={job.eta:g}, I={job.inertia:g}, "
+                                       f"nu={job.nu:g}, {job.seeds} runs per r", title)
+
+    run_command(session, run, parameters=job.parameters, report=report, figures=figures, stdout="ensemble.csv",
+         seed=job.seed, extra_metadata=lambda result: {"seeds": job.seeds, "workers": job.workers,
+                                                       "scheduler": job.scheduler})
+
+
+def ensemble_outputs(heading: str, title: str):
+    """The report and figures of an ensemble (2D and 3D): the table per r, the criterion beside it, the message;
+    ensemble.png."""
     def report(session, result):
         cols = result.columns()
         verified = result.outcome == "verified"
@@ -445,8 +456,7 @@ def _ensemble(session: Session, job: ManyBodyJob) -> None:
                                                          result.undecided, result.fraction, result.stderr,
                                                          result.ci_low, result.ci_high)]
         what = "verified collapses (extended precision)" if verified else "confirmed collapses (float64 criterion)"
-        session.table(f"many-body ensemble: N={job.n}, eta={job.eta:g}, I={job.inertia:g}, nu={job.nu:g}, "
-                      f"{job.seeds} runs per r (fraction of {what} within the collision cap, over decided runs)",
+        session.table(f"{heading} (fraction of {what} within the collision cap, over decided runs)",
                       rows, header=("r", "decided", "collapsed", "capped", "undecided", "fraction", "95% interval"))
         if verified:
             crows = [(f"{r:g}", int(c), f"{f:.3f}", f"[{lo:.3f}, {hi:.3f}]", int(fa), int(u))
@@ -465,9 +475,7 @@ def _ensemble(session: Session, job: ManyBodyJob) -> None:
 
         yield "ensemble.png", plot_mb.ensemble_figure(result, title=title)
 
-    run_command(session, run, parameters=job.parameters, report=report, figures=figures, stdout="ensemble.csv",
-         seed=job.seed, extra_metadata=lambda result: {"seeds": job.seeds, "workers": job.workers,
-                                                       "scheduler": job.scheduler})
+    return report, figures
 
 
 #: Files ``collapse critical-r`` writes into its folder.

@@ -38,9 +38,6 @@ OUTPUT_FILES_3D = ("state.csv", "state.npz", "events.csv", "energy.csv", "summar
 STATE_CSV_MAX_N = 100_000
 #: The 2D command's options that 3D does not support yet, with the reason (refused when typed).
 UNSUPPORTED = {
-    "seeds": ("seeds", "1 with --dim 3", "3D ensembles are not built yet: run one r at a time"),
-    "workers": ("workers", "not with --dim 3", "3D ensembles are not built yet"),
-    "scheduler": ("scheduler", "not with --dim 3", "3D ensembles are not built yet"),
     "stop_on_false_alarm": ("stop-on-false-alarm", "not with --dim 3", "3D stops at the first criterion trigger "
                                                                       "(no confirmation or verification yet)"),
     "cluster_gap": ("cluster-gap", "not with --dim 3", "3D snapshots record the states, no cluster statistics "
@@ -60,18 +57,19 @@ def many_body3d_command(n, r, eta, inertia, nu, seed, threshold, max_collisions,
     typed = typed_options(["inertia", "nu"])
     inertia = inertia if "inertia" in typed else "sphere"
     nu = nu if "nu" in typed else DEFAULT_NU
-    given = {"seeds": seeds, "workers": workers, "scheduler": scheduler, "stop_on_false_alarm": stop_on_false_alarm, "cluster_gap": cluster_gap}
+    given = {"seeds": seeds, "workers": workers, "scheduler": scheduler, "stop_on_false_alarm": stop_on_false_alarm,
+             "cluster_gap": cluster_gap}
     for name in typed_options(list(UNSUPPORTED)):
-        if name == "seeds" and str(seeds).strip() == "1":
-            continue
         option, allowed, detail = UNSUPPORTED[name]
         raise ParameterError(option, given[name], allowed, detail)
+    from collapsecli.cli.many_body import SEEDS_RANGE, WORKERS_RANGE
+
     n, seed = count_value(n, "n", 2), seed_value(seed)
+    seeds, workers = count_value(seeds, "seeds", *SEEDS_RANGE), count_value(workers, "workers", *WORKERS_RANGE)
     max_collisions = count_value(max_collisions, "max-collisions", 1, 10 ** 15)
     events = count_value(events, "events", 200, 10 ** 7)
     r_values = parse_values(r, "r")
-    if len(r_values) != 1:
-        raise ParameterError("r", r, "a single value with --dim 3", "3D ensembles are not built yet")
+    is_ensemble = len(r_values) > 1 or seeds > 1
     if not verify:  # typed with --no-verify it would be ignored
         refuse_typed({"verify_gap": ("verify_gap", verify_gap)},
                      "not with --no-verify (it sets the verification, which --no-verify turns off)")
@@ -98,6 +96,16 @@ def many_body3d_command(n, r, eta, inertia, nu, seed, threshold, max_collisions,
         raise OptionConflict("--resume", "needs --out DIR (the checkpoint lives there)")
     if resume and state is not None:
         raise ParameterError("state", str(state), "either --state (a new run) or --resume (the same run), not both")
+    if is_ensemble:
+        if resume or state is not None or settings.snapshots:
+            what = "--resume" if resume else "--state" if state is not None else "--snapshots"
+            raise OptionConflict(what, "works on a single run (one --r value, --seeds 1), not an ensemble")
+        return _ensemble3d(session, r_values, eta, inertia, nu, n, seed, seeds, workers, scheduler, placement,
+                           settings, {**parameters, "r": [float(x) for x in r_values], "seeds": seeds,
+                                      "workers": workers, "scheduler": scheduler})
+    if workers is not None or scheduler is not None:
+        raise OptionConflict("--workers" if workers is not None else "--scheduler",
+                             "runs an ensemble's members (several --r values or --seeds > 1)")
     params, scene, resume_from = None, None, None
     if resume:
         refuse_typed({"n": ("n", n), "r": ("r", r), "eta": ("eta", eta), "inertia": ("I", inertia),
@@ -136,6 +144,34 @@ def many_body3d_command(n, r, eta, inertia, nu, seed, threshold, max_collisions,
 
     run_command(session, run, parameters=parameters, report=_report, figures=_figures, stdout="summary", seed=seed,
                 extra_metadata=extra, timings=("wall_time_s", "collisions_per_second"))
+
+
+def _ensemble3d(session, r_values, eta, inertia, nu, n, seed, seeds, workers, scheduler, placement, settings,
+                parameters) -> None:
+    """``--seeds K`` and/or several ``--r``: the 3D ensemble (:func:`~collapsecli.core.many_body3d.ensemble.
+    ensemble3d`), written as the 2D one (ensemble.csv, ensemble_runs.csv, ensemble.png, metadata.json)."""
+    from collapsecli.cli.many_body import ensemble_outputs
+    from collapsecli.core.many_body3d.ensemble import check_ensemble3d, ensemble3d
+    from collapsecli.core.run import Progress
+
+    q = inertia_coefficient(inertia)
+    check_ensemble3d(r_values, eta, q, n, nu, placement, seeds=seeds, workers=workers, scheduler=scheduler)
+    parameters["I"] = q
+    total = len(r_values) * seeds
+    heading = f"many-body 3D ensemble: N={n} spheres, eta={eta:g}, q={q:g}, nu={nu:g}, {seeds} runs per r"
+    report, figures = ensemble_outputs(heading, heading.replace("many-body 3D ensemble: ", "3D: "))
+
+    def run():
+        with session.observer(f"many-body 3D ensemble N={n}", total, unit="runs") as observe:
+            started = time.perf_counter()
+            return ensemble3d(r_values, eta, q, n, nu, seeds=seeds, seed=seed, settings=settings,
+                              placement=placement, workers=workers, scheduler=scheduler,
+                              observer=lambda done, tot, member: observe(
+                                  Progress("runs", done, tot, "runs", time.perf_counter() - started)))
+
+    run_command(session, run, parameters=parameters, report=report, figures=figures, stdout="ensemble.csv",
+                seed=seed, extra_metadata=lambda result: {"dim": 3, "seeds": seeds, "workers": workers,
+                                                          "scheduler": scheduler})
 
 
 class _Outputs:

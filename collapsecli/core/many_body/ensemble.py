@@ -240,8 +240,11 @@ def _tally(results: list, seeds: int, count: int) -> dict:
     return t
 
 
-def _summarize(status: Status, message: str, r_values, results: list, seeds: int,
-               verify: bool = False) -> EnsembleResult:
+def summarize_ensemble(status: Status, message: str, r_values, results: list, seeds: int,
+                       verify: bool = False) -> EnsembleResult:
+    """The :class:`EnsembleResult` of member summaries ``results`` (spec order: r major, ``seeds`` per r; None for a
+    member not finished). Dimension-free: the 3D ensemble (:mod:`collapsecli.core.many_body3d.ensemble`) uses it
+    too."""
     t = _tally(results, seeds, len(r_values))
     runs, coll, undecided, capped = t["runs"], t["collapsed"], t["undecided"], t["capped"]
     frac = np.where(runs > 0, coll / np.maximum(runs, 1), np.nan)
@@ -280,13 +283,22 @@ def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_N
     binomial standard error and Wilson interval.
     ``observer(done, total, member_summary)`` is called in this process as runs finish.
     """
-    from collapsecli.core.backend import open_backend
-
     # fail early on bad input rather than in every worker
     r_values = check_ensemble(r_values, eta, inertia, n, nu, seeds=seeds, workers=workers, scheduler=scheduler)
     seeds = int(seeds)
     specs = [EnsembleSpec(float(r), float(eta), float(inertia), int(n), float(nu), int(seed), k, settings, placement)
              for r in r_values for k in range(seeds)]
+    status, message, results = run_members(run_member, specs, workers=workers, scheduler=scheduler,
+                                           preload=["collapsecli.core.many_body"], observer=observer)
+    return summarize_ensemble(status, message, r_values, results, seeds, verify=settings.verify)
+
+
+def run_members(member_fn, specs: list, *, workers=None, scheduler=None, preload=(), observer=None):
+    """Run ``member_fn`` (module-level) on every spec on the shared back-end; returns ``(status, message,
+    results)`` with ``results`` in spec order (None for a member not finished when interrupted).
+    ``observer(done, total, member_summary)`` is called in this process as runs finish."""
+    from collapsecli.core.backend import open_backend
+
     results: list = [None] * len(specs)
     done = [0]
 
@@ -298,8 +310,8 @@ def ensemble(r_values, eta: float, inertia: float, n: int, nu: float = DEFAULT_N
 
     status, message = Status.COMPLETED, f"{len(specs)} runs"
     try:
-        with open_backend(workers=workers, scheduler=scheduler, preload=["collapsecli.core.many_body"]) as backend:
-            backend.map(run_member, specs, on_result)
+        with open_backend(workers=workers, scheduler=scheduler, preload=list(preload)) as backend:
+            backend.map(member_fn, specs, on_result)
     except KeyboardInterrupt:
         status, message = Status.INTERRUPTED, f"interrupted after {done[0]} of {len(specs)} runs"
-    return _summarize(status, message, r_values, results, seeds, verify=settings.verify)
+    return status, message, results
