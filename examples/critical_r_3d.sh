@@ -17,7 +17,8 @@
 # env:   COLLAPSE        the command (default: collapse)
 #        SEEDS, SIZE_SEEDS, MAX_CPP, WORKERS (default 2), SERIES (any of "smooth rotating size"; default all),
 #        SMOOTH_R, ROTATING_R (the r lists), SIZE_R_SMOOTH, SIZE_R_ROTATING, SIZE_N (default 4096)
-#        COLLAPSE_SMOKE  1: N = 64 (size: 128), two r per series, 2 runs per point, 100 collisions per sphere
+#        COLLAPSE_SMOKE  1: N = 64 (size: 128), smooth r = 0.3, 0.5, rotating 0.3, 2 runs per point, 100 collisions per sphere, one
+#                        worker (the same pipeline)
 # files: OUT/SERIES/nN_rR/ensemble_runs.csv, ensemble.csv, ensemble.png, metadata.json; OUT/critical_r.csv,
 #        OUT/critical_r.png, OUT/times.txt
 set -eu
@@ -29,7 +30,7 @@ seeds=${SEEDS:-16} cpp=${MAX_CPP:-2000} workers=${WORKERS:-2} series=${SERIES:-s
 smooth_r=${SMOOTH_R:-$(seq 0.15 0.05 0.5)} rot_r=${ROTATING_R:-$(seq 0.3 0.05 0.7)}
 size_rs=${SIZE_R_SMOOTH:-0.35} size_rr=${SIZE_R_ROTATING:-0.5} size_n=${SIZE_N:-4096} n=1000
 if [ "${COLLAPSE_SMOKE:-0}" = 1 ]; then
-    smooth_r="0.3 0.5" rot_r="0.3 0.6" size_rs=0.3 size_rr=0.3 size_n=128 n=64 seeds=2 cpp=100
+    smooth_r="0.3 0.5" rot_r="0.3" size_rs=0.3 size_rr=0.3 size_n=128 n=64 seeds=2 cpp=100 workers=1
 fi
 size_seeds=${SIZE_SEEDS:-$seeds}
 mkdir -p "$out"

@@ -84,7 +84,7 @@ def test_tc_snapshots_and_a_resumed_tc_run(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("extra, needle", [
-    (["--r", "0.5,0.6"], "--r"), (["--seeds", "4"], "--seeds"), (["--verify-gap", "1e-30"], "--verify-gap"),
+    (["--r", "0.5,1.5"], "--r"), (["--seeds", "0"], "--seeds"), (["--verify-gap", "1e-30"], "--verify-gap"),
     (["--no-verify", "--verify-gap", "1e-20"], "--verify"), (["--nu", "0.35"], "--nu"),
     (["--placement", "lattice", "--nu", "0.6"], "--nu"), (["--dim", "4"], "--dim"),
 ])

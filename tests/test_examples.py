@@ -62,7 +62,8 @@ def _run(script: str, out: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env.pop("NUMBA_DISABLE_JIT", None)
     env.update({"COLLAPSE_SMOKE": "1", "COLLAPSE": _collapse_command(), "COLUMNS": "120"})
-    for knob in ("TRIALS", "SEEDS", "MAX_CPP", "SEED", "WORKERS", "SERIES"):  # the examples' own knobs: smoke sizes only
+    for knob in ("TRIALS", "SEEDS", "MAX_CPP", "SEED", "WORKERS", "SERIES", "SIZE_SEEDS", "SMOOTH_R", "ROTATING_R",
+                 "SIZE_R_SMOOTH", "SIZE_R_ROTATING", "SIZE_N"):  # the examples' own knobs: smoke sizes only
         env.pop(knob, None)
     proc = subprocess.run(["sh", str(EXAMPLES / script), str(out)], env=env, capture_output=True, text=True,
                           timeout=SMOKE_TIMEOUT_S)
@@ -176,6 +177,26 @@ def check_critical_r(out: Path, stdout: str):
     assert (out / "times.txt").is_file()
 
 
+def check_critical_r_3d(out: Path, stdout: str):
+    # smoke: N = 64 smooth r = 0.3, 0.5 and rotating 0.3; size_smooth and size_rotating at N = 128, r = 0.3
+    # (each borrows its base series' N = 64 point at 0.3); 2 runs per point
+    points = {("smooth", "64"): ("0.300", "0.500"), ("rotating", "64"): ("0.300",),
+              ("size_smooth", "128"): ("0.300",), ("size_rotating", "128"): ("0.300",)}
+    for (series, n), r_values in points.items():
+        for r in r_values:
+            folder = out / series / f"n{n}_r{r}"
+            runs = _csv(folder / "ensemble_runs.csv", "dim", "r", "member", "verdict", "wall_time",
+                        "verify_wall_time")
+            assert len(runs["r"]) == 2 and set(runs["verdict"]) <= {"verified collapse", "no collapse", "undecided"}
+            assert set(runs["dim"]) == {3}
+            _png(folder / "ensemble.png")
+    table = _csv(out / "critical_r.csv", "series", "n", "r", "runs", "collapsed", "fraction", "ci95_low",
+                 "ci95_high", "frozen", "undecided")
+    assert len(table["r"]) == 7  # five points and the two borrowed N = 64 points of the size series
+    _png(out / "critical_r.png")
+    assert (out / "times.txt").is_file()
+
+
 def check_numbers(out: Path, stdout: str):
     table = _csv(out / "numbers.csv", "quantity", "paper", "tool", "command")
     tool = dict(zip(table["quantity"], table["tool"]))
@@ -256,6 +277,7 @@ CHECKS = {
     "fig5_theta.sh": check_fig5,
     "fig6_many_body.sh": check_fig6,
     "critical_r_ensemble.sh": check_critical_r,
+    "critical_r_3d.sh": check_critical_r_3d,
     "paper_numbers.sh": check_numbers,
     "past_collapse_tc.sh": check_past_collapse,
     "three_d_figures.sh": check_three_d,

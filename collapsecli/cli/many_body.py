@@ -494,7 +494,8 @@ def critical_r_command(
     between neighbouring r; interval where the Wilson band crosses 1/2). Small boxes that froze into one cluster
     before any trigger, and runs left undecided, are counted apart. Writes critical_r.csv, critical_r.png and
     metadata.json into --out (default: FOLDER). The N = 1024 points of the rotating series also serve the size
-    series (fraction against N)."""
+    series (fraction against N); a series 'size_X' borrows the points of series X. 3D folders
+    (examples/critical_r_3d.sh, rows with dim = 3) are read the same way and labelled in spheres."""
     import csv
 
     root = Path(folder)
@@ -508,10 +509,16 @@ def critical_r_command(
             rows += [{**row, "series": series, "n": n} for row in csv.DictReader(handle)]
     if not rows:
         raise ParameterError("folder", str(folder), "holds no SERIES/nN_rR/ensemble_runs.csv")
-    sizes = {round(float(row["r"]), 10) for row in rows if row["series"] == "size"}
-    rows += [{**row, "series": "size"} for row in rows if row["series"] == "rotating"
-             and round(float(row["r"]), 10) in sizes and int(row["n"]) not in
-             {int(s["n"]) for s in rows if s["series"] == "size"}]
+    dims = {int(float(row.get("dim") or 2)) for row in rows}  # 2D ensembles write no dim column
+    if len(dims) > 1:
+        raise ParameterError("folder", str(folder), "ensembles of one dimension (it holds 2D and 3D ones)")
+    # a size series borrows its base series' points at its r values: 'size' the rotating one's (2D), 'size_X' X's
+    for name in sorted({row["series"] for row in rows if row["series"] == "size" or row["series"].startswith("size_")}):
+        base = "rotating" if name == "size" else name[len("size_"):]
+        own = [row for row in rows if row["series"] == name]
+        sizes, own_n = {round(float(row["r"]), 10) for row in own}, {int(row["n"]) for row in own}
+        rows += [{**row, "series": name} for row in rows if row["series"] == base
+                 and round(float(row["r"]), 10) in sizes and int(row["n"]) not in own_n]
     session = Session("critical-r", fmt=fmt, out=root if out is None else out, quiet=quiet,
                       writes=CRITICAL_OUTPUT_FILES)
 
@@ -531,8 +538,9 @@ def critical_r_command(
     def figures(result):
         from collapsecli.plot import critical_r as plot_critical
 
+        what = "rough spheres in 3D" if result.dim == 3 else "Sec. V"
         yield "critical_r.png", plot_critical.critical_r_figure(
-            result, title="Sec. V: runs with a verified collapse within the cap (95% Wilson intervals)")
+            result, title=f"{what}: runs with a verified collapse within the cap (95% Wilson intervals)")
 
-    run_command(session, lambda: mb.critical_r(rows), parameters={"folder": str(root)}, report=report,
+    run_command(session, lambda: mb.critical_r(rows, dim=dims.pop()), parameters={"folder": str(root)}, report=report,
                 figures=figures, stdout={OutputFormat.csv: "critical_r.csv", OutputFormat.json: "summary"}.get(fmt))

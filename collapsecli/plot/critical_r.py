@@ -17,13 +17,15 @@ def critical_r_figure(result, *, title: str = ""):
     keys = sorted({(s, int(n)) for s, n in zip(series, result.n)})
     sizes = sorted({s for s in set(series) if len({int(n) for n in result.n[series == s]}) > 1})
     by_r = [(s, n) for s, n in keys if s not in sizes and np.sum((series == s) & (result.n == n)) > 1]
+    unit = "spheres" if result.dim == 3 else "disks"
+    in_legend = " spheres" if result.dim == 3 else ""  # the 2D figure as it was
     fig, axes = new_figure(11.0 if sizes else 6.4, 4.4, ncols=2 if sizes else 1, squeeze=False)
     ax = axes[0][0]
     crossings = {(c.series, c.n): c for c in result.crossings}
     for s, n in by_r:
         pick = (series == s) & (result.n == n)
         _fraction_bars(ax, result.r[pick], result.fraction[pick], result.ci_low[pick], result.ci_high[pick], "o-",
-                       f"{s}, N = {n}")
+                       f"{s}, N = {n}{in_legend}")
         c = crossings.get((s, n))
         if c is not None and c.r_c is not None:
             ax.axvspan(c.low, c.high, alpha=0.12, color=ax.lines[-1].get_color() if ax.lines else None)
@@ -50,7 +52,7 @@ def critical_r_figure(result, *, title: str = ""):
                         ax2.annotate(f"{int(frozen)} frozen (r = {r:g})", (n, f if np.isfinite(f) else 0.5),
                                      textcoords="offset points", xytext=(6, 6), fontsize=7)
         ax2.set_xscale("log", base=2)
-        ax2.set_xlabel("N (disks)")
+        ax2.set_xlabel(f"N ({unit})")
         ax2.set_ylim(-0.05, 1.05)
         ax2.grid(alpha=0.3)
         if ax2.get_legend_handles_labels()[0]:

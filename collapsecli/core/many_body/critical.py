@@ -89,6 +89,7 @@ class CriticalResult:
     wall_time: np.ndarray
     verify_time: np.ndarray
     crossings: tuple
+    dim: int = 2  # 2: disks, 3: spheres (the figure's words; the numbers are read the same way)
 
     def columns(self) -> dict:
         return {"series": self.series, "n": self.n, "r": self.r, "runs": self.runs, "collapsed": self.collapsed,
@@ -100,7 +101,7 @@ class CriticalResult:
         return {"critical_r.csv": self.columns()}
 
     def summary(self) -> dict:
-        return {"status": self.status, "message": self.message, "points": len(self.series),
+        return {"status": self.status, "message": self.message, "dim": self.dim, "points": len(self.series),
                 "runs": int(self.runs.sum()), "frozen": int(self.frozen.sum()),
                 "undecided": int(self.undecided.sum()), "wall_time_s": float(self.wall_time.sum()),
                 "verify_time_s": float(self.verify_time.sum()),
@@ -108,9 +109,10 @@ class CriticalResult:
                 **{f"r_c_{c.series}_n{c.n}_ci95": [c.low, c.high] for c in self.crossings}}
 
 
-def critical_r(rows: list) -> CriticalResult:
+def critical_r(rows: list, dim: int = 2) -> CriticalResult:
     """Aggregate member rows (dicts with ``series``, ``n`` and the ``ensemble_runs.csv`` columns ``r, status,
-    verdict, passed_over_triggers, wall_time, verify_wall_time``) into points and crossings (module doc)."""
+    verdict, passed_over_triggers, wall_time, verify_wall_time``) into points and crossings (module doc); ``dim``: 2 for
+    disks, 3 for spheres (carried to the figure)."""
     points: dict = {}
     for row in rows:
         key = (str(row["series"]), int(row["n"]), round(float(row["r"]), 10))
@@ -160,5 +162,6 @@ def critical_r(rows: list) -> CriticalResult:
                f"{int(undecided.sum())} undecided counted apart); " + "; ".join(
                    f"{c.series} N={c.n}: {c.note}" for c in crossings))
     return CriticalResult("completed", message, series, n, r, runs, coll, fraction, np.asarray(low, dtype=float),
-                          np.asarray(high, dtype=float), frozen, undecided, wall, verify, tuple(crossings))
+                          np.asarray(high, dtype=float), frozen, undecided, wall, verify, tuple(crossings),
+                          int(dim))
 
