@@ -6,9 +6,10 @@ Reached through ``collapse many-body --dim 3`` (the 2D command hands its options
 
 Verification (--verify, the default; --verify-gap): every criterion trigger is verified by continuing the whole cube
 in double-double (:mod:`collapsecli.core.many_body3d.whole_box`, the 2D floor rule); a false alarm is spliced and the
-run goes on. What 3D does not do yet is refused with one line (exit 2): ensembles (several --r, --seeds > 1,
---workers, --scheduler), --verify-gap below the double-double floor (no mpmath climb in 3D), --stop-on-false-alarm
-and --cluster-gap (no cluster statistics in 3D).
+run goes on. Ensembles (several --r values and/or --seeds K, --workers, --scheduler) run on the 2D ensemble's
+back-end (:mod:`collapsecli.core.many_body3d.ensemble`) and write its files (ensemble.csv, ensemble_runs.csv,
+ensemble.png). What 3D does not do yet is refused with one line (exit 2): --verify-gap below the double-double
+floor (no mpmath climb in 3D), --stop-on-false-alarm and --cluster-gap (no cluster statistics in 3D).
 """
 
 from __future__ import annotations
