@@ -15,10 +15,11 @@
 #
 # usage: examples/critical_r_3d.sh [OUT]   (default OUT = out/critical_r_3d; out/smoke/critical_r_3d in smoke mode)
 # env:   COLLAPSE        the command (default: collapse)
-#        SEEDS, SIZE_SEEDS, MAX_CPP, WORKERS (default 2), SERIES (any of "smooth rotating size"; default all),
+#        SEEDS, SIZE_SEEDS, MAX_CPP, WORKERS (default 2), SERIES (any of "smooth rotating size", size = size_smooth
+#        size_rotating; default all),
 #        SMOOTH_R, ROTATING_R (the r lists), SIZE_R_SMOOTH, SIZE_R_ROTATING, SIZE_N (default 4096)
-#        COLLAPSE_SMOKE  1: N = 64 (size: 128), smooth r = 0.3, 0.5, rotating 0.3, 2 runs per point, 100 collisions per sphere, one
-#                        worker (the same pipeline)
+#        COLLAPSE_SMOKE  1: N = 64 (size: 128), smooth r = 0.3, 0.5, rotating 0.3, 2 runs per point, 100
+#                        collisions per sphere, one worker (the same pipeline)
 # files: OUT/SERIES/nN_rR/ensemble_runs.csv, ensemble.csv, ensemble.png, metadata.json; OUT/critical_r.csv,
 #        OUT/critical_r.png, OUT/times.txt
 set -eu
@@ -50,6 +51,8 @@ for s in $series; do
         rotating) for r in $rot_r; do point rotating "$n" "$r" 0.3 "$seeds"; done ;;
         size) point size_smooth "$size_n" "$size_rs" 1 "$size_seeds"
               point size_rotating "$size_n" "$size_rr" 0.3 "$size_seeds" ;;
+        size_smooth) point size_smooth "$size_n" "$size_rs" 1 "$size_seeds" ;;
+        size_rotating) point size_rotating "$size_n" "$size_rr" 0.3 "$size_seeds" ;;
         *) echo "critical_r_3d.sh: unknown series '$s'" >&2; exit 2 ;;
     esac
 done
