@@ -23,6 +23,7 @@ from collapsecli import io
 from collapsecli.cli.common import (DimOption, FormatOption, OutOption, OutputFormat, QuietOption, SeedOption,
                                     Session, OptionConflict, VerboseOption, count_value, dim_value, parse_values,
                                     refuse_typed, run_command, seed_value, typed_options)
+from collapsecli.cli.ensemble_outputs import SEEDS_RANGE, WORKERS_RANGE, ensemble_outputs
 from collapsecli.core import many_body as mb
 from collapsecli.core.errors import ParameterError, RunError
 from collapsecli.core.params import CollisionParams, inertia_coefficient
@@ -39,8 +40,6 @@ OUTPUT_FILES = ("state.csv", "events.csv", "energy.csv", "summary.json", "fig6.p
 #: Ranges of the count options (as the help states them; the core checks them again).
 MAX_COLLISIONS_RANGE = (1, 10**15)
 EVENTS_RANGE = (200, 10**7)
-SEEDS_RANGE = (1, 10**6)
-WORKERS_RANGE = (1, 1024)
 
 # -- options -----------------------------------------------------------------------------------------------------
 NOption = Annotated[str, typer.Option("--n", metavar="INTEGER",
@@ -443,39 +442,6 @@ def _ensemble(session: Session, job: ManyBodyJob) -> None:
     run_command(session, run, parameters=job.parameters, report=report, figures=figures, stdout="ensemble.csv",
          seed=job.seed, extra_metadata=lambda result: {"seeds": job.seeds, "workers": job.workers,
                                                        "scheduler": job.scheduler})
-
-
-def ensemble_outputs(heading: str, title: str):
-    """The report and figures of an ensemble (2D and 3D): the table per r, the criterion beside it, the message;
-    ensemble.png."""
-    def report(session, result):
-        cols = result.columns()
-        verified = result.outcome == "verified"
-        rows = [(f"{r:g}", int(k), int(c), int(cap), int(u), f"{f:.3f} +- {e:.3f}", f"[{lo:.3f}, {hi:.3f}]")
-                for r, k, c, cap, u, f, e, lo, hi in zip(result.r, result.runs, result.collapsed, result.capped,
-                                                         result.undecided, result.fraction, result.stderr,
-                                                         result.ci_low, result.ci_high)]
-        what = "verified collapses (extended precision)" if verified else "confirmed collapses (float64 criterion)"
-        session.table(f"{heading} (fraction of {what} within the collision cap, over decided runs)",
-                      rows, header=("r", "decided", "collapsed", "capped", "undecided", "fraction", "95% interval"))
-        if verified:
-            crows = [(f"{r:g}", int(c), f"{f:.3f}", f"[{lo:.3f}, {hi:.3f}]", int(fa), int(u))
-                     for r, c, f, lo, hi, fa, u in zip(result.r, cols["criterion_collapsed"],
-                                                       cols["criterion_fraction"], cols["criterion_ci95_low"],
-                                                       cols["criterion_ci95_high"], cols["passed_false_alarms"],
-                                                       cols["passed_undecided"])]
-            session.table("the criterion beside it (float64 separation test, not verified), and the triggers the "
-                          "runs went on past", crows, header=("r", "criterion confirmed", "criterion fraction",
-                                                              "95% interval", "verified false alarms",
-                                                              "undecided triggers"))
-        session.info(result.message)
-
-    def figures(result):
-        from collapsecli.plot import many_body as plot_mb
-
-        yield "ensemble.png", plot_mb.ensemble_figure(result, title=title)
-
-    return report, figures
 
 
 #: Files ``collapse critical-r`` writes into its folder.

@@ -63,7 +63,7 @@ def many_body3d_command(n, r, eta, inertia, nu, seed, threshold, max_collisions,
     for name in typed_options(list(UNSUPPORTED)):
         option, allowed, detail = UNSUPPORTED[name]
         raise ParameterError(option, given[name], allowed, detail)
-    from collapsecli.cli.many_body import SEEDS_RANGE, WORKERS_RANGE
+    from collapsecli.cli.ensemble_outputs import SEEDS_RANGE, WORKERS_RANGE
 
     n, seed = count_value(n, "n", 2), seed_value(seed)
     seeds, workers = count_value(seeds, "seeds", *SEEDS_RANGE), count_value(workers, "workers", *WORKERS_RANGE)
@@ -151,7 +151,7 @@ def _ensemble3d(session, r_values, eta, inertia, nu, n, seed, seeds, workers, sc
                 parameters) -> None:
     """``--seeds K`` and/or several ``--r``: the 3D ensemble (:func:`~collapsecli.core.many_body3d.ensemble.
     ensemble3d`), written as the 2D one (ensemble.csv, ensemble_runs.csv, ensemble.png, metadata.json)."""
-    from collapsecli.cli.many_body import ensemble_outputs
+    from collapsecli.cli.ensemble_outputs import ensemble_outputs
     from collapsecli.core.many_body3d.ensemble import check_ensemble3d, ensemble3d
     from collapsecli.core.run import Progress
 
