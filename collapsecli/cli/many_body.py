@@ -23,6 +23,7 @@ from collapsecli import io
 from collapsecli.cli.common import (DimOption, FormatOption, OutOption, OutputFormat, QuietOption, SeedOption,
                                     Session, OptionConflict, VerboseOption, count_value, dim_value, parse_values,
                                     refuse_typed, run_command, seed_value, typed_options)
+from collapsecli.cli.ensemble_outputs import SEEDS_RANGE, WORKERS_RANGE, ensemble_outputs
 from collapsecli.core import many_body as mb
 from collapsecli.core.errors import ParameterError, RunError
 from collapsecli.core.params import CollisionParams, inertia_coefficient
@@ -39,8 +40,6 @@ OUTPUT_FILES = ("state.csv", "events.csv", "energy.csv", "summary.json", "fig6.p
 #: Ranges of the count options (as the help states them; the core checks them again).
 MAX_COLLISIONS_RANGE = (1, 10**15)
 EVENTS_RANGE = (200, 10**7)
-SEEDS_RANGE = (1, 10**6)
-WORKERS_RANGE = (1, 1024)
 
 # -- options -----------------------------------------------------------------------------------------------------
 NOption = Annotated[str, typer.Option("--n", metavar="INTEGER",
@@ -437,33 +436,8 @@ def _ensemble(session: Session, job: ManyBodyJob) -> None:
                                scheduler=job.scheduler, observer=lambda done, tot, member: observe(
                                    Progress("runs", done, tot, "runs", time.perf_counter() - started)))
 
-    def report(session, result):
-        cols = result.columns()
-        verified = result.outcome == "verified"
-        rows = [(f"{r:g}", int(k), int(c), int(cap), int(u), f"{f:.3f} +- {e:.3f}", f"[{lo:.3f}, {hi:.3f}]")
-                for r, k, c, cap, u, f, e, lo, hi in zip(result.r, result.runs, result.collapsed, result.capped,
-                                                         result.undecided, result.fraction, result.stderr,
-                                                         result.ci_low, result.ci_high)]
-        what = "verified collapses (extended precision)" if verified else "confirmed collapses (float64 criterion)"
-        session.table(f"many-body ensemble: N={job.n}, eta={job.eta:g}, I={job.inertia:g}, nu={job.nu:g}, "
-                      f"{job.seeds} runs per r (fraction of {what} within the collision cap, over decided runs)",
-                      rows, header=("r", "decided", "collapsed", "capped", "undecided", "fraction", "95% interval"))
-        if verified:
-            crows = [(f"{r:g}", int(c), f"{f:.3f}", f"[{lo:.3f}, {hi:.3f}]", int(fa), int(u))
-                     for r, c, f, lo, hi, fa, u in zip(result.r, cols["criterion_collapsed"],
-                                                       cols["criterion_fraction"], cols["criterion_ci95_low"],
-                                                       cols["criterion_ci95_high"], cols["passed_false_alarms"],
-                                                       cols["passed_undecided"])]
-            session.table("the criterion beside it (float64 separation test, not verified), and the triggers the "
-                          "runs went on past", crows, header=("r", "criterion confirmed", "criterion fraction",
-                                                              "95% interval", "verified false alarms",
-                                                              "undecided triggers"))
-        session.info(result.message)
-
-    def figures(result):
-        from collapsecli.plot import many_body as plot_mb
-
-        yield "ensemble.png", plot_mb.ensemble_figure(result, title=title)
+    report, figures = ensemble_outputs(f"many-body ensemble: N={job.n}, eta={job.eta:g}, I={job.inertia:g}, "
+                                       f"nu={job.nu:g}, {job.seeds} runs per r", title)
 
     run_command(session, run, parameters=job.parameters, report=report, figures=figures, stdout="ensemble.csv",
          seed=job.seed, extra_metadata=lambda result: {"seeds": job.seeds, "workers": job.workers,
@@ -486,7 +460,8 @@ def critical_r_command(
     between neighbouring r; interval where the Wilson band crosses 1/2). Small boxes that froze into one cluster
     before any trigger, and runs left undecided, are counted apart. Writes critical_r.csv, critical_r.png and
     metadata.json into --out (default: FOLDER). The N = 1024 points of the rotating series also serve the size
-    series (fraction against N)."""
+    series (fraction against N); a series 'size_X' borrows the points of series X. 3D folders
+    (examples/critical_r_3d.sh, rows with dim = 3) are read the same way and labelled in spheres."""
     import csv
 
     root = Path(folder)
@@ -500,10 +475,16 @@ def critical_r_command(
             rows += [{**row, "series": series, "n": n} for row in csv.DictReader(handle)]
     if not rows:
         raise ParameterError("folder", str(folder), "holds no SERIES/nN_rR/ensemble_runs.csv")
-    sizes = {round(float(row["r"]), 10) for row in rows if row["series"] == "size"}
-    rows += [{**row, "series": "size"} for row in rows if row["series"] == "rotating"
-             and round(float(row["r"]), 10) in sizes and int(row["n"]) not in
-             {int(s["n"]) for s in rows if s["series"] == "size"}]
+    dims = {int(float(row.get("dim") or 2)) for row in rows}  # 2D ensembles write no dim column
+    if len(dims) > 1:
+        raise ParameterError("folder", str(folder), "ensembles of one dimension (it holds 2D and 3D ones)")
+    # a size series borrows its base series' points at its r values: 'size' the rotating one's (2D), 'size_X' X's
+    for name in sorted({row["series"] for row in rows if row["series"] == "size" or row["series"].startswith("size_")}):
+        base = "rotating" if name == "size" else name[len("size_"):]
+        own = [row for row in rows if row["series"] == name]
+        sizes, own_n = {round(float(row["r"]), 10) for row in own}, {int(row["n"]) for row in own}
+        rows += [{**row, "series": name} for row in rows if row["series"] == base
+                 and round(float(row["r"]), 10) in sizes and int(row["n"]) not in own_n]
     session = Session("critical-r", fmt=fmt, out=root if out is None else out, quiet=quiet,
                       writes=CRITICAL_OUTPUT_FILES)
 
@@ -523,8 +504,9 @@ def critical_r_command(
     def figures(result):
         from collapsecli.plot import critical_r as plot_critical
 
+        what = "rough spheres in 3D" if result.dim == 3 else "Sec. V"
         yield "critical_r.png", plot_critical.critical_r_figure(
-            result, title="Sec. V: runs with a verified collapse within the cap (95% Wilson intervals)")
+            result, title=f"{what}: runs with a verified collapse within the cap (95% Wilson intervals)")
 
-    run_command(session, lambda: mb.critical_r(rows), parameters={"folder": str(root)}, report=report,
+    run_command(session, lambda: mb.critical_r(rows, dim=dims.pop()), parameters={"folder": str(root)}, report=report,
                 figures=figures, stdout={OutputFormat.csv: "critical_r.csv", OutputFormat.json: "summary"}.get(fmt))
