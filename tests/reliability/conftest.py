@@ -28,6 +28,9 @@ COMMANDS = {
     "many-body": {"cheap": ["--n", "16", "--max-collisions", "100"], "out": True},
     "tradeoff": {"cheap": ["--quick", "--charts", "region", "--budget", "1"], "out": True},
     "warmup": {"cheap": [], "out": False, "format": False},  # no data: it only fills the kernel cache
+    # reads ensembles, runs nothing; its FOLDER argument is given (an existing folder: options are refused first);
+    # its own file checks are in tests/test_critical_r.py
+    "critical-r": {"cheap": ["."], "out": False},
 }
 
 #: The start of every error line.

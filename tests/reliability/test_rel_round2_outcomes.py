@@ -27,9 +27,10 @@ from conftest import COLLAPSE, assert_one_line_error, subprocess_env
 from round2_helpers import EXIT_OF_STATUS, OUT_COMMANDS, cheap, reference_run, representatives
 
 # ------------------------------------------------------------------------------------------------ replays --
-#: probability runs with a known verified candidate (found once; the test reads the trial from
+#: probability runs with a known verified candidate (found once, seed 4 on the default stream disks2d/2; the test
+#: reads the trial from
 #: verification.csv, so only the existence of a candidate is assumed).
-DEFAULT_RUN = ["probability", "--r", "0.1", "--eta", "0.05", "--trials", "1000", "--workers", "1", "--seed", "2",
+DEFAULT_RUN = ["probability", "--r", "0.1", "--eta", "0.05", "--trials", "1000", "--workers", "1", "--seed", "4",
                "--verify", "--verify-max", "1"]
 NON_DEFAULT = ["--chunk-size", "50", "--nu", "0.3"]
 OTHER_RUN = ["probability", "--r", "0.1", "--eta", "0.05", "--trials", "400", "--workers", "1", "--seed", "3",
@@ -51,10 +52,10 @@ def _replay_status(cli, argv, out):
 
 
 def test_replay_of_a_default_probability_run(cli, tmp_path):
-    """With the default chunking and density: trial N of probability --seed 2 collapses, so does its replay."""
+    """With the default chunking and density: trial N of probability --seed 4 collapses, so does its replay."""
     table = _candidates(cli, DEFAULT_RUN, tmp_path / "p")
     trial = int(table["trial"][0])
-    status = _replay_status(cli, ["three-body", "--r", "0.1", "--eta", "0.05", "--seed", "2", "--trial", str(trial)],
+    status = _replay_status(cli, ["three-body", "--r", "0.1", "--eta", "0.05", "--seed", "4", "--trial", str(trial)],
                             tmp_path / "t")
     assert status == "collapsed"
 
