@@ -28,10 +28,11 @@ COMMANDS = {
     "many-body": {"cheap": ["--n", "16", "--max-collisions", "100"], "out": True},
     "tradeoff": {"cheap": ["--quick", "--charts", "region", "--budget", "1"], "out": True},
     "warmup": {"cheap": [], "out": False, "format": False},  # no data: it only fills the kernel cache
-    # reads ensembles, runs nothing; its FOLDER argument is given (an existing folder: options are refused first);
-    # its own file checks are in tests/test_critical_r.py
-    "critical-r": {"cheap": ["."], "out": False},
 }
+
+#: Commands audited in a file of their own (they read the outputs of other runs, so the generic cheap run above does
+#: not apply): command -> that file. `critical-r`'s one-line errors and files: tests/test_critical_r.py.
+AUDITED_ELSEWHERE = {"critical-r": "tests/test_critical_r.py"}
 
 #: The start of every error line.
 ERROR_PREFIX = "collapse: error: "

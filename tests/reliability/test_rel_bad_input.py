@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import COMMANDS, assert_one_line_error
+from conftest import AUDITED_ELSEWHERE, COMMANDS, assert_one_line_error
 
 NAN, INF = "nan", "inf"
 
@@ -173,4 +173,5 @@ def test_every_command_is_audited():
     from collapsecli.cli.app import app
 
     names = set(typer.main.get_command(app).commands)
-    assert names == set(COMMANDS), f"commands without a reliability audit: {names - set(COMMANDS)}"
+    audited = set(COMMANDS) | set(AUDITED_ELSEWHERE)
+    assert names == audited, f"commands without a reliability audit: {names - audited}"
